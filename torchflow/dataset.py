@@ -31,6 +31,7 @@ from functools import lru_cache
 import torch
 
 from torchflow import presets
+from torchflow.augment import Augment, AugmentParams, augment_generator
 from torchflow.flow import render_pair
 from torchflow.scene.materials import Material
 from torchflow.scene.primitives import box, grid
@@ -191,6 +192,10 @@ class SyntheticDrivingDataset(torch.utils.data.Dataset):
         length: "random" only: number of pairs.
         seed: "random" only: an int in [0, 2**31).
         ranges: "random" only: a `RandomRanges` (default `RandomRanges()`).
+        augment: a `torchflow.augment.Augment` of exact training augmentations (zoom and crop through
+            the camera, horizontal flip, photometric jitter of the images), or None for none (the
+            default). Its draws for index i depend only on (augment.seed, seed, i); the samples are then
+            augment.crop in size (`size` stays the size of the scene camera that is zoomed and cropped).
 
     Returns (per index, a dict with the requested entries and always "meta"):
         "image1", "image2": (3, H, W) float32 RGB in [0, 1] of frames t and t + 1.
@@ -199,11 +204,12 @@ class SyntheticDrivingDataset(torch.utils.data.Dataset):
         "valid", "valid_backward": (H, W) bool, where the flow is the ground truth (visible at both).
         "mask": (H, W) uint8 codes of `torchflow.flow` (0 valid, 1 sky, 2 leaves, 3 occluded, 4 behind).
         "depth1": (H, W) dtype camera z at t, +inf on sky; "object_id1": (H, W) int64, -1 on sky.
-        "intrinsics": (3, 3) float64 K of the rescaled camera; "poses": (2, 4, 4) float64 world_T_camera
-            of frames t and t + 1.
+        "intrinsics": (3, 3) float64 K of the rescaled (and zoomed and cropped) camera; "poses":
+            (2, 4, 4) float64 world_T_camera of frames t and t + 1 (of the mirrored world when flipped).
         "meta": {"sequence": str, "frame": int (t), "speed": int (1-4), "texture": int (1-4),
             "complex": bool}; for "random": sequence "random-{seed}-{i}", speed a float in units of
-            S1 (1.8 m/s), complex whether any vehicle moves, frame the perturbation phase in frames.
+            S1 (1.8 m/s), complex whether any vehicle moves, frame the perturbation phase in frames;
+            with `augment`, also "augment": {"zoom": float, "crop_x": int, "crop_y": int, "flip": bool}.
 
     Example:
         >>> dataset = SyntheticDrivingDataset(size=(48, 64), supersample=1)
@@ -224,6 +230,7 @@ class SyntheticDrivingDataset(torch.utils.data.Dataset):
         length: int | None = None,
         seed: int = 0,
         ranges: RandomRanges | None = None,
+        augment: Augment | None = None,
     ):
         if preset not in ("paper", "random"):
             raise ValueError(f"preset must be 'paper' or 'random', got {preset!r}")
@@ -249,6 +256,11 @@ class SyntheticDrivingDataset(torch.utils.data.Dataset):
             raise ValueError(f"dtype must be torch.float32 or torch.float64, got {dtype}")
         if supersample not in (1, 2, 4):
             raise ValueError(f"supersample must be 1, 2 or 4, got {supersample!r}")
+        if augment is not None:
+            if not isinstance(augment, Augment):
+                raise ValueError(f"augment must be a torchflow.augment.Augment or None, got {augment!r}")
+            augment.output_size((480, 640) if size is None else size)
+        self.augment = augment
         self.preset = preset
         self.sequences = sequences
         self.length = length
@@ -305,9 +317,24 @@ class SyntheticDrivingDataset(torch.utils.data.Dataset):
     def _size(self) -> tuple[int, int]:
         return (480, 640) if self.size is None else self.size
 
+    def augment_params(self, index: int) -> AugmentParams | None:
+        """The augmentation draws of an index (None without `augment`), without rendering anything."""
+        if self.augment is None:
+            return None
+        return self._augment_draw(self._check_index(index))[0]
+
+    def _augment_draw(self, index: int) -> tuple[AugmentParams, torch.Generator]:
+        dataset_seed = self.seed if self.preset == "random" else 0
+        generator = augment_generator(self.augment.seed, index, dataset_seed)
+        return self.augment.draw(generator, self._size()), generator
+
     def __getitem__(self, index: int) -> dict:
         scene, frame, meta = self.pair_scene(index)
-        return render_sample(
+        if self.augment is not None:
+            params, generator = self._augment_draw(self._check_index(index))
+            scene = scene.with_intrinsics(self.augment.camera(scene.intrinsics, params))
+            meta = {**meta, "augment": params.meta()}
+        sample = render_sample(
             scene,
             frame,
             self.outputs,
@@ -316,6 +343,9 @@ class SyntheticDrivingDataset(torch.utils.data.Dataset):
             device=self.device,
             supersample=self.supersample,
         )
+        if self.augment is not None:
+            sample = self.augment.apply(sample, params, generator)
+        return sample
 
     def __getitems__(self, indices) -> list[dict]:
         """Samples of several indices (torch's DataLoader fetches a batch through this)."""
