@@ -90,6 +90,28 @@ class TestRegistry:
         method = get_method("torchflow.methods.horn_schunck:horn_schunck")
         assert method.fn is horn_schunck
 
+    def test_file_path(self, tmp_path):
+        script = tmp_path / "my_method.py"
+        script.write_text(
+            "import torch\n"
+            "from torchflow.methods import Method\n"
+            "def ones(a, b):\n    return torch.ones(2, *a.shape[1:])\n"
+            "named = Method('my-ones', ones, description='ones')\n"
+            "not_callable = 3\n"
+        )
+        image = torch.rand(3, 5, 7)
+        wrapped = get_method(f"{script}:ones")
+        assert wrapped.name == f"{script}:ones" and torch.equal(wrapped(image, image), torch.ones(2, 5, 7))
+        named = get_method(f"{script}:named")  # a Method is returned as it is, with its own name
+        assert named.name == "my-ones" and named.description == "ones"
+        assert "my-ones" not in methods.available_methods()
+        with pytest.raises(ValueError, match="not callable"):
+            get_method(f"{script}:not_callable")
+        with pytest.raises(ValueError, match="cannot import 'missing'"):
+            get_method(f"{script}:missing")
+        with pytest.raises(ValueError, match="no such file"):
+            get_method(f"{tmp_path / 'absent.py'}:ones")
+
     def test_errors(self):
         with pytest.raises(ValueError, match="unknown method 'nope'; registered: tvl1"):
             get_method("nope")

@@ -12,6 +12,7 @@ import importlib.util
 import re
 from collections.abc import Callable
 from dataclasses import dataclass
+from pathlib import Path
 
 import torch
 
@@ -106,8 +107,30 @@ def available_methods() -> list[str]:
     return list(_REGISTRY)
 
 
+def _load_attribute(name: str):
+    """The object named by "package.module:attribute" or "path/to/file.py:attribute"."""
+    source, _, attribute = name.rpartition(":")
+    try:
+        if source.endswith(".py"):
+            path = Path(source)
+            if not path.is_file():
+                raise ImportError(f"no such file {source!r}")
+            spec = importlib.util.spec_from_file_location(f"_torchflow_method_{path.stem}", path)
+            module = importlib.util.module_from_spec(spec)
+            spec.loader.exec_module(module)
+        else:
+            module = importlib.import_module(source)
+        return getattr(module, attribute)
+    except (ImportError, AttributeError) as error:
+        raise ValueError(f"method {name!r}: cannot import {attribute!r} from {source!r}: {error}") from None
+
+
 def get_method(name: str) -> Method:
-    """The method registered as `name`, or `"package.module:attribute"` imported and wrapped as a Method.
+    """The method registered as `name`, or an attribute imported from `"package.module:attribute"` or
+    `"path/to/file.py:attribute"` (a script outside any installed package, e.g. a training example).
+
+    An imported `Method` is returned as it is (with its own name); any other callable is wrapped as a
+    Method named `name`.
 
     Raises:
         ValueError: no such method (the message lists the registered names), or the import fails.
@@ -115,17 +138,13 @@ def get_method(name: str) -> Method:
     if name in _REGISTRY:
         return _REGISTRY[name]
     if isinstance(name, str) and ":" in name:
-        module_name, _, attribute = name.partition(":")
-        try:
-            fn = getattr(importlib.import_module(module_name), attribute)
-        except (ImportError, AttributeError) as error:
-            raise ValueError(
-                f"method {name!r}: cannot import {attribute!r} from {module_name!r}: {error}"
-            ) from None
+        fn = _load_attribute(name)
+        if isinstance(fn, Method):
+            return fn
         if not callable(fn):
-            raise ValueError(f"method {name!r}: {attribute!r} is not callable")
+            raise ValueError(f"method {name!r}: {name.rpartition(':')[2]!r} is not callable")
         return Method(name, fn)
     raise ValueError(
         f"unknown method {name!r}; registered: {', '.join(available_methods())} "
-        "(or give package.module:function)"
+        "(or give package.module:function or path/to/file.py:function)"
     )
