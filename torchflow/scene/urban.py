@@ -126,7 +126,7 @@ def vehicle(
     length: float = 4.2, width: float = 1.8, height: float = 1.5, paint: int = Material.PAINT
 ) -> Mesh:
     """A low-poly car in its own frame: body, cabin and four wheels; x forward, z up, origin on the ground
-    below the centre of the body. 60 triangles."""
+    below the centre of the body. 118 triangles."""
     wheel_r, wheel_w = 0.33, 0.22
     body_h = 0.55 * height - wheel_r * 0.5
     body = primitives.box((0.0, 0.0, wheel_r * 0.5 + body_h / 2), (length, width, body_h), paint)

@@ -1,0 +1,25 @@
+"""Smoke tests of training_examples/fit_vehicle_pose.py and fit_egomotion.py: a few steps on tiny images."""
+
+from __future__ import annotations
+
+import torch
+
+from training_examples import fit_vehicle_pose
+
+
+def test_vehicle_pose_converges_with_silhouette_gradients():
+    history = fit_vehicle_pose.fit(steps=30, size=(48, 64), silhouette=True)
+    assert history["loss"][-1] < 0.2 * history["loss"][0]
+    assert history["position_error_m"][-1] < 0.5 * history["position_error_m"][0]
+
+
+def test_vehicle_position_gets_no_gradient_without_them():
+    """Flat colours change with the position only at the outline: without antialias d loss / d (x, y) = 0."""
+    renderer = fit_vehicle_pose.PoseRenderer((48, 64), silhouette=False)
+    truth = torch.tensor(fit_vehicle_pose.TRUE_POSE, dtype=torch.float64)
+    target = renderer(truth)
+    pose = (truth + torch.tensor(fit_vehicle_pose.START_OFFSET, dtype=torch.float64)).requires_grad_(True)
+    (grad,) = torch.autograd.grad(fit_vehicle_pose.pyramid_loss(renderer(pose), target), pose)
+    assert grad[:2].abs().max() < 1e-12 * grad[2].abs()  # zero up to rounding in the normals
+    history = fit_vehicle_pose.fit(steps=5, size=(48, 64), silhouette=False)
+    assert abs(history["position_error_m"][-1] - history["position_error_m"][0]) < 1e-6
