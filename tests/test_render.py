@@ -1,14 +1,74 @@
-"""Image formation: mipmapped texture sampling, anti-aliasing, images of the paper pairs."""
+"""Image formation: mipmapped texture sampling, anti-aliasing, images of the paper pairs, gradients."""
 
 from __future__ import annotations
 
+import math
+
 import pytest
 import torch
+import torch.nn.functional as F
 
 from torchflow.flow import render_pair
-from torchflow.presets import PAPER_NRMSE, paper_sequence
-from torchflow.render import MipTexture, antialias
+from torchflow.presets import PAPER_NRMSE, paper_intrinsics, paper_sequence
+from torchflow.raster import rasterize
+from torchflow.render import (
+    MipTexture,
+    TextureAtlas,
+    antialias,
+    mip_textures,
+    render_image,
+    shade,
+    texture_atlas,
+)
+from torchflow.scene import transforms
+from torchflow.scene.materials import Material
+from torchflow.scene.primitives import grid
+from torchflow.scene.scene import CameraRig, Scene, SceneObject
+from torchflow.scene.trajectory import OnboardCamera, Static
 from torchflow.validate import backward_warp, nrmse
+
+
+def reference_sample(texture: MipTexture, uv: torch.Tensor, level: torch.Tensor) -> torch.Tensor:
+    """The former sampler, kept as the oracle: a loop over mip levels, each a grid_sample of its points."""
+    s = uv[:, 0] / texture.metres[0]
+    t = uv[:, 1] / texture.metres[1]
+    s, t = s - torch.floor(s), t - torch.floor(t)
+    level = level.clamp(0, len(texture.levels) - 1)
+    low = level.floor().long()
+    frac = (level - low)[:, None]
+
+    def bilinear(lv, s, t):
+        padded = texture.levels[lv]
+        h, w = padded.shape[2] - 2, padded.shape[3] - 2
+        gx = (s * w + 0.5) / (w + 1) * 2 - 1  # texel centres at (i + 0.5) / w, align_corners=True
+        gy = (t * h + 0.5) / (h + 1) * 2 - 1
+        grid_ = torch.stack((gx, gy), -1).to(torch.float32)[None, None]
+        return F.grid_sample(padded, grid_, mode="bilinear", padding_mode="border", align_corners=True)[
+            0, :, 0
+        ].T
+
+    out = torch.zeros(uv.shape[0], 3)
+    for lv in torch.unique(low).tolist():
+        sel = (low == lv).nonzero().view(-1)
+        a = bilinear(lv, s[sel], t[sel])
+        if lv + 1 < len(texture.levels):
+            a = a + (bilinear(lv + 1, s[sel], t[sel]) - a) * frac[sel]
+        out[sel] = a
+    return out
+
+
+def reference_sample_planar(atlas_textures: dict):
+    """A stand-in for `TextureAtlas.sample_planar` that samples every slot with `reference_sample`."""
+    mips = [atlas_textures[m] for m in sorted(atlas_textures)]
+
+    def sample_planar(self, slots, u, v, level):
+        out = torch.zeros(u.shape[0], 3)
+        for slot in torch.unique(slots).tolist():
+            sel = (slots == slot).nonzero().view(-1)
+            out[sel] = reference_sample(mips[slot], torch.stack((u[sel], v[sel]), 1), level[sel])
+        return out.T
+
+    return sample_planar
 
 
 class TestMipTexture:
@@ -48,6 +108,67 @@ class TestMipTexture:
         with pytest.raises(ValueError, match="texture"):
             MipTexture(torch.rand(4, 8, 8), (1.0, 1.0))
 
+    def test_matches_the_reference_sampler(self):
+        texture = MipTexture(torch.rand(3, 16, 24), (1.5, 0.75))
+        uv = (torch.rand(500, 2) - 0.5) * 20
+        level = torch.rand(500) * 7 - 1  # below 0 and above the top level too
+        torch.testing.assert_close(
+            texture.sample(uv, level), reference_sample(texture, uv, level), rtol=0, atol=2e-6
+        )
+
+
+class TestTextureAtlas:
+    TEXTURES = {
+        0: MipTexture(torch.rand(3, 32, 64), (12.0, 7.0)),
+        3: MipTexture(torch.rand(3, 8, 8), (1.0, 1.0)),
+        5: MipTexture(torch.rand(3, 4, 16), (2.0, 0.25)),
+        7: MipTexture(torch.rand(3, 1, 1), (1.0, 1.0)),
+    }
+
+    def test_every_material_and_level_matches_the_reference(self):
+        atlas = TextureAtlas.build(self.TEXTURES)
+        materials = torch.tensor(list(self.TEXTURES)).repeat_interleave(300)
+        uv = (torch.rand(materials.shape[0], 2) - 0.3) * 30
+        level = torch.rand(materials.shape[0]) * 8
+        out = atlas.sample(atlas.slots_of(materials), uv, level)
+        for m, texture in self.TEXTURES.items():
+            sel = materials == m
+            torch.testing.assert_close(
+                out[sel], reference_sample(texture, uv[sel], level[sel]), rtol=0, atol=2e-6
+            )
+
+    def test_one_table_with_each_level_in_it(self):
+        atlas = TextureAtlas.build(self.TEXTURES)
+        texels = sum(level[0, 0].numel() for t in self.TEXTURES.values() for level in t.levels)
+        assert atlas.texels.shape == (3, texels) and atlas.max_levels == 7
+        slot, lv = 2, 1  # material 5, level 1: (2, 8) texels, stored padded
+        start = int(atlas.level_offset[slot * atlas.max_levels + lv])
+        padded = self.TEXTURES[5].levels[lv][0]
+        assert atlas.level_size[:, slot * atlas.max_levels + lv].tolist() == [8.0, 2.0]
+        assert torch.equal(atlas.texels[:, start : start + padded[0].numel()], padded.reshape(3, -1))
+
+    def test_cached_per_texture_set(self):
+        assert texture_atlas(self.TEXTURES) is texture_atlas(dict(self.TEXTURES))
+        own = {**self.TEXTURES, 3: MipTexture(torch.rand(3, 8, 8), (1.0, 1.0))}
+        assert texture_atlas(own) is not texture_atlas(self.TEXTURES)
+
+    def test_material_without_texture(self):
+        atlas = texture_atlas(self.TEXTURES)
+        for material in (4, 9, -1):
+            with pytest.raises(ValueError, match=f"material {material}"):
+                atlas.slots_of(torch.tensor([0, material]))
+
+    def test_gradient_of_bilinear_weights_is_the_texel_slope(self):
+        image = torch.zeros(3, 1, 4)
+        image[:, 0] = torch.tensor([0.0, 1.0, 3.0, 2.0])
+        texture = MipTexture(image, (4.0, 1.0))  # one texel per metre along u
+        uv = torch.tensor([[1.8, 0.5], [2.1, 0.5], [4.2, 0.5]], dtype=torch.float64, requires_grad=True)
+        out = texture.sample(uv, torch.zeros(3))
+        out[:, 0].sum().backward()
+        # between the centres of texels 1 and 2 the slope is 3 - 1; past the last centre it wraps: 0 - 2
+        torch.testing.assert_close(uv.grad[:, 0], torch.tensor([2.0, 2.0, -2.0], dtype=torch.float64))
+        assert torch.all(uv.grad[:, 1] == 0)
+
 
 class TestAntialias:
     def test_zero_sigma_is_identity_and_constants_stay(self):
@@ -58,6 +179,15 @@ class TestAntialias:
     def test_negative_sigma(self):
         with pytest.raises(ValueError, match="blur_sigma"):
             antialias(torch.rand(3, 4, 4), -1.0)
+
+    def test_equals_a_two_dimensional_gaussian(self):
+        image, sigma = torch.rand(3, 12, 15, dtype=torch.float64), 0.8
+        radius = math.ceil(3 * sigma)
+        x = torch.arange(-radius, radius + 1, dtype=torch.float64)
+        kernel = torch.exp(-(x[:, None] ** 2 + x[None, :] ** 2) / (2 * sigma**2))
+        padded = F.pad(image[None], (radius,) * 4, mode="reflect").transpose(0, 1)
+        expected = F.conv2d(padded, (kernel / kernel.sum())[None, None])[:, 0]
+        torch.testing.assert_close(antialias(image, sigma), expected, rtol=0, atol=1e-12)
 
 
 class TestRenderedImages:
@@ -87,3 +217,118 @@ class TestRenderedImages:
         warped, mask = backward_warp(pair["image2"], pair["flow"], pair["valid"])
         assert mask.float().mean() > 0.8
         assert nrmse(pair["image1"], warped, mask) < PAPER_NRMSE[name]
+
+
+class TestAgainstTheFormerSampler:
+    @pytest.mark.parametrize("supersample", [1, 2])
+    def test_paper_frame_matches(self, supersample, monkeypatch):
+        scene = paper_sequence("complex-S4T4")
+        mips = mip_textures(None, scene, "cpu")
+        image = render_image(scene, 0, mips, supersample=supersample)
+        monkeypatch.setattr(TextureAtlas, "sample_planar", reference_sample_planar(mips))
+        expected = render_image(scene, 0, mips, supersample=supersample)
+        assert float((image - expected).abs().max()) < 1e-5
+
+
+def wall_scene(size=(24, 32), distance: float = 3.0) -> Scene:
+    """A road-textured wall filling the view of a camera 1.5 m above ground looking along world x."""
+    wall = grid((distance, 4.0, -1.5), (0.0, -8.0, 0.0), (0.0, 0.0, 6.0), 1, 1, Material.ROAD)
+    return Scene(
+        objects=(SceneObject("wall", wall, 0, Static()),),
+        camera=CameraRig(paper_intrinsics(size[1], size[0]), OnboardCamera(start=(0.0, 0.0, 1.5))),
+        num_frames=1,
+        meta={"texture": 2},
+    )
+
+
+class TestGradients:
+    def shade_wall(self, params, mip_bias=0.0):
+        """Image of the wall moved in camera space by (tx, ty, rotation about the optical axis)."""
+        scene = wall_scene()
+        g = scene.geometry
+        base = g.to_camera(scene.camera_T_objects(0))
+        c, s = torch.cos(params[2]), torch.sin(params[2])
+        zero, one = torch.zeros_like(c), torch.ones_like(c)
+        rotation = torch.stack(
+            (torch.stack((c, -s, zero)), torch.stack((s, c, zero)), torch.stack((zero, zero, one)))
+        )
+        verts = base @ rotation.T + torch.cat((params[:2], zero[None]))
+        fragments = rasterize(verts, g.faces, scene.intrinsics)
+        camera_T_world = transforms.inverse(scene.camera_pose(0))  # noqa: N806
+        mips = mip_textures(None, scene, "cpu")
+        return shade(fragments, verts, g.faces, g.uv, g.face_material, mips, camera_T_world, scene.intrinsics,
+                     mip_bias=mip_bias)  # fmt: skip
+
+    def test_view_is_all_wall(self):
+        image = self.shade_wall(torch.zeros(3, dtype=torch.float64))
+        assert image.dtype == torch.float64 and image.shape == (3, 24, 32)
+        fragments = rasterize(wall_scene().camera_triangles(0, torch.float64), wall_scene().geometry.faces,
+                              wall_scene().intrinsics)  # fmt: skip
+        assert bool(fragments.covered.all())
+
+    def test_gradcheck_pose_of_the_vertices(self):
+        # in-plane motions of a fronto-parallel wall keep every pixel's mip level, which gets no gradient
+        params = torch.tensor([0.013, -0.021, 0.004], dtype=torch.float64, requires_grad=True)
+        assert torch.autograd.gradcheck(self.shade_wall, (params,), eps=1e-6, atol=1e-5, fast_mode=True)
+
+    def test_gradient_is_not_zero(self):
+        params = torch.zeros(3, dtype=torch.float64, requires_grad=True)
+        self.shade_wall(params).sum().backward()
+        assert bool(torch.isfinite(params.grad).all()) and float(params.grad[:2].abs().min()) > 1e-2
+
+    def test_camera_translation_gradient_matches_finite_differences(self):
+        scene = wall_scene()
+        mips = mip_textures(None, scene, "cpu")
+        weights = torch.rand(3, 24, 32, dtype=torch.float64)
+        base = scene.camera_pose(0)
+
+        def loss(offset):  # the wall is magnified at mip_bias -8: level 0 everywhere, so no level changes
+            pose = base + F.pad(offset[:, None], (3, 0, 0, 1))
+            image = render_image(scene, 0, mips, supersample=1, camera_pose=pose, dtype=torch.float64,
+                                 mip_bias=-8.0)  # fmt: skip
+            return (image * weights).sum()
+
+        offset = torch.tensor([0.002, -0.003, 0.001], dtype=torch.float64, requires_grad=True)
+        loss(offset).backward()
+        step = 1e-6
+        numeric = torch.stack([(loss(offset.detach() + d) - loss(offset.detach() - d)) / (2 * step)
+                               for d in torch.eye(3, dtype=torch.float64) * step])  # fmt: skip
+        assert float(offset.grad.abs().min()) > 0.1  # depth changes the image least
+        torch.testing.assert_close(offset.grad, numeric, rtol=1e-5, atol=1e-6)
+
+
+class TestCameraPose:
+    def test_scene_pose_gives_the_same_image(self):
+        scene = paper_sequence("complex-S2T3", width=80, height=60)
+        mips = mip_textures(None, scene, "cpu")
+        default = render_image(scene, 3, mips, supersample=1)
+        given = render_image(scene, 3, mips, supersample=1, camera_pose=scene.camera_pose(3))
+        assert torch.equal(default, given)
+        moved = scene.camera_pose(3).clone()
+        moved[:3, 3] += torch.tensor([0.0, 0.0, 0.3], dtype=torch.float64)
+        assert not torch.equal(default, render_image(scene, 3, mips, supersample=1, camera_pose=moved))
+
+    def test_bad_camera_pose_and_dtype(self):
+        scene = wall_scene()
+        mips = mip_textures(None, scene, "cpu")
+        for pose in (torch.eye(3), torch.full((4, 4), math.nan), "eye"):
+            with pytest.raises(ValueError, match="camera_pose"):
+                render_image(scene, 0, mips, camera_pose=pose)
+        with pytest.raises(ValueError, match="dtype"):
+            render_image(scene, 0, mips, dtype=torch.float16)
+
+    def test_fit_the_camera_by_gradient_descent(self):
+        scene = wall_scene(size=(24, 32))
+        mips = mip_textures(None, scene, "cpu")
+        target = render_image(scene, 0, mips, supersample=1, dtype=torch.float64, blur_sigma=2.0)
+        offset = torch.tensor([0.0, 0.03, -0.02], dtype=torch.float64, requires_grad=True)
+        optimiser = torch.optim.Adam([offset], lr=2e-3)
+        for _ in range(40):
+            pose = scene.camera_pose(0) + F.pad(offset[:, None], (3, 0, 0, 1))
+            image = render_image(
+                scene, 0, mips, supersample=1, camera_pose=pose, dtype=torch.float64, blur_sigma=2.0
+            )
+            optimiser.zero_grad()
+            ((image - target) ** 2).mean().backward()
+            optimiser.step()
+        assert float(offset.detach()[1:].abs().max()) < 0.01

@@ -15,12 +15,13 @@ the final resolution) stays defined at the same pixel centres.
 from __future__ import annotations
 
 import math
+from collections import OrderedDict
 from dataclasses import dataclass
 
 import torch
 import torch.nn.functional as F
 
-from torchflow.raster import interpolate, rasterize
+from torchflow.raster import rasterize
 from torchflow.raster.fragments import Fragments
 from torchflow.scene import transforms
 
@@ -66,37 +67,161 @@ class MipTexture:
         return self.width / self.metres[0], self.height / self.metres[1]
 
     def sample(self, uv: torch.Tensor, level: torch.Tensor) -> torch.Tensor:
-        """Trilinear samples (N, 3) at uv (N, 2) in metres (tiling) and fractional mip levels (N,)."""
-        s = uv[:, 0] / self.metres[0]
-        t = uv[:, 1] / self.metres[1]
-        s, t = s - torch.floor(s), t - torch.floor(t)
-        level = level.clamp(0, len(self.levels) - 1)
-        low = level.floor().long()
-        frac = (level - low)[:, None]
-        out = torch.zeros(uv.shape[0], 3, dtype=torch.float32, device=uv.device)
-        for lv in torch.bincount(low).nonzero().view(-1).tolist():
-            sel = (low == lv).nonzero().view(-1)
-            s_sel, t_sel = s.index_select(0, sel), t.index_select(0, sel)
-            a = self._bilinear(lv, s_sel, t_sel)
-            if lv + 1 < len(self.levels):
-                b = self._bilinear(lv + 1, s_sel, t_sel)
-                a = a + (b - a) * frac.index_select(0, sel)
-            out.index_copy_(0, sel, a)
-        return out
+        """Trilinear samples (N, 3) at uv (N, 2) in metres (tiling) and fractional mip levels (N,).
 
-    def _bilinear(self, lv: int, s, t):
-        padded = self.levels[lv]
-        h, w = padded.shape[2] - 2, padded.shape[3] - 2
-        # texel centres at (i + 0.5) / w; padded index = s·w - 0.5 + 1; align_corners=True normalisation
-        gx = (s * w + 0.5) / (w + 1) * 2 - 1
-        gy = (t * h + 0.5) / (h + 1) * 2 - 1
-        grid = torch.stack((gx, gy), -1).to(torch.float32)[None, None]
-        return F.grid_sample(padded, grid, mode="bilinear", padding_mode="border", align_corners=True)[
-            0, :, 0
-        ].T
+        Differentiable in uv (the level is a filter choice and gets no gradient); see `TextureAtlas`.
+        """
+        atlas = texture_atlas({0: self}, self.levels[0].device)
+        return atlas.sample(torch.zeros(uv.shape[0], dtype=torch.int64, device=uv.device), uv, level)
+
+
+@dataclass(frozen=True)
+class TextureAtlas:
+    """Every padded mip level of every texture of a render in one flat table, sampled with plain gathers.
+
+    Level l of texture slot s is stored row-major at `level_offset[s * max_levels + l]` with its one texel
+    of wrap-around padding, so the four bilinear neighbours of any point of the tile are inside it. Trilinear
+    filtering (Williams 1983, "Pyramidal parametrics"): texel i of a w-texel level has its centre at
+    (i + 0.5) / w of the tile, bilinear between the four nearest centres (across the tile border by the
+    padding), linear between levels floor(λ) and floor(λ) + 1 by frac(λ).
+
+    Attributes:
+        texels: (3, N) float32, planar RGB of all levels.
+        slot: (M,) int64, texture slot of each material id below M; -1 where the material has no texture.
+        metres: (S, 2) float64 tile size (u, v) of each slot.
+        texels_per_metre: (S, 2) float64 at level 0.
+        top_level: (S,) int64 index of each slot's last (1-texel) level.
+        level_offset: (S * L,) flat index of padded texel (0, 0) of each level (L = max_levels); int32
+            when the table has fewer than 2^31 texels, else int64.
+        level_size: (2, S * L) float64 unpadded (width, height) of each level; 0 where a slot has fewer.
+        max_levels: L.
+    """
+
+    texels: torch.Tensor
+    slot: torch.Tensor
+    metres: torch.Tensor
+    texels_per_metre: torch.Tensor
+    top_level: torch.Tensor
+    level_offset: torch.Tensor
+    level_size: torch.Tensor
+    max_levels: int
+
+    @classmethod
+    def build(cls, textures: dict, device=None) -> TextureAtlas:
+        """The atlas of {material id (int >= 0): MipTexture}; see `texture_atlas` for the cached one."""
+        if any(not isinstance(t, MipTexture) for t in textures.values()):
+            raise ValueError("textures must map material ids to MipTexture (see mip_textures)")
+        materials = sorted(int(m) for m in textures)
+        if materials and materials[0] < 0:
+            raise ValueError(f"textures: material ids must be >= 0, got {materials[0]}")
+        mips = [textures[m] for m in materials]
+        max_levels = max((len(t.levels) for t in mips), default=1)
+        planes, offsets, sizes, start = [], [], [], 0
+        for texture in mips:
+            for lv in range(max_levels):
+                padded = texture.levels[min(lv, len(texture.levels) - 1)][0]
+                offsets.append(start)
+                sizes.append(
+                    (padded.shape[2] - 2, padded.shape[1] - 2) if lv < len(texture.levels) else (0, 0)
+                )
+                if lv < len(texture.levels):
+                    planes.append(padded.to(device).reshape(3, -1))
+                    start += planes[-1].shape[1]
+        slot = torch.full((materials[-1] + 1 if materials else 0,), -1, dtype=torch.int64)
+        slot[torch.tensor(materials, dtype=torch.int64)] = torch.arange(len(materials))
+        f64 = dict(dtype=torch.float64, device=device)
+        return cls(
+            texels=torch.cat(planes, 1) if planes else torch.zeros(3, 0, device=device),
+            slot=slot.to(device),
+            metres=torch.tensor([t.metres for t in mips], **f64).view(-1, 2),
+            texels_per_metre=torch.tensor([t.texels_per_metre for t in mips], **f64).view(-1, 2),
+            top_level=torch.tensor([len(t.levels) - 1 for t in mips], dtype=torch.int64, device=device),
+            level_offset=torch.tensor(
+                offsets, dtype=torch.int32 if start < 2**31 else torch.int64, device=device
+            ),
+            level_size=torch.tensor(sizes, **f64).view(-1, 2).T.contiguous(),
+            max_levels=max_levels,
+        )
+
+    def slots_of(self, materials: torch.Tensor) -> torch.Tensor:
+        """(N,) texture slots of (N,) int64 material ids; ValueError naming a material without texture."""
+        known = (materials >= 0) & (materials < self.slot.shape[0])
+        slots = (
+            self.slot.index_select(0, torch.where(known, materials, 0)) if self.slot.numel() else materials
+        )
+        missing = ~known | (slots < 0)
+        if bool(missing.any()):
+            raise ValueError(f"textures has no MipTexture for material {int(materials[missing][0])}")
+        return slots
+
+    def sample(self, slots: torch.Tensor, uv: torch.Tensor, level: torch.Tensor) -> torch.Tensor:
+        """Trilinear samples at uv of the textures of given slots.
+
+        Args:
+            slots: (N,) int64 texture slot per point (see `slots_of`).
+            uv: (N, 2) texture coordinates in metres (the tile repeats); float32 or float64.
+            level: (N,) fractional mip level, clamped to [0, top level of the slot]; used without gradient.
+
+        Returns:
+            (N, 3) in the dtype of uv, differentiable in uv (the bilinear weights are).
+        """
+        return self.sample_planar(slots, uv[:, 0], uv[:, 1], level).T
+
+    def sample_planar(self, slots, u: torch.Tensor, v: torch.Tensor, level: torch.Tensor) -> torch.Tensor:
+        """`sample` with planar coordinates u, v (N,) each; returns (3, N)."""
+        dtype = u.dtype
+        metres = self.metres.to(dtype)
+        s = u / metres[:, 0].index_select(0, slots)
+        t = v / metres[:, 1].index_select(0, slots)
+        s, t = s - torch.floor(s.detach()), t - torch.floor(t.detach())
+        top = self.top_level.index_select(0, slots)
+        level = torch.minimum(level.detach().to(dtype).clamp(min=0), top.to(dtype))
+        low = level.floor()
+        frac = level - low
+        key = slots * self.max_levels + low.long()
+        keys = torch.stack((key, key + (low < top)))  # 2×N: levels floor(λ) and floor(λ) + 1 (or the top)
+        size = self.level_size.to(dtype).index_select(1, keys.view(-1)).view(2, 2, -1)  # (w, h)×2×N
+        # padded texel j has its centre at j - 0.5 texels of the tile: x, y in padded texel units
+        x, y = s * size[0] + 0.5, t * size[1] + 0.5
+        x0, y0 = torch.floor(x.detach()), torch.floor(y.detach())
+        fx = x - x0
+        itype = self.level_offset.dtype  # int32 below 2^31 texels: half the index traffic of int64
+        row = size[0].to(itype) + 2
+        i00 = self.level_offset.index_select(0, keys.view(-1)).view(2, -1) + y0.to(itype) * row + x0.to(itype)
+        index = torch.stack((i00, i00 + 1, i00 + row, i00 + row + 1)).view(-1)  # 4×2×N
+        bottom = (y - y0) * torch.stack((1 - frac, frac))  # 2×N: level weight × bilinear weight in y
+        upper = torch.stack((1 - frac, frac)) - bottom
+        weight = torch.stack(((1 - fx) * upper, fx * upper, (1 - fx) * bottom, fx * bottom)).view(8, -1)
+        texels = self.texels.index_select(1, index).view(3, 8, -1).to(dtype)
+        out = texels[:, 0] * weight[0]
+        for k in range(1, 8):
+            out = out.addcmul(texels[:, k], weight[k])
+        return out
 
 
 _MIP_CACHE: dict = {}
+_ATLAS_CACHE: OrderedDict = OrderedDict()
+_ATLAS_CACHE_SIZE = 8
+
+
+def texture_atlas(textures: dict, device=None) -> TextureAtlas:
+    """The `TextureAtlas` of {material id: MipTexture}, built once per texture set and device.
+
+    The cache holds the last few sets by identity of their MipTexture objects (so a scene's own textures
+    get their own atlas, and the cached default textures of `mip_textures` reuse theirs).
+    """
+    device = torch.device("cpu") if device is None else torch.device(device)
+    items = tuple(sorted((int(m), t) for m, t in textures.items()))
+    key = (str(device), tuple((m, id(t)) for m, t in items))
+    hit = _ATLAS_CACHE.get(key)
+    if hit is not None and all(a is b for (_, a), (_, b) in zip(hit[0], items, strict=True)):
+        _ATLAS_CACHE.move_to_end(key)
+        return hit[1]
+    atlas = TextureAtlas.build(dict(items), device)
+    _ATLAS_CACHE[key] = (items, atlas)
+    while len(_ATLAS_CACHE) > _ATLAS_CACHE_SIZE:
+        _ATLAS_CACHE.popitem(last=False)
+    return atlas
 
 
 def mip_textures(textures: dict | None, scene, device) -> dict:
@@ -183,14 +308,23 @@ def shade(
     height, width = fragments.size
     face = fragments.face_id[0]
     covered = face >= 0
-    image = _sky(intrinsics, camera_T_world, lighting, device)
+    dtype = fragments.bary.dtype
+    image = _sky(intrinsics, camera_T_world, lighting, device, dtype)
 
     pix = covered.view(-1).nonzero().view(-1)
     if pix.numel() == 0:
         return image
     face_c = face.view(-1).index_select(0, pix)
-    uv_img = interpolate(uv.to(device=device, dtype=torch.float32), fragments, faces)[0].detach()
-    uv_img = uv_img.permute(2, 0, 1).contiguous()  # 2×H×W
+    # uv at the covered pixels, planar: u_c, v_c (N,), differentiable in the vertices through the bary
+    planar_bary = fragments.bary[0].permute(2, 0, 1).reshape(3, -1)  # the rasteriser's storage order
+    face_uv = uv.to(device=device, dtype=dtype)[faces].permute(1, 2, 0)  # 3 corners × 2 × F
+    u_c = v_c = None
+    for k in range(3):
+        weight = planar_bary[k].index_select(0, pix)
+        du, dv = (c.index_select(0, face_c) * weight for c in face_uv[k])
+        u_c, v_c = (du, dv) if u_c is None else (u_c + du, v_c + dv)
+    uv_img = torch.zeros(2, height * width, dtype=dtype, device=device)
+    uv_img = uv_img.index_copy(1, pix, torch.stack((u_c, v_c)).detach()).view(2, height, width)
     label = (face_material if face_label is None else face_label).to(device)
     table = torch.cat((label.new_full((1,), -1), label))
     same = table.index_select(0, (face + 1).view(-1)).view(height, width)
@@ -205,35 +339,31 @@ def shade(
     normal = torch.where(((normal * p0).sum(1, keepdim=True) > 0), -normal, normal)
     sun = torch.as_tensor(lighting.sun_direction, dtype=torch.float64, device=device)
     sun_cam = camera_T_world[:3, :3].to(device) @ (sun / sun.norm())
-    face_light = (lighting.ambient + lighting.sun * (normal @ sun_cam).clamp(min=0)).to(torch.float32)
+    face_light = (lighting.ambient + lighting.sun * (normal @ sun_cam).clamp(min=0)).to(dtype)
 
-    colour = torch.zeros(face_c.shape[0], 3, dtype=torch.float32, device=device)
-    uv_c, dx_c, dy_c = (
-        torch.stack([c.reshape(-1).index_select(0, pix) for c in t], 1) for t in (uv_img, du_dx, du_dy)
-    )
-    for material in torch.bincount(materials).nonzero().view(-1).tolist():
-        sel = (materials == material).nonzero().view(-1)
-        texture = textures[material]
-        tx, ty = texture.texels_per_metre
-        scale = torch.tensor([tx, ty], dtype=torch.float32, device=device)
-        dx, dy = (t.index_select(0, sel) * scale for t in (dx_c, dy_c))
-        footprint = torch.maximum(dx.norm(dim=1), dy.norm(dim=1))
-        level = (torch.log2(footprint.clamp(min=1e-6)) + mip_bias).clamp(min=0)
-        colour.index_copy_(0, sel, texture.sample(uv_c.index_select(0, sel), level))
-    colour = colour * face_light.index_select(0, face_c)[:, None]
-    image.view(3, -1).index_copy_(1, pix, colour.T.clamp(0, 1).contiguous())
-    return image
+    atlas = texture_atlas(textures, device)
+    slots = atlas.slots_of(materials)
+    scale = atlas.texels_per_metre.to(dtype).T.index_select(1, slots)  # 2×N texels per metre
+    footprint = None
+    for diff in (du_dx, du_dy):
+        du, dv = (c.reshape(-1).index_select(0, pix) for c in diff)
+        length = torch.sqrt((du * scale[0]) ** 2 + (dv * scale[1]) ** 2)
+        footprint = length if footprint is None else torch.maximum(footprint, length)
+    level = (torch.log2(footprint.clamp(min=1e-6)) + mip_bias).clamp(min=0)
+    colour = atlas.sample_planar(slots, u_c, v_c, level)
+    colour = colour * face_light.index_select(0, face_c)
+    return image.view(3, -1).index_copy(1, pix, colour.clamp(0, 1)).view(3, height, width)
 
 
-def _sky(intrinsics, camera_T_world, lighting: Lighting, device) -> torch.Tensor:
+def _sky(intrinsics, camera_T_world, lighting: Lighting, device, dtype=torch.float32) -> torch.Tensor:
     """(3, H, W) sky gradient by the world elevation of each pixel's ray."""
-    rx, ry = intrinsics.pixel_rays(torch.float32, device)
-    up = camera_T_world[:3, :3].to(torch.float32).to(device)[:, 2]  # world z in camera axes
+    rx, ry = intrinsics.pixel_rays(dtype, device)
+    up = camera_T_world[:3, :3].to(dtype).to(device)[:, 2]  # world z in camera axes
     rise = up[0] * rx[None, :] + up[1] * ry[:, None] + up[2]  # r · up for r = (rx, ry, 1)
     length = torch.sqrt(rx[None, :] ** 2 + ry[:, None] ** 2 + 1)
     s = (torch.asin((rise / length).clamp(-1, 1)) / math.radians(30)).clamp(0, 1)
-    horizon = torch.tensor(lighting.sky_horizon, dtype=torch.float32, device=device)[:, None, None]
-    zenith = torch.tensor(lighting.sky_zenith, dtype=torch.float32, device=device)[:, None, None]
+    horizon = torch.tensor(lighting.sky_horizon, dtype=dtype, device=device)[:, None, None]
+    zenith = torch.tensor(lighting.sky_zenith, dtype=dtype, device=device)[:, None, None]
     return horizon + (zenith - horizon) * s
 
 
@@ -249,8 +379,10 @@ def render_image(
     near: float = 0.05,
     blur_sigma: float = DEFAULT_BLUR_SIGMA,
     mip_bias: float = DEFAULT_MIP_BIAS,
+    camera_pose: torch.Tensor | None = None,
+    dtype: torch.dtype = torch.float32,
 ) -> torch.Tensor:
-    """(3, H, W) float32 image of one frame of a scene.
+    """(3, H, W) image of one frame of a scene, differentiable in the camera pose.
 
     Args:
         scene: the scene.
@@ -259,25 +391,55 @@ def render_image(
         supersample: k in (1, 2, 4); the image is rendered at k× resolution and box-filtered.
         lighting: the light.
         device: where to render.
-        fragments: optional Fragments of this frame at the final resolution, reused when k = 1.
+        fragments: optional Fragments of this frame at the final resolution, reused when k = 1 (ignored
+            when `camera_pose` is given).
         near: near plane.
         mip_bias: added to every texture mip level (see `shade`).
         blur_sigma: standard deviation in final pixels of a Gaussian applied after the k × k box
             average (0 for none), like a camera's optical blur; it band-limits the image so that
             sub-pixel motion resamples well (see the README's table of NRMSE against run time).
+        camera_pose: optional (4, 4) world_T_camera that replaces `scene.camera_pose(frame)`; it may
+            require grad: the image is differentiable in it (through the vertices, the barycentrics and
+            the bilinear texture weights; not through which face covers a pixel, nor the mip level). The
+            objects stay where the scene puts them at `frame`.
+        dtype: float32 or float64, of the vertices, the shading arithmetic and the image.
+
+    Returns:
+        (3, H, W) in `dtype`, in [0, 1].
+
+    Example:
+        >>> pose = scene.camera_pose(0).clone().requires_grad_(True)
+        >>> image = render_image(scene, 0, mip_textures(None, scene, "cpu"), camera_pose=pose)
+        >>> ((image - target) ** 2).mean().backward()  # pose.grad: (4, 4)
     """
     if supersample not in (1, 2, 4):
         raise ValueError(f"supersample must be 1, 2 or 4, got {supersample!r}")
+    if dtype not in (torch.float32, torch.float64):
+        raise ValueError(f"dtype must be torch.float32 or torch.float64, got {dtype!r}")
+    if camera_pose is not None and (
+        not isinstance(camera_pose, torch.Tensor)
+        or camera_pose.shape != (4, 4)
+        or not camera_pose.is_floating_point()
+        or not bool(torch.isfinite(camera_pose.detach()).all())
+    ):
+        found = getattr(camera_pose, "shape", camera_pose)
+        raise ValueError(f"camera_pose must be a finite float (4, 4) world_T_camera, got {found!r}")
     device = torch.device("cpu") if device is None else torch.device(device)
     geometry = scene.geometry
     faces = geometry.faces.to(device)
-    verts = geometry.to_camera(scene.camera_T_objects(frame)).to(dtype=torch.float32, device=device)
+    if camera_pose is None:
+        world_T_camera = scene.camera_pose(frame)  # noqa: N806
+    else:
+        world_T_camera = camera_pose.to(torch.float64).cpu()  # noqa: N806
+        fragments = None
+    camera_T_world = transforms.inverse(world_T_camera)  # noqa: N806
+    # composed in float64 as in `scene.camera_T_objects`, with the camera from the argument
+    verts = geometry.to_camera(camera_T_world @ scene.object_poses(frame)).to(dtype=dtype, device=device)
     intrinsics = scene.intrinsics
     if supersample > 1:
         intrinsics = intrinsics.scaled(intrinsics.height * supersample, intrinsics.width * supersample)
-    if fragments is None or supersample > 1:
+    if fragments is None or supersample > 1 or fragments.bary.dtype != dtype:
         fragments = rasterize(verts, faces, intrinsics, near=near, face_object=geometry.face_slot.to(device))
-    camera_T_world = transforms.inverse(scene.camera_pose(frame))  # noqa: N806
     label = geometry.face_material * (int(geometry.face_slot.max()) + 1 if geometry.face_slot.numel() else 1)
     label = label + geometry.face_slot
     image = shade(fragments, verts, faces, geometry.uv, geometry.face_material, textures, camera_T_world,
@@ -298,5 +460,11 @@ def antialias(image: torch.Tensor, sigma: float) -> torch.Tensor:
     taps = (taps / taps.sum()).tolist()
     padded = F.pad(image[None], (radius, radius, radius, radius), mode="reflect")[0]
     height, width = image.shape[1:]
-    rows = sum(w * padded[:, :, k : k + width] for k, w in enumerate(taps))  # separable: along x
-    return sum(w * rows[:, k : k + height] for k, w in enumerate(taps))  # then along y
+    # separable, along x then y; add(alpha=) accumulates without a temporary per tap
+    rows = padded[:, :, :width] * taps[0]
+    for k in range(1, len(taps)):
+        rows = rows.add(padded[:, :, k : k + width], alpha=taps[k])
+    out = rows[:, :height] * taps[0]
+    for k in range(1, len(taps)):
+        out = out.add(rows[:, k : k + height], alpha=taps[k])
+    return out
