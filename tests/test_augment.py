@@ -261,6 +261,35 @@ class TestPhotometric:
         same1, same2 = jitter()
         assert torch.equal(same1, image) and torch.equal(same2, other)
 
+    @pytest.mark.parametrize("per_frame", [False, True])
+    def test_one_affine_map_equals_the_steps(self, per_frame):
+        gen = torch.Generator().manual_seed(3)
+        images = [torch.rand(3, 9, 11, generator=gen, dtype=torch.float64) * s for s in (1.0, 0.6)]
+        augment = Augment(
+            gain=(0.7, 1.3), brightness=(0.6, 1.4), contrast=(0.5, 1.5), saturation=(0.3, 1.7),
+            hue_deg=(-60.0, 60.0), colour_per_frame=per_frame,
+        )  # fmt: skip
+        params = augment.draw(augment_generator(0, 5), (9, 11))
+        luma = torch.tensor([0.299, 0.587, 0.114], dtype=torch.float64)
+
+        def grey(x):
+            return torch.einsum("c,chw->hw", luma, x)
+
+        steps = [x * torch.tensor(params.gain[k], dtype=torch.float64)[:, None, None] * params.brightness[k]
+                 for k, x in enumerate(images)]  # fmt: skip
+        means = [grey(x).mean() for x in steps]
+        if not per_frame:
+            means = [sum(means) / 2] * 2
+        for k, x in enumerate(steps):
+            x = means[k] + params.contrast[k] * (x - means[k])
+            x = grey(x) + params.saturation[k] * (x - grey(x))
+            x = torch.einsum("ij,jhw->ihw", hue_matrix(params.hue_deg[k]), x)
+            steps[k] = x.clamp(0, 1)
+        got = jitter_images(*images, params, augment_generator(0, 5))
+        for k in (0, 1):
+            torch.testing.assert_close(got[k], steps[k], rtol=0, atol=1e-12)
+        assert not torch.allclose(got[0], images[0], atol=1e-2)
+
     def test_hue_matrix_is_a_rotation_keeping_grey(self):
         r = hue_matrix(37.0)
         torch.testing.assert_close(r @ r.T, torch.eye(3, dtype=torch.float64))

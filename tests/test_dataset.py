@@ -7,9 +7,12 @@ import time
 
 import pytest
 import torch
+import torch.distributed as dist
+import torch.multiprocessing as mp
 from torch.utils.data import DataLoader, DistributedSampler
 
 from torchflow import presets, render_pair
+from torchflow.augment import Augment
 from torchflow.dataset import (
     PAPER_LENGTH,
     RandomRanges,
@@ -164,6 +167,53 @@ class TestSyntheticDrivingDataset:
         ranks = [list(DistributedSampler(dataset, num_replicas=2, rank=r, shuffle=False)) for r in (0, 1)]
         assert len(ranks[0]) == len(ranks[1]) == len(dataset) // 2
         assert sorted(ranks[0] + ranks[1]) == list(range(len(dataset)))
+
+
+DISTRIBUTED = dict(length=10, seed=2, size=(16, 24), supersample=1, outputs=("flow", "valid"))
+DISTRIBUTED_AUGMENT = Augment(crop=(12, 20), flip=0.5, seed=3)
+
+
+def _distributed_rank(rank: int, world_size: int, store: str, out_dir: str) -> None:
+    """One rank of the two-process DistributedSampler test: load its share, gather what every rank saw."""
+    torch.set_num_threads(1)
+    dist.init_process_group("gloo", rank=rank, world_size=world_size, init_method=f"file://{store}")
+    try:
+        data = SyntheticDrivingDataset("random", augment=DISTRIBUTED_AUGMENT, **DISTRIBUTED)
+        sampler = DistributedSampler(data, shuffle=True, seed=11)  # rank and world size from the group
+        sampler.set_epoch(1)
+        batches = list(DataLoader(data, batch_size=2, sampler=sampler))
+        seen = {
+            "rank": rank,
+            "indices": list(sampler),
+            "sequences": [name for batch in batches for name in batch["meta"]["sequence"]],
+        }
+        gathered = [None] * world_size
+        dist.all_gather_object(gathered, seen)
+        flow = torch.cat([batch["flow"] for batch in batches])
+        valid = torch.cat([batch["valid"] for batch in batches])
+        torch.save({"gathered": gathered, "flow": flow, "valid": valid}, f"{out_dir}/rank{rank}.pt")
+    finally:
+        dist.destroy_process_group()
+
+
+class TestDistributed:
+    def test_two_gloo_ranks_cover_the_dataset_once_with_the_same_samples(self, tmp_path):
+        if not (dist.is_available() and dist.is_gloo_available()):
+            pytest.skip("torch.distributed with the gloo backend is not available in this torch build")
+        mp.spawn(_distributed_rank, args=(2, str(tmp_path / "store"), str(tmp_path)), nprocs=2, join=True)
+        results = [torch.load(tmp_path / f"rank{r}.pt") for r in (0, 1)]
+        gathered = results[0]["gathered"]
+        assert results[1]["gathered"] == gathered and [g["rank"] for g in gathered] == [0, 1]
+        indices = gathered[0]["indices"] + gathered[1]["indices"]
+        assert len(gathered[0]["indices"]) == len(gathered[1]["indices"]) == 5
+        assert sorted(indices) == list(range(10))  # every index exactly once
+        assert indices != list(range(10))  # shuffled
+        single = SyntheticDrivingDataset("random", augment=DISTRIBUTED_AUGMENT, **DISTRIBUTED)
+        for seen, result in zip(gathered, results, strict=True):
+            assert seen["sequences"] == [f"random-2-{i}" for i in seen["indices"]]
+            expected = [single[i] for i in seen["indices"]]
+            assert torch.equal(result["flow"], torch.stack([s["flow"] for s in expected]))
+            assert torch.equal(result["valid"], torch.stack([s["valid"] for s in expected]))
 
 
 class TestRandomPreset:
