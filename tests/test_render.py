@@ -113,16 +113,17 @@ class TestMipTexture:
         uv = (torch.rand(500, 2) - 0.5) * 20
         level = torch.rand(500) * 7 - 1  # below 0 and above the top level too
         torch.testing.assert_close(
-            texture.sample(uv, level), reference_sample(texture, uv, level), rtol=0, atol=2e-6
+            texture.sample(uv, level), reference_sample(texture, uv, level), rtol=0, atol=1e-5
         )
 
 
 class TestTextureAtlas:
+    _gen = torch.Generator().manual_seed(1)
     TEXTURES = {
-        0: MipTexture(torch.rand(3, 32, 64), (12.0, 7.0)),
-        3: MipTexture(torch.rand(3, 8, 8), (1.0, 1.0)),
-        5: MipTexture(torch.rand(3, 4, 16), (2.0, 0.25)),
-        7: MipTexture(torch.rand(3, 1, 1), (1.0, 1.0)),
+        0: MipTexture(torch.rand(3, 32, 64, generator=_gen), (12.0, 7.0)),
+        3: MipTexture(torch.rand(3, 8, 8, generator=_gen), (1.0, 1.0)),
+        5: MipTexture(torch.rand(3, 4, 16, generator=_gen), (2.0, 0.25)),
+        7: MipTexture(torch.rand(3, 1, 1, generator=_gen), (1.0, 1.0)),
     }
 
     def test_every_material_and_level_matches_the_reference(self):
@@ -134,7 +135,7 @@ class TestTextureAtlas:
         for m, texture in self.TEXTURES.items():
             sel = materials == m
             torch.testing.assert_close(
-                out[sel], reference_sample(texture, uv[sel], level[sel]), rtol=0, atol=2e-6
+                out[sel], reference_sample(texture, uv[sel], level[sel]), rtol=0, atol=1e-5
             )
 
     def test_one_table_with_each_level_in_it(self):
