@@ -10,6 +10,10 @@ pairs in frame order within each, so index 0 is (S1T1, frame 0) and the last ind
 amplitude, buildings and start along the road from `RandomRanges`, with a generator seeded by
 (seed, index) alone.
 
+`augment=torchflow.augment.Augment(...)` adds the exact training augmentations (zoom and crop through
+the camera, a mirrored flip with u negated, photometric jitter of the images only), drawn from a
+generator seeded by (augment seed, dataset seed, index) alone.
+
 Invalid flow is 0, not NaN: `flow` is finite everywhere and `valid` says where it is the ground truth
 (`render_pair`'s NaN marks the same pixels), which is what a training loss multiplied by `valid` needs.
 
