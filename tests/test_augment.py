@@ -363,6 +363,23 @@ class TestReproducible:
         assert len({a.augment_params(i).offset for i in range(10)}) > 1
 
 
+class TestDevice:
+    def test_augmented_sample_on_device(self, device):
+        outputs = ("image1", "image2", "flow", "valid", "intrinsics", "poses")
+        augment = Augment(crop=(24, 40), zoom=(1.0, 1.3), brightness=(0.8, 1.2), noise_sigma=(0.01, 0.01))
+        plain = random_dataset(augment, outputs=outputs, device=device)[5]
+        flipped = random_dataset(Augment(**{**augment.__dict__, "flip": 1.0}), outputs, device=device)[5]
+        for sample in (plain, flipped):
+            assert sample["image1"].device.type == device.type and sample["flow"].shape == (2, 24, 40)
+            assert 0 <= sample["image2"].min() and sample["image2"].max() <= 1
+        agree = (flipped["valid"] == plain["valid"].flip(-1)).float().mean()
+        assert agree > 0.999
+        both = flipped["valid"] & plain["valid"].flip(-1)
+        mirrored = plain["flow"].flip(-1) * torch.tensor([-1.0, 1.0], device=device)[:, None, None]
+        torch.testing.assert_close(flipped["flow"][:, both], mirrored[:, both], rtol=0, atol=1e-5)
+        assert flipped["intrinsics"][0, 2] == 40 - plain["intrinsics"][0, 2]
+
+
 class TestAugmentExceptions:
     @pytest.mark.parametrize(
         ("kwargs", "name"),
