@@ -93,17 +93,19 @@ class TestRegistry:
     def test_file_path(self, tmp_path):
         script = tmp_path / "my_method.py"
         script.write_text(
-            "import torch\n"
+            "import dataclasses\nimport torch\n"
             "from torchflow.methods import Method\n"
             "def ones(a, b):\n    return torch.ones(2, *a.shape[1:])\n"
             "named = Method('my-ones', ones, description='ones')\n"
             "not_callable = 3\n"
+            "@dataclasses.dataclass\nclass Settings:\n    x: 'int' = 1\n"  # needs the module in sys.modules
         )
         image = torch.rand(3, 5, 7)
         wrapped = get_method(f"{script}:ones")
         assert wrapped.name == f"{script}:ones" and torch.equal(wrapped(image, image), torch.ones(2, 5, 7))
         named = get_method(f"{script}:named")  # a Method is returned as it is, with its own name
         assert named.name == "my-ones" and named.description == "ones"
+        assert get_method(f"{script}:named") is named  # the file is imported once, like a module
         assert "my-ones" not in methods.available_methods()
         with pytest.raises(ValueError, match="not callable"):
             get_method(f"{script}:not_callable")

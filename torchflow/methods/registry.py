@@ -10,6 +10,8 @@ from __future__ import annotations
 import importlib
 import importlib.util
 import re
+import sys
+import zlib
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -115,9 +117,18 @@ def _load_attribute(name: str):
             path = Path(source)
             if not path.is_file():
                 raise ImportError(f"no such file {source!r}")
-            spec = importlib.util.spec_from_file_location(f"_torchflow_method_{path.stem}", path)
-            module = importlib.util.module_from_spec(spec)
-            spec.loader.exec_module(module)
+            # registered under a name of its own, as dataclasses and pickle look a module up by name
+            module_name = f"_torchflow_method_file_{path.stem}_{zlib.crc32(str(path.resolve()).encode()):08x}"
+            module = sys.modules.get(module_name)
+            if module is None:
+                spec = importlib.util.spec_from_file_location(module_name, path)
+                module = importlib.util.module_from_spec(spec)
+                sys.modules[module_name] = module
+                try:
+                    spec.loader.exec_module(module)
+                except BaseException:
+                    del sys.modules[module_name]
+                    raise
         else:
             module = importlib.import_module(source)
         return getattr(module, attribute)
