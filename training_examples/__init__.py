@@ -1,0 +1,1 @@
+"""Runnable examples that train or fit through torchflow (see README.md)."""
