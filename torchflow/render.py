@@ -6,10 +6,16 @@ which the back-warp validation measures, holds by construction.
 
 Textures are sampled with trilinear mipmapping: the mip level of a pixel is log2 of its footprint in
 texels, from the screen-space differences of the interpolated uv, so distant road texture is filtered
-instead of aliasing and shimmering. On top of that, images can be supersampled k × k (k in 1, 2, 4):
-the scene is rendered at k times the resolution with the camera scaled accordingly and every k × k
-block is averaged; the block's average is centred on the final pixel centre, so the flow (computed at
-the final resolution) stays defined at the same pixel centres.
+instead of aliasing and shimmering. All levels of all materials live in one `TextureAtlas` table, so a
+view is filtered by a handful of gathers, whatever its number of materials and levels. On top of that,
+images can be supersampled k × k (k in 1, 2, 4): the scene is rendered at k times the resolution with
+the camera scaled accordingly and every k × k block is averaged; the block's average is centred on the
+final pixel centre, so the flow (computed at the final resolution) stays defined at the same pixel
+centres.
+
+Images are differentiable in the camera-space vertices (so in a camera pose given to `render_image`):
+through the rasteriser's barycentrics, the interpolated uv and the bilinear texture weights, and the face
+normals. The mip level of a pixel is a filter choice and gets no gradient, nor does which face covers it.
 """
 
 from __future__ import annotations
@@ -143,15 +149,18 @@ class TextureAtlas:
             max_levels=max_levels,
         )
 
-    def slots_of(self, materials: torch.Tensor) -> torch.Tensor:
-        """(N,) texture slots of (N,) int64 material ids; ValueError naming a material without texture."""
+    def slots_of(self, materials: torch.Tensor, *, strict: bool = True) -> torch.Tensor:
+        """(N,) texture slots of (N,) int64 material ids.
+
+        A material without a texture raises a ValueError naming it, or gets slot -1 when not `strict`.
+        """
         known = (materials >= 0) & (materials < self.slot.shape[0])
         slots = (
             self.slot.index_select(0, torch.where(known, materials, 0)) if self.slot.numel() else materials
         )
-        missing = ~known | (slots < 0)
-        if bool(missing.any()):
-            raise ValueError(f"textures has no MipTexture for material {int(materials[missing][0])}")
+        slots = torch.where(known, slots, -1)
+        if strict:
+            _check_slots(slots, materials)
         return slots
 
     def sample(self, slots: torch.Tensor, uv: torch.Tensor, level: torch.Tensor) -> torch.Tensor:
@@ -195,8 +204,14 @@ class TextureAtlas:
         texels = self.texels.index_select(1, index).view(3, 8, -1).to(dtype)
         out = texels[:, 0] * weight[0]
         for k in range(1, 8):
-            out = out.addcmul(texels[:, k], weight[k])
+            out.addcmul_(texels[:, k], weight[k])
         return out
+
+
+def _check_slots(slots: torch.Tensor, materials: torch.Tensor) -> None:
+    """ValueError naming the first material whose slot is -1 (no texture)."""
+    if slots.numel() and int(slots.min()) < 0:
+        raise ValueError(f"textures has no MipTexture for material {int(materials[slots < 0][0])}")
 
 
 _MIP_CACHE: dict = {}
@@ -302,7 +317,8 @@ def shade(
         mip_bias: added to every pixel's mip level (> 0 is blurrier texture, less aliasing).
 
     Returns:
-        (3, H, W) float32 in [0, 1].
+        (3, H, W) in [0, 1], in the dtype of the Fragments (float32 from float32 vertices); differentiable
+        in `verts_cam` through `fragments.bary` and the normals (the mip level is used without gradient).
     """
     device = verts_cam.device
     height, width = fragments.size
@@ -329,7 +345,6 @@ def shade(
     table = torch.cat((label.new_full((1,), -1), label))
     same = table.index_select(0, (face + 1).view(-1)).view(height, width)
     du_dx, du_dy = _uv_footprint(uv_img, same)
-    materials = face_material.to(device).index_select(0, face_c)
 
     # Flat Lambertian shading per face, with the normal turned towards the camera.
     v = verts_cam.to(torch.float64)
@@ -342,14 +357,17 @@ def shade(
     face_light = (lighting.ambient + lighting.sun * (normal @ sun_cam).clamp(min=0)).to(dtype)
 
     atlas = texture_atlas(textures, device)
-    slots = atlas.slots_of(materials)
+    face_slot = atlas.slots_of(face_material.to(device), strict=False)
+    slots = face_slot.index_select(0, face_c)
+    if int(slots.min()) < 0:  # only the visible faces need a texture
+        _check_slots(slots, face_material.to(device).index_select(0, face_c))
     scale = atlas.texels_per_metre.to(dtype).T.index_select(1, slots)  # 2×N texels per metre
-    footprint = None
+    squared = None  # the squared footprint: the longer of the pixel's two uv steps, in texels
     for diff in (du_dx, du_dy):
         du, dv = (c.reshape(-1).index_select(0, pix) for c in diff)
-        length = torch.sqrt((du * scale[0]) ** 2 + (dv * scale[1]) ** 2)
-        footprint = length if footprint is None else torch.maximum(footprint, length)
-    level = (torch.log2(footprint.clamp(min=1e-6)) + mip_bias).clamp(min=0)
+        length = (du * scale[0]).square_().addcmul_(dv * scale[1], dv * scale[1])
+        squared = length if squared is None else torch.maximum(squared, length)
+    level = (torch.log2(squared.clamp_(min=1e-12)).mul_(0.5) + mip_bias).clamp_(min=0)
     colour = atlas.sample_planar(slots, u_c, v_c, level)
     colour = colour * face_light.index_select(0, face_c)
     return image.view(3, -1).index_copy(1, pix, colour.clamp(0, 1)).view(3, height, width)
