@@ -186,3 +186,16 @@ class TestShapes:
             antialias(color, fragments, verts, faces, CAM, topology=edge_topology(faces[:1]))
         with pytest.raises(ValueError, match="faces"):
             edge_topology(faces.int())
+
+
+def test_groups_keep_touching_objects_apart():
+    """Two quads sharing an edge position weld into one surface, unless they are different groups."""
+    left, faces_left = quad(10.3, 5.6, 25.5, 30.2)
+    right, faces_right = quad(25.5, 5.6, 40.7, 30.2, first=4)
+    verts = to_camera(left + right)
+    faces = torch.cat((faces_left, faces_right))
+    shared = edge_topology(faces, verts).neighbour
+    apart = edge_topology(faces, verts, groups=torch.tensor([0, 0, 0, 0, 1, 1, 1, 1])).neighbour
+    assert (shared >= 0).sum() == 6 and (apart >= 0).sum() == 4  # + the shared edge, both ways
+    with pytest.raises(ValueError, match="groups"):
+        edge_topology(faces, verts, groups=torch.zeros(3, dtype=torch.int64))

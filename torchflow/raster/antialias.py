@@ -53,13 +53,17 @@ class EdgeTopology:
     neighbour: torch.Tensor
 
 
-def edge_topology(faces: torch.Tensor, verts: torch.Tensor | None = None) -> EdgeTopology:
+def edge_topology(
+    faces: torch.Tensor, verts: torch.Tensor | None = None, groups: torch.Tensor | None = None
+) -> EdgeTopology:
     """Build the edge adjacency of a mesh once, to pass to `antialias` for many renders.
 
     Args:
         faces: (F, 3) int64 vertex indices.
         verts: optional (V, 3) (or (B, V, 3): the first item is used) vertex positions; vertices at
             bit-identical positions are then treated as one, so split vertices still share edges.
+        groups: optional (V,) int64 group of each vertex (e.g. its object): only vertices of one group
+            are welded, so two objects that touch keep their own outlines.
 
     Returns:
         The `EdgeTopology` of `faces`.
@@ -71,7 +75,13 @@ def edge_topology(faces: torch.Tensor, verts: torch.Tensor | None = None) -> Edg
         if not isinstance(verts, torch.Tensor) or verts.shape[-1] != 3 or verts.dim() not in (2, 3):
             shape = getattr(verts, "shape", None)
             raise ValueError(f"verts must have shape (V, 3) or (B, V, 3), got {shape}")
-        points = (verts[0] if verts.dim() == 3 else verts).detach()
+        points = (verts[0] if verts.dim() == 3 else verts).detach().to(torch.float64)
+        if groups is not None:
+            if not isinstance(groups, torch.Tensor) or groups.shape != points.shape[:1]:
+                raise ValueError(
+                    f"groups must be a ({points.shape[0]},) tensor, got {getattr(groups, 'shape', None)}"
+                )
+            points = torch.cat((points, groups.to(points)[:, None]), 1)
         _, weld = torch.unique(points.to(faces.device), dim=0, return_inverse=True)
         faces = weld.index_select(0, faces.reshape(-1)).view(-1, 3)
     num_faces = faces.shape[0]
