@@ -16,7 +16,7 @@ to exactly the parameters of an uninterrupted run on CPU.
 
 Run from the repository root:
 
-    python training_examples/train_flow.py --steps 1500 --out out/train_flow
+    python training_examples/train_flow.py --max-minutes 10 --plot training_examples/train_flow.png
     torchflow evaluate --methods tvl1,training_examples/train_flow.py:method --size 320x240 ...
 
 The method loads the checkpoint named by $TORCHFLOW_FLOWNET_CHECKPOINT (default
@@ -210,7 +210,7 @@ class Config:
     crop: tuple[int, int] = (128, 128)  # (H, W) of the training crops
     batch_size: int = 8
     reuse: int = 2  # consecutive steps served by one rendered batch, each with new crops and flips
-    steps: int = 1500
+    steps: int = 600
     lr: float = 1e-3
     warmup: int = 50  # linear warm-up steps before the cosine decay
     seed: int = 0
