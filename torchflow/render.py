@@ -33,6 +33,7 @@ from torchflow.scene import transforms
 
 DEFAULT_BLUR_SIGMA = 1.0
 DEFAULT_MIP_BIAS = 0.0
+SAMPLE_BLOCK = 1 << 15  # points per block of texture sampling (see TextureAtlas.sample_planar)
 
 
 @dataclass(frozen=True)
@@ -177,7 +178,21 @@ class TextureAtlas:
         return self.sample_planar(slots, uv[:, 0], uv[:, 1], level).T
 
     def sample_planar(self, slots, u: torch.Tensor, v: torch.Tensor, level: torch.Tensor) -> torch.Tensor:
-        """`sample` with planar coordinates u, v (N,) each; returns (3, N)."""
+        """`sample` with planar coordinates u, v (N,) each; returns (3, N).
+
+        Points are taken in blocks of `SAMPLE_BLOCK`: the eight texels per point would otherwise need
+        fresh buffers of ~100 bytes per point, which for a 1280×960 view cost more in page faults than
+        the gathers themselves.
+        """
+        if u.shape[0] <= SAMPLE_BLOCK:
+            return self._sample_block(slots, u, v, level)
+        blocks = [
+            self._sample_block(*(x[start : start + SAMPLE_BLOCK] for x in (slots, u, v, level)))
+            for start in range(0, u.shape[0], SAMPLE_BLOCK)
+        ]
+        return torch.cat(blocks, 1)
+
+    def _sample_block(self, slots, u: torch.Tensor, v: torch.Tensor, level: torch.Tensor) -> torch.Tensor:
         dtype = u.dtype
         metres = self.metres.to(dtype)
         s = u / metres[:, 0].index_select(0, slots)
