@@ -57,7 +57,19 @@ LEVEL_WEIGHTS = (0.25, 0.5, 1.0)  # loss weights of the 1/16, 1/8 and full-size 
 CHECKPOINT_ENV = "TORCHFLOW_FLOWNET_CHECKPOINT"
 DEFAULT_CHECKPOINT = Path("out/train_flow/checkpoint.pt")
 # Settings that define the training trajectory: a resumed run must not change them.
-TRAJECTORY = ("size", "crop", "batch_size", "reuse", "steps", "lr", "warmup", "seed", "channels", "radius")
+TRAJECTORY = (
+    "size",
+    "crop",
+    "batch_size",
+    "reuse",
+    "steps",
+    "lr",
+    "warmup",
+    "seed",
+    "channels",
+    "radius",
+    "validation",
+)
 
 
 def _conv(cin: int, cout: int, stride: int = 1) -> nn.Sequential:
@@ -370,7 +382,7 @@ def train(config: Config) -> dict:
         model.load_state_dict(saved["model"])
         optimizer.load_state_dict(saved["optimizer"])
         step, history, elapsed = saved["step"], saved["history"], saved["elapsed_s"]
-        torch.set_rng_state(saved["rng"])
+        torch.set_rng_state(saved["rng"].cpu())
     stop = config.steps if config.stop_at is None else min(config.steps, config.stop_at)
     started = time.perf_counter()
     pairs = validation_set(config)
@@ -386,7 +398,7 @@ def train(config: Config) -> dict:
     )
     batches = _Batches(step // config.reuse, math.ceil(stop / config.reuse), config.batch_size)
     bar = _bar(config, step, stop)
-    train_epe, batch, since_eval = [], None, []
+    since_eval = []  # training-crop EPE of the steps since the last evaluation
     for batch in _loader(dataset, batches, config.workers) if step < stop else ():
         for _ in range(config.reuse - step % config.reuse):
             image1, image2, flow, valid, coords = (t.to(device) for t in crops(batch, config, step))
@@ -405,7 +417,6 @@ def train(config: Config) -> dict:
             if step % config.eval_every == 0 or step == stop or out_of_time:
                 record = {"step": step, "wall_s": wall, "train_epe": sum(since_eval) / len(since_eval)}
                 history.append({**record, **evaluate(model, pairs, device)})
-                train_epe.extend(since_eval)
                 since_eval = []
                 bar.set_postfix_str(f"train EPE {record['train_epe']:.2f} val EPE {history[-1]['epe']:.2f}")
                 save_checkpoint(checkpoint, model, optimizer, step, history, wall, config)
