@@ -148,6 +148,9 @@ class TestTextureAtlas:
         padded = self.TEXTURES[5].levels[lv][0]
         assert atlas.level_size[:, slot * atlas.max_levels + lv].tolist() == [8.0, 2.0]
         assert torch.equal(atlas.texels[:, start : start + padded[0].numel()], padded.reshape(3, -1))
+        # the texture's levels are now views of the table: a texture set is held in memory once
+        storage = atlas.texels.untyped_storage().data_ptr()
+        assert all(lv.untyped_storage().data_ptr() == storage for lv in self.TEXTURES[5].levels)
 
     def test_cached_per_texture_set(self):
         assert texture_atlas(self.TEXTURES) is texture_atlas(dict(self.TEXTURES))

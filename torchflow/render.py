@@ -123,22 +123,31 @@ class TextureAtlas:
             raise ValueError(f"textures: material ids must be >= 0, got {materials[0]}")
         mips = [textures[m] for m in materials]
         max_levels = max((len(t.levels) for t in mips), default=1)
-        planes, offsets, sizes, start = [], [], [], 0
+        planes, offsets, sizes = [], [], []
         for texture in mips:
+            levels = [padded[0] for padded in texture.levels]
+            # entries past a texture's top level are never read (levels are clamped to the top)
             for lv in range(max_levels):
-                padded = texture.levels[min(lv, len(texture.levels) - 1)][0]
-                offsets.append(start)
+                offsets.append(sum(p.shape[1] for p in planes))
                 sizes.append(
-                    (padded.shape[2] - 2, padded.shape[1] - 2) if lv < len(texture.levels) else (0, 0)
+                    (levels[lv].shape[2] - 2, levels[lv].shape[1] - 2) if lv < len(levels) else (0, 0)
                 )
-                if lv < len(texture.levels):
-                    planes.append(padded.to(device).reshape(3, -1))
-                    start += planes[-1].shape[1]
+                if lv < len(levels):
+                    planes.append(levels[lv].to(device).reshape(3, -1))
+        start = sum(p.shape[1] for p in planes)
+        texels = torch.cat(planes, 1) if planes else torch.zeros(3, 0, device=device)
+        # The textures' levels become views of the table, so that a texture set is held once, not twice.
+        for i, texture in enumerate(mips):
+            if texture.levels[0].device == texels.device:
+                texture.levels = [
+                    texels[:, offsets[i * max_levels + lv] :][:, : p[0, 0].numel()].view(p.shape)
+                    for lv, p in enumerate(texture.levels)
+                ]
         slot = torch.full((materials[-1] + 1 if materials else 0,), -1, dtype=torch.int64)
         slot[torch.tensor(materials, dtype=torch.int64)] = torch.arange(len(materials))
         f64 = dict(dtype=torch.float64, device=device)
         return cls(
-            texels=torch.cat(planes, 1) if planes else torch.zeros(3, 0, device=device),
+            texels=texels,
             slot=slot.to(device),
             metres=torch.tensor([t.metres for t in mips], **f64).view(-1, 2),
             texels_per_metre=torch.tensor([t.texels_per_metre for t in mips], **f64).view(-1, 2),
