@@ -157,6 +157,15 @@ class TestTextureAtlas:
         own = {**self.TEXTURES, 3: MipTexture(torch.rand(3, 8, 8), (1.0, 1.0))}
         assert texture_atlas(own) is not texture_atlas(self.TEXTURES)
 
+    def test_scene_textures_keep_their_atlas_across_frames(self):
+        from torchflow.scene.textures import Texture
+
+        scene = wall_scene()
+        scene = Scene(scene.objects, scene.camera, 1, textures={3: Texture(torch.rand(3, 4, 6), (3.0, 2.0))})
+        first, second = mip_textures(None, scene, "cpu"), mip_textures(None, scene, "cpu")
+        assert first[3] is second[3] and first[3].width == 6
+        assert texture_atlas(first) is texture_atlas(second)
+
     def test_material_without_texture(self):
         atlas = texture_atlas(self.TEXTURES)
         for material in (4, 9, -1):

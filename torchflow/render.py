@@ -250,7 +250,7 @@ def texture_atlas(textures: dict, device=None) -> TextureAtlas:
     get their own atlas, and the cached default textures of `mip_textures` reuse theirs).
     """
     device = torch.device("cpu") if device is None else torch.device(device)
-    items = tuple(sorted((int(m), t) for m, t in textures.items()))
+    items = tuple(sorted(((int(m), t) for m, t in textures.items()), key=lambda item: item[0]))
     key = (str(device), tuple((m, id(t)) for m, t in items))
     hit = _ATLAS_CACHE.get(key)
     if hit is not None and all(a is b for (_, a), (_, b) in zip(hit[0], items, strict=True)):
@@ -268,7 +268,8 @@ def mip_textures(textures: dict | None, scene, device) -> dict:
     default procedural ones.
 
     Default textures (road level scene.meta["texture"], 1 when absent) are built once per level and
-    device and cached.
+    device and cached; so are the scene's own (by identity of its Texture objects), so that every frame
+    of a scene gets the same MipTexture objects and with them the same cached `TextureAtlas`.
     """
     device = torch.device("cpu") if device is None else torch.device(device)
     if textures is None:
@@ -280,11 +281,30 @@ def mip_textures(textures: dict | None, scene, device) -> dict:
             _MIP_CACHE[key] = {
                 m: MipTexture(t.image, t.metres, device) for m, t in default_textures(level).items()
             }
-        textures = {**_MIP_CACHE[key], **scene.textures}
+        textures = {**_MIP_CACHE[key], **{m: _scene_mip(t, device) for m, t in scene.textures.items()}}
     return {
         m: t if isinstance(t, MipTexture) else MipTexture(t.image, t.metres, device)
         for m, t in textures.items()
     }
+
+
+_SCENE_MIP_CACHE: OrderedDict = OrderedDict()
+
+
+def _scene_mip(texture, device: torch.device) -> MipTexture:
+    """The MipTexture of one of a scene's own Textures, cached by identity (the last 64)."""
+    if isinstance(texture, MipTexture):
+        return texture
+    key = (id(texture), str(device))
+    hit = _SCENE_MIP_CACHE.get(key)
+    if hit is not None and hit[0] is texture:
+        _SCENE_MIP_CACHE.move_to_end(key)
+        return hit[1]
+    mip = MipTexture(texture.image, texture.metres, device)
+    _SCENE_MIP_CACHE[key] = (texture, mip)
+    while len(_SCENE_MIP_CACHE) > 64:
+        _SCENE_MIP_CACHE.popitem(last=False)
+    return mip
 
 
 def _uv_footprint(uv: torch.Tensor, same: torch.Tensor):
