@@ -415,7 +415,8 @@ def build_parser() -> argparse.ArgumentParser:
     evaluate.add_argument(
         "--methods",
         default="tvl1,dis,farneback,horn-schunck",
-        help="comma-separated registered names (torchflow.methods) or package.module:function",
+        help="comma-separated: registered names (torchflow.methods), package.module:function or "
+        "path/to/file.py:function",
     )
     evaluate.add_argument("--preset", default="paper", choices=["paper"], help="the sequences to choose from")
     evaluate.add_argument(
