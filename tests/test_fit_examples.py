@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import torch
 
-from training_examples import fit_vehicle_pose
+from training_examples import fit_egomotion, fit_vehicle_pose
 
 
 def test_vehicle_pose_converges_with_silhouette_gradients():
@@ -23,3 +23,10 @@ def test_vehicle_position_gets_no_gradient_without_them():
     assert grad[:2].abs().max() < 1e-12 * grad[2].abs()  # zero up to rounding in the normals
     history = fit_vehicle_pose.fit(steps=5, size=(48, 64), silhouette=False)
     assert abs(history["position_error_m"][-1] - history["position_error_m"][0]) < 1e-6
+
+
+def test_egomotion_loss_and_rotation_errors_fall():
+    history = fit_egomotion.fit("S4T4", 0, steps=20, size=(60, 80))
+    assert history["loss"][-1] < 0.9 * history["loss"][0]
+    assert history["pitch_error_deg"][-1] < history["pitch_error_deg"][0]
+    assert history["yaw_error_deg"][-1] < history["yaw_error_deg"][0]

@@ -15,8 +15,8 @@ from torchflow.raster import rasterize
 from torchflow.render import (
     MipTexture,
     TextureAtlas,
-    antialias,
     mip_textures,
+    optical_blur,
     render_image,
     shade,
     texture_atlas,
@@ -187,12 +187,14 @@ class TestTextureAtlas:
 class TestAntialias:
     def test_zero_sigma_is_identity_and_constants_stay(self):
         image = torch.rand(3, 10, 12)
-        assert torch.equal(antialias(image, 0.0), image)
-        torch.testing.assert_close(antialias(torch.full((3, 10, 12), 0.4), 0.8), torch.full((3, 10, 12), 0.4))
+        assert torch.equal(optical_blur(image, 0.0), image)
+        torch.testing.assert_close(
+            optical_blur(torch.full((3, 10, 12), 0.4), 0.8), torch.full((3, 10, 12), 0.4)
+        )
 
     def test_negative_sigma(self):
         with pytest.raises(ValueError, match="blur_sigma"):
-            antialias(torch.rand(3, 4, 4), -1.0)
+            optical_blur(torch.rand(3, 4, 4), -1.0)
 
     def test_equals_a_two_dimensional_gaussian(self):
         image, sigma = torch.rand(3, 12, 15, dtype=torch.float64), 0.8
@@ -201,7 +203,7 @@ class TestAntialias:
         kernel = torch.exp(-(x[:, None] ** 2 + x[None, :] ** 2) / (2 * sigma**2))
         padded = F.pad(image[None], (radius,) * 4, mode="reflect").transpose(0, 1)
         expected = F.conv2d(padded, (kernel / kernel.sum())[None, None])[:, 0]
-        torch.testing.assert_close(antialias(image, sigma), expected, rtol=0, atol=1e-12)
+        torch.testing.assert_close(optical_blur(image, sigma), expected, rtol=0, atol=1e-12)
 
 
 class TestRenderedImages:
@@ -347,3 +349,54 @@ class TestCameraPose:
             ((image - target) ** 2).mean().backward()
             optimiser.step()
         assert float(offset.detach()[1:].abs().max()) < 0.01
+
+
+class TestSilhouettes:
+    """render_image(silhouettes=True): the outline's motion is in the gradient."""
+
+    def scene(self):
+        # a 2 m × 2 m panel 3 m ahead, in front of the sky
+        panel = grid((3.0, 1.0, 0.5), (0.0, -2.0, 0.0), (0.0, 0.0, 2.0), 1, 1, Material.ROAD)
+        return Scene(
+            objects=(SceneObject("panel", panel, 0, Static()),),
+            camera=CameraRig(paper_intrinsics(32, 24), OnboardCamera(start=(0.0, 0.0, 1.5))),
+            num_frames=1,
+            meta={"texture": 2},
+        )
+
+    def gradients(self, silhouettes: bool):
+        """(autograd, central differences of the blended image) of a weighted image sum with respect to
+        the camera's lateral and vertical position; level 0 everywhere (mip_bias -8), no blur."""
+        scene = self.scene()
+        mips = mip_textures(None, scene, "cpu")
+        weights = torch.rand(3, 24, 32, dtype=torch.float64, generator=torch.Generator().manual_seed(1))
+
+        def loss(offset, blend=True):
+            shift = torch.cat((torch.zeros(1, dtype=offset.dtype), offset))
+            pose = scene.camera_pose(0) + F.pad(shift[:, None], (3, 0, 0, 1))
+            image = render_image(scene, 0, mips, supersample=1, camera_pose=pose, dtype=torch.float64,
+                                 mip_bias=-8.0, blur_sigma=0.0, silhouettes=blend)  # fmt: skip
+            return (image * weights).sum()
+
+        offset = torch.tensor([0.0123, -0.0071], dtype=torch.float64, requires_grad=True)
+        loss(offset, blend=silhouettes).backward()
+        step = 1e-7  # the blended image is continuous: central differences of it are its derivative
+        numeric = torch.stack([(loss(offset.detach() + d) - loss(offset.detach() - d)) / (2 * step)
+                               for d in torch.eye(2, dtype=torch.float64) * step])  # fmt: skip
+        return offset.grad, numeric
+
+    def test_gradient_matches_finite_differences_of_the_blended_image(self):
+        grad, numeric = self.gradients(silhouettes=True)
+        torch.testing.assert_close(grad, numeric, rtol=1e-4, atol=1e-6)
+
+    def test_without_it_the_outline_term_is_missing(self):
+        grad, numeric = self.gradients(silhouettes=False)
+        assert float((grad - numeric).abs().max()) > 0.3 * float(numeric.abs().max())
+
+    def test_off_by_default_and_same_colours_inside(self):
+        scene = self.scene()
+        mips = mip_textures(None, scene, "cpu")
+        plain = render_image(scene, 0, mips, supersample=1, blur_sigma=0.0)
+        blended = render_image(scene, 0, mips, supersample=1, blur_sigma=0.0, silhouettes=True)
+        changed = (plain != blended).any(0)
+        assert 0 < int(changed.sum()) < 0.25 * changed.numel()  # only along the panel's outline

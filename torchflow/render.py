@@ -21,13 +21,15 @@ normals. The mip level of a pixel is a filter choice and gets no gradient, nor d
 from __future__ import annotations
 
 import math
+import weakref
 from collections import OrderedDict
 from dataclasses import dataclass
 
 import torch
 import torch.nn.functional as F
 
-from torchflow.raster import rasterize
+from torchflow.raster import antialias as raster_antialias
+from torchflow.raster import edge_topology, rasterize
 from torchflow.raster.fragments import Fragments
 from torchflow.scene import transforms
 
@@ -443,6 +445,7 @@ def render_image(
     mip_bias: float = DEFAULT_MIP_BIAS,
     camera_pose: torch.Tensor | None = None,
     dtype: torch.dtype = torch.float32,
+    silhouettes: bool = False,
 ) -> torch.Tensor:
     """(3, H, W) image of one frame of a scene, differentiable in the camera pose.
 
@@ -465,6 +468,10 @@ def render_image(
             the bilinear texture weights; not through which face covers a pixel, nor the mip level). The
             objects stay where the scene puts them at `frame`.
         dtype: float32 or float64, of the vertices, the shading arithmetic and the image.
+        silhouettes: blend colours across silhouette edges by their sub-pixel position
+            (`torchflow.raster.antialias`, at the k× resolution, before the box filter), so the image is
+            also differentiable where visibility changes: outlines against the sky and objects passing
+            in front of others (~10 ms at 640×480; off by default, and nothing is computed when off).
 
     Returns:
         (3, H, W) in `dtype`, in [0, 1].
@@ -506,12 +513,33 @@ def render_image(
     label = label + geometry.face_slot
     image = shade(fragments, verts, faces, geometry.uv, geometry.face_material, textures, camera_T_world,
                   intrinsics, lighting, face_label=label, mip_bias=mip_bias)  # fmt: skip
+    if silhouettes:
+        topology = _edge_topology(geometry, device)
+        blended = raster_antialias(image.permute(1, 2, 0), fragments, verts, faces, intrinsics,
+                                   topology=topology, near=near)  # fmt: skip
+        image = blended.permute(2, 0, 1)
     if supersample > 1:
         image = F.avg_pool2d(image[None], supersample)[0]
-    return antialias(image, blur_sigma)
+    return optical_blur(image, blur_sigma)
 
 
-def antialias(image: torch.Tensor, sigma: float) -> torch.Tensor:
+_TOPOLOGY: list = []  # [(weakref to the geometry's faces, device, EdgeTopology)]: the last one built
+
+
+def _edge_topology(geometry, device):
+    """The silhouette topology of a scene's geometry, welded within each object; cached for the last one."""
+    if _TOPOLOGY:
+        faces_ref, cached_device, topology = _TOPOLOGY[0]
+        if faces_ref() is geometry.faces and cached_device == device:
+            return topology
+    topology = edge_topology(
+        geometry.faces.to(device), geometry.verts.to(device), geometry.vert_slot.to(device)
+    )
+    _TOPOLOGY[:] = [(weakref.ref(geometry.faces), device, topology)]
+    return topology
+
+
+def optical_blur(image: torch.Tensor, sigma: float) -> torch.Tensor:
     """Gaussian low-pass of a (3, H, W) image with standard deviation `sigma` pixels (reflecting border)."""
     if sigma < 0 or not math.isfinite(sigma):
         raise ValueError(f"blur_sigma must be a finite number >= 0, got {sigma!r}")

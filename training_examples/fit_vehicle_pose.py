@@ -67,13 +67,9 @@ class PoseRenderer:
         self.dtype = dtype
 
     def __call__(self, pose: torch.Tensor) -> torch.Tensor:
-        x, y, heading = pose[0], pose[1], torch.deg2rad(pose[2])
-        c, s = torch.cos(heading), torch.sin(heading)
-        zero, one = torch.zeros_like(c), torch.ones_like(c)
-        rotation = torch.stack(
-            (torch.stack((c, -s, zero)), torch.stack((s, c, zero)), torch.stack((zero, zero, one)))
-        )
-        world = self.verts @ rotation.T + torch.stack((x, y, zero))
+        x, y = pose[0], pose[1]
+        rotation = transforms.rotation_zyx(pose[2])  # heading: a yaw about the vertical
+        world = self.verts @ rotation.T + torch.stack((x, y, torch.zeros_like(x)))
         r, t = self.camera_T_world[:3, :3], self.camera_T_world[:3, 3]
         cam = world @ r.T + t
         fragments = tf.rasterize(cam, self.faces, self.intrinsics)

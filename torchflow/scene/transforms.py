@@ -18,7 +18,11 @@ def rotation_zyx(yaw_deg: float = 0.0, pitch_deg: float = 0.0, roll_deg: float =
     """(3, 3) rotation R = Rz(yaw) · Ry(-pitch) · Rx(roll) in the vehicle frame.
 
     Yaw turns left (towards +y), pitch raises the nose (towards +z), roll tilts right side down.
+    Angles may be 0-d tensors: then R is built from torch operations in their dtype and is
+    differentiable in them (for fitting a pose by gradient descent).
     """
+    if any(isinstance(a, torch.Tensor) for a in (yaw_deg, pitch_deg, roll_deg)):
+        return _rotation_zyx_tensor(yaw_deg, pitch_deg, roll_deg)
     yaw, pitch, roll = (math.radians(a) for a in (yaw_deg, pitch_deg, roll_deg))
     cz, sz = math.cos(yaw), math.sin(yaw)
     cp, sp = math.cos(pitch), math.sin(pitch)
@@ -26,6 +30,25 @@ def rotation_zyx(yaw_deg: float = 0.0, pitch_deg: float = 0.0, roll_deg: float =
     rz = torch.tensor([[cz, -sz, 0.0], [sz, cz, 0.0], [0.0, 0.0, 1.0]], dtype=torch.float64)
     ry = torch.tensor([[cp, 0.0, -sp], [0.0, 1.0, 0.0], [sp, 0.0, cp]], dtype=torch.float64)
     rx = torch.tensor([[1.0, 0.0, 0.0], [0.0, cr, -sr], [0.0, sr, cr]], dtype=torch.float64)
+    return rz @ ry @ rx
+
+
+def _rotation_zyx_tensor(yaw_deg, pitch_deg, roll_deg) -> torch.Tensor:
+    like = next(a for a in (yaw_deg, pitch_deg, roll_deg) if isinstance(a, torch.Tensor))
+    dtype = like.dtype if like.is_floating_point() else torch.float64
+    yaw, pitch, roll = (
+        torch.deg2rad(torch.as_tensor(a, dtype=dtype, device=like.device))
+        for a in (yaw_deg, pitch_deg, roll_deg)
+    )
+    cz, sz, cp, sp, cr, sr = yaw.cos(), yaw.sin(), pitch.cos(), pitch.sin(), roll.cos(), roll.sin()
+    zero, one = torch.zeros_like(cz), torch.ones_like(cz)
+
+    def matrix(*rows):
+        return torch.stack([torch.stack(row) for row in rows])
+
+    rz = matrix((cz, -sz, zero), (sz, cz, zero), (zero, zero, one))
+    ry = matrix((cp, zero, -sp), (zero, one, zero), (sp, zero, cp))
+    rx = matrix((one, zero, zero), (zero, cr, -sr), (zero, sr, cr))
     return rz @ ry @ rx
 
 

@@ -1,0 +1,196 @@
+"""Recover the camera's ego-motion between two frames of a paper sequence by gradient descent through
+rasterisation, interpolation and texture sampling.
+
+Frame t's camera pose is known; frame t + 1 is the target image. Starting from a pose of frame t + 1
+whose translation from frame t is 20 % off (in length and direction) and whose yaw and pitch are 0.5°
+off, Adam minimises a multi-scale mean squared difference between `torchflow.render.render_image` at
+the estimated pose and the target. The gradient reaches the pose through the vertices' camera
+coordinates, the rasteriser's differentiable barycentrics, the interpolated texture coordinates and
+the bilinear texture samples, and, through `render_image(silhouettes=True)` (`torchflow.raster.antialias`),
+the outlines of buildings and road against the sky, which carry most of the pitch's gradient.
+
+    python3 training_examples/fit_egomotion.py                       # S1T1, frames 0 -> 1, 320×240
+    python3 training_examples/fit_egomotion.py --sequence complex-S4T4 --frame 3
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+import time
+from pathlib import Path
+
+import torch
+import torch.nn.functional as F
+
+from torchflow import presets
+from torchflow.render import mip_textures, render_image
+from torchflow.scene import transforms
+
+
+def pose_from_parameters(position: torch.Tensor, yaw_deg: torch.Tensor, pitch_deg: torch.Tensor):
+    """world_T_camera of an on-board camera (the parameterisation of `OnboardCamera`), differentiably:
+    rotation Rz(yaw) · Ry(-pitch) · WORLD_R_CAMERA, centre `position` (world, metres)."""
+    rotation = transforms.rotation_zyx(yaw_deg, pitch_deg) @ transforms.WORLD_R_CAMERA.to(position.dtype)
+    top = torch.cat((rotation, position[:, None]), 1)
+    return torch.cat((top, torch.tensor([[0.0, 0.0, 0.0, 1.0]], dtype=position.dtype)), 0)
+
+
+def parameters_from_pose(pose: torch.Tensor) -> tuple[torch.Tensor, float, float]:
+    """(position, yaw°, pitch°) of a roll-free world_T_camera (inverse of `pose_from_parameters`)."""
+    vehicle = pose[:3, :3] @ transforms.WORLD_R_CAMERA.T
+    yaw = math.degrees(math.atan2(float(vehicle[1, 0]), float(vehicle[0, 0])))
+    pitch = math.degrees(math.asin(max(-1.0, min(1.0, float(vehicle[2, 0])))))
+    return pose[:3, 3].clone(), yaw, pitch
+
+
+def pyramid_loss(image: torch.Tensor, target: torch.Tensor, levels: int = 4) -> torch.Tensor:
+    """Sum over scales 1, 1/2, 1/4, ... of the mean squared difference of (3, H, W) images."""
+    a, b = image[None], target[None]
+    loss = F.mse_loss(a, b)
+    for _ in range(levels - 1):
+        a, b = F.avg_pool2d(a, 2), F.avg_pool2d(b, 2)
+        loss = loss + F.mse_loss(a, b)
+    return loss
+
+
+def fit(
+    sequence: str = "S1T1",
+    frame: int = 0,
+    steps: int = 300,
+    size=(240, 320),
+    lr: float = 0.05,
+    translation_offset: float = 0.2,
+    angle_offset_deg: float = 0.5,
+    log=None,
+) -> dict:
+    """Fit frame t + 1's camera pose; returns the history of the loss and the ego-motion errors."""
+    height, width = size
+    scene = presets.paper_sequence(sequence, width=width, height=height)
+    textures = mip_textures(None, scene, "cpu")
+
+    def render(pose=None):
+        return render_image(scene, frame + 1, textures, supersample=1, camera_pose=pose, silhouettes=True)
+
+    with torch.no_grad():
+        target = render()
+    origin, _, _ = parameters_from_pose(scene.camera_pose(frame))
+    true_position, true_yaw, true_pitch = parameters_from_pose(scene.camera_pose(frame + 1))
+    motion = true_position - origin  # the ego-motion's translation
+    length = float(motion.norm())
+    if length == 0:
+        raise ValueError(f"sequence {sequence!r} does not move between frames {frame} and {frame + 1}")
+    # Start: the translation 20 % off in length and direction, yaw and pitch 0.5° off.
+    sideways = torch.linalg.cross(motion, torch.tensor([0.0, 0.0, 1.0], dtype=motion.dtype))
+    sideways = sideways / sideways.norm()
+    start = motion * (1 + translation_offset * 0.6) + sideways * length * translation_offset * 0.8
+    # Parameters in units of the start's translation length and of the angle offset.
+    unit = float(start.norm())
+    params = torch.cat(
+        (
+            start / unit,
+            torch.tensor([true_yaw + angle_offset_deg, true_pitch - angle_offset_deg]) / angle_offset_deg,
+        )
+    ).requires_grad_(True)
+    history = {"loss": [], "translation_error": [], "yaw_error_deg": [], "pitch_error_deg": [], "seconds": []}
+    began = time.perf_counter()
+
+    def evaluate():
+        translation = params[:3] * unit
+        yaw, pitch = params[3] * angle_offset_deg, params[4] * angle_offset_deg
+        return pyramid_loss(render(pose_from_parameters(origin + translation, yaw, pitch)), target)
+
+    def record(loss):
+        with torch.no_grad():
+            translation, angles = params[:3] * unit, params[3:] * angle_offset_deg
+            history["translation_error"].append(float((translation - motion).norm()) / length)
+            history["yaw_error_deg"].append(abs(float(angles[0]) - true_yaw))
+            history["pitch_error_deg"].append(abs(float(angles[1]) - true_pitch))
+        history["loss"].append(float(loss))
+        history["seconds"].append(time.perf_counter() - began)
+        step = len(history["loss"]) - 1
+        if log is not None and (step % 10 == 0 or step == steps):
+            log(
+                f"step {step:4d}  loss {history['loss'][-1]:.3e}  translation error "
+                f"{history['translation_error'][-1] * 100:6.3f} %  yaw error "
+                f"{history['yaw_error_deg'][-1]:.4f}°  pitch error {history['pitch_error_deg'][-1]:.4f}°"
+            )
+
+    # Adam with a short second-moment memory (beta2 = 0.9): the gradient of the weakly observed forward
+    # translation grows small as the rotation converges, and a long memory would freeze it.
+    optimiser = torch.optim.Adam([params], lr=lr, betas=(0.9, 0.9))
+    schedule = torch.optim.lr_scheduler.CosineAnnealingLR(optimiser, steps, eta_min=lr * 0.01)
+    for step in range(steps + 1):
+        loss = evaluate()
+        record(loss.detach())
+        if step == steps:
+            break
+        optimiser.zero_grad()
+        loss.backward()
+        optimiser.step()
+        schedule.step()
+    history["translation_m"] = length
+    return history
+
+
+def plot(history: dict, path: Path, title: str) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, 3, figsize=(13, 3.6))
+    axes[0].semilogy(history["loss"])
+    axes[0].set_title("loss")
+    axes[1].semilogy([e * 100 for e in history["translation_error"]])
+    axes[1].axhline(1.0, color="k", lw=0.8, ls="--")
+    axes[1].set_title("translation error (%)")
+    axes[2].semilogy(history["yaw_error_deg"], label="yaw")
+    axes[2].semilogy(history["pitch_error_deg"], label="pitch")
+    axes[2].axhline(0.02, color="k", lw=0.8, ls="--")
+    axes[2].set_title("rotation error (°)")
+    axes[2].legend()
+    for ax in axes:
+        ax.set_xlabel("step")
+        ax.grid(True, which="both", alpha=0.3)
+    fig.suptitle(title)
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(path.name + ".tmp.png")
+    fig.savefig(tmp, dpi=110)
+    tmp.replace(path)
+    plt.close(fig)
+
+
+def _indent(message: str) -> None:
+    print("  " + message, flush=True)
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--sequence", default="S1T1", choices=presets.PAPER_SEQUENCES)
+    parser.add_argument("--frame", type=int, default=0, help="frame t (the target is t + 1)")
+    parser.add_argument("--steps", type=int, default=300)
+    parser.add_argument("--size", default="320x240", metavar="WxH")
+    parser.add_argument("--lr", type=float, default=0.05)
+    parser.add_argument("--plot", default=str(Path(__file__).with_name("fit_egomotion.png")))
+    args = parser.parse_args(argv)
+    width, height = (int(v) for v in args.size.lower().split("x"))
+    torch.set_num_threads(min(2, torch.get_num_threads()))
+    print(f"{args.sequence}, frames {args.frame} -> {args.frame + 1}, {width}×{height}", flush=True)
+    history = fit(args.sequence, args.frame, args.steps, (height, width), args.lr, log=_indent)
+    print(
+        f"  final: translation error {history['translation_error'][-1] * 100:.3f} % of "
+        f"{history['translation_m'] * 1000:.1f} mm, yaw error {history['yaw_error_deg'][-1]:.4f}°, "
+        f"pitch error {history['pitch_error_deg'][-1]:.4f}°, {history['seconds'][-1]:.1f} s",
+        flush=True,
+    )
+    if args.plot:
+        plot(history, Path(args.plot), f"{args.sequence}, frames {args.frame} -> {args.frame + 1}")
+        print(f"plot: {args.plot}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
