@@ -6,11 +6,12 @@ whose translation from frame t is 20 % off (in length and direction) and whose y
 off, Adam minimises a multi-scale mean squared difference between `torchflow.render.render_image` at
 the estimated pose and the target. The gradient reaches the pose through the vertices' camera
 coordinates, the rasteriser's differentiable barycentrics, the interpolated texture coordinates and
-the bilinear texture samples, and, through `render_image(silhouettes=True)` (`torchflow.raster.antialias`),
-the outlines of buildings and road against the sky, which carry most of the pitch's gradient.
+the bilinear texture samples, and, through `render_image(silhouettes=True)`
+(`torchflow.raster.antialias`), the outlines of buildings and road against the sky, which carry most
+of the pitch's gradient.
 
-    python3 training_examples/fit_egomotion.py                       # S1T1, frames 0 -> 1, 320×240
-    python3 training_examples/fit_egomotion.py --sequence complex-S4T4 --frame 3
+    python3 training_examples/fit_egomotion.py      # S4T4, complex-S4T4, S1T1; frames 0 -> 1; 320×240
+    python3 training_examples/fit_egomotion.py --sequences complex-S2T3 --frame 4 --steps 200
 """
 
 from __future__ import annotations
@@ -45,36 +46,36 @@ def parameters_from_pose(pose: torch.Tensor) -> tuple[torch.Tensor, float, float
     return pose[:3, 3].clone(), yaw, pitch
 
 
-def pyramid_loss(image: torch.Tensor, target: torch.Tensor, levels: int = 4) -> torch.Tensor:
-    """Sum over scales 1, 1/2, 1/4, ... of the mean squared difference of (3, H, W) images."""
-    a, b = image[None], target[None]
-    loss = F.mse_loss(a, b)
-    for _ in range(levels - 1):
-        a, b = F.avg_pool2d(a, 2), F.avg_pool2d(b, 2)
-        loss = loss + F.mse_loss(a, b)
-    return loss
+LEVELS = 4
+
+
+def pyramid(image: torch.Tensor, first: int = 0) -> torch.Tensor:
+    """A (3, H, W) image at scales 1/2^first, ..., 1/2^(LEVELS - 1), flattened and weighted so that the
+    sum of squares of a difference is the sum over those scales of its mean squared difference."""
+    parts, level = [], image[None]
+    for k in range(LEVELS):
+        if k:
+            level = F.avg_pool2d(level, 2)
+        if k >= first:
+            parts.append(level.reshape(-1) / math.sqrt(level.numel()))
+    return torch.cat(parts)
 
 
 def fit(
     sequence: str = "S1T1",
     frame: int = 0,
-    steps: int = 300,
+    steps: int = 150,
     size=(240, 320),
     lr: float = 0.05,
     translation_offset: float = 0.2,
     angle_offset_deg: float = 0.5,
     log=None,
 ) -> dict:
-    """Fit frame t + 1's camera pose; returns the history of the loss and the ego-motion errors."""
+    """Fit frame t + 1's camera pose by Adam on the multi-scale photometric loss, backpropagated through
+    the renderer; returns the history of the loss and of the ego-motion errors per iteration."""
     height, width = size
     scene = presets.paper_sequence(sequence, width=width, height=height)
     textures = mip_textures(None, scene, "cpu")
-
-    def render(pose=None):
-        return render_image(scene, frame + 1, textures, supersample=1, camera_pose=pose, silhouettes=True)
-
-    with torch.no_grad():
-        target = render()
     origin, _, _ = parameters_from_pose(scene.camera_pose(frame))
     true_position, true_yaw, true_pitch = parameters_from_pose(scene.camera_pose(frame + 1))
     motion = true_position - origin  # the ego-motion's translation
@@ -87,43 +88,47 @@ def fit(
     start = motion * (1 + translation_offset * 0.6) + sideways * length * translation_offset * 0.8
     # Parameters in units of the start's translation length and of the angle offset.
     unit = float(start.norm())
-    params = torch.cat(
-        (
-            start / unit,
-            torch.tensor([true_yaw + angle_offset_deg, true_pitch - angle_offset_deg]) / angle_offset_deg,
-        )
-    ).requires_grad_(True)
+    angles = torch.tensor([true_yaw + angle_offset_deg, true_pitch - angle_offset_deg], dtype=torch.float64)
+    params = torch.cat((start / unit, angles / angle_offset_deg))
+
+    def render(pose=None) -> torch.Tensor:
+        return render_image(scene, frame + 1, textures, supersample=1, camera_pose=pose, silhouettes=True)
+
+    with torch.no_grad():
+        target = render()  # frame t + 1 as the scene has it
+    targets = [pyramid(target, first) for first in range(LEVELS)]
+
+    def residual(x: torch.Tensor, first: int = 0) -> torch.Tensor:
+        """The pyramid of rendered minus target image from scale 1/2^first down, at parameters x."""
+        pose = pose_from_parameters(origin + x[:3] * unit, x[3] * angle_offset_deg, x[4] * angle_offset_deg)
+        return pyramid(render(pose), first) - targets[first]
+
     history = {"loss": [], "translation_error": [], "yaw_error_deg": [], "pitch_error_deg": [], "seconds": []}
     began = time.perf_counter()
 
-    def evaluate():
-        translation = params[:3] * unit
-        yaw, pitch = params[3] * angle_offset_deg, params[4] * angle_offset_deg
-        return pyramid_loss(render(pose_from_parameters(origin + translation, yaw, pitch)), target)
-
-    def record(loss):
-        with torch.no_grad():
-            translation, angles = params[:3] * unit, params[3:] * angle_offset_deg
-            history["translation_error"].append(float((translation - motion).norm()) / length)
-            history["yaw_error_deg"].append(abs(float(angles[0]) - true_yaw))
-            history["pitch_error_deg"].append(abs(float(angles[1]) - true_pitch))
-        history["loss"].append(float(loss))
+    def record(x: torch.Tensor, loss: float) -> None:
+        x = x.detach()
+        history["translation_error"].append(float((x[:3] * unit - motion).norm()) / length)
+        history["yaw_error_deg"].append(abs(float(x[3]) * angle_offset_deg - true_yaw))
+        history["pitch_error_deg"].append(abs(float(x[4]) * angle_offset_deg - true_pitch))
+        history["loss"].append(loss)
         history["seconds"].append(time.perf_counter() - began)
         step = len(history["loss"]) - 1
-        if log is not None and (step % 10 == 0 or step == steps):
+        if log is not None and step % 10 == 0:
             log(
-                f"step {step:4d}  loss {history['loss'][-1]:.3e}  translation error "
-                f"{history['translation_error'][-1] * 100:6.3f} %  yaw error "
-                f"{history['yaw_error_deg'][-1]:.4f}°  pitch error {history['pitch_error_deg'][-1]:.4f}°"
+                f"step {step:4d}  loss {loss:.3e}  translation error "
+                f"{history['translation_error'][-1] * 100:7.4f} %  yaw error "
+                f"{history['yaw_error_deg'][-1]:.5f}°  pitch error {history['pitch_error_deg'][-1]:.5f}°"
             )
 
-    # Adam with a short second-moment memory (beta2 = 0.9): the gradient of the weakly observed forward
-    # translation grows small as the rotation converges, and a long memory would freeze it.
+    params = params.clone().requires_grad_(True)
+    # A short second-moment memory (beta2 = 0.9): the weakly observed forward translation's gradient
+    # shrinks as the rotation converges, and a long memory would freeze its steps.
     optimiser = torch.optim.Adam([params], lr=lr, betas=(0.9, 0.9))
     schedule = torch.optim.lr_scheduler.CosineAnnealingLR(optimiser, steps, eta_min=lr * 0.01)
     for step in range(steps + 1):
-        loss = evaluate()
-        record(loss.detach())
+        loss = residual(params).square().sum()
+        record(params, float(loss.detach()))
         if step == steps:
             break
         optimiser.zero_grad()
@@ -134,26 +139,30 @@ def fit(
     return history
 
 
-def plot(history: dict, path: Path, title: str) -> None:
+def plot(runs: dict, path: Path, title: str) -> None:
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, axes = plt.subplots(1, 3, figsize=(13, 3.6))
-    axes[0].semilogy(history["loss"])
-    axes[0].set_title("loss")
-    axes[1].semilogy([e * 100 for e in history["translation_error"]])
-    axes[1].axhline(1.0, color="k", lw=0.8, ls="--")
-    axes[1].set_title("translation error (%)")
-    axes[2].semilogy(history["yaw_error_deg"], label="yaw")
-    axes[2].semilogy(history["pitch_error_deg"], label="pitch")
-    axes[2].axhline(0.02, color="k", lw=0.8, ls="--")
-    axes[2].set_title("rotation error (°)")
-    axes[2].legend()
-    for ax in axes:
-        ax.set_xlabel("step")
+    fig, axes = plt.subplots(1, 4, figsize=(16, 3.6))
+    for label, history in runs.items():
+        axes[0].semilogy(history["loss"], label=label)
+        axes[1].semilogy([e * 100 for e in history["translation_error"]], label=label)
+        axes[2].semilogy(history["yaw_error_deg"], label=label)
+        axes[3].semilogy(history["pitch_error_deg"], label=label)
+    for ax, title_, bar in zip(
+        axes,
+        ("loss", "translation error (%)", "yaw error (°)", "pitch error (°)"),
+        (None, 1.0, 0.02, 0.02),
+        strict=True,
+    ):
+        ax.set_title(title_)
+        ax.set_xlabel("iteration")
         ax.grid(True, which="both", alpha=0.3)
+        if bar is not None:
+            ax.axhline(bar, color="k", lw=0.8, ls="--")
+    axes[0].legend()
     fig.suptitle(title)
     fig.tight_layout()
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -169,25 +178,32 @@ def _indent(message: str) -> None:
 
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--sequence", default="S1T1", choices=presets.PAPER_SEQUENCES)
+    parser.add_argument(
+        "--sequences", default="S4T4,complex-S4T4,S1T1", help="comma-separated paper sequences"
+    )
     parser.add_argument("--frame", type=int, default=0, help="frame t (the target is t + 1)")
-    parser.add_argument("--steps", type=int, default=300)
+    parser.add_argument("--steps", type=int, default=150)
+    parser.add_argument("--lr", type=float, default=0.05, help="Adam's learning rate")
     parser.add_argument("--size", default="320x240", metavar="WxH")
-    parser.add_argument("--lr", type=float, default=0.05)
     parser.add_argument("--plot", default=str(Path(__file__).with_name("fit_egomotion.png")))
     args = parser.parse_args(argv)
     width, height = (int(v) for v in args.size.lower().split("x"))
     torch.set_num_threads(min(2, torch.get_num_threads()))
-    print(f"{args.sequence}, frames {args.frame} -> {args.frame + 1}, {width}×{height}", flush=True)
-    history = fit(args.sequence, args.frame, args.steps, (height, width), args.lr, log=_indent)
-    print(
-        f"  final: translation error {history['translation_error'][-1] * 100:.3f} % of "
-        f"{history['translation_m'] * 1000:.1f} mm, yaw error {history['yaw_error_deg'][-1]:.4f}°, "
-        f"pitch error {history['pitch_error_deg'][-1]:.4f}°, {history['seconds'][-1]:.1f} s",
-        flush=True,
-    )
+    runs = {}
+    for sequence in args.sequences.split(","):
+        if sequence not in presets.PAPER_SEQUENCES:
+            parser.error(f"unknown sequence {sequence!r}")
+        print(f"{sequence}, frames {args.frame} -> {args.frame + 1}, {width}×{height}", flush=True)
+        history = fit(sequence, args.frame, args.steps, (height, width), args.lr, log=_indent)
+        print(
+            f"  final: translation error {history['translation_error'][-1] * 100:.3f} % of "
+            f"{history['translation_m'] * 1000:.1f} mm, yaw error {history['yaw_error_deg'][-1]:.4f}°, "
+            f"pitch error {history['pitch_error_deg'][-1]:.4f}°, {history['seconds'][-1]:.1f} s",
+            flush=True,
+        )
+        runs[sequence] = history
     if args.plot:
-        plot(history, Path(args.plot), f"{args.sequence}, frames {args.frame} -> {args.frame + 1}")
+        plot(runs, Path(args.plot), f"frames {args.frame} -> {args.frame + 1}, {width}×{height}")
         print(f"plot: {args.plot}")
     return 0
 
