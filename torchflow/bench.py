@@ -183,6 +183,78 @@ def bench_flow(cases: list[str], repeats: int, device: str) -> list[dict]:
     return results
 
 
+def silhouettes_case(name: str, repeats: int, device: str) -> dict:
+    """Time `raster.antialias` on frame 0 of a paper sequence: the pass alone, and rasterize + interpolated
+    colours + antialias forward and backward (the cost of an image with silhouette gradients)."""
+    from torchflow.presets import paper_sequence
+    from torchflow.raster import antialias, edge_topology, interpolate, rasterize
+
+    scene = paper_sequence(name)
+    geometry = scene.geometry
+    faces = geometry.faces.to(device)
+    base = scene.camera_triangles(0, device=device)
+    colours = torch.rand(base.shape[0], 3, device=device, generator=torch.Generator(device).manual_seed(0))
+    topology_ms = _median_ms(lambda: edge_topology(faces, base, geometry.vert_slot.to(device)), repeats, 2)
+    topology = edge_topology(faces, base, geometry.vert_slot.to(device))
+    fragments = rasterize(base, faces, scene.intrinsics)
+    colour = interpolate(colours, fragments, faces)
+
+    def sync():
+        if device.startswith("cuda"):
+            torch.cuda.synchronize()
+
+    def blend():
+        antialias(colour, fragments, base, faces, scene.intrinsics, topology=topology)
+        sync()
+
+    def forward(verts):
+        frags = rasterize(verts, faces, scene.intrinsics)
+        return antialias(interpolate(colours, frags, faces), frags, verts, faces, scene.intrinsics,
+                         topology=topology)  # fmt: skip
+
+    def plain():
+        verts = base.clone().requires_grad_(True)
+        frags = rasterize(verts, faces, scene.intrinsics)
+        interpolate(colours, frags, faces).sum().backward()
+        sync()
+
+    def with_silhouettes():
+        verts = base.clone().requires_grad_(True)
+        forward(verts).sum().backward()
+        sync()
+
+    changed = int((forward(base) != colour).any(-1).sum())
+    return {
+        "sequence": name,
+        "triangles": int(faces.shape[0]),
+        "device": device,
+        "threads": torch.get_num_threads(),
+        "topology_ms": topology_ms,
+        "antialias_ms": _median_ms(blend, repeats),
+        "backward_plain_ms": _median_ms(plain, repeats),
+        "backward_silhouettes_ms": _median_ms(with_silhouettes, repeats),
+        "blended_pixels": changed,
+    }
+
+
+def bench_silhouettes(cases: list[str], repeats: int, device: str) -> list[dict]:
+    """Time the silhouette pass for each case; a line each plus one JSON line."""
+    results = []
+    for name in cases:
+        row = silhouettes_case(name, repeats, device)
+        results.append(row)
+        print(
+            f"silhouettes {name:>13} ({row['triangles']} triangles, 640x480, {device}, "
+            f"{row['threads']} threads): antialias {row['antialias_ms']:.1f} ms ({row['blended_pixels']} "
+            f"pixels blended), edge_topology {row['topology_ms']:.1f} ms once; rasterize + interpolate "
+            "forward and backward "
+            f"{row['backward_plain_ms']:.1f} ms, with antialias {row['backward_silhouettes_ms']:.1f} ms",
+            flush=True,
+        )
+    print(json.dumps({"bench": "silhouettes", "results": results}))
+    return results
+
+
 IMAGE_CASES = ("S1T1", "S4T4", "complex-S1T1", "complex-S4T4")
 
 

@@ -123,6 +123,14 @@ def cmd_bench(args) -> int:
         if unknown:
             raise UserError(f"unknown --cases {','.join(unknown)}; choose paper sequences such as S1T1")
         bench.bench_flow(cases, args.repeats, args.device)
+    elif args.what == "silhouettes":
+        from torchflow.presets import PAPER_SEQUENCES
+
+        cases = args.cases.split(",") if args.cases else list(bench.FLOW_CASES)
+        unknown = [c for c in cases if c not in PAPER_SEQUENCES]
+        if unknown:
+            raise UserError(f"unknown --cases {','.join(unknown)}; choose paper sequences such as S1T1")
+        bench.bench_silhouettes(cases, args.repeats, args.device)
     elif args.what == "dataset":
         supersample = int(args.supersample.split(",")[0])
         bench.bench_dataset("paper", supersample, batches=max(1, args.repeats), batch_size=4, workers=2)
@@ -368,11 +376,11 @@ def build_parser() -> argparse.ArgumentParser:
     demo.set_defaults(func=cmd_demo)
 
     bench = sub.add_parser("bench", help="benchmarks")
-    bench.add_argument("what", choices=["raster", "flow", "images", "accuracy", "dataset"])
+    bench.add_argument("what", choices=["raster", "flow", "silhouettes", "images", "accuracy", "dataset"])
     bench.add_argument(
         "--cases",
         default=None,
-        help="raster: subset of 3.4k,84k,970k; flow: paper sequences (S1T1,complex-S4T4)",
+        help="raster: subset of 3.4k,84k,970k; flow, silhouettes: paper sequences (S1T1,complex-S4T4)",
     )
     bench.add_argument("--repeats", type=int, default=20)
     bench.add_argument("--supersample", default="1,2,4", help="images: supersampling factors")

@@ -199,3 +199,11 @@ def test_groups_keep_touching_objects_apart():
     assert (shared >= 0).sum() == 6 and (apart >= 0).sum() == 4  # + the shared edge, both ways
     with pytest.raises(ValueError, match="groups"):
         edge_topology(faces, verts, groups=torch.zeros(3, dtype=torch.int64))
+
+
+def test_bench_case_runs_on_a_paper_view():
+    from torchflow.bench import silhouettes_case
+
+    row = silhouettes_case("S1T1", repeats=1, device="cpu")
+    assert row["blended_pixels"] > 1000 and row["antialias_ms"] > 0
+    assert row["backward_silhouettes_ms"] > 0 and row["triangles"] == 3350
