@@ -26,7 +26,7 @@ def test_vehicle_position_gets_no_gradient_without_them():
 
 
 def test_egomotion_loss_and_rotation_errors_fall():
-    history = fit_egomotion.fit("S4T4", 0, steps=20, size=(60, 80))
+    history = fit_egomotion.fit("S4T4", 0, steps=20, size=(60, 80), supersample=1)
     assert history["loss"][-1] < 0.9 * history["loss"][0]
     assert history["pitch_error_deg"][-1] < history["pitch_error_deg"][0]
     assert history["yaw_error_deg"][-1] < history["yaw_error_deg"][0]

@@ -67,12 +67,17 @@ def fit(
     steps: int = 150,
     size=(240, 320),
     lr: float = 0.05,
+    supersample: int = 2,
     translation_offset: float = 0.2,
     angle_offset_deg: float = 0.5,
     log=None,
 ) -> dict:
     """Fit frame t + 1's camera pose by Adam on the multi-scale photometric loss, backpropagated through
-    the renderer; returns the history of the loss and of the ego-motion errors per iteration."""
+    the renderer; returns the history of the loss and of the ego-motion errors per iteration.
+
+    `supersample` is the images' k × k supersampling (`render_image`): at k = 1 the aliased texture of
+    the distant road makes the loss rough at the sub-millimetre scale, and S1T1 stalls at 2.4 %.
+    """
     height, width = size
     scene = presets.paper_sequence(sequence, width=width, height=height)
     textures = mip_textures(None, scene, "cpu")
@@ -92,7 +97,9 @@ def fit(
     params = torch.cat((start / unit, angles / angle_offset_deg))
 
     def render(pose=None) -> torch.Tensor:
-        return render_image(scene, frame + 1, textures, supersample=1, camera_pose=pose, silhouettes=True)
+        return render_image(
+            scene, frame + 1, textures, supersample=supersample, camera_pose=pose, silhouettes=True
+        )
 
     with torch.no_grad():
         target = render()  # frame t + 1 as the scene has it
@@ -185,6 +192,7 @@ def main(argv=None) -> int:
     parser.add_argument("--steps", type=int, default=150)
     parser.add_argument("--lr", type=float, default=0.05, help="Adam's learning rate")
     parser.add_argument("--size", default="320x240", metavar="WxH")
+    parser.add_argument("--supersample", type=int, default=2, choices=(1, 2, 4))
     parser.add_argument("--plot", default=str(Path(__file__).with_name("fit_egomotion.png")))
     args = parser.parse_args(argv)
     width, height = (int(v) for v in args.size.lower().split("x"))
@@ -194,7 +202,9 @@ def main(argv=None) -> int:
         if sequence not in presets.PAPER_SEQUENCES:
             parser.error(f"unknown sequence {sequence!r}")
         print(f"{sequence}, frames {args.frame} -> {args.frame + 1}, {width}×{height}", flush=True)
-        history = fit(sequence, args.frame, args.steps, (height, width), args.lr, log=_indent)
+        history = fit(
+            sequence, args.frame, args.steps, (height, width), args.lr, args.supersample, log=_indent
+        )
         print(
             f"  final: translation error {history['translation_error'][-1] * 100:.3f} % of "
             f"{history['translation_m'] * 1000:.1f} mm, yaw error {history['yaw_error_deg'][-1]:.4f}°, "
@@ -203,7 +213,8 @@ def main(argv=None) -> int:
         )
         runs[sequence] = history
     if args.plot:
-        plot(runs, Path(args.plot), f"frames {args.frame} -> {args.frame + 1}, {width}×{height}")
+        title = f"frames {args.frame} -> {args.frame + 1}, {width}×{height}, supersample {args.supersample}"
+        plot(runs, Path(args.plot), title)
         print(f"plot: {args.plot}")
     return 0
 
