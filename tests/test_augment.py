@@ -9,6 +9,7 @@ import pytest
 import torch
 from torch.utils.data import DataLoader
 
+from tests.test_dataset import assert_samples_equal
 from torchflow import render_pair
 from torchflow.augment import (
     Augment,
@@ -33,15 +34,6 @@ def random_dataset(augment=None, outputs=GEOMETRY, size=SIZE, supersample=1, **k
         "random", length=20, seed=3, size=size, supersample=supersample, outputs=outputs, augment=augment,
         **kwargs,
     )  # fmt: skip
-
-
-def assert_samples_equal(a: dict, b: dict):
-    assert a.keys() == b.keys()
-    for key in a:
-        if key == "meta":
-            assert a[key] == b[key]
-        else:
-            assert torch.equal(a[key], b[key]), key
 
 
 class TestCropIntrinsics:

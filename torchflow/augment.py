@@ -40,9 +40,9 @@ import math
 from dataclasses import dataclass, fields
 
 import torch
-import torch.nn.functional as F
 
 from torchflow.camera import Intrinsics
+from torchflow.render import optical_blur
 
 # ITU-R BT.601 luma weights (the grey of torchvision's rgb_to_grayscale and ColorJitter).
 _LUMA = (0.299, 0.587, 0.114)
@@ -343,27 +343,11 @@ def hue_matrix(degrees: float) -> torch.Tensor:
 
 def gaussian_blur(image: torch.Tensor, sigma: float) -> torch.Tensor:
     """(C, H, W) image convolved with a separable Gaussian of standard deviation `sigma` pixels,
-    radius ceil(3 sigma), with replicated borders; sigma = 0 returns the image.
-
-    The taps are summed as shifted slices (a multiply-add per tap), ~4× faster on CPU than a depthwise
-    conv2d at these sizes.
-    """
+    radius ceil(3 sigma), with replicated borders; sigma = 0 returns the image
+    (`torchflow.render.optical_blur` with border "replicate")."""
     if sigma < 0 or not math.isfinite(sigma):
         raise ValueError(f"sigma must be a finite number >= 0, got {sigma!r}")
-    if sigma == 0:
-        return image
-    radius = max(1, math.ceil(3 * sigma))
-    taps = torch.exp(-0.5 * (torch.arange(-radius, radius + 1, dtype=torch.float64) / sigma) ** 2)
-    taps = (taps / taps.sum()).tolist()
-    height, width = image.shape[-2:]
-    padded = F.pad(image[None], (radius, radius, radius, radius), mode="replicate")[0]
-    rows = padded[:, :, :width] * taps[0]  # along x
-    for k, weight in enumerate(taps[1:], start=1):
-        rows.add_(padded[:, :, k : k + width], alpha=weight)
-    out = rows[:, :height] * taps[0]  # then along y
-    for k, weight in enumerate(taps[1:], start=1):
-        out.add_(rows[:, k : k + height], alpha=weight)
-    return out
+    return optical_blur(image, sigma, border="replicate")
 
 
 def colour_matrix(params: AugmentParams, frame: int, mean_grey: float) -> tuple[torch.Tensor, torch.Tensor]:
