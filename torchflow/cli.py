@@ -104,6 +104,17 @@ def _demo_flow(out: Path, args) -> None:
     )
 
 
+def _paper_cases(args, default) -> list[str]:
+    """The paper sequences of --cases (default `default`); a UserError names unknown ones."""
+    from torchflow.presets import PAPER_SEQUENCES
+
+    cases = args.cases.split(",") if args.cases else list(default)
+    unknown = [c for c in cases if c not in PAPER_SEQUENCES]
+    if unknown:
+        raise UserError(f"unknown --cases {','.join(unknown)}; choose paper sequences such as S1T1")
+    return cases
+
+
 def cmd_bench(args) -> int:
     from torchflow import bench
 
@@ -116,40 +127,21 @@ def cmd_bench(args) -> int:
             )
         bench.bench_raster(cases, args.repeats, args.device, with_open3d=not args.no_open3d)
     elif args.what == "flow":
-        from torchflow.presets import PAPER_SEQUENCES
-
-        cases = args.cases.split(",") if args.cases else list(bench.FLOW_CASES)
-        unknown = [c for c in cases if c not in PAPER_SEQUENCES]
-        if unknown:
-            raise UserError(f"unknown --cases {','.join(unknown)}; choose paper sequences such as S1T1")
+        cases = _paper_cases(args, bench.FLOW_CASES)
         bench.bench_flow(cases, args.repeats, args.device)
     elif args.what == "silhouettes":
-        from torchflow.presets import PAPER_SEQUENCES
-
-        cases = args.cases.split(",") if args.cases else list(bench.FLOW_CASES)
-        unknown = [c for c in cases if c not in PAPER_SEQUENCES]
-        if unknown:
-            raise UserError(f"unknown --cases {','.join(unknown)}; choose paper sequences such as S1T1")
+        cases = _paper_cases(args, bench.FLOW_CASES)
         bench.bench_silhouettes(cases, args.repeats, args.device)
     elif args.what == "dataset":
         supersample = int(args.supersample.split(",")[0])
         bench.bench_dataset("paper", supersample, batches=max(1, args.repeats), batch_size=4, workers=2)
     elif args.what == "accuracy":
         from torchflow.accuracy import accuracy_report
-        from torchflow.presets import PAPER_SEQUENCES
 
-        sequences = args.cases.split(",") if args.cases else ["S1T1", "complex-S4T4"]
-        unknown = [c for c in sequences if c not in PAPER_SEQUENCES]
-        if unknown:
-            raise UserError(f"unknown --cases {','.join(unknown)}; choose paper sequences such as S1T1")
+        sequences = _paper_cases(args, ("S1T1", "complex-S4T4"))
         accuracy_report(args.out, sequences=sequences, repeats=max(1, min(args.repeats, 5)), quick=args.quick)
     elif args.what == "images":
-        from torchflow.presets import PAPER_SEQUENCES
-
-        cases = args.cases.split(",") if args.cases else list(bench.IMAGE_CASES)
-        unknown = [c for c in cases if c not in PAPER_SEQUENCES]
-        if unknown:
-            raise UserError(f"unknown --cases {','.join(unknown)}; choose paper sequences such as S1T1")
+        cases = _paper_cases(args, bench.IMAGE_CASES)
         try:
             supersamples = [int(k) for k in args.supersample.split(",")]
             sigmas = [float(s) for s in args.blur.split(",")]
