@@ -53,26 +53,61 @@ def box(center, size, material: int = 0, *, bottom: bool = True) -> Mesh:
         material: material id of every face.
         bottom: include the side at minimum z.
     """
-    c = torch.as_tensor(center, dtype=torch.float64)
-    half = torch.as_tensor(size, dtype=torch.float64) / 2
-    signs = torch.tensor(
-        [[-1, -1, -1], [1, -1, -1], [1, 1, -1], [-1, 1, -1], [-1, -1, 1], [1, -1, 1], [1, 1, 1], [-1, 1, 1]],
-        dtype=torch.float64,
-    )
-    corners = c + signs * half
-    sides = [(4, 5, 6, 7), (0, 1, 5, 4), (1, 2, 6, 5), (2, 3, 7, 6), (3, 0, 4, 7)]  # +z, -y, +x, +y, -x
-    if bottom:
-        sides.append((0, 3, 2, 1))
-    verts, uv, faces = [], [], []
-    for k, quad in enumerate(sides):
-        p = corners[list(quad)]
-        width, height = float((p[1] - p[0]).norm()), float((p[3] - p[0]).norm())
-        verts.append(p)
-        uv.append(
-            torch.tensor([[0.0, 0.0], [width, 0.0], [width, height], [0.0, height]], dtype=torch.float64)
+    c = torch.as_tensor(center, dtype=torch.float64)[None]
+    return boxes(c, torch.as_tensor(size, dtype=torch.float64)[None], [int(material)], bottom=bottom)
+
+
+# Corner signs of a box, and its sides as corner quads (counter-clockwise from outside).
+_BOX_SIGNS = (
+    (-1, -1, -1),
+    (1, -1, -1),
+    (1, 1, -1),
+    (-1, 1, -1),
+    (-1, -1, 1),
+    (1, -1, 1),
+    (1, 1, 1),
+    (-1, 1, 1),
+)
+_BOX_SIDES = ((4, 5, 6, 7), (0, 1, 5, 4), (1, 2, 6, 5), (2, 3, 7, 6), (3, 0, 4, 7))  # +z, -y, +x, +y, -x
+_BOX_BOTTOM = (0, 3, 2, 1)
+
+
+def boxes(centers, sizes, materials, *, bottom: bool = True) -> Mesh:
+    """N axis-aligned boxes as one mesh, equal to `Mesh.concatenate([box(c, s, m) ...])`, built at once.
+
+    Args:
+        centers: (N, 3) box centres.
+        sizes: (N, 3) extents along x, y, z.
+        materials: (N,) material id of each box.
+        bottom: include the side at minimum z of every box.
+
+    Returns:
+        A Mesh of N · (20 or 24) vertices and N · (10 or 12) faces, box k's first.
+    """
+    c = torch.as_tensor(centers, dtype=torch.float64)
+    half = torch.as_tensor(sizes, dtype=torch.float64) / 2
+    material = torch.as_tensor(materials, dtype=torch.int64)
+    n = c.shape[0]
+    if c.dim() != 2 or c.shape[1] != 3 or half.shape != c.shape or material.shape != (n,):
+        raise ValueError(
+            "boxes needs centers (N, 3), sizes (N, 3) and materials (N,), got "
+            f"{tuple(c.shape)}, {tuple(half.shape)}, {tuple(material.shape)}"
         )
-        faces += [(4 * k, 4 * k + 1, 4 * k + 2), (4 * k, 4 * k + 2, 4 * k + 3)]
-    return Mesh(torch.cat(verts), torch.tensor(faces), torch.cat(uv), material)
+    signs = torch.tensor(_BOX_SIGNS, dtype=torch.float64)
+    corners = c[:, None, :] + signs * half[:, None, :]  # N×8×3
+    sides = _BOX_SIDES + ((_BOX_BOTTOM,) if bottom else ())
+    quads = torch.tensor(sides, dtype=torch.int64)  # S×4
+    p = corners[:, quads]  # N×S×4×3
+    width = torch.linalg.vector_norm(p[:, :, 1] - p[:, :, 0], dim=-1)
+    height = torch.linalg.vector_norm(p[:, :, 3] - p[:, :, 0], dim=-1)
+    zero = torch.zeros_like(width)
+    uv = torch.stack((zero, zero, width, zero, width, height, zero, height), -1)  # N×S×8
+    k = 4 * torch.arange(len(sides))
+    side_faces = torch.stack((k, k + 1, k + 2, k, k + 2, k + 3), 1).view(-1, 3)  # 2S×3
+    faces = side_faces + (4 * len(sides) * torch.arange(n))[:, None, None]
+    return Mesh(
+        p.reshape(-1, 3), faces.reshape(-1, 3), uv.reshape(-1, 2), material.repeat_interleave(2 * len(sides))
+    )
 
 
 def prism(center, radius: float, width: float, sides: int = 8, material: int = 0) -> Mesh:

@@ -9,6 +9,7 @@ y in [-3.5, 0], the opposite lane y in [0, 3.5].
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import lru_cache
 
 import torch
 
@@ -67,12 +68,45 @@ class StreetLayout:
 def street(layout: StreetLayout = StreetLayout(), seed: int = 0) -> Mesh:
     """The static street as one mesh with materials; buildings are drawn deterministically from `seed`."""
     gen = torch.Generator().manual_seed(seed)
+    # Uniforms come from the generator in blocks; a block of n gives the same n values, in order, as n
+    # single draws, so the buildings depend only on the seed, not on the block size.
+    block: list[float] = []
 
     def draw(low_high):
+        if not block:
+            block.extend(reversed(torch.rand(64, generator=gen).tolist()))
         low, high = low_high
-        return low + (high - low) * float(torch.rand((), generator=gen))
+        return low + (high - low) * block.pop()
 
     lay = layout
+    cross_lo, cross_hi = lay.cross_x - lay.cross_width / 2, lay.cross_x + lay.cross_width / 2
+    centres, sizes, facades = [], [], []
+    first = _GROUND_PARTS  # the facade cycle continues the count of the ground parts
+    for side in (1.0, -1.0):
+        x = 0.0
+        while x < lay.length - 20:
+            width = draw(lay.building_width)
+            if x < cross_hi + 2 and x + width > cross_lo - 2:
+                x = cross_hi + 2
+                continue
+            depth, height = draw(lay.building_depth), draw(lay.building_height)
+            y_front = side * (lay.half_road + lay.sidewalk + lay.setback)
+            centres.append((x + width / 2, y_front + side * depth / 2, height / 2))
+            sizes.append((width, depth, height))
+            facades.append(FACADES[(first + len(facades)) % len(FACADES)])
+            x += width + draw(lay.building_gap)
+    ground = _ground(lay)
+    if not centres:
+        return Mesh.concatenate([ground])
+    return Mesh.concatenate([ground, primitives.boxes(centres, sizes, facades, bottom=False)])
+
+
+_GROUND_PARTS = 11  # road, 2 × 2 × (sidewalk, kerb), 2 cross-road halves
+
+
+@lru_cache(maxsize=8)
+def _ground(lay: StreetLayout) -> Mesh:
+    """The road, sidewalks, kerbs and cross road of a layout (the same for every building seed)."""
     x_start, x_end = -5.0, lay.length - 5.0
     cross_lo, cross_hi = lay.cross_x - lay.cross_width / 2, lay.cross_x + lay.cross_width / 2
     # Every surface faces up, and each kerb faces the road (normals (v1 - v0) × (v2 - v0) point out).
@@ -106,19 +140,6 @@ def street(layout: StreetLayout = StreetLayout(), seed: int = 0) -> Mesh:
                 (cross_lo, y_start, 0.0), (lay.cross_width, 0, 0), cross, 4, 38, Material.ROAD_PLAIN
             )
         )
-    for side in (1.0, -1.0):
-        x = 0.0
-        while x < lay.length - 20:
-            width = draw(lay.building_width)
-            if x < cross_hi + 2 and x + width > cross_lo - 2:
-                x = cross_hi + 2
-                continue
-            depth, height = draw(lay.building_depth), draw(lay.building_height)
-            y_front = side * (lay.half_road + lay.sidewalk + lay.setback)
-            centre = (x + width / 2, y_front + side * depth / 2, height / 2)
-            facade = FACADES[len(parts) % len(FACADES)]
-            parts.append(primitives.box(centre, (width, depth, height), facade, bottom=False))
-            x += width + draw(lay.building_gap)
     return Mesh.concatenate(parts)
 
 
