@@ -109,7 +109,9 @@ def render_sample(
         elif name == "poses":
             sample[name] = pair["world_T_camera"]
         elif name in _VALIDITY:
-            sample[name] = pair[name].masked_fill(~pair[_VALIDITY[name]], 0.0)
+            # render_pair's flow is NaN exactly where its validity (always rendered with it) is False,
+            # so this is masked_fill(~valid, 0) in one cheap pass.
+            sample[name] = pair[name].nan_to_num(nan=0.0)
         else:
             sample[name] = pair[_SOURCES[name]]
     sample["meta"] = dict(meta)

@@ -234,101 +234,127 @@ def point_flow(
     surface = slot >= 0
     rx, ry = intrinsics.pixel_rays(dtype, device)
     z = torch.where(surface, depth, 1.0)
-    point = torch.stack(torch.broadcast_tensors(rx[None, :] * z, ry[:, None] * z, z))  # 3×H×W
+    point = (rx[None, :] * z, ry[:, None] * z, z)  # x, y, z each H×W
 
-    moved = _apply_rigid(motion[0].to(dtype=dtype, device=device), point)
-    for k in range(1, motion.shape[0]):
-        pixels = (slot == k).nonzero(as_tuple=True)
-        if pixels[0].numel():
-            moved[:, pixels[0], pixels[1]] = _apply_rigid(
-                motion[k].to(dtype=dtype, device=device), point[:, pixels[0], pixels[1]]
-            )
+    x1, y1, z1 = _apply_rigid(motion[0].to(dtype=dtype, device=device), point)
+    if motion.shape[0] > 1:
+        flat_slot = slot.reshape(-1)
+        flat_point = [p.reshape(-1) for p in point]
+        for k in range(1, motion.shape[0]):
+            pixels = (flat_slot == k).nonzero().view(-1)
+            if pixels.numel():
+                part = _apply_rigid(
+                    motion[k].to(dtype=dtype, device=device), [p.index_select(0, pixels) for p in flat_point]
+                )
+                for whole, values in zip((x1, y1, z1), part, strict=True):
+                    whole.view(-1).index_copy_(0, pixels, values)
 
-    z1 = moved[2]
     behind = surface & (z1 < near)
     safe_z1 = torch.where(behind | ~surface, 1.0, z1)
-    u1 = intrinsics.fx * moved[0] / safe_z1 + intrinsics.cx
-    v1 = intrinsics.fy * moved[1] / safe_z1 + intrinsics.cy
+    # fx · x / z + cx, evaluated in this order, in place (each pass over H×W is memory-bound).
+    u1 = torch.mul(x1, intrinsics.fx).div_(safe_z1).add_(intrinsics.cx)
+    v1 = torch.mul(y1, intrinsics.fy).div_(safe_z1).add_(intrinsics.cy)
     # Subtract the projection of the unmoved point rather than the pixel centre: the two differ only by
     # the rounding of X, which then cancels, and an identity motion gives exactly zero flow.
-    u0 = intrinsics.fx * point[0] / point[2] + intrinsics.cx
-    v0 = intrinsics.fy * point[1] / point[2] + intrinsics.cy
-    flow = torch.stack((u1 - u0, v1 - v0))
+    u0 = torch.mul(point[0], intrinsics.fx).div_(point[2]).add_(intrinsics.cx)
+    v0 = torch.mul(point[1], intrinsics.fy).div_(point[2]).add_(intrinsics.cy)
+    flow = torch.empty((2, height, width), dtype=dtype, device=device)
+    torch.sub(u1, u0, out=flow[0])
+    torch.sub(v1, v0, out=flow[1])
 
     inside = (u1 >= 0) & (u1 < width) & (v1 >= 0) & (v1 < height)
     if fragments_dst is None:
-        return flow.masked_fill(~surface | behind | ~inside, float("nan")), None
+        return flow.masked_fill_(~surface | behind | ~inside, float("nan")), None
 
-    mask = torch.full((height, width), MASK_VALID, dtype=torch.uint8, device=device)
     candidates = surface & ~behind & inside
-    occluded = torch.zeros_like(surface)
-    idx = candidates.nonzero(as_tuple=True)
-    if idx[0].numel():
-        occluded[idx] = _occluded(
-            fragments_dst,
-            verts_dst,
-            faces,
-            intrinsics,
-            fragments.face_id[0][idx],
-            u1[idx],
-            v1[idx],
-            z1[idx],
-            occlusion_tolerance,
-        )
-    mask[surface & ~behind & ~inside] = MASK_LEAVES
-    mask[occluded] = MASK_OCCLUDED
-    mask[behind] = MASK_BEHIND
-    mask[~surface] = MASK_SKY
-    return flow.masked_fill(mask != MASK_VALID, float("nan")), mask
+    occluded = _occluded(
+        fragments_dst,
+        verts_dst,
+        faces,
+        intrinsics,
+        fragments.face_id[0],
+        u1,
+        v1,
+        z1,
+        candidates,
+        occlusion_tolerance,
+    )
+    # The four cases are disjoint (occluded points are candidates), so the codes add up; uint8
+    # arithmetic on the bool masks is much cheaper than masked writes.
+    sky = ~surface
+    leaves = ~inside & surface & ~behind
+    mask = torch.mul(sky.view(torch.uint8), MASK_SKY)
+    mask.add_(leaves.view(torch.uint8), alpha=MASK_LEAVES)
+    mask.add_(occluded.view(torch.uint8), alpha=MASK_OCCLUDED)
+    mask.add_(behind.view(torch.uint8), alpha=MASK_BEHIND)
+    return flow.masked_fill_(mask != MASK_VALID, float("nan")), mask
 
 
-def _occluded(fragments_dst, verts_dst, faces, intrinsics, face_src, u, v, z, tolerance):
-    """Whether moved points (u, v, z) are hidden at the destination (see the module docstring).
+def _occluded(fragments_dst, verts_dst, faces, intrinsics, face_src, u, v, z, candidates, tolerance):
+    """(H, W) bool: whether the moved points (u, v, z) of the `candidates` pixels are hidden at the
+    destination (see the module docstring); every input is (H, W), and candidates project inside the
+    image.
 
     A face occludes a point when the ray through (u, v) passes through the face (inside its triangle)
     nearer than z · (1 - tolerance). Candidates are the faces visible at the destination pixel centres
     around (u, v): first the pixel containing (u, v); where its face is nearer but does not contain
     (u, v) (a crease of the point's own surface, or another triangle of an occluder), the faces of the
-    four surrounding pixel centres are tried as well.
+    four surrounding pixel centres are tried as well. The first test runs on every pixel at once (a
+    candidate's pixel (floor u, floor v) is inside the image, so no compaction is needed); only the
+    pixels whose seen face is another one go through `ray_triangle`.
     """
     height, width = fragments_dst.face_id.shape[1:]
-    face_dst = fragments_dst.face_id[0]
+    face_dst = fragments_dst.face_id[0].reshape(-1)
+    face_src, u, v, z = (t.reshape(-1) for t in (face_src, u, v, z))
 
-    def test(col, row, sel):
-        """(occluded, unsure) for queries `sel` against the face seen at pixel (col, row)."""
-        inside_image = (col >= 0) & (col < width) & (row >= 0) & (row < height)
-        other = face_dst[row.clamp(0, height - 1), col.clamp(0, width - 1)]
-        other_face = inside_image & (other >= 0) & (other != face_src[sel])
-        occluded = torch.zeros_like(other_face)
-        unsure = torch.zeros_like(other_face)
-        ask = other_face.nonzero().view(-1)  # a point is never hidden by the face it lies on
-        if ask.numel():
-            q = sel[ask]
-            depth, hit = ray_triangle(verts_dst, faces, other[ask], u[q], v[q], intrinsics)
-            nearer = depth < z[q] * (1 - tolerance)
-            occluded[ask] = nearer & hit
-            unsure[ask] = nearer & ~hit
-        return occluded, unsure
+    def hidden_by(other, queries):
+        """(occluded, unsure) of the points `queries` (pixel indices) against faces `other`."""
+        depth, hit = ray_triangle(
+            verts_dst, faces, other, u.index_select(0, queries), v.index_select(0, queries), intrinsics
+        )
+        nearer = depth < z.index_select(0, queries) * (1 - tolerance)
+        return nearer & hit, nearer & ~hit
 
-    everything = torch.arange(u.numel(), device=u.device)
-    occluded, unsure = test(u.floor().long(), v.floor().long(), everything)
-    sel = unsure.nonzero().view(-1)
+    # For candidates (0 <= u < W, 0 <= v < H) truncation is floor; other pixels only need a safe index.
+    # int32 is ample for a pixel index and much cheaper to convert to than int64.
+    col = u.int().clamp_(0, width - 1)
+    row = v.int().clamp_(0, height - 1)
+    other = face_dst.index_select(0, row.mul_(width).add_(col))
+    # A point is never hidden by the face it lies on.
+    ask = (candidates.reshape(-1) & (other >= 0) & (other != face_src)).nonzero().view(-1)
+    occluded = torch.zeros(height * width, dtype=torch.bool, device=u.device)
+    if not ask.numel():
+        return occluded.view(height, width)
+    hit, unsure = hidden_by(other.index_select(0, ask), ask)
+    occluded.index_put_((ask,), hit)
+    sel = ask[unsure]
     if sel.numel():
-        col0, row0 = (u[sel] - 0.5).floor().long(), (v[sel] - 0.5).floor().long()
+        col0 = (u.index_select(0, sel) - 0.5).floor().long()
+        row0 = (v.index_select(0, sel) - 0.5).floor().long()
+        own = face_src.index_select(0, sel)
         found = torch.zeros_like(sel, dtype=torch.bool)
         for dc in (0, 1):
             for dr in (0, 1):
-                found |= test(col0 + dc, row0 + dr, sel)[0]
-        occluded[sel] = found
-    return occluded
+                c, r = col0 + dc, row0 + dr
+                inside_image = (c >= 0) & (c < width) & (r >= 0) & (r < height)
+                seen = face_dst.index_select(0, r.clamp(0, height - 1) * width + c.clamp(0, width - 1))
+                pick = (inside_image & (seen >= 0) & (seen != own)).nonzero().view(-1)
+                if pick.numel():
+                    hit = hidden_by(seen.index_select(0, pick), sel.index_select(0, pick))[0]
+                    found.index_put_((pick,), found.index_select(0, pick) | hit)
+        occluded.index_put_((sel,), found)
+    return occluded.view(height, width)
 
 
-def _apply_rigid(pose: torch.Tensor, points: torch.Tensor) -> torch.Tensor:
-    """pose (4, 4) applied to (3, ...) points, component-wise (planar layout)."""
+def _apply_rigid(pose: torch.Tensor, points) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """pose (4, 4) applied to points given as their three coordinate tensors (x, y, z) of equal shape."""
     r, t = pose[:3, :3], pose[:3, 3]
-    return torch.stack(
-        [r[i, 0] * points[0] + r[i, 1] * points[1] + r[i, 2] * points[2] + t[i] for i in range(3)]
-    )
+    out = []
+    for i in range(3):  # (r_i0 x + r_i1 y) + r_i2 z + t_i, in this order, written in place
+        row = torch.mul(points[0], r[i, 0])
+        row.add_(torch.mul(points[1], r[i, 1])).add_(torch.mul(points[2], r[i, 2])).add_(t[i])
+        out.append(row)
+    return tuple(out)
 
 
 def ray_triangle(verts_cam, faces, face_id, u, v, intrinsics):
