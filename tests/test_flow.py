@@ -290,3 +290,89 @@ class TestRenderPairErrors:
         with pytest.raises(ValueError, match="increasing"):
             Keyframes([0.0, 0.0], [torch.eye(4), torch.eye(4)])
         assert math.isfinite(float(Keyframes([0.0], [torch.eye(4)]).pose(3.0)[0, 0]))
+
+
+def _occlusion_reference(face_dst, verts_dst, faces, intrinsics, face_src, u, v, z, candidates, tolerance):
+    """The module docstring's occlusion rule, one pixel at a time (slow; small images only)."""
+    height, width = face_dst.shape
+
+    def hidden(col, row, k):
+        """(occluded, unsure) of pixel k's point against the face seen at pixel centre (col, row)."""
+        if not (0 <= col < width and 0 <= row < height):
+            return False, False
+        other = int(face_dst[row, col])
+        if other < 0 or other == int(face_src[k]):
+            return False, False
+        depth, hit = flow_module.ray_triangle(
+            verts_dst, faces, torch.tensor([other]), u[k : k + 1], v[k : k + 1], intrinsics
+        )
+        nearer = bool(depth[0] < z[k] * (1 - tolerance))
+        return nearer and bool(hit[0]), nearer and not bool(hit[0])
+
+    occluded = torch.zeros(height * width, dtype=torch.bool)
+    unsure_count = 0
+    for k in candidates.reshape(-1).nonzero().view(-1).tolist():
+        first, unsure = hidden(math.floor(u[k]), math.floor(v[k]), k)
+        if unsure:
+            unsure_count += 1
+            col0, row0 = math.floor(u[k] - 0.5), math.floor(v[k] - 0.5)
+            first = any(hidden(col0 + dc, row0 + dr, k)[0] for dc in (0, 1) for dr in (0, 1))
+        occluded[k] = first
+    return occluded.view(height, width), unsure_count
+
+
+class TestPointFlowReference:
+    @pytest.mark.parametrize(("name", "frame"), [("complex-S3T3", 2), ("S4T1", 5)])
+    def test_occlusion_matches_per_pixel_reference(self, monkeypatch, name, frame):
+        scene = paper_sequence(name, width=64, height=48)
+        seen = []
+        real = flow_module._occluded
+
+        def capture(*args):
+            seen.append((args, real(*args)))
+            return seen[-1][1]
+
+        monkeypatch.setattr(flow_module, "_occluded", capture)
+        out = render_pair(scene, frame, outputs=("mask", "mask_backward"))
+        unsure_total = 0
+        for args, occluded in seen:
+            fragments_dst, verts_dst, faces, intrinsics, face_src, u, v, z, candidates, tolerance = args
+            flat = [t.reshape(-1) for t in (face_src, u, v, z)]
+            expected, unsure = _occlusion_reference(
+                fragments_dst.face_id[0], verts_dst, faces, intrinsics, *flat, candidates, tolerance
+            )
+            unsure_total += unsure
+            assert torch.equal(occluded, expected)
+        assert len(seen) == 2 and any(bool(occluded.any()) for _, occluded in seen)
+        assert bool(((out["mask"] == MASK_OCCLUDED) | (out["mask_backward"] == MASK_OCCLUDED)).any())
+        assert unsure_total > 0  # the four-neighbour stage is exercised
+
+    def test_each_object_moves_with_its_own_motion(self):
+        scene = paper_sequence("complex-S2T3", width=160, height=120)
+        geometry = scene.geometry
+        cams = (scene.camera_T_objects(1), scene.camera_T_objects(2))
+        verts = geometry.to_camera(cams[0]).float()
+        fragments = flow_module.rasterize(
+            verts, geometry.faces, scene.intrinsics, face_object=geometry.face_slot
+        )
+        motion = flow_module._motions(cams[0], cams[1], True)
+        flow, mask = flow_module.point_flow(fragments, motion, scene.intrinsics, 0.05)
+        slot = fragments.object_id[0]
+        assert mask is None and {0, 1, 2} <= set(slot.unique().tolist())
+        rx, ry = scene.intrinsics.pixel_rays()
+        z = torch.where(slot >= 0, fragments.depth[0], 1.0)
+        point = torch.stack((rx[None, :] * z, ry[:, None] * z, z)).reshape(3, -1)
+        for k in range(motion.shape[0]):
+            pose = motion[k].float()
+            moved = (pose[:3, :3] @ point + pose[:3, 3:]).reshape(3, *slot.shape)
+            u = scene.intrinsics.fx * moved[0] / moved[2] + scene.intrinsics.cx
+            v = scene.intrinsics.fy * moved[1] / moved[2] + scene.intrinsics.cy
+            expected = torch.stack(
+                (
+                    u - (rx[None, :] * scene.intrinsics.fx + scene.intrinsics.cx),
+                    v - (ry[:, None] * scene.intrinsics.fy + scene.intrinsics.cy),
+                )
+            )
+            here = (slot == k) & ~torch.isnan(flow[0])
+            assert int(here.sum()) > 20
+            torch.testing.assert_close(flow[:, here], expected[:, here], rtol=0, atol=1e-3)
