@@ -310,19 +310,19 @@ def _occlusion_reference(face_dst, verts_dst, faces, intrinsics, face_src, u, v,
         return nearer and bool(hit[0]), nearer and not bool(hit[0])
 
     occluded = torch.zeros(height * width, dtype=torch.bool)
-    unsure_count = 0
+    second_stage = 0  # points found occluded only by the four-neighbour stage
     for k in candidates.reshape(-1).nonzero().view(-1).tolist():
         first, unsure = hidden(math.floor(u[k]), math.floor(v[k]), k)
         if unsure:
-            unsure_count += 1
             col0, row0 = math.floor(u[k] - 0.5), math.floor(v[k] - 0.5)
             first = any(hidden(col0 + dc, row0 + dr, k)[0] for dc in (0, 1) for dr in (0, 1))
+            second_stage += first
         occluded[k] = first
-    return occluded.view(height, width), unsure_count
+    return occluded.view(height, width), second_stage
 
 
 class TestPointFlowReference:
-    @pytest.mark.parametrize(("name", "frame"), [("complex-S3T3", 2), ("S4T1", 5)])
+    @pytest.mark.parametrize(("name", "frame"), [("complex-S4T4", 8), ("S4T1", 8)])
     def test_occlusion_matches_per_pixel_reference(self, monkeypatch, name, frame):
         scene = paper_sequence(name, width=64, height=48)
         seen = []
@@ -334,18 +334,18 @@ class TestPointFlowReference:
 
         monkeypatch.setattr(flow_module, "_occluded", capture)
         out = render_pair(scene, frame, outputs=("mask", "mask_backward"))
-        unsure_total = 0
+        second_stage = 0
         for args, occluded in seen:
             fragments_dst, verts_dst, faces, intrinsics, face_src, u, v, z, candidates, tolerance = args
             flat = [t.reshape(-1) for t in (face_src, u, v, z)]
-            expected, unsure = _occlusion_reference(
+            expected, found_late = _occlusion_reference(
                 fragments_dst.face_id[0], verts_dst, faces, intrinsics, *flat, candidates, tolerance
             )
-            unsure_total += unsure
+            second_stage += found_late
             assert torch.equal(occluded, expected)
         assert len(seen) == 2 and any(bool(occluded.any()) for _, occluded in seen)
         assert bool(((out["mask"] == MASK_OCCLUDED) | (out["mask_backward"] == MASK_OCCLUDED)).any())
-        assert unsure_total > 0  # the four-neighbour stage is exercised
+        assert second_stage > 0  # the four-neighbour stage decides some pixel
 
     def test_each_object_moves_with_its_own_motion(self):
         scene = paper_sequence("complex-S2T3", width=160, height=120)
