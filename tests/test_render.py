@@ -246,6 +246,34 @@ class TestAgainstTheFormerSampler:
         assert float((image - expected).abs().max()) < 1e-5
 
 
+class TestInPlacePath:
+    """Without autograd `shade` and the sampler work in place in reused buffers: the same arithmetic."""
+
+    @pytest.mark.parametrize("block", [977, 1 << 15])  # several blocks with a short last one; one block
+    def test_same_image_as_the_autograd_path(self, block, monkeypatch):
+        monkeypatch.setattr(render, "SAMPLE_BLOCK", block)
+        scene = paper_sequence("complex-S2T3", width=160, height=120)
+        mips = mip_textures(None, scene, "cpu")
+        pose = scene.camera_pose(2).clone().requires_grad_(True)
+        with_grad = render_image(scene, 2, mips, supersample=1, camera_pose=pose)
+        assert with_grad.requires_grad
+        with torch.no_grad():
+            without = render_image(scene, 2, mips, supersample=1, camera_pose=pose)
+        assert torch.equal(with_grad.detach(), without)
+        assert torch.equal(without, render_image(scene, 2, mips, supersample=1))
+
+    def test_reused_buffers_carry_nothing_over(self, monkeypatch):
+        small = paper_sequence("complex-S2T3", width=80, height=60)
+        large = paper_sequence("S2T4", width=160, height=120)
+        mips_small, mips_large = mip_textures(None, small, "cpu"), mip_textures(None, large, "cpu")
+        first = render_image(small, 1, mips_small, supersample=1)
+        other = render_image(large, 0, mips_large, supersample=2)
+        assert torch.equal(render_image(small, 1, mips_small, supersample=1), first)
+        monkeypatch.setattr(render, "_WORKSPACE_MAX", 0)  # fresh buffers every call
+        assert torch.equal(render_image(small, 1, mips_small, supersample=1), first)
+        assert torch.equal(render_image(large, 0, mips_large, supersample=2), other)
+
+
 def wall_scene(size=(24, 32), distance: float = 3.0) -> Scene:
     """A road-textured wall filling the view of a camera 1.5 m above ground looking along world x."""
     wall = grid((distance, 4.0, -1.5), (0.0, -8.0, 0.0), (0.0, 0.0, 6.0), 1, 1, Material.ROAD)

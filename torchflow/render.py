@@ -21,6 +21,7 @@ normals. The mip level of a pixel is a filter choice and gets no gradient, nor d
 from __future__ import annotations
 
 import math
+import threading
 import weakref
 from collections import OrderedDict
 from dataclasses import dataclass
@@ -195,15 +196,32 @@ class TextureAtlas:
         fresh buffers of ~100 bytes per point, which for a 1280×960 view cost more in page faults than
         the gathers themselves.
         """
-        if u.shape[0] <= SAMPLE_BLOCK:
-            return self._sample_block(slots, u, v, level)
-        blocks = [
-            self._sample_block(*(x[start : start + SAMPLE_BLOCK] for x in (slots, u, v, level)))
-            for start in range(0, u.shape[0], SAMPLE_BLOCK)
-        ]
-        return torch.cat(blocks, 1)
+        n = u.shape[0]
+        if torch.is_grad_enabled() and (u.requires_grad or v.requires_grad):
+            if n <= SAMPLE_BLOCK:
+                return self._sample_block(slots, u, v, level)
+            blocks = [
+                self._sample_block(*(x[start : start + SAMPLE_BLOCK] for x in (slots, u, v, level)))
+                for start in range(0, n, SAMPLE_BLOCK)
+            ]
+            return torch.cat(blocks, 1)
+        # Without autograd each block writes its colours into the result and reuses one texel buffer.
+        out = torch.empty(3, n, dtype=u.dtype, device=u.device)
+        size = 8 * min(n, SAMPLE_BLOCK)
+        texels = _buffer("texels", 3 * size, self.texels.dtype, u.device).view(3, size)
+        index = _buffer("index", size, self.level_offset.dtype, u.device)
+        weight = _buffer("weight", size, u.dtype, u.device)
+        for start in range(0, n, SAMPLE_BLOCK):
+            stop = min(n, start + SAMPLE_BLOCK)
+            part = (x[start:stop] for x in (slots, u, v, level))
+            m = 8 * (stop - start)
+            scratch = (texels[:, :m], index[:m].view(4, 2, -1), weight[:m].view(4, 2, -1))
+            self._sample_block(*part, out=out[:, start:stop], scratch=scratch)
+        return out
 
-    def _sample_block(self, slots, u: torch.Tensor, v: torch.Tensor, level: torch.Tensor) -> torch.Tensor:
+    def _sample_block(self, slots, u, v, level, out=None, scratch=None) -> torch.Tensor:
+        """Trilinear samples (3, n) of one block; into `out` (3, n) and with `scratch` = buffers of the
+        texels (3, 8n), their indices and their weights (4, 2, n) each, when given (no autograd then)."""
         dtype = u.dtype
         metres = self.metres.to(dtype)
         s = u / metres[:, 0].index_select(0, slots)
@@ -223,12 +241,29 @@ class TextureAtlas:
         itype = self.level_offset.dtype  # int32 below 2^31 texels: half the index traffic of int64
         row = size[0].to(itype) + 2
         i00 = self.level_offset.index_select(0, keys.view(-1)).view(2, -1) + y0.to(itype) * row + x0.to(itype)
-        index = torch.stack((i00, i00 + 1, i00 + row, i00 + row + 1)).view(-1)  # 4×2×N
         bottom = (y - y0) * torch.stack((1 - frac, frac))  # 2×N: level weight × bilinear weight in y
         upper = torch.stack((1 - frac, frac)) - bottom
-        weight = torch.stack(((1 - fx) * upper, fx * upper, (1 - fx) * bottom, fx * bottom)).view(8, -1)
-        texels = self.texels.index_select(1, index).view(3, 8, -1).to(dtype)
-        out = texels[:, 0] * weight[0]
+        if scratch is None:
+            index = torch.stack((i00, i00 + 1, i00 + row, i00 + row + 1)).view(-1)  # 4×2×N
+            weight = torch.stack(((1 - fx) * upper, fx * upper, (1 - fx) * bottom, fx * bottom)).view(8, -1)
+            texels = self.texels.new_empty(3, index.shape[0])
+        else:  # the same, written into the buffers
+            texels, index, weight = scratch
+            index[0].copy_(i00)
+            torch.add(i00, 1, out=index[1])
+            torch.add(i00, row, out=index[2])
+            torch.add(index[2], 1, out=index[3])
+            rest = 1 - fx
+            for k, (a, b) in enumerate(((rest, upper), (fx, upper), (rest, bottom), (fx, bottom))):
+                torch.mul(a, b, out=weight[k])
+            index, weight = index.view(-1), weight.view(8, -1)
+        for c in range(3):  # row by row: the contiguous 1-D gather is ~2x faster than along dim 1
+            torch.index_select(self.texels[c], 0, index, out=texels[c])
+        texels = texels.view(3, 8, -1).to(dtype)
+        if out is None:
+            out = texels[:, 0] * weight[0]
+        else:
+            torch.mul(texels[:, 0], weight[0], out=out)
         for k in range(1, 8):
             out.addcmul_(texels[:, k], weight[k])
         return out
@@ -238,6 +273,29 @@ def _check_slots(slots: torch.Tensor, materials: torch.Tensor) -> None:
     """ValueError naming the first material whose slot is -1 (no texture)."""
     if slots.numel() and int(slots.min()) < 0:
         raise ValueError(f"textures has no MipTexture for material {int(materials[slots < 0][0])}")
+
+
+_WORKSPACE = threading.local()
+_WORKSPACE_MAX = 1 << 20  # points; larger views get fresh buffers (the workspace stays <= ~20 MB float32)
+
+
+def _buffer(name: str, n: int, dtype: torch.dtype, device) -> torch.Tensor:
+    """An uninitialised (n,) buffer for scratch without autograd, reused across calls (per thread).
+
+    Fresh tensors of a view's size are mapped anew by the allocator and page-fault on first write, which
+    costs several times the arithmetic written into them; so the shading's scratch lives here while
+    n <= `_WORKSPACE_MAX`. The caller must not return it or keep it past the call.
+    """
+    if n > _WORKSPACE_MAX:
+        return torch.empty(n, dtype=dtype, device=device)
+    buffers = getattr(_WORKSPACE, "buffers", None)
+    if buffers is None:
+        buffers = _WORKSPACE.buffers = {}
+    key = (name, dtype, str(device))
+    held = buffers.get(key)
+    if held is None or held.shape[0] < n:
+        held = buffers[key] = torch.empty(max(n, SAMPLE_BLOCK), dtype=dtype, device=device)
+    return held[:n]
 
 
 _MIP_CACHE: dict = {}
@@ -324,11 +382,12 @@ def _uv_footprint(uv: torch.Tensor, same: torch.Tensor):
     def axis_diff(dim):
         fwd = uv.diff(dim=dim + 1)
         ok = same.diff(dim=dim) == 0
-        pad_after = (0, 1) if dim == 1 else (0, 0, 0, 1)
-        pad_before = (1, 0) if dim == 1 else (0, 0, 1, 0)
-        forward, backward = F.pad(fwd, pad_after), F.pad(fwd, pad_before)
-        forward_ok, backward_ok = F.pad(ok, pad_after), F.pad(ok, pad_before)
-        return torch.where(forward_ok, forward, torch.where(backward_ok, backward, 0.0))
+        out = torch.zeros_like(uv)
+        n = uv.shape[dim + 1]
+        after, before = out.narrow(dim + 1, 1, n - 1), out.narrow(dim + 1, 0, n - 1)
+        torch.where(ok, fwd, after, out=after)  # the backward difference where valid, else zero,
+        torch.where(ok, fwd, before, out=before)  # then the forward one where that is valid
+        return out
 
     return axis_diff(1), axis_diff(0)
 
@@ -380,13 +439,31 @@ def shade(
     # uv at the covered pixels, planar: u_c, v_c (N,), differentiable in the vertices through the bary
     planar_bary = fragments.bary[0].permute(2, 0, 1).reshape(3, -1)  # the rasteriser's storage order
     face_uv = uv.to(device=device, dtype=dtype)[faces].permute(1, 2, 0)  # 3 corners × 2 × F
-    u_c = v_c = None
-    for k in range(3):
-        weight = planar_bary[k].index_select(0, pix)
-        du, dv = (c.index_select(0, face_c) * weight for c in face_uv[k])
-        u_c, v_c = (du, dv) if u_c is None else (u_c + du, v_c + dv)
+    # Without autograd the same sums are formed in place, in a few buffers (fresh ones page-fault).
+    fast = not (
+        torch.is_grad_enabled()
+        and (fragments.bary.requires_grad or uv.requires_grad or verts_cam.requires_grad)
+    )
+    n = pix.shape[0]
+    if fast:
+        u_c, v_c, weight, part = (_buffer(f"shade{i}", n, dtype, device) for i in range(4))
+        for k in range(3):
+            torch.index_select(planar_bary[k], 0, pix, out=weight)
+            for acc, c in zip((u_c, v_c), face_uv[k], strict=True):
+                torch.index_select(c, 0, face_c, out=acc if k == 0 else part)
+                (acc if k == 0 else part).mul_(weight)
+                if k:
+                    acc.add_(part)
+    else:
+        u_c = v_c = None
+        for k in range(3):
+            weight = planar_bary[k].index_select(0, pix)
+            du, dv = (c.index_select(0, face_c) * weight for c in face_uv[k])
+            u_c, v_c = (du, dv) if u_c is None else (u_c + du, v_c + dv)
     uv_img = torch.zeros(2, height * width, dtype=dtype, device=device)
-    uv_img = uv_img.index_copy(1, pix, torch.stack((u_c, v_c)).detach()).view(2, height, width)
+    uv_img[0].index_copy_(0, pix, u_c.detach())  # row by row: 1-D index_copy_ is the fast path
+    uv_img[1].index_copy_(0, pix, v_c.detach())
+    uv_img = uv_img.view(2, height, width)
     label = (face_material if face_label is None else face_label).to(device)
     table = torch.cat((label.new_full((1,), -1), label))
     same = table.index_select(0, (face + 1).view(-1)).view(height, width)
@@ -408,15 +485,23 @@ def shade(
     if int(slots.min()) < 0:  # only the visible faces need a texture
         _check_slots(slots, face_material.to(device).index_select(0, face_c))
     scale = atlas.texels_per_metre.to(dtype).T.index_select(1, slots)  # 2×N texels per metre
-    squared = None  # the squared footprint: the longer of the pixel's two uv steps, in texels
-    for diff in (du_dx, du_dy):
-        du, dv = (c.reshape(-1).index_select(0, pix) for c in diff)
-        length = (du * scale[0]).square_().addcmul_(dv * scale[1], dv * scale[1])
-        squared = length if squared is None else torch.maximum(squared, length)
-    level = (torch.log2(squared.clamp_(min=1e-12)).mul_(0.5) + mip_bias).clamp_(min=0)
+    # the squared footprint: the longer of the pixel's two uv steps, in texels (no gradient: in place)
+    squared, length, dv = (_buffer(f"shade{i}", n, dtype, device) for i in (2, 3, 4))  # 2, 3 are free
+    for first, diff in ((True, du_dx), (False, du_dy)):
+        out = squared if first else length
+        torch.index_select(diff[0].view(-1), 0, pix, out=out)
+        torch.index_select(diff[1].view(-1), 0, pix, out=dv)
+        out.mul_(scale[0]).square_().addcmul_(dv.mul_(scale[1]), dv)
+        if not first:
+            torch.maximum(squared, length, out=squared)
+    level = squared.clamp_(min=1e-12).log2_().mul_(0.5).add_(mip_bias).clamp_(min=0)
     colour = atlas.sample_planar(slots, u_c, v_c, level)
-    colour = colour * face_light.index_select(0, face_c)
-    return image.view(3, -1).index_copy(1, pix, colour.clamp(0, 1)).view(3, height, width)
+    light = face_light.index_select(0, face_c)
+    colour = colour.mul_(light).clamp_(0, 1) if fast else (colour * light).clamp(0, 1)
+    flat = image.view(3, -1)  # a fresh sky, written in place row by row
+    for c in range(3):
+        flat[c].index_copy_(0, pix, colour[c])
+    return image
 
 
 def _sky(intrinsics, camera_T_world, lighting: Lighting, device, dtype=torch.float32) -> torch.Tensor:
