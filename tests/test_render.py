@@ -262,6 +262,23 @@ class TestInPlacePath:
         assert torch.equal(with_grad.detach(), without)
         assert torch.equal(without, render_image(scene, 2, mips, supersample=1))
 
+    def test_sky_gradient_in_the_camera_rotation(self):
+        scene = wall_scene((12, 16))
+        base = transforms.inverse(scene.camera_pose(0))
+
+        def sky(angle):  # pitch the camera about its x axis; the sky is smooth in it
+            c, s = torch.cos(angle), torch.sin(angle)
+            zero, one = torch.zeros_like(c), torch.ones_like(c)
+            pitch = torch.stack((torch.stack((one, zero, zero)), torch.stack((zero, c, -s)),
+                                 torch.stack((zero, s, c))))  # fmt: skip
+            camera_T_world = torch.cat((pitch @ base[:3], base[3:]))  # noqa: N806
+            return render._sky(scene.intrinsics, camera_T_world, render.Lighting(), "cpu", torch.float64)
+
+        angle = torch.tensor([0.05], dtype=torch.float64, requires_grad=True)
+        image = sky(angle[0])
+        assert 0.2 < float(((image[0] > 0.42 + 1e-9) & (image[0] < 0.78 - 1e-9)).double().mean()) < 1
+        assert torch.autograd.gradcheck(lambda a: sky(a[0]), (angle,), eps=1e-6, atol=1e-6)
+
     def test_reused_buffers_carry_nothing_over(self, monkeypatch):
         small = paper_sequence("complex-S2T3", width=80, height=60)
         large = paper_sequence("S2T4", width=160, height=120)

@@ -276,7 +276,7 @@ def _check_slots(slots: torch.Tensor, materials: torch.Tensor) -> None:
 
 
 _WORKSPACE = threading.local()
-_WORKSPACE_MAX = 1 << 20  # points; larger views get fresh buffers (the workspace stays <= ~20 MB float32)
+_WORKSPACE_MAX = 1 << 20  # elements per buffer; larger ones are fresh (the workspace stays < 50 MB float32)
 
 
 def _buffer(name: str, n: int, dtype: torch.dtype, device) -> torch.Tensor:
@@ -284,7 +284,8 @@ def _buffer(name: str, n: int, dtype: torch.dtype, device) -> torch.Tensor:
 
     Fresh tensors of a view's size are mapped anew by the allocator and page-fault on first write, which
     costs several times the arithmetic written into them; so the shading's scratch lives here while
-    n <= `_WORKSPACE_MAX`. The caller must not return it or keep it past the call.
+    n <= `_WORKSPACE_MAX` (~20 MB in all for a 640×480 view). The caller must not return it or keep
+    it past the call.
     """
     if n > _WORKSPACE_MAX:
         return torch.empty(n, dtype=dtype, device=device)
@@ -376,14 +377,18 @@ def _uv_footprint(uv: torch.Tensor, same: torch.Tensor):
             with the same label, forward where possible, else backward, else zero.
 
     Returns:
-        (d/dx, d/dy), each (2, H, W).
+        (d/dx, d/dy), each (2, H, W); up to `_WORKSPACE_MAX` points these are reused buffers, valid
+        until the next call.
     """
 
     def axis_diff(dim):
-        fwd = uv.diff(dim=dim + 1)
-        ok = same.diff(dim=dim) == 0
-        out = torch.zeros_like(uv)
         n = uv.shape[dim + 1]
+        shape = list(uv.shape)
+        shape[dim + 1] = n - 1
+        fwd = _buffer("fwd", math.prod(shape), uv.dtype, uv.device).view(shape)
+        torch.sub(uv.narrow(dim + 1, 1, n - 1), uv.narrow(dim + 1, 0, n - 1), out=fwd)  # uv.diff(dim + 1)
+        ok = same.diff(dim=dim) == 0
+        out = _buffer(f"footprint{dim}", uv.numel(), uv.dtype, uv.device).view(uv.shape).zero_()
         after, before = out.narrow(dim + 1, 1, n - 1), out.narrow(dim + 1, 0, n - 1)
         torch.where(ok, fwd, after, out=after)  # the backward difference where valid, else zero,
         torch.where(ok, fwd, before, out=before)  # then the forward one where that is valid
@@ -460,7 +465,7 @@ def shade(
             weight = planar_bary[k].index_select(0, pix)
             du, dv = (c.index_select(0, face_c) * weight for c in face_uv[k])
             u_c, v_c = (du, dv) if u_c is None else (u_c + du, v_c + dv)
-    uv_img = torch.zeros(2, height * width, dtype=dtype, device=device)
+    uv_img = _buffer("uv", 2 * height * width, dtype, device).view(2, -1).zero_()
     uv_img[0].index_copy_(0, pix, u_c.detach())  # row by row: 1-D index_copy_ is the fast path
     uv_img[1].index_copy_(0, pix, v_c.detach())
     uv_img = uv_img.view(2, height, width)
@@ -508,12 +513,12 @@ def _sky(intrinsics, camera_T_world, lighting: Lighting, device, dtype=torch.flo
     """(3, H, W) sky gradient by the world elevation of each pixel's ray."""
     rx, ry = intrinsics.pixel_rays(dtype, device)
     up = camera_T_world[:3, :3].to(dtype).to(device)[:, 2]  # world z in camera axes
-    rise = up[0] * rx[None, :] + up[1] * ry[:, None] + up[2]  # r · up for r = (rx, ry, 1)
-    length = torch.sqrt(rx[None, :] ** 2 + ry[:, None] ** 2 + 1)
-    s = (torch.asin((rise / length).clamp(-1, 1)) / math.radians(30)).clamp(0, 1)
+    rise = (up[0] * rx[None, :] + up[1] * ry[:, None]).add_(up[2])  # r · up for r = (rx, ry, 1)
+    length = (rx[None, :] ** 2 + ry[:, None] ** 2).add_(1).sqrt_()
+    s = rise.div_(length).clamp_(-1, 1).asin_().div_(math.radians(30)).clamp_(0, 1)  # in place: no faults
     horizon = torch.tensor(lighting.sky_horizon, dtype=dtype, device=device)[:, None, None]
     zenith = torch.tensor(lighting.sky_zenith, dtype=dtype, device=device)[:, None, None]
-    return horizon + (zenith - horizon) * s
+    return ((zenith - horizon) * s).add_(horizon)
 
 
 def render_image(
