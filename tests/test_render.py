@@ -62,7 +62,7 @@ def reference_sample_planar(atlas_textures: dict):
     """A stand-in for `TextureAtlas.sample_planar` that samples every slot with `reference_sample`."""
     mips = [atlas_textures[m] for m in sorted(atlas_textures)]
 
-    def sample_planar(self, slots, u, v, level):
+    def sample_planar(self, slots, u, v, level, out=None):  # returns fresh samples, whatever `out`
         out = torch.zeros(u.shape[0], 3)
         for slot in torch.unique(slots).tolist():
             sel = (slots == slot).nonzero().view(-1)

@@ -189,8 +189,11 @@ class TextureAtlas:
         """
         return self.sample_planar(slots, uv[:, 0], uv[:, 1], level).T
 
-    def sample_planar(self, slots, u: torch.Tensor, v: torch.Tensor, level: torch.Tensor) -> torch.Tensor:
-        """`sample` with planar coordinates u, v (N,) each; returns (3, N).
+    def sample_planar(
+        self, slots, u: torch.Tensor, v: torch.Tensor, level: torch.Tensor, *, out: torch.Tensor | None = None
+    ) -> torch.Tensor:
+        """`sample` with planar coordinates u, v (N,) each; returns (3, N), written into `out` (3, N) when
+        given (not with autograd: then it is ignored).
 
         Points are taken in blocks of `SAMPLE_BLOCK`: the eight texels per point would otherwise need
         fresh buffers of ~100 bytes per point, which for a 1280×960 view cost more in page faults than
@@ -206,7 +209,8 @@ class TextureAtlas:
             ]
             return torch.cat(blocks, 1)
         # Without autograd each block writes its colours into the result and reuses one texel buffer.
-        out = torch.empty(3, n, dtype=u.dtype, device=u.device)
+        if out is None:
+            out = torch.empty(3, n, dtype=u.dtype, device=u.device)
         size = 8 * min(n, SAMPLE_BLOCK)
         texels = _buffer("texels", 3 * size, self.texels.dtype, u.device).view(3, size)
         index = _buffer("index", size, self.level_offset.dtype, u.device)
@@ -233,7 +237,11 @@ class TextureAtlas:
         frac = level - low
         key = slots * self.max_levels + low.long()
         keys = torch.stack((key, key + (low < top)))  # 2×N: levels floor(λ) and floor(λ) + 1 (or the top)
-        size = self.level_size.to(dtype).index_select(1, keys.view(-1)).view(2, 2, -1)  # (w, h)×2×N
+        level_size = self.level_size.to(dtype)
+        size = level_size.new_empty(2, keys.numel())  # (w, h)×2×N, gathered row by row (fast 1-D path)
+        for r in range(2):
+            torch.index_select(level_size[r], 0, keys.view(-1), out=size[r])
+        size = size.view(2, 2, -1)
         # padded texel j has its centre at j - 0.5 texels of the tile: x, y in padded texel units
         x, y = s * size[0] + 0.5, t * size[1] + 0.5
         x0, y0 = torch.floor(x.detach()), torch.floor(y.detach())
@@ -489,7 +497,10 @@ def shade(
     slots = face_slot.index_select(0, face_c)
     if int(slots.min()) < 0:  # only the visible faces need a texture
         _check_slots(slots, face_material.to(device).index_select(0, face_c))
-    scale = atlas.texels_per_metre.to(dtype).T.index_select(1, slots)  # 2×N texels per metre
+    per_metre = atlas.texels_per_metre.to(dtype).T.contiguous()
+    scale = per_metre.new_empty(2, n)  # 2×N texels per metre, gathered row by row
+    for r in range(2):
+        torch.index_select(per_metre[r], 0, slots, out=scale[r])
     # the squared footprint: the longer of the pixel's two uv steps, in texels (no gradient: in place)
     squared, length, dv = (_buffer(f"shade{i}", n, dtype, device) for i in (2, 3, 4))  # 2, 3 are free
     for first, diff in ((True, du_dx), (False, du_dy)):
@@ -500,7 +511,8 @@ def shade(
         if not first:
             torch.maximum(squared, length, out=squared)
     level = squared.clamp_(min=1e-12).log2_().mul_(0.5).add_(mip_bias).clamp_(min=0)
-    colour = atlas.sample_planar(slots, u_c, v_c, level)
+    scratch = _buffer("colour", 3 * n, dtype, device).view(3, n) if fast else None  # not kept by autograd
+    colour = atlas.sample_planar(slots, u_c, v_c, level, out=scratch)
     light = face_light.index_select(0, face_c)
     colour = colour.mul_(light).clamp_(0, 1) if fast else (colour * light).clamp(0, 1)
     flat = image.view(3, -1)  # a fresh sky, written in place row by row
