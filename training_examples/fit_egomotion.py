@@ -49,15 +49,14 @@ def parameters_from_pose(pose: torch.Tensor) -> tuple[torch.Tensor, float, float
 LEVELS = 4
 
 
-def pyramid(image: torch.Tensor, first: int = 0) -> torch.Tensor:
-    """A (3, H, W) image at scales 1/2^first, ..., 1/2^(LEVELS - 1), flattened and weighted so that the
-    sum of squares of a difference is the sum over those scales of its mean squared difference."""
+def pyramid(image: torch.Tensor) -> torch.Tensor:
+    """A (3, H, W) image at scales 1, 1/2, ..., 1/2^(LEVELS - 1), flattened and weighted so that the sum
+    of squares of a difference is the sum over the scales of its mean squared difference."""
     parts, level = [], image[None]
     for k in range(LEVELS):
         if k:
             level = F.avg_pool2d(level, 2)
-        if k >= first:
-            parts.append(level.reshape(-1) / math.sqrt(level.numel()))
+        parts.append(level.reshape(-1) / math.sqrt(level.numel()))
     return torch.cat(parts)
 
 
@@ -102,13 +101,12 @@ def fit(
         )
 
     with torch.no_grad():
-        target = render()  # frame t + 1 as the scene has it
-    targets = [pyramid(target, first) for first in range(LEVELS)]
+        target = pyramid(render())  # frame t + 1 as the scene has it
 
-    def residual(x: torch.Tensor, first: int = 0) -> torch.Tensor:
-        """The pyramid of rendered minus target image from scale 1/2^first down, at parameters x."""
+    def residual(x: torch.Tensor) -> torch.Tensor:
+        """The pyramid of rendered minus target image at parameters x."""
         pose = pose_from_parameters(origin + x[:3] * unit, x[3] * angle_offset_deg, x[4] * angle_offset_deg)
-        return pyramid(render(pose), first) - targets[first]
+        return pyramid(render(pose)) - target
 
     history = {"loss": [], "translation_error": [], "yaw_error_deg": [], "pitch_error_deg": [], "seconds": []}
     began = time.perf_counter()

@@ -161,10 +161,11 @@ def antialias(
     for axis in (0, 1):  # x then y neighbours
         a = (index[:, :, :-1] if axis == 0 else index[:, :-1, :]).reshape(-1)
         b = (index[:, :, 1:] if axis == 0 else index[:, 1:, :]).reshape(-1)
-        pair = (face.index_select(0, a) != face.index_select(0, b)).nonzero().view(-1)
-        a, b = a.index_select(0, pair), b.index_select(0, pair)
-        t_ab, ok_ab = screen.exit(a, face.index_select(0, a), axis, +1, width, height)
-        t_ba, ok_ba = screen.exit(b, face.index_select(0, b), axis, -1, width, height)
+        face_a, face_b = face.index_select(0, a), face.index_select(0, b)
+        pair = (face_a != face_b).nonzero().view(-1)
+        a, b, face_a, face_b = (t.index_select(0, pair) for t in (a, b, face_a, face_b))
+        t_ab, ok_ab = screen.exit(a, face_a, axis, +1, width, height)
+        t_ba, ok_ba = screen.exit(b, face_b, axis, -1, width, height)
         # Both faces leave through a silhouette: the nearer face's outline is the one seen.
         nearer_a = depth.index_select(0, a) <= depth.index_select(0, b)
         use_ab = ok_ab & (nearer_a | ~ok_ba)
@@ -199,8 +200,7 @@ class _ScreenTriangles:
         z_safe = torch.where(in_front, z, torch.ones_like(z))  # no inf/NaN in the unused branch's gradient
         self.u = (fx * verts[..., 0] / z_safe + cx).reshape(-1)  # (B·V,), planar
         self.v = (fy * verts[..., 1] / z_safe + cy).reshape(-1)
-        self.num_verts = num_verts
-        self.faces = faces
+        self.num_verts, self.num_faces = num_verts, faces.shape[0]
         self.corner = [faces[:, k].contiguous() for k in range(3)]
         offset = (torch.arange(batch, device=verts.device) * num_verts)[:, None]
         with torch.no_grad():
@@ -212,13 +212,12 @@ class _ScreenTriangles:
             self.eligible = front.index_select(0, ids[0]) & front.index_select(0, ids[1])
             self.eligible &= front.index_select(0, ids[2]) & (area != 0)
             self.sign = torch.where(area > 0, 1.0, -1.0).to(verts.dtype)  # (B·F,)
-            num_faces = faces.shape[0]
+            num_faces = self.num_faces
             batch_of = torch.arange(batch, device=verts.device).repeat_interleave(num_faces)
             across = topology.neighbour.to(verts.device).repeat(batch, 1)  # (B·F, 3)
             across_flat = (across + (batch_of * num_faces)[:, None]).clamp(min=0)
             across_sign = self.sign.index_select(0, across_flat.view(-1)).view(-1, 3)
             self.silhouette = (across < 0) | (across_sign != self.sign[:, None])  # (B·F, 3)
-        self.num_faces = faces.shape[0]
 
     def exit(self, pixel, face, axis: int, step: int, width: int, height: int):
         """Where the segment from each pixel centre to its neighbour (step = +-1 along axis 0 = x or
