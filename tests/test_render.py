@@ -139,16 +139,25 @@ class TestTextureAtlas:
                 out[sel], reference_sample(texture, uv[sel], level[sel]), rtol=0, atol=1e-5
             )
 
-    def test_one_table_with_each_level_in_it(self):
+    def test_one_image_with_each_level_in_it(self):
         atlas = TextureAtlas.build(self.TEXTURES)
-        texels = sum(level[0, 0].numel() for t in self.TEXTURES.values() for level in t.levels)
-        assert atlas.texels.shape == (3, texels) and atlas.max_levels == 7
+        assert atlas.texels.dim() == 3 and atlas.texels.shape[0] == 3 and atlas.max_levels == 7
+        rects = atlas.level_rect.tolist()
+        used = [r for r in rects if r[2] > 0]
+        assert len(used) == sum(len(t.levels) for t in self.TEXTURES.values())
+        # the padded rectangles lie inside the image and do not overlap
+        height, width = atlas.texels.shape[1:]
+        cover = torch.zeros(height, width, dtype=torch.int64)
+        for x, y, w, h in used:
+            assert x + w <= width and y + h <= height
+            cover[y : y + h, x : x + w] += 1
+        assert int(cover.max()) == 1
         slot, lv = 2, 1  # material 5, level 1: (2, 8) texels, stored padded
-        start = int(atlas.level_offset[slot * atlas.max_levels + lv])
+        x, y, w, h = rects[slot * atlas.max_levels + lv]
         padded = self.TEXTURES[5].levels[lv][0]
-        assert atlas.level_size[:, slot * atlas.max_levels + lv].tolist() == [8.0, 2.0]
-        assert torch.equal(atlas.texels[:, start : start + padded[0].numel()], padded.reshape(3, -1))
-        # the texture's levels are now views of the table: a texture set is held in memory once
+        assert atlas.level_size[:, slot * atlas.max_levels + lv].tolist() == [8.0, 2.0] and (w, h) == (10, 4)
+        assert torch.equal(atlas.texels[:, y : y + h, x : x + w], padded)
+        # the texture's levels are now views of the atlas: a texture set is held in memory once
         storage = atlas.texels.untyped_storage().data_ptr()
         assert all(lv.untyped_storage().data_ptr() == storage for lv in self.TEXTURES[5].levels)
 
@@ -243,15 +252,13 @@ class TestAgainstTheFormerSampler:
         image = render_image(scene, 0, mips, supersample=supersample)
         monkeypatch.setattr(TextureAtlas, "sample_planar", reference_sample_planar(mips))
         expected = render_image(scene, 0, mips, supersample=supersample)
-        assert float((image - expected).abs().max()) < 1e-5
+        # float32 atlas coordinates place a lookup within ~2e-4 texel (TextureAtlas): a few 1e-5 of colour
+        # for these textures, 1/40 of an 8-bit step
+        assert float((image - expected).abs().max()) < 1e-4
 
 
-class TestInPlacePath:
-    """Without autograd `shade` and the sampler work in place in reused buffers: the same arithmetic."""
-
-    @pytest.mark.parametrize("block", [977, 1 << 15])  # several blocks with a short last one; one block
-    def test_same_image_as_the_autograd_path(self, block, monkeypatch):
-        monkeypatch.setattr(render, "SAMPLE_BLOCK", block)
+class TestShadingPaths:
+    def test_same_image_with_and_without_autograd(self):
         scene = paper_sequence("complex-S2T3", width=160, height=120)
         mips = mip_textures(None, scene, "cpu")
         pose = scene.camera_pose(2).clone().requires_grad_(True)
@@ -278,17 +285,6 @@ class TestInPlacePath:
         image = sky(angle[0])
         assert 0.2 < float(((image[0] > 0.42 + 1e-9) & (image[0] < 0.78 - 1e-9)).double().mean()) < 1
         assert torch.autograd.gradcheck(lambda a: sky(a[0]), (angle,), eps=1e-6, atol=1e-6)
-
-    def test_reused_buffers_carry_nothing_over(self, monkeypatch):
-        small = paper_sequence("complex-S2T3", width=80, height=60)
-        large = paper_sequence("S2T4", width=160, height=120)
-        mips_small, mips_large = mip_textures(None, small, "cpu"), mip_textures(None, large, "cpu")
-        first = render_image(small, 1, mips_small, supersample=1)
-        other = render_image(large, 0, mips_large, supersample=2)
-        assert torch.equal(render_image(small, 1, mips_small, supersample=1), first)
-        monkeypatch.setattr(render, "_WORKSPACE_MAX", 0)  # fresh buffers every call
-        assert torch.equal(render_image(small, 1, mips_small, supersample=1), first)
-        assert torch.equal(render_image(large, 0, mips_large, supersample=2), other)
 
 
 def wall_scene(size=(24, 32), distance: float = 3.0) -> Scene:
@@ -327,9 +323,8 @@ class TestGradients:
                               wall_scene().intrinsics)  # fmt: skip
         assert bool(fragments.covered.all())
 
-    def test_gradcheck_pose_of_the_vertices(self, monkeypatch):
+    def test_gradcheck_pose_of_the_vertices(self):
         # in-plane motions of a fronto-parallel wall keep every pixel's mip level, which gets no gradient
-        monkeypatch.setattr(render, "SAMPLE_BLOCK", 200)  # through several blocks of sampling
         params = torch.tensor([0.013, -0.021, 0.004], dtype=torch.float64, requires_grad=True)
         assert torch.autograd.gradcheck(self.shade_wall, (params,), eps=1e-6, atol=1e-5, fast_mode=True)
 

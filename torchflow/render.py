@@ -21,10 +21,9 @@ normals. The mip level of a pixel is a filter choice and gets no gradient, nor d
 from __future__ import annotations
 
 import math
-import threading
 import weakref
 from collections import OrderedDict
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import torch
 import torch.nn.functional as F
@@ -36,7 +35,6 @@ from torchflow.scene import transforms
 
 DEFAULT_BLUR_SIGMA = 1.0
 DEFAULT_MIP_BIAS = 0.0
-SAMPLE_BLOCK = 1 << 15  # points per block of texture sampling (see TextureAtlas.sample_planar)
 
 
 @dataclass(frozen=True)
@@ -87,23 +85,29 @@ class MipTexture:
 
 @dataclass(frozen=True)
 class TextureAtlas:
-    """Every padded mip level of every texture of a render in one flat table, sampled with plain gathers.
+    """Every padded mip level of every texture of a render in one 2-D image, sampled by `grid_sample`.
 
-    Level l of texture slot s is stored row-major at `level_offset[s * max_levels + l]` with its one texel
-    of wrap-around padding, so the four bilinear neighbours of any point of the tile are inside it. Trilinear
-    filtering (Williams 1983, "Pyramidal parametrics"): texel i of a w-texel level has its centre at
-    (i + 0.5) / w of the tile, bilinear between the four nearest centres (across the tile border by the
-    padding), linear between levels floor(λ) and floor(λ) + 1 by frac(λ).
+    Level l of texture slot s is a rectangle of the atlas image, with its one texel of wrap-around padding,
+    so the four bilinear neighbours of any point of the tile are inside the rectangle. Trilinear filtering
+    (Williams 1983, "Pyramidal parametrics"): texel i of a w-texel level has its centre at (i + 0.5) / w of
+    the tile, bilinear between the four nearest centres (across the tile border by the padding), linear
+    between levels floor(λ) and floor(λ) + 1 by frac(λ). The two bilinear lookups of every point are one
+    `torch.nn.functional.grid_sample` call (a fused kernel on CPU and GPU, differentiable in the
+    coordinates); atlas coordinates are float32 when the uv are, so a lookup is placed to within
+    ~1e-7 × the atlas side (~2e-4 texel for the default textures' ~2000-texel atlas).
 
     Attributes:
-        texels: (3, N) float32, planar RGB of all levels.
+        texels: (3, HA, WA) float32 atlas image (zero between the rectangles).
         slot: (M,) int64, texture slot of each material id below M; -1 where the material has no texture.
         metres: (S, 2) float64 tile size (u, v) of each slot.
         texels_per_metre: (S, 2) float64 at level 0.
         top_level: (S,) int64 index of each slot's last (1-texel) level.
-        level_offset: (S * L,) flat index of padded texel (0, 0) of each level (L = max_levels); int32
-            when the table has fewer than 2^31 texels, else int64.
+        level_rect: (S * L, 4) int64 (x, y, width, height) of the padded rectangle of slot s, level l at
+            row s * L + l (L = max_levels); zero where a slot has fewer levels (never read: levels are
+            clamped to the top).
         level_size: (2, S * L) float64 unpadded (width, height) of each level; 0 where a slot has fewer.
+        level_grid: (4, S * L) float64 (x scale, x offset, y scale, y offset): the grid_sample
+            coordinate of tile fraction (s, t) of a level is (s · x scale + x offset, t · y scale + y offset).
         max_levels: L.
     """
 
@@ -112,9 +116,11 @@ class TextureAtlas:
     metres: torch.Tensor
     texels_per_metre: torch.Tensor
     top_level: torch.Tensor
-    level_offset: torch.Tensor
+    level_rect: torch.Tensor
     level_size: torch.Tensor
+    level_grid: torch.Tensor
     max_levels: int
+    _as_dtype: dict = field(default_factory=dict, repr=False, compare=False)
 
     @classmethod
     def build(cls, textures: dict, device=None) -> TextureAtlas:
@@ -126,39 +132,50 @@ class TextureAtlas:
             raise ValueError(f"textures: material ids must be >= 0, got {materials[0]}")
         mips = [textures[m] for m in materials]
         max_levels = max((len(t.levels) for t in mips), default=1)
-        planes, offsets, sizes = [], [], []
-        for texture in mips:
-            levels = [padded[0] for padded in texture.levels]
-            # entries past a texture's top level are never read (levels are clamped to the top)
-            for lv in range(max_levels):
-                offsets.append(sum(p.shape[1] for p in planes))
-                sizes.append(
-                    (levels[lv].shape[2] - 2, levels[lv].shape[1] - 2) if lv < len(levels) else (0, 0)
-                )
-                if lv < len(levels):
-                    planes.append(levels[lv].to(device).reshape(3, -1))
-        start = sum(p.shape[1] for p in planes)
-        texels = torch.cat(planes, 1) if planes else torch.zeros(3, 0, device=device)
-        # The textures' levels become views of the table, so that a texture set is held once, not twice.
+        rects = [[0, 0, 0, 0] for _ in range(len(mips) * max_levels)]
+        sizes = [(0, 0)] * len(rects)
+        padded = {}
+        for i, texture in enumerate(mips):
+            for lv, level in enumerate(texture.levels):
+                h, w = level.shape[2:]
+                rects[i * max_levels + lv] = [0, 0, w, h]
+                sizes[i * max_levels + lv] = (w - 2, h - 2)
+                padded[i * max_levels + lv] = level[0]
+        width, height = _pack_shelves(rects, list(padded))
+        texels = torch.zeros(3, height, width, dtype=torch.float32, device=device)
+        for key, level in padded.items():
+            x, y, w, h = rects[key]
+            texels[:, y : y + h, x : x + w] = level.to(device=device, dtype=torch.float32)
+        # The textures' levels become views of the atlas, so that a texture set is held once, not twice.
         for i, texture in enumerate(mips):
             if texture.levels[0].device == texels.device:
                 texture.levels = [
-                    texels[:, offsets[i * max_levels + lv] :][:, : p[0, 0].numel()].view(p.shape)
-                    for lv, p in enumerate(texture.levels)
+                    _rect_view(texels, rects[i * max_levels + lv]) for lv in range(len(texture.levels))
                 ]
         slot = torch.full((materials[-1] + 1 if materials else 0,), -1, dtype=torch.int64)
         slot[torch.tensor(materials, dtype=torch.int64)] = torch.arange(len(materials))
         f64 = dict(dtype=torch.float64, device=device)
+        rect = torch.tensor(rects, dtype=torch.float64).view(-1, 4)
+        size = torch.tensor(sizes, dtype=torch.float64).view(-1, 2)
+        # padded texel j of a level at atlas column x0 + j has grid_sample (align_corners=False)
+        # coordinate (2 (x0 + j) + 1) / WA - 1, and tile fraction s lies at j = s · w + 0.5
+        grid = torch.stack(
+            (
+                2 * size[:, 0] / width,
+                (2 * rect[:, 0] + 2) / width - 1,
+                2 * size[:, 1] / height,
+                (2 * rect[:, 1] + 2) / height - 1,
+            )
+        )
         return cls(
             texels=texels,
             slot=slot.to(device),
             metres=torch.tensor([t.metres for t in mips], **f64).view(-1, 2),
             texels_per_metre=torch.tensor([t.texels_per_metre for t in mips], **f64).view(-1, 2),
             top_level=torch.tensor([len(t.levels) - 1 for t in mips], dtype=torch.int64, device=device),
-            level_offset=torch.tensor(
-                offsets, dtype=torch.int32 if start < 2**31 else torch.int64, device=device
-            ),
-            level_size=torch.tensor(sizes, **f64).view(-1, 2).T.contiguous(),
+            level_rect=rect.long().to(device),
+            level_size=size.T.contiguous().to(device),
+            level_grid=grid.to(device),
             max_levels=max_levels,
         )
 
@@ -189,122 +206,66 @@ class TextureAtlas:
         """
         return self.sample_planar(slots, uv[:, 0], uv[:, 1], level).T
 
-    def sample_planar(
-        self, slots, u: torch.Tensor, v: torch.Tensor, level: torch.Tensor, *, out: torch.Tensor | None = None
-    ) -> torch.Tensor:
-        """`sample` with planar coordinates u, v (N,) each; returns (3, N), written into `out` (3, N) when
-        given (not with autograd: then it is ignored).
-
-        Points are taken in blocks of `SAMPLE_BLOCK`: the eight texels per point would otherwise need
-        fresh buffers of ~100 bytes per point, which for a 1280×960 view cost more in page faults than
-        the gathers themselves.
-        """
+    def sample_planar(self, slots, u: torch.Tensor, v: torch.Tensor, level: torch.Tensor) -> torch.Tensor:
+        """`sample` with planar coordinates u, v (N,) each; returns (3, N)."""
         n = u.shape[0]
-        if torch.is_grad_enabled() and (u.requires_grad or v.requires_grad):
-            if n <= SAMPLE_BLOCK:
-                return self._sample_block(slots, u, v, level)
-            blocks = [
-                self._sample_block(*(x[start : start + SAMPLE_BLOCK] for x in (slots, u, v, level)))
-                for start in range(0, n, SAMPLE_BLOCK)
-            ]
-            return torch.cat(blocks, 1)
-        # Without autograd each block writes its colours into the result and reuses one texel buffer.
-        if out is None:
-            out = torch.empty(3, n, dtype=u.dtype, device=u.device)
-        size = 8 * min(n, SAMPLE_BLOCK)
-        texels = _buffer("texels", 3 * size, self.texels.dtype, u.device).view(3, size)
-        index = _buffer("index", size, self.level_offset.dtype, u.device)
-        weight = _buffer("weight", size, u.dtype, u.device)
-        for start in range(0, n, SAMPLE_BLOCK):
-            stop = min(n, start + SAMPLE_BLOCK)
-            part = (x[start:stop] for x in (slots, u, v, level))
-            m = 8 * (stop - start)
-            scratch = (texels[:, :m], index[:m].view(4, 2, -1), weight[:m].view(4, 2, -1))
-            self._sample_block(*part, out=out[:, start:stop], scratch=scratch)
-        return out
-
-    def _sample_block(self, slots, u, v, level, out=None, scratch=None) -> torch.Tensor:
-        """Trilinear samples (3, n) of one block; into `out` (3, n) and with `scratch` = buffers of the
-        texels (3, 8n), their indices and their weights (4, 2, n) each, when given (no autograd then)."""
         dtype = u.dtype
-        metres = self.metres.to(dtype)
-        s = u / metres[:, 0].index_select(0, slots)
-        t = v / metres[:, 1].index_select(0, slots)
+        if n == 0:
+            return u.new_zeros(3, 0)
+        texels, metres, table = self._tables(dtype)
+        s = u / metres[0].index_select(0, slots)
+        t = v / metres[1].index_select(0, slots)
         s, t = s - torch.floor(s.detach()), t - torch.floor(t.detach())
         top = self.top_level.index_select(0, slots)
         level = torch.minimum(level.detach().to(dtype).clamp(min=0), top.to(dtype))
         low = level.floor()
         frac = level - low
         key = slots * self.max_levels + low.long()
-        keys = torch.stack((key, key + (low < top)))  # 2×N: levels floor(λ) and floor(λ) + 1 (or the top)
-        level_size = self.level_size.to(dtype)
-        size = level_size.new_empty(2, keys.numel())  # (w, h)×2×N, gathered row by row (fast 1-D path)
-        for r in range(2):
-            torch.index_select(level_size[r], 0, keys.view(-1), out=size[r])
-        size = size.view(2, 2, -1)
-        # padded texel j has its centre at j - 0.5 texels of the tile: x, y in padded texel units
-        x, y = s * size[0] + 0.5, t * size[1] + 0.5
-        x0, y0 = torch.floor(x.detach()), torch.floor(y.detach())
-        fx = x - x0
-        itype = self.level_offset.dtype  # int32 below 2^31 texels: half the index traffic of int64
-        row = size[0].to(itype) + 2
-        i00 = self.level_offset.index_select(0, keys.view(-1)).view(2, -1) + y0.to(itype) * row + x0.to(itype)
-        bottom = (y - y0) * torch.stack((1 - frac, frac))  # 2×N: level weight × bilinear weight in y
-        upper = torch.stack((1 - frac, frac)) - bottom
-        if scratch is None:
-            index = torch.stack((i00, i00 + 1, i00 + row, i00 + row + 1)).view(-1)  # 4×2×N
-            weight = torch.stack(((1 - fx) * upper, fx * upper, (1 - fx) * bottom, fx * bottom)).view(8, -1)
-            texels = self.texels.new_empty(3, index.shape[0])
-        else:  # the same, written into the buffers
-            texels, index, weight = scratch
-            index[0].copy_(i00)
-            torch.add(i00, 1, out=index[1])
-            torch.add(i00, row, out=index[2])
-            torch.add(index[2], 1, out=index[3])
-            rest = 1 - fx
-            for k, (a, b) in enumerate(((rest, upper), (fx, upper), (rest, bottom), (fx, bottom))):
-                torch.mul(a, b, out=weight[k])
-            index, weight = index.view(-1), weight.view(8, -1)
-        for c in range(3):  # row by row: the contiguous 1-D gather is ~2x faster than along dim 1
-            torch.index_select(self.texels[c], 0, index, out=texels[c])
-        texels = texels.view(3, 8, -1).to(dtype)
-        if out is None:
-            out = texels[:, 0] * weight[0]
-        else:
-            torch.mul(texels[:, 0], weight[0], out=out)
-        for k in range(1, 8):
-            out.addcmul_(texels[:, k], weight[k])
-        return out
+        keys = torch.stack((key, key + (low < top))).view(-1)  # levels floor(λ) and floor(λ) + 1 (or top)
+        grid = u.new_empty(1, 2, n, 2)  # (x, y) of both lookups of every point, for one grid_sample
+        for axis, coordinate in enumerate((s, t)):
+            scale, offset = (table[2 * axis + r].index_select(0, keys).view(2, n) for r in range(2))
+            grid[0, :, :, axis] = torch.addcmul(offset, coordinate, scale)
+        both = F.grid_sample(texels, grid, mode="bilinear", padding_mode="border", align_corners=False)
+        return torch.lerp(both[0, :, 0], both[0, :, 1], frac)
+
+    def _tables(self, dtype: torch.dtype):
+        """(texels (1, 3, HA, WA), metres (2, S), level_grid (4, S * L)) in `dtype`, converted once."""
+        held = self._as_dtype.get(dtype)
+        if held is None:
+            held = self._as_dtype[dtype] = (
+                self.texels.to(dtype)[None],
+                self.metres.to(dtype).T.contiguous(),
+                self.level_grid.to(dtype),
+            )
+        return held
+
+
+def _pack_shelves(rects: list, keys: list) -> tuple[int, int]:
+    """Place rectangles [x, y, w, h] (those at `keys`) on shelves, tallest first; sets their x, y and
+    returns the (width, height) of the atlas: about square, never narrower than the widest rectangle."""
+    area = sum(rects[k][2] * rects[k][3] for k in keys)
+    width = max([math.ceil(math.sqrt(area)) + 2] + [rects[k][2] for k in keys])
+    x = y = shelf = 0
+    for k in sorted(keys, key=lambda k: (-rects[k][3], -rects[k][2], k)):
+        w, h = rects[k][2:]
+        if x + w > width:
+            x, y, shelf = 0, y + shelf, 0
+        rects[k][0], rects[k][1] = x, y
+        x, shelf = x + w, max(shelf, h)
+    return width, max(1, y + shelf)
+
+
+def _rect_view(texels: torch.Tensor, rect) -> torch.Tensor:
+    """(1, 3, h, w) view of the atlas rectangle (x, y, w, h)."""
+    x, y, w, h = rect
+    return texels[None, :, y : y + h, x : x + w]
 
 
 def _check_slots(slots: torch.Tensor, materials: torch.Tensor) -> None:
     """ValueError naming the first material whose slot is -1 (no texture)."""
     if slots.numel() and int(slots.min()) < 0:
         raise ValueError(f"textures has no MipTexture for material {int(materials[slots < 0][0])}")
-
-
-_WORKSPACE = threading.local()
-_WORKSPACE_MAX = 1 << 20  # elements per buffer; larger ones are fresh (the workspace stays < 50 MB float32)
-
-
-def _buffer(name: str, n: int, dtype: torch.dtype, device) -> torch.Tensor:
-    """An uninitialised (n,) buffer for scratch without autograd, reused across calls (per thread).
-
-    Fresh tensors of a view's size are mapped anew by the allocator and page-fault on first write, which
-    costs several times the arithmetic written into them; so the shading's scratch lives here while
-    n <= `_WORKSPACE_MAX` (~20 MB in all for a 640×480 view). The caller must not return it or keep
-    it past the call.
-    """
-    if n > _WORKSPACE_MAX:
-        return torch.empty(n, dtype=dtype, device=device)
-    buffers = getattr(_WORKSPACE, "buffers", None)
-    if buffers is None:
-        buffers = _WORKSPACE.buffers = {}
-    key = (name, dtype, str(device))
-    held = buffers.get(key)
-    if held is None or held.shape[0] < n:
-        held = buffers[key] = torch.empty(max(n, SAMPLE_BLOCK), dtype=dtype, device=device)
-    return held[:n]
 
 
 _MIP_CACHE: dict = {}
@@ -376,33 +337,35 @@ def _scene_mip(texture, device: torch.device) -> MipTexture:
     return mip
 
 
-def _uv_footprint(uv: torch.Tensor, same: torch.Tensor):
-    """Per pixel, d uv / d x and d uv / d y (metres per pixel) from neighbour differences.
+def _mip_level(u, v, same, texels_u, texels_v, mip_bias: float) -> torch.Tensor:
+    """(H, W) mip level per pixel: log2 of the longer of its two screen steps in texels, + `mip_bias`,
+    clamped to >= 0.
 
-    Args:
-        uv: (2, H, W) interpolated uv, planar.
-        same: (H, W) int64 label (face material and object); differences are taken only between pixels
-            with the same label, forward where possible, else backward, else zero.
-
-    Returns:
-        (d/dx, d/dy), each (2, H, W); up to `_WORKSPACE_MAX` points these are reused buffers, valid
-        until the next call.
+    A step along x (y) is the uv difference to the next pixel along x (y) in texels (`texels_u`,
+    `texels_v`: texels per metre of each pixel's texture), taken forward where the next pixel has the
+    same label (`same`: face material and object), else backward, else zero. No gradient (a filter
+    choice); every input is (H, W).
     """
+    u, v = u.detach(), v.detach()
+    longest = None
+    for dim in (1, 0):
+        n = u.shape[dim]
 
-    def axis_diff(dim):
-        n = uv.shape[dim + 1]
-        shape = list(uv.shape)
-        shape[dim + 1] = n - 1
-        fwd = _buffer("fwd", math.prod(shape), uv.dtype, uv.device).view(shape)
-        torch.sub(uv.narrow(dim + 1, 1, n - 1), uv.narrow(dim + 1, 0, n - 1), out=fwd)  # uv.diff(dim + 1)
-        ok = same.diff(dim=dim) == 0
-        out = _buffer(f"footprint{dim}", uv.numel(), uv.dtype, uv.device).view(uv.shape).zero_()
-        after, before = out.narrow(dim + 1, 1, n - 1), out.narrow(dim + 1, 0, n - 1)
-        torch.where(ok, fwd, after, out=after)  # the backward difference where valid, else zero,
-        torch.where(ok, fwd, before, out=before)  # then the forward one where that is valid
-        return out
+        def head(t, dim=dim, n=n):
+            return t.narrow(dim, 0, n - 1)
 
-    return axis_diff(1), axis_diff(0)
+        def tail(t, dim=dim, n=n):
+            return t.narrow(dim, 1, n - 1)
+
+        step = (tail(u) - head(u)).mul_(head(texels_u)).square_()
+        dv = (tail(v) - head(v)).mul_(head(texels_v))
+        step.addcmul_(dv, dv)
+        ok = tail(same) == head(same)
+        squared = torch.zeros_like(u)
+        tail(squared).copy_(step.masked_fill_(~ok, 0.0))  # the backward step where valid, else zero,
+        torch.where(ok, step, head(squared), out=head(squared))  # then the forward one where valid
+        longest = squared if longest is None else torch.maximum(longest, squared, out=longest)
+    return longest.clamp_(min=1e-12).log2_().mul_(0.5).add_(mip_bias).clamp_(min=0)
 
 
 def shade(
@@ -425,7 +388,8 @@ def shade(
         verts_cam: (V, 3) camera-space vertices used to rasterise it.
         faces: (F, 3) int64.
         uv: (V, 2) per-vertex texture coordinates in metres.
-        face_material: (F,) int64 material per face; each must have a `MipTexture` in `textures`.
+        face_material: (F,) int64 material per face; each visible one must have a `MipTexture` in
+            `textures`.
         textures: {material id: MipTexture}.
         camera_T_world: (4, 4) float64, to bring the sun direction into the camera frame.
         intrinsics: the view's intrinsics (for the sky's ray directions).
@@ -434,57 +398,47 @@ def shade(
             (default: the material).
         mip_bias: added to every pixel's mip level (> 0 is blurrier texture, less aliasing).
 
+    Every pixel is shaded in one dense pass (an empty pixel reads a dummy face 0 of every per-face table,
+    shifted by one as in the rasteriser, and gets the sky), so no pixel list is gathered or scattered.
+
     Returns:
         (3, H, W) in [0, 1], in the dtype of the Fragments (float32 from float32 vertices); differentiable
         in `verts_cam` through `fragments.bary` and the normals (the mip level is used without gradient).
     """
     device = verts_cam.device
     height, width = fragments.size
-    face = fragments.face_id[0]
-    covered = face >= 0
     dtype = fragments.bary.dtype
-    image = _sky(intrinsics, camera_T_world, lighting, device, dtype)
+    covered = fragments.face_id[0] >= 0
+    face1 = (fragments.face_id[0] + 1).view(-1).to(torch.int32)  # 0: no surface
+    bary = fragments.bary[0].permute(2, 0, 1).reshape(3, -1)  # the rasteriser's planar storage; 0 if empty
+    materials = face_material.to(device)
+    atlas = texture_atlas(textures, device)
+    face_slot = atlas.slots_of(materials, strict=False)
+    if face_slot.numel() and int(face_slot.min()) < 0:  # only the visible faces need a texture
+        seen = torch.zeros(face_slot.shape[0] + 1, dtype=torch.bool, device=device)
+        seen.index_fill_(0, face1, True)
+        visible = seen[1:].nonzero().view(-1)
+        _check_slots(face_slot.index_select(0, visible), materials.index_select(0, visible))
 
-    pix = covered.view(-1).nonzero().view(-1)
-    if pix.numel() == 0:
-        return image
-    face_c = face.view(-1).index_select(0, pix)
-    # uv at the covered pixels, planar: u_c, v_c (N,), differentiable in the vertices through the bary
-    planar_bary = fragments.bary[0].permute(2, 0, 1).reshape(3, -1)  # the rasteriser's storage order
-    face_uv = uv.to(device=device, dtype=dtype)[faces].permute(1, 2, 0)  # 3 corners × 2 × F
-    # Without autograd the same sums are formed in place, in a few buffers (fresh ones page-fault).
-    fast = not (
-        torch.is_grad_enabled()
-        and (fragments.bary.requires_grad or uv.requires_grad or verts_cam.requires_grad)
-    )
-    n = pix.shape[0]
-    if fast:
-        u_c, v_c, weight, part = (_buffer(f"shade{i}", n, dtype, device) for i in range(4))
-        for k in range(3):
-            torch.index_select(planar_bary[k], 0, pix, out=weight)
-            for acc, c in zip((u_c, v_c), face_uv[k], strict=True):
-                torch.index_select(c, 0, face_c, out=acc if k == 0 else part)
-                (acc if k == 0 else part).mul_(weight)
-                if k:
-                    acc.add_(part)
-    else:
-        u_c = v_c = None
-        for k in range(3):
-            weight = planar_bary[k].index_select(0, pix)
-            du, dv = (c.index_select(0, face_c) * weight for c in face_uv[k])
-            u_c, v_c = (du, dv) if u_c is None else (u_c + du, v_c + dv)
-    uv_img = _buffer("uv", 2 * height * width, dtype, device).view(2, -1).zero_()
-    uv_img[0].index_copy_(0, pix, u_c.detach())  # row by row: 1-D index_copy_ is the fast path
-    uv_img[1].index_copy_(0, pix, v_c.detach())
-    uv_img = uv_img.view(2, height, width)
-    label = (face_material if face_label is None else face_label).to(device)
-    table = torch.cat((label.new_full((1,), -1), label))
-    same = table.index_select(0, (face + 1).view(-1)).view(height, width)
-    du_dx, du_dy = _uv_footprint(uv_img, same)
+    def per_pixel(table: torch.Tensor, empty) -> torch.Tensor:
+        """(P,) values of a per-face (F,) table at every pixel, `empty` where no surface."""
+        return torch.cat((table.new_full((1,), empty), table)).index_select(0, face1)
+
+    # uv at every pixel, differentiable in the vertices through the barycentrics
+    face_uv = uv.to(device=device, dtype=dtype)[faces]  # F × 3 corners × 2
+    u = v = None
+    for k in range(3):
+        du, dv = (per_pixel(face_uv[:, k, c], 0.0) * bary[k] for c in range(2))
+        u, v = (du, dv) if u is None else (u + du, v + dv)
+    label = materials if face_label is None else face_label.to(device)
+    same = per_pixel(label, -1).view(height, width)
+    slots = per_pixel(torch.where(face_slot >= 0, face_slot, 0), 0)
+    per_metre = atlas.texels_per_metre.to(dtype)
+    texels_u, texels_v = (per_metre[:, c].index_select(0, slots).view(height, width) for c in range(2))
+    level = _mip_level(u.view(height, width), v.view(height, width), same, texels_u, texels_v, mip_bias)
 
     # Flat Lambertian shading per face, with the normal turned towards the camera.
-    v = verts_cam.to(torch.float64)
-    p0, p1, p2 = (v[faces[:, k]] for k in range(3))
+    p0, p1, p2 = (verts_cam.to(torch.float64)[faces[:, k]] for k in range(3))
     normal = torch.linalg.cross(p1 - p0, p2 - p0)
     normal = normal / normal.norm(dim=1, keepdim=True).clamp(min=1e-30)
     normal = torch.where(((normal * p0).sum(1, keepdim=True) > 0), -normal, normal)
@@ -492,33 +446,9 @@ def shade(
     sun_cam = camera_T_world[:3, :3].to(device) @ (sun / sun.norm())
     face_light = (lighting.ambient + lighting.sun * (normal @ sun_cam).clamp(min=0)).to(dtype)
 
-    atlas = texture_atlas(textures, device)
-    face_slot = atlas.slots_of(face_material.to(device), strict=False)
-    slots = face_slot.index_select(0, face_c)
-    if int(slots.min()) < 0:  # only the visible faces need a texture
-        _check_slots(slots, face_material.to(device).index_select(0, face_c))
-    per_metre = atlas.texels_per_metre.to(dtype).T.contiguous()
-    scale = per_metre.new_empty(2, n)  # 2×N texels per metre, gathered row by row
-    for r in range(2):
-        torch.index_select(per_metre[r], 0, slots, out=scale[r])
-    # the squared footprint: the longer of the pixel's two uv steps, in texels (no gradient: in place)
-    squared, length, dv = (_buffer(f"shade{i}", n, dtype, device) for i in (2, 3, 4))  # 2, 3 are free
-    for first, diff in ((True, du_dx), (False, du_dy)):
-        out = squared if first else length
-        torch.index_select(diff[0].view(-1), 0, pix, out=out)
-        torch.index_select(diff[1].view(-1), 0, pix, out=dv)
-        out.mul_(scale[0]).square_().addcmul_(dv.mul_(scale[1]), dv)
-        if not first:
-            torch.maximum(squared, length, out=squared)
-    level = squared.clamp_(min=1e-12).log2_().mul_(0.5).add_(mip_bias).clamp_(min=0)
-    scratch = _buffer("colour", 3 * n, dtype, device).view(3, n) if fast else None  # not kept by autograd
-    colour = atlas.sample_planar(slots, u_c, v_c, level, out=scratch)
-    light = face_light.index_select(0, face_c)
-    colour = colour.mul_(light).clamp_(0, 1) if fast else (colour * light).clamp(0, 1)
-    flat = image.view(3, -1)  # a fresh sky, written in place row by row
-    for c in range(3):
-        flat[c].index_copy_(0, pix, colour[c])
-    return image
+    colour = atlas.sample_planar(slots, u, v, level.view(-1)) * per_pixel(face_light, 0.0)
+    sky = _sky(intrinsics, camera_T_world, lighting, device, dtype)
+    return torch.where(covered, colour.clamp(0, 1).view(3, height, width), sky)
 
 
 def _sky(intrinsics, camera_T_world, lighting: Lighting, device, dtype=torch.float32) -> torch.Tensor:
