@@ -97,7 +97,7 @@ class TextureAtlas:
     ~1e-7 × the atlas side (~2e-4 texel for the default textures' ~2000-texel atlas).
 
     Attributes:
-        texels: (3, HA, WA) float32 atlas image (zero between the rectangles).
+        texels: (3, HA, WA) float32 atlas image, channels last in memory (zero between the rectangles).
         slot: (M,) int64, texture slot of each material id below M; -1 where the material has no texture.
         metres: (S, 2) float64 tile size (u, v) of each slot.
         texels_per_metre: (S, 2) float64 at level 0.
@@ -142,7 +142,8 @@ class TextureAtlas:
                 sizes[i * max_levels + lv] = (w - 2, h - 2)
                 padded[i * max_levels + lv] = level[0]
         width, height = _pack_shelves(rects, list(padded))
-        texels = torch.zeros(3, height, width, dtype=torch.float32, device=device)
+        # channels last (RGB of a texel adjacent): a bilinear lookup reads 4 texels, not 12 scattered floats
+        texels = torch.zeros(height, width, 3, dtype=torch.float32, device=device).permute(2, 0, 1)
         for key, level in padded.items():
             x, y, w, h = rects[key]
             texels[:, y : y + h, x : x + w] = level.to(device=device, dtype=torch.float32)
@@ -220,12 +221,23 @@ class TextureAtlas:
         level = torch.minimum(level.detach().to(dtype).clamp(min=0), top.to(dtype))
         low = level.floor()
         frac = level - low
-        key = slots * self.max_levels + low.long()
-        keys = torch.stack((key, key + (low < top))).view(-1)  # levels floor(λ) and floor(λ) + 1 (or top)
-        grid = u.new_empty(1, 2, n, 2)  # (x, y) of both lookups of every point, for one grid_sample
-        for axis, coordinate in enumerate((s, t)):
-            scale, offset = (table[2 * axis + r].index_select(0, keys).view(2, n) for r in range(2))
-            grid[0, :, :, axis] = torch.addcmul(offset, coordinate, scale)
+        # int32 keys (slot · L + level): half the index traffic of int64
+        key = slots.to(torch.int32).mul_(self.max_levels).add_(low.to(torch.int32))
+        keys = torch.cat((key, key + (low < top)))  # levels floor(λ) and floor(λ) + 1 (or the top)
+        coefficients = [table[r].index_select(0, keys).view(2, n) for r in range(4)]
+        if torch.is_grad_enabled() and (u.requires_grad or v.requires_grad):
+            grid = torch.stack(
+                [
+                    torch.addcmul(coefficients[2 * a + 1], c, coefficients[2 * a])
+                    for a, c in enumerate((s, t))
+                ],
+                -1,
+            )
+        else:  # the same, written straight into the interleaved (x, y) layout (~2x faster than a stack)
+            grid = u.new_empty(2, n, 2)
+            for a, c in enumerate((s, t)):
+                torch.addcmul(coefficients[2 * a + 1], c, coefficients[2 * a], out=grid[:, :, a])
+        grid = grid.view(1, 2, n, 2)  # (x, y) of both lookups of every point
         both = F.grid_sample(texels, grid, mode="bilinear", padding_mode="border", align_corners=False)
         return torch.lerp(both[0, :, 0], both[0, :, 1], frac)
 
