@@ -269,6 +269,13 @@ class TestShadingPaths:
         assert torch.equal(with_grad.detach(), without)
         assert torch.equal(without, render_image(scene, 2, mips, supersample=1))
 
+    def test_sampling_in_blocks_changes_nothing(self, monkeypatch):
+        scene = paper_sequence("complex-S2T3", width=160, height=120)
+        mips = mip_textures(None, scene, "cpu")
+        whole = render_image(scene, 2, mips, supersample=1)
+        monkeypatch.setattr(render, "SAMPLE_BLOCK", 977)  # ~20 blocks with a short last one
+        assert torch.equal(render_image(scene, 2, mips, supersample=1), whole)
+
     def test_sky_gradient_in_the_camera_rotation(self):
         scene = wall_scene((12, 16))
         base = transforms.inverse(scene.camera_pose(0))

@@ -374,7 +374,8 @@ def bench_dataset(preset: str, supersample: int, batches: int, batch_size: int, 
         persistent_workers=workers > 0,
     )
     iterator = iter(loader)
-    next(iterator)  # warm-up: workers start, build scenes and textures
+    for _ in range(max(1, workers)):  # warm-up: a batch from every worker (start, textures, first scenes)
+        next(iterator)
     start = time.perf_counter()
     peak = 0.0
     for _ in range(batches):

@@ -35,6 +35,7 @@ from torchflow.scene import transforms
 
 DEFAULT_BLUR_SIGMA = 1.0
 DEFAULT_MIP_BIAS = 0.0
+SAMPLE_BLOCK = 1 << 17  # points per block of texture sampling (see TextureAtlas.sample_planar)
 
 
 @dataclass(frozen=True)
@@ -208,11 +209,18 @@ class TextureAtlas:
         return self.sample_planar(slots, uv[:, 0], uv[:, 1], level).T
 
     def sample_planar(self, slots, u: torch.Tensor, v: torch.Tensor, level: torch.Tensor) -> torch.Tensor:
-        """`sample` with planar coordinates u, v (N,) each; returns (3, N)."""
+        """`sample` with planar coordinates u, v (N,) each; returns (3, N).
+
+        Points are sampled in blocks of `SAMPLE_BLOCK`, which bounds the working memory (~70 bytes a
+        point) whatever the image size.
+        """
         n = u.shape[0]
         dtype = u.dtype
         if n == 0:
             return u.new_zeros(3, 0)
+        if n > SAMPLE_BLOCK:
+            blocks = zip(*(x.split(SAMPLE_BLOCK) for x in (slots, u, v, level)), strict=True)
+            return torch.cat([self.sample_planar(*block) for block in blocks], 1)
         texels, metres, table = self._tables(dtype)
         s = u / metres[0].index_select(0, slots)
         t = v / metres[1].index_select(0, slots)
