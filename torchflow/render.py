@@ -6,8 +6,9 @@ which the back-warp validation measures, holds by construction.
 
 Textures are sampled with trilinear mipmapping: the mip level of a pixel is log2 of its footprint in
 texels, from the screen-space differences of the interpolated uv, so distant road texture is filtered
-instead of aliasing and shimmering. All levels of all materials live in one `TextureAtlas` table, so a
-view is filtered by a handful of gathers, whatever its number of materials and levels. On top of that,
+instead of aliasing and shimmering. All levels of all materials live in one `TextureAtlas` image, so a
+view is filtered by one `grid_sample` per block of pixels, whatever its number of materials and levels.
+On top of that,
 images can be supersampled k × k (k in 1, 2, 4): the scene is rendered at k times the resolution with
 the camera scaled accordingly and every k × k block is averaged; the block's average is centred on the
 final pixel centre, so the flow (computed at the final resolution) stays defined at the same pixel
