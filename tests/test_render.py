@@ -269,6 +269,20 @@ class TestShadingPaths:
         assert torch.equal(with_grad.detach(), without)
         assert torch.equal(without, render_image(scene, 2, mips, supersample=1))
 
+    def test_only_visible_faces_need_a_texture(self):
+        scene = wall_scene()
+        mips = mip_textures(None, scene, "cpu")
+        without_road = {m: t for m, t in mips.items() if m != Material.ROAD}
+        with pytest.raises(ValueError, match=f"material {int(Material.ROAD)}"):
+            render_image(scene, 0, without_road, supersample=1)
+        # a face behind the camera (never visible) may lack a texture
+        hidden = grid((-5.0, 1.0, 0.5), (0.0, -2.0, 0.0), (0.0, 0.0, 2.0), 1, 1, Material.FACADE)
+        both = Scene(scene.objects + (SceneObject("hidden", hidden, 1, Static()),), scene.camera, 1,
+                     meta=scene.meta)  # fmt: skip
+        no_facade = {m: t for m, t in mips.items() if m != Material.FACADE}
+        alone = render_image(scene, 0, no_facade, supersample=1)
+        assert torch.equal(render_image(both, 0, no_facade, supersample=1), alone)
+
     def test_sampling_in_blocks_changes_nothing(self, monkeypatch):
         scene = paper_sequence("complex-S2T3", width=160, height=120)
         mips = mip_textures(None, scene, "cpu")

@@ -437,7 +437,7 @@ def shade(
     face_slot = atlas.slots_of(materials, strict=False)
     if face_slot.numel() and int(face_slot.min()) < 0:  # only the visible faces need a texture
         seen = torch.zeros(face_slot.shape[0] + 1, dtype=torch.bool, device=device)
-        seen.index_fill_(0, face1, True)
+        seen.index_fill_(0, face1.long(), True)
         visible = seen[1:].nonzero().view(-1)
         _check_slots(face_slot.index_select(0, visible), materials.index_select(0, visible))
 
