@@ -283,6 +283,15 @@ class TestShadingPaths:
         alone = render_image(scene, 0, no_facade, supersample=1)
         assert torch.equal(render_image(both, 0, no_facade, supersample=1), alone)
 
+    def test_a_view_of_sky_only_needs_no_texture(self):
+        cam = paper_intrinsics(32, 24)
+        verts = torch.tensor([[0.0, 0.0, -1.0], [1.0, 0.0, -1.0], [0.0, 1.0, -1.0]])  # behind the camera
+        faces = torch.tensor([[0, 1, 2]])
+        camera_T_world = torch.eye(4, dtype=torch.float64)  # noqa: N806
+        image = shade(rasterize(verts, faces, cam), verts, faces, torch.zeros(3, 2), torch.tensor([99]), {},
+                      camera_T_world, cam)  # fmt: skip
+        assert torch.equal(image, render._sky(cam, camera_T_world, render.Lighting(), "cpu"))
+
     def test_sampling_in_blocks_changes_nothing(self, monkeypatch):
         scene = paper_sequence("complex-S2T3", width=160, height=120)
         mips = mip_textures(None, scene, "cpu")

@@ -430,6 +430,9 @@ def shade(
     height, width = fragments.size
     dtype = fragments.bary.dtype
     covered = fragments.face_id[0] >= 0
+    sky = _sky(intrinsics, camera_T_world, lighting, device, dtype)
+    if not bool(covered.any()):
+        return sky
     face1 = (fragments.face_id[0] + 1).view(-1).to(torch.int32)  # 0: no surface
     bary = fragments.bary[0].permute(2, 0, 1).reshape(3, -1)  # the rasteriser's planar storage; 0 if empty
     materials = face_material.to(device)
@@ -468,7 +471,6 @@ def shade(
     face_light = (lighting.ambient + lighting.sun * (normal @ sun_cam).clamp(min=0)).to(dtype)
 
     colour = atlas.sample_planar(slots, u, v, level.view(-1)) * per_pixel(face_light, 0.0)
-    sky = _sky(intrinsics, camera_T_world, lighting, device, dtype)
     return torch.where(covered, colour.clamp(0, 1).view(3, height, width), sky)
 
 
