@@ -353,8 +353,9 @@ class TestGradients:
                               wall_scene().intrinsics)  # fmt: skip
         assert bool(fragments.covered.all())
 
-    def test_gradcheck_pose_of_the_vertices(self):
+    def test_gradcheck_pose_of_the_vertices(self, monkeypatch):
         # in-plane motions of a fronto-parallel wall keep every pixel's mip level, which gets no gradient
+        monkeypatch.setattr(render, "SAMPLE_BLOCK", 200)  # through several blocks of sampling
         params = torch.tensor([0.013, -0.021, 0.004], dtype=torch.float64, requires_grad=True)
         assert torch.autograd.gradcheck(self.shade_wall, (params,), eps=1e-6, atol=1e-5, fast_mode=True)
 
