@@ -50,8 +50,10 @@ def raster_case(subdivision: int, repeats: int, device: str, with_open3d: bool) 
     face_object = view.face_object.to(device)
     rss_before = _peak_rss_mb()
 
-    def run():
-        fragments = rasterize(verts, faces, view.intrinsics, face_object=face_object)
+    solids = None if view.face_solid is None else view.face_solid.to(device)
+
+    def run(face_solid=None):
+        fragments = rasterize(verts, faces, view.intrinsics, face_object=face_object, face_solid=face_solid)
         if device.startswith("cuda"):
             torch.cuda.synchronize()
         return fragments
@@ -62,6 +64,7 @@ def raster_case(subdivision: int, repeats: int, device: str, with_open3d: bool) 
         "device": device,
         "threads": torch.get_num_threads(),
         "torchflow_ms": _median_ms(run, repeats),
+        "torchflow_solids_ms": _median_ms(lambda: run(solids), repeats),  # back faces of buildings skipped
         "covered_fraction": float(run().covered.float().mean()),
         "peak_rss_mb": _peak_rss_mb(),
         "rss_before_mb": rss_before,
@@ -116,7 +119,8 @@ def bench_raster(cases: list[str], repeats: int, device: str, with_open3d: bool 
         )
         print(
             f"raster {name:>5} ({row['triangles']:>7} triangles, {row['size'][1]}x{row['size'][0]}, "
-            f"{row['device']}, {row['threads']} threads): torchflow {row['torchflow_ms']:7.1f} ms{peer}  "
+            f"{row['device']}, {row['threads']} threads): torchflow {row['torchflow_ms']:7.1f} ms "
+            f"(with face_solid {row['torchflow_solids_ms']:.1f} ms){peer}  "
             f"peak RSS {row['peak_rss_mb']:.0f} MB",
             flush=True,
         )
@@ -149,7 +153,9 @@ def flow_case(name: str, repeats: int, device: str) -> dict:
     def rasters():
         for frame in (0, 1):
             verts = scene.camera_triangles(frame, device=device)
-            rasterize(verts, faces, scene.intrinsics, face_object=geometry.face_slot.to(device))
+            solids = geometry.solids(scene.camera_T_objects(frame)).to(device)
+            face_object = geometry.face_slot.to(device)
+            rasterize(verts, faces, scene.intrinsics, face_object=face_object, face_solid=solids)
         sync()
 
     out = pair()

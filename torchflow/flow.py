@@ -139,9 +139,11 @@ def render_pair(
     verts = [geometry.to_camera(c).to(dtype=dtype, device=device) for c in cams]
     intrinsics = scene.intrinsics
 
-    frags = [rasterize(verts[0], faces, intrinsics, near=near, face_object=face_slot), None]
-    if outputs & _NEEDS_SECOND_RASTER:
-        frags[1] = rasterize(verts[1], faces, intrinsics, near=near, face_object=face_slot)
+    def raster(k):
+        solids = geometry.solids(cams[k]).to(device)
+        return rasterize(verts[k], faces, intrinsics, near=near, face_object=face_slot, face_solid=solids)
+
+    frags = [raster(0), raster(1) if outputs & _NEEDS_SECOND_RASTER else None]
     moving = scene.moving_objects
 
     result = {

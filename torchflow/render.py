@@ -558,12 +558,16 @@ def render_image(
         fragments = None
     camera_T_world = transforms.inverse(world_T_camera)  # noqa: N806
     # composed in float64 as in `scene.camera_T_objects`, with the camera from the argument
-    verts = geometry.to_camera(camera_T_world @ scene.object_poses(frame)).to(dtype=dtype, device=device)
+    camera_T_objects = camera_T_world @ scene.object_poses(frame)  # noqa: N806
+    verts = geometry.to_camera(camera_T_objects).to(dtype=dtype, device=device)
     intrinsics = scene.intrinsics
     if supersample > 1:
         intrinsics = intrinsics.scaled(intrinsics.height * supersample, intrinsics.width * supersample)
     if fragments is None or supersample > 1 or fragments.bary.dtype != dtype:
-        fragments = rasterize(verts, faces, intrinsics, near=near, face_object=geometry.face_slot.to(device))
+        solids = geometry.solids(camera_T_objects).to(device)
+        fragments = rasterize(
+            verts, faces, intrinsics, near=near, face_object=geometry.face_slot.to(device), face_solid=solids
+        )
     label = geometry.face_material * (int(geometry.face_slot.max()) + 1 if geometry.face_slot.numel() else 1)
     label = label + geometry.face_slot
     image = shade(fragments, verts, faces, geometry.uv, geometry.face_material, textures, camera_T_world,

@@ -206,4 +206,4 @@ def test_bench_case_runs_on_a_paper_view():
 
     row = silhouettes_case("S1T1", repeats=1, device="cpu")
     assert row["blended_pixels"] > 1000 and row["antialias_ms"] > 0
-    assert row["backward_silhouettes_ms"] > 0 and row["triangles"] == 3350
+    assert row["backward_silhouettes_ms"] > 0 and row["triangles"] == 3428

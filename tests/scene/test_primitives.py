@@ -86,7 +86,7 @@ def _reference_buildings(layout: StreetLayout, seed: int) -> Mesh:
             y_front = side * (layout.half_road + layout.sidewalk + layout.setback)
             centre = (x + width / 2, y_front + side * depth / 2, height / 2)
             facade = FACADES[(11 + len(parts)) % len(FACADES)]
-            parts.append(primitives.box(centre, (width, depth, height), facade, bottom=False))
+            parts.append(primitives.box(centre, (width, depth, height), facade))
             x += width + draw(layout.building_gap)
     return Mesh.concatenate(parts)
 
@@ -109,6 +109,9 @@ class TestStreet:
         assert torch.equal(mesh.faces[f0:] - v0, reference.faces)
         assert torch.equal(mesh.uv[v0:], reference.uv)
         assert torch.equal(mesh.face_material[f0:], reference.face_material)
+        # every building is a closed box, one solid each; the ground is open
+        assert torch.equal(mesh.face_solid[f0:], reference.face_solid)
+        assert bool((mesh.face_solid[:f0] == -1).all()) and mesh.num_solids == reference.faces.shape[0] // 12
 
     def test_seeds_differ_and_repeat(self):
         assert torch.equal(street(seed=5).verts, street(seed=5).verts)

@@ -9,6 +9,7 @@ import torch
 
 from torchflow.camera import Intrinsics
 from torchflow.raster import coverage
+from torchflow.raster.coverage import NEAR
 from torchflow.raster.fragments import Fragments
 
 # Clipped vertices project to ~ x / near pixels; below this the float64 screen set-up loses coverage.
@@ -22,6 +23,7 @@ def rasterize(
     *,
     near: float = 0.05,
     face_object: torch.Tensor | None = None,
+    face_solid: torch.Tensor | None = None,
     cull_backfaces: bool = False,
     max_chunk_faces: int = 1 << 20,
     max_chunk_fragments: int = 1 << 22,
@@ -43,6 +45,12 @@ def rasterize(
         intrinsics: one `Intrinsics` for the batch, or a sequence of B with the same image size.
         near: distance of the near plane (>= 1e-9); geometry with z < near is clipped away.
         face_object: optional (F,) int64 object id of every face, copied into `Fragments.object_id`.
+        face_solid: optional (F,) int64: faces with the same id >= 0 form closed, outward-facing surfaces
+            (`Mesh.face_solid`), -1 elsewhere. The back faces of a solid none of whose corners lies behind
+            the near plane are skipped: the camera is then outside it, and every ray that reaches a back
+            face has entered the solid through a nearer front face of it. The result is the same as
+            without (up to ties of exactly equal depth on a silhouette edge), for ~40 % fewer fragments
+            in a street of box buildings.
         cull_backfaces: drop faces seen from behind. A face is front-facing when its normal
             (v1 - v0) × (v2 - v0) points towards the camera, i.e. its vertices appear counter-clockwise
             in the image as a viewer sees it (the OpenGL default).
@@ -60,7 +68,7 @@ def rasterize(
         >>> frags.face_id.shape, float(frags.depth[0, 24, 32])
         (torch.Size([1, 48, 64]), 2.0)
     """
-    verts, cams = _check_inputs(verts_cam, faces, intrinsics, near, face_object)
+    verts, cams = _check_inputs(verts_cam, faces, intrinsics, near, face_object, face_solid)
     for name, value in (("max_chunk_faces", max_chunk_faces), ("max_chunk_fragments", max_chunk_fragments)):
         if not isinstance(value, int) or value < 1:
             raise ValueError(f"{name} must be a positive int, got {value!r}")
@@ -78,6 +86,7 @@ def rasterize(
                 cam,
                 float(near),
                 cull_backfaces,
+                face_solid,
                 id_bits,
                 max_chunk_faces,
                 max_chunk_fragments,
@@ -85,7 +94,7 @@ def rasterize(
     return _fragments_from_keys(keys, verts, faces, cam, face_object, id_bits)
 
 
-def _check_inputs(verts_cam, faces, intrinsics, near, face_object):
+def _check_inputs(verts_cam, faces, intrinsics, near, face_object, face_solid):
     if not isinstance(verts_cam, torch.Tensor):
         raise ValueError(f"verts_cam must be a torch.Tensor, got {type(verts_cam).__name__}")
     if verts_cam.dtype not in (torch.float32, torch.float64):
@@ -130,6 +139,16 @@ def _check_inputs(verts_cam, faces, intrinsics, near, face_object):
             raise ValueError(
                 f"face_object must have shape ({faces.shape[0]},), got {tuple(face_object.shape)}"
             )
+    if face_solid is not None:
+        if not isinstance(face_solid, torch.Tensor) or face_solid.dtype != torch.int64:
+            raise ValueError("face_solid must be an int64 tensor of shape (F,)")
+        if face_solid.shape != (faces.shape[0],) or face_solid.device != verts.device:
+            raise ValueError(
+                f"face_solid must have shape ({faces.shape[0]},) on {verts.device}, got "
+                f"{tuple(face_solid.shape)} on {face_solid.device}"
+            )
+        if face_solid.numel() and int(face_solid.min()) < -1:
+            raise ValueError(f"face_solid must be >= -1 (-1: open surface), got {int(face_solid.min())}")
     return verts, cams
 
 
@@ -159,7 +178,9 @@ def _face_corners(faces: torch.Tensor) -> _FaceCorners:
     return entry
 
 
-def _resolve_depth(keys, verts, faces, cam, near, cull_backfaces, id_bits, max_faces, max_fragments):
+def _resolve_depth(
+    keys, verts, faces, cam, near, cull_backfaces, face_solid, id_bits, max_faces, max_fragments
+):
     """Fill `keys` with the nearest face per pixel (see torchflow.raster.coverage)."""
     batch, num_verts, _ = verts.shape
     num_faces = faces.shape[0]
@@ -171,6 +192,11 @@ def _resolve_depth(keys, verts, faces, cam, near, cull_backfaces, id_bits, max_f
     codes.code = codes.code.view(-1)
     corner_ids = _face_corners(faces).ids
     id_max = (1 << id_bits) - 1
+    in_solid = (
+        None
+        if cull_backfaces
+        else _faces_of_unclipped_solids(codes, corner_ids, face_solid, batch, num_verts)
+    )
 
     for t0 in range(0, batch * num_faces, max_faces):
         t1 = min(t0 + max_faces, batch * num_faces)
@@ -187,6 +213,7 @@ def _resolve_depth(keys, verts, faces, cam, near, cull_backfaces, id_bits, max_f
         keep = keep.nonzero().view(-1)
         if keep.numel() == 0:
             continue
+        solid = None if in_solid is None else in_solid[t0:t1].index_select(0, keep)
         face = keep + t0 if face is None else face.index_select(0, keep)
         item = None if item is None else item.index_select(0, keep)
         crosses = crosses.index_select(0, keep)
@@ -201,6 +228,8 @@ def _resolve_depth(keys, verts, faces, cam, near, cull_backfaces, id_bits, max_f
         nz = e1[0] * e2[1] - e1[1] * e2[0]
         d = px[0] * nx + py[0] * ny + pz[0] * nz
         good = (d < 0) if cull_backfaces else (d != 0)
+        if solid is not None:
+            good &= ~(solid & (d > 0))  # back faces of solids in front of the near plane
         good &= torch.isfinite(d)
         sel = good.nonzero().view(-1)
         if sel.numel() == 0:
@@ -262,6 +291,28 @@ def _resolve_depth(keys, verts, faces, cam, near, cull_backfaces, id_bits, max_f
                     id_bits,
                     width,
                 )
+
+
+def _faces_of_unclipped_solids(codes, corner_ids, face_solid, batch, num_verts):
+    """(B·F,) bool: the face is part of a solid (id >= 0) none of whose corners lies behind the near
+    plane in this view; None when no face is part of a solid."""
+    if face_solid is None or face_solid.numel() == 0 or int(face_solid.max()) < 0:
+        return None
+    num_solids = int(face_solid.max()) + 2  # slot 0: open surfaces
+    solid1 = face_solid + 1
+    if batch > 1:
+        item = torch.arange(batch, device=face_solid.device).repeat_interleave(face_solid.shape[0])
+        solid1 = solid1.repeat(batch) + item * num_solids
+        vid = [(c.repeat(batch) + item * num_verts) for c in corner_ids]
+    else:
+        vid = corner_ids
+    code = codes.code
+    behind = (
+        code.index_select(0, vid[0]) | code.index_select(0, vid[1]) | code.index_select(0, vid[2])
+    ) & NEAR
+    clipped = torch.zeros(batch * num_solids, dtype=code.dtype, device=code.device)
+    clipped.scatter_reduce_(0, solid1, behind, "amax")
+    return (clipped.index_select(0, solid1) == 0) & (face_solid >= 0).repeat(batch)
 
 
 def _fragments_from_keys(keys, verts, faces, cam, face_object, id_bits):

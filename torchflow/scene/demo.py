@@ -25,6 +25,7 @@ class TriangleView:
         face_object: (F,) int64 id per face (the demo uses the material id).
         world_T_camera: (4, 4) float64 pose of the camera (OpenCV axes) in the world.
         intrinsics: the camera's intrinsics.
+        face_solid: optional (F,) int64 solid id per face (`Mesh.face_solid`), for `rasterize`.
     """
 
     verts_world: torch.Tensor
@@ -32,6 +33,7 @@ class TriangleView:
     face_object: torch.Tensor
     world_T_camera: torch.Tensor  # noqa: N815 - frame names follow dst_T_src
     intrinsics: Intrinsics
+    face_solid: torch.Tensor | None = None
 
     def verts_camera(self, dtype: torch.dtype = torch.float32, device=None) -> torch.Tensor:
         """(V, 3) camera-space vertices: composed in float64, then cast to `dtype`."""
@@ -41,7 +43,9 @@ class TriangleView:
     def subdivided(self, n: int) -> TriangleView:
         """The same view with every triangle split into n² (see `primitives.subdivide`)."""
         verts, faces, parent = primitives.subdivide(self.verts_world, self.faces, n)
-        return TriangleView(verts, faces, self.face_object[parent], self.world_T_camera, self.intrinsics)
+        solid = None if self.face_solid is None else self.face_solid[parent]  # a split solid stays closed
+        pose, intrinsics = self.world_T_camera, self.intrinsics
+        return TriangleView(verts, faces, self.face_object[parent], pose, intrinsics, solid)
 
 
 def demo_view(seed: int = 0, width: int = 640, height: int = 480) -> TriangleView:
@@ -53,4 +57,4 @@ def demo_view(seed: int = 0, width: int = 640, height: int = 480) -> TriangleVie
     mesh = urban.street(seed=seed)
     intrinsics = Intrinsics.from_focal_length(35.0, 36.0, width, height)
     pose = transforms.rigid(transforms.WORLD_R_CAMERA, (0.0, -1.75, 1.5))
-    return TriangleView(mesh.verts, mesh.faces, mesh.face_material, pose, intrinsics)
+    return TriangleView(mesh.verts, mesh.faces, mesh.face_material, pose, intrinsics, mesh.face_solid)

@@ -16,12 +16,18 @@ class Mesh:
         faces: (F, 3) int64 vertex indices; front faces counter-clockwise seen from outside.
         uv: (V, 2) float64 texture coordinates (metres of texture for procedural materials).
         face_material: (F,) int64 material id per face.
+        face_solid: (F,) int64. Faces with the same id >= 0 form closed surfaces (every edge shared by
+            two faces, front faces outward), such as a box or a wheel; -1 for faces of open surfaces (a
+            ground grid, a box without its bottom). The rasteriser skips the back faces of a solid that
+            lies in front of the near plane, since its own front faces hide them (see `rasterize`).
+            Default: all -1.
     """
 
     verts: torch.Tensor
     faces: torch.Tensor
     uv: torch.Tensor = field(default=None)  # type: ignore[assignment]
     face_material: torch.Tensor = field(default=None)  # type: ignore[assignment]
+    face_solid: torch.Tensor = field(default=None)  # type: ignore[assignment]
 
     def __post_init__(self):
         verts = torch.as_tensor(self.verts, dtype=torch.float64)
@@ -47,25 +53,51 @@ class Mesh:
             else self.face_material
         )
         material = torch.as_tensor(material, dtype=torch.int64).expand(faces.shape[0]).contiguous()
-        for name, value in (("verts", verts), ("faces", faces), ("uv", uv), ("face_material", material)):
+        solid = torch.full((faces.shape[0],), -1) if self.face_solid is None else self.face_solid
+        solid = torch.as_tensor(solid)
+        if solid.dtype not in (torch.int32, torch.int64) or solid.shape != (faces.shape[0],):
+            raise ValueError(
+                f"Mesh.face_solid must be an integer ({faces.shape[0]},) tensor, got "
+                f"{solid.dtype} {tuple(solid.shape)}"
+            )
+        solid = solid.to(torch.int64)
+        if solid.numel() and int(solid.min()) < -1:
+            raise ValueError(f"Mesh.face_solid must be >= -1 (-1: open surface), got {int(solid.min())}")
+        fields = (("verts", verts), ("faces", faces), ("uv", uv), ("face_material", material))
+        for name, value in (*fields, ("face_solid", solid)):
             object.__setattr__(self, name, value)
 
     @property
     def num_faces(self) -> int:
         return self.faces.shape[0]
 
+    @property
+    def num_solids(self) -> int:
+        """1 + the largest solid id (0 when no face is part of a solid)."""
+        return int(self.face_solid.max()) + 1 if self.face_solid.numel() else 0
+
     @staticmethod
     def concatenate(meshes: list[Mesh]) -> Mesh:
-        """One mesh holding all the given meshes' triangles."""
+        """One mesh holding all the given meshes' triangles; each mesh's solids keep distinct ids."""
         offsets = torch.tensor([0] + [m.verts.shape[0] for m in meshes[:-1]]).cumsum(0)
+        solids, first = [], 0
+        for m in meshes:
+            solids.append(torch.where(m.face_solid >= 0, m.face_solid + first, -1))
+            first += m.num_solids
         return Mesh(
             verts=torch.cat([m.verts for m in meshes]),
             faces=torch.cat([m.faces + int(o) for m, o in zip(meshes, offsets, strict=True)]),
             uv=torch.cat([m.uv for m in meshes]),
             face_material=torch.cat([m.face_material for m in meshes]),
+            face_solid=torch.cat(solids) if solids else None,
         )
 
     def transformed(self, pose: torch.Tensor) -> Mesh:
-        """The mesh with its vertices moved by a (4, 4) transform (e.g. to place a part in an object)."""
-        verts = self.verts @ pose[:3, :3].T.to(torch.float64) + pose[:3, 3].to(torch.float64)
-        return Mesh(verts, self.faces, self.uv, self.face_material)
+        """The mesh with its vertices moved by a (4, 4) transform (e.g. to place a part in an object).
+
+        A mirroring transform (det < 0) turns front faces inward, so its solids become open surfaces.
+        """
+        rotation = pose[:3, :3].to(torch.float64)
+        verts = self.verts @ rotation.T + pose[:3, 3].to(torch.float64)
+        solid = self.face_solid if float(torch.linalg.det(rotation)) > 0 else None
+        return Mesh(verts, self.faces, self.uv, self.face_material, solid)

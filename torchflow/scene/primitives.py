@@ -2,6 +2,7 @@
 
 All builders return float64 vertices and int64 faces with front faces counter-clockwise seen from
 outside (normal (v1 - v0) × (v2 - v0) pointing out), and share vertices between neighbouring faces.
+Closed shapes (a box with its bottom, a prism) mark their faces as solids (`Mesh.face_solid`).
 """
 
 from __future__ import annotations
@@ -42,7 +43,8 @@ def grid(corner, edge_u, edge_v, nu: int, nv: int, material: int = 0) -> Mesh:
 
 
 def box(center, size, material: int = 0, *, bottom: bool = True) -> Mesh:
-    """An axis-aligned box with outward front faces: 10 triangles without the bottom, else 12.
+    """An axis-aligned box with outward front faces: 10 triangles without the bottom (an open surface),
+    else 12 (a solid).
 
     Each side has its own four vertices so that its uv (metres across the side) has no seam; corners
     are computed identically for every side, so the sides meet without cracks.
@@ -82,7 +84,8 @@ def boxes(centers, sizes, materials, *, bottom: bool = True) -> Mesh:
         bottom: include the side at minimum z of every box.
 
     Returns:
-        A Mesh of N · (20 or 24) vertices and N · (10 or 12) faces, box k's first.
+        A Mesh of N · (20 or 24) vertices and N · (10 or 12) faces, box k's first; with the bottom, box k
+        is solid k.
     """
     c = torch.as_tensor(centers, dtype=torch.float64)
     half = torch.as_tensor(sizes, dtype=torch.float64) / 2
@@ -105,8 +108,10 @@ def boxes(centers, sizes, materials, *, bottom: bool = True) -> Mesh:
     k = 4 * torch.arange(len(sides))
     side_faces = torch.stack((k, k + 1, k + 2, k, k + 2, k + 3), 1).view(-1, 3)  # 2S×3
     faces = side_faces + (4 * len(sides) * torch.arange(n))[:, None, None]
+    per_box = 2 * len(sides)
+    solid = torch.arange(n).repeat_interleave(per_box) if bottom else None
     return Mesh(
-        p.reshape(-1, 3), faces.reshape(-1, 3), uv.reshape(-1, 2), material.repeat_interleave(2 * len(sides))
+        p.reshape(-1, 3), faces.reshape(-1, 3), uv.reshape(-1, 2), material.repeat_interleave(per_box), solid
     )
 
 
@@ -131,7 +136,7 @@ def prism(center, radius: float, width: float, sides: int = 8, material: int = 0
             torch.stack((torch.full_like(k, hub_r), sides + k, sides + k1), 1),
         )
     )
-    return Mesh(verts, faces, None, material)
+    return Mesh(verts, faces, None, material, torch.zeros(faces.shape[0], dtype=torch.int64))
 
 
 def subdivide(verts: torch.Tensor, faces: torch.Tensor, n: int):

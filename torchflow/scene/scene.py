@@ -158,6 +158,7 @@ class SceneGeometry:
         faces: (F, 3) int64 into verts.
         uv: (V, 2) float64.
         face_material: (F,) int64.
+        face_solid: (F,) int64 solid id of each face (`Mesh.face_solid`), distinct across objects; -1 open.
         face_object: (F,) int64 object id of each face.
         face_slot: (F,) int64 index of each face's object in `Scene.objects`.
         vert_slot: (V,) int64 index of each vertex's object in `Scene.objects`.
@@ -169,6 +170,7 @@ class SceneGeometry:
     faces: torch.Tensor
     uv: torch.Tensor
     face_material: torch.Tensor
+    face_solid: torch.Tensor
     face_object: torch.Tensor
     face_slot: torch.Tensor
     vert_slot: torch.Tensor
@@ -188,6 +190,7 @@ class SceneGeometry:
                 empty,
                 empty,
                 empty,
+                empty,
                 torch.zeros(1, dtype=torch.int64),
             )
         mesh = Mesh.concatenate([o.mesh for o in objects])
@@ -201,12 +204,23 @@ class SceneGeometry:
             faces=mesh.faces,
             uv=mesh.uv,
             face_material=mesh.face_material,
+            face_solid=mesh.face_solid,
             face_object=slot_ids[face_slot],
             face_slot=face_slot,
             vert_slot=slots.repeat_interleave(vert_counts),
             slot_ids=slot_ids,
             vert_bounds=torch.cat((torch.zeros(1, dtype=torch.int64), vert_counts.cumsum(0))),
         )
+
+    def solids(self, camera_T_objects: torch.Tensor) -> torch.Tensor:  # noqa: N803
+        """`face_solid` for a view with these (O, 4, 4) transforms: -1 for the faces of an object whose
+        transform mirrors (det < 0 turns its front faces inward, so they no longer bound a solid)."""
+        if self.face_solid.numel() == 0 or int(self.face_solid.max()) < 0:
+            return self.face_solid
+        mirrored = torch.linalg.det(camera_T_objects[:, :3, :3].to(torch.float64)) <= 0
+        if not bool(mirrored.any()):
+            return self.face_solid
+        return torch.where(mirrored.index_select(0, self.face_slot), -1, self.face_solid)
 
     def to_camera(self, camera_T_objects: torch.Tensor) -> torch.Tensor:  # noqa: N803
         """Vertices moved by their own object's transform ((O, 4, 4) float64), in float64."""

@@ -98,7 +98,7 @@ def street(layout: StreetLayout = StreetLayout(), seed: int = 0) -> Mesh:
     ground = _ground(lay)
     if not centres:
         return Mesh.concatenate([ground])
-    return Mesh.concatenate([ground, primitives.boxes(centres, sizes, facades, bottom=False)])
+    return Mesh.concatenate([ground, primitives.boxes(centres, sizes, facades)])
 
 
 _GROUND_PARTS = 11  # road, 2 × 2 × (sidewalk, kerb), 2 cross-road halves
