@@ -8,7 +8,7 @@ import pytest
 import torch
 import torch.nn.functional as F
 
-from torchflow import render
+from torchflow import render, texturing
 from torchflow.flow import render_pair
 from torchflow.presets import PAPER_NRMSE, paper_intrinsics, paper_sequence
 from torchflow.raster import rasterize
@@ -296,7 +296,7 @@ class TestShadingPaths:
         scene = paper_sequence("complex-S2T3", width=160, height=120)
         mips = mip_textures(None, scene, "cpu")
         whole = render_image(scene, 2, mips, supersample=1)
-        monkeypatch.setattr(render, "SAMPLE_BLOCK", 977)  # ~20 blocks with a short last one
+        monkeypatch.setattr(texturing, "SAMPLE_BLOCK", 977)  # ~20 blocks with a short last one
         assert torch.equal(render_image(scene, 2, mips, supersample=1), whole)
 
     def test_sky_gradient_in_the_camera_rotation(self):
@@ -355,7 +355,7 @@ class TestGradients:
 
     def test_gradcheck_pose_of_the_vertices(self, monkeypatch):
         # in-plane motions of a fronto-parallel wall keep every pixel's mip level, which gets no gradient
-        monkeypatch.setattr(render, "SAMPLE_BLOCK", 200)  # through several blocks of sampling
+        monkeypatch.setattr(texturing, "SAMPLE_BLOCK", 200)  # through several blocks of sampling
         params = torch.tensor([0.013, -0.021, 0.004], dtype=torch.float64, requires_grad=True)
         assert torch.autograd.gradcheck(self.shade_wall, (params,), eps=1e-6, atol=1e-5, fast_mode=True)
 
