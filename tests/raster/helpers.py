@@ -11,7 +11,10 @@ Tolerances, and why:
   random scenes: both sides intersect the ray with the face's plane in float64.
 - Depth / barycentrics, float32: 1e-4. `rasterize` evaluates the plane coefficients in float64 and the
   per-pixel arithmetic in float32 (observed worst ~2e-5 on random scenes, from grazing planes); the reference
-  sees the same float32-rounded vertices, so only that arithmetic is measured.
+  sees the same float32-rounded vertices, so only that arithmetic is measured. For a plane seen at a
+  grazing angle the float32 depth D / (r · N) is only as good as its conditioning κ = |r| |N| / |r · N|
+  allows, so the depth tolerance is max(1e-4, 4 · 2^-24 · κ) (a falsifying example with κ ~ 8700 gave
+  1.2e-4 relative).
 """
 
 from __future__ import annotations
@@ -27,6 +30,7 @@ from torchflow import Intrinsics, rasterize
 EDGE_TOL_PX = 1e-6
 DEPTH_GAP_TOL = 1e-6
 TOL = {torch.float32: 1e-4, torch.float64: 1e-9}
+EPS = {torch.float32: 2.0**-24, torch.float64: 2.0**-53}
 
 # `device` / `dtype` fixtures are constant across the examples of one test, so reusing them is safe.
 SCENE_SETTINGS = settings(
@@ -110,10 +114,27 @@ def assert_matches_reference(frags, b, verts, faces, cam, near=0.05, cull_backfa
     assert plausible.all(), f"faces {faces_seen[~plausible][:5].tolist()} reported where they do not cover"
     tol = TOL[dtype]
     expected_depth = ref.hit_depth[faces_seen, rows, cols]
-    np.testing.assert_allclose(depth[rows, cols], expected_depth, rtol=tol, atol=0)
+    # float32 per-pixel arithmetic: a plane seen at grazing angle amplifies rounding by its conditioning
+    kappa = _ray_plane_conditioning(verts64, faces[faces_seen], rows, cols, cam)
+    depth_tol = np.maximum(tol, 4 * EPS[dtype] * kappa)
+    assert np.all(np.abs(depth[rows, cols] - expected_depth) <= depth_tol * np.abs(expected_depth)), (
+        f"depth differs from the reference by up to "
+        f"{np.max(np.abs(depth[rows, cols] - expected_depth) / np.abs(expected_depth) / depth_tol):.3g} "
+        "times the tolerance"
+    )
     np.testing.assert_allclose(bary[rows, cols], ref.hit_bary[faces_seen, rows, cols], rtol=0, atol=tol)
     np.testing.assert_allclose(bary[rows, cols].sum(-1), 1.0, rtol=0, atol=tol)
     return ref
+
+
+def _ray_plane_conditioning(verts64, face_corners, rows, cols, cam) -> np.ndarray:
+    """|r| |N| / |r · N| per pixel for the ray r through its centre and the normal N of its face: the
+    relative error of depth = D / (r · N) for a relative error of one unit in r · N's terms."""
+    p0, p1, p2 = (verts64[face_corners[:, k]] for k in range(3))
+    normal = np.cross(p1 - p0, p2 - p0)
+    ray = np.stack(((cols + 0.5 - cam.cx) / cam.fx, (rows + 0.5 - cam.cy) / cam.fy, np.ones(len(rows))), 1)
+    along = np.abs((ray * normal).sum(1))
+    return np.linalg.norm(ray, axis=1) * np.linalg.norm(normal, axis=1) / np.maximum(along, 1e-300)
 
 
 def coverage_per_face(verts: torch.Tensor, faces: torch.Tensor, cam: Intrinsics, near: float = 0.05):
