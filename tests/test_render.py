@@ -292,6 +292,32 @@ class TestShadingPaths:
                       camera_T_world, cam)  # fmt: skip
         assert torch.equal(image, render._sky(cam, camera_T_world, render.Lighting(), "cpu"))
 
+    def test_sky_only_over_the_rows_that_show_some_is_the_whole_sky(self):
+        # Street view with the sky on top, and a hole through a wall in the middle rows: every uncovered
+        # pixel is exactly the full-image sky, every covered one the shaded surface.
+        scene = paper_sequence("S2T1", width=64, height=48)
+        mips = mip_textures(None, scene, "cpu")
+        verts = scene.camera_triangles(3)
+        faces = scene.geometry.faces
+        frags = rasterize(verts, faces, scene.intrinsics)
+        camera_T_world = transforms.inverse(scene.camera_pose(3))  # noqa: N806
+        material = scene.geometry.face_material
+        holed = frags.face_id.clone()
+        holed[0, 20:23, 10:40] = -1  # a band of uncovered pixels below covered rows
+        holed_frags = type(frags)(holed, frags.object_id, frags.depth, frags.bary * (holed >= 0)[..., None])
+        for fragments in (frags, holed_frags):
+            image = shade(fragments, verts, faces, scene.geometry.uv, material, mips, camera_T_world,
+                          scene.intrinsics)  # fmt: skip
+            sky = render._sky(scene.intrinsics, camera_T_world, render.Lighting(), "cpu")
+            empty = fragments.face_id[0] < 0
+            assert 0 < int(empty.any(1).sum()) < 48  # rows with some sky, and rows without
+            assert torch.equal(image[:, empty], sky[:, empty])
+        covered = holed_frags.face_id[0] >= 0
+        covered[18:25] = False  # next to the hole the mip level's uv differences change
+        whole = shade(frags, verts, faces, scene.geometry.uv, material, mips, camera_T_world,
+                      scene.intrinsics)  # fmt: skip
+        assert torch.equal(image[:, covered], whole[:, covered])
+
     def test_sampling_in_blocks_changes_nothing(self, monkeypatch):
         scene = paper_sequence("complex-S2T3", width=160, height=120)
         mips = mip_textures(None, scene, "cpu")

@@ -112,9 +112,10 @@ def shade(
     height, width = fragments.size
     dtype = fragments.bary.dtype
     covered = fragments.face_id[0] >= 0
-    sky = _sky(intrinsics, camera_T_world, lighting, device, dtype)
-    if not bool(covered.any()):
-        return sky
+    open_rows = (~covered).any(1).nonzero().view(-1)  # rows with some sky
+    if open_rows.numel() == height:
+        if not bool(covered.any()):
+            return _sky(intrinsics, camera_T_world, lighting, device, dtype)
     face1 = (fragments.face_id[0] + 1).view(-1).to(torch.int32)  # 0: no surface
     bary = fragments.bary[0].permute(2, 0, 1).reshape(3, -1)  # the rasteriser's planar storage; 0 if empty
     materials = face_material.to(device)
@@ -153,12 +154,22 @@ def shade(
     face_light = (lighting.ambient + lighting.sun * (normal @ sun_cam).clamp(min=0)).to(dtype)
 
     colour = atlas.sample_planar(slots, u, v, level.view(-1)) * per_pixel(face_light, 0.0)
-    return torch.where(covered, colour.clamp(0, 1).view(3, height, width), sky)
+    image = colour.clamp_(0, 1).view(3, height, width)
+    if open_rows.numel():  # the sky, computed only over the rows that show some
+        r0, r1 = int(open_rows[0]), int(open_rows[-1]) + 1
+        sky = _sky(intrinsics, camera_T_world, lighting, device, dtype, rows=(r0, r1))
+        image[:, r0:r1] = torch.where(covered[r0:r1], image[:, r0:r1], sky)
+    return image
 
 
-def _sky(intrinsics, camera_T_world, lighting: Lighting, device, dtype=torch.float32) -> torch.Tensor:
-    """(3, H, W) sky gradient by the world elevation of each pixel's ray."""
+def _sky(
+    intrinsics, camera_T_world, lighting: Lighting, device, dtype=torch.float32, rows=None
+) -> torch.Tensor:
+    """(3, H, W) sky gradient by the world elevation of each pixel's ray; (3, r1 - r0, W) for rows
+    (r0, r1)."""
     rx, ry = intrinsics.pixel_rays(dtype, device)
+    if rows is not None:
+        ry = ry[rows[0] : rows[1]]
     up = camera_T_world[:3, :3].to(dtype).to(device)[:, 2]  # world z in camera axes
     rise = (up[0] * rx[None, :] + up[1] * ry[:, None]).add_(up[2])  # r · up for r = (rx, ry, 1)
     length = (rx[None, :] ** 2 + ry[:, None] ** 2).add_(1).sqrt_()
