@@ -38,6 +38,8 @@ from torchflow.texturing import (
 )
 
 __all__ = [
+    "DEFAULT_BLUR_SIGMA",
+    "DEFAULT_MIP_BIAS",
     "Lighting",
     "MipTexture",
     "TextureAtlas",
@@ -50,7 +52,6 @@ __all__ = [
 
 DEFAULT_BLUR_SIGMA = 1.0
 DEFAULT_MIP_BIAS = 0.0
-SAMPLE_BLOCK = 1 << 17  # points per block of texture sampling (see TextureAtlas.sample_planar)
 
 
 @dataclass(frozen=True)

@@ -171,3 +171,26 @@ def test_a_solid_seen_edge_on_along_one_face_looks_the_same():
         rasterize(verts, mesh.faces, CAM, face_solid=mesh.face_solid), rasterize(verts, mesh.faces, CAM)
     )
     assert math.isfinite(float(rasterize(verts, mesh.faces, CAM).depth[0, 20, 30]))
+
+
+def test_inside_out_and_flat_shapes_are_not_solids():
+    """A box with a negative size is mirrored (its faces point inward) and a zero size is flat: neither
+    bounds a solid, so nothing of them is skipped (found in review: an inside-out box lost its near
+    faces)."""
+    sizes = torch.tensor([[2.0, 1.5, -1.0], [2.0, 0.0, 1.0], [1.0, 1.0, 1.0]], dtype=torch.float64)
+    centres = torch.tensor([[0.0, 0.0, 3.5], [3.0, 0.0, 6.0], [-3.0, 0.0, 6.0]], dtype=torch.float64)
+    boxes = primitives.boxes(centres, sizes, [0, 1, 2])
+    assert boxes.face_solid.tolist() == [-1] * 24 + [2] * 12
+    assert bool((primitives.prism((0, 0, 4), 1.0, -0.5).face_solid == -1).all())
+    verts = boxes.verts.to(torch.float32)
+    _assert_same(
+        rasterize(verts, boxes.faces, CAM, face_solid=boxes.face_solid), rasterize(verts, boxes.faces, CAM)
+    )
+
+
+@pytest.mark.parametrize("size", [(4.2, 1.8, 0.25), (4.2, 0.3, 1.5), (-1.0, 1.8, 1.5)])
+def test_vehicle_too_small_for_its_wheels_raises(size):
+    from torchflow.scene.urban import vehicle
+
+    with pytest.raises(ValueError, match="vehicle needs"):
+        vehicle(*size)

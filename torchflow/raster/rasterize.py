@@ -49,8 +49,10 @@ def rasterize(
             (`Mesh.face_solid`), -1 elsewhere. The back faces of a solid none of whose corners lies behind
             the near plane are skipped: the camera is then outside it, and every ray that reaches a back
             face has entered the solid through a nearer front face of it. The result is the same as
-            without (up to ties of exactly equal depth on a silhouette edge), for ~40 % fewer fragments
-            in a street of box buildings.
+            without, up to depth ties (~1e-9 relative, see `torchflow.raster.coverage`) between a back
+            and a front face of one solid, which then go to the front face instead of the lower id: on a
+            silhouette edge through a pixel centre, or in a solid thinner than ~1e-9 of its distance.
+            ~40 % fewer fragments in a street of box buildings.
         cull_backfaces: drop faces seen from behind. A face is front-facing when its normal
             (v1 - v0) × (v2 - v0) points towards the camera, i.e. its vertices appear counter-clockwise
             in the image as a viewer sees it (the OpenGL default).

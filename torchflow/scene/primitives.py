@@ -85,7 +85,7 @@ def boxes(centers, sizes, materials, *, bottom: bool = True) -> Mesh:
 
     Returns:
         A Mesh of N · (20 or 24) vertices and N · (10 or 12) faces, box k's first; with the bottom, box k
-        is solid k.
+        is solid k when its three sizes are positive (else, flat or inside out, an open surface).
     """
     c = torch.as_tensor(centers, dtype=torch.float64)
     half = torch.as_tensor(sizes, dtype=torch.float64) / 2
@@ -109,7 +109,9 @@ def boxes(centers, sizes, materials, *, bottom: bool = True) -> Mesh:
     side_faces = torch.stack((k, k + 1, k + 2, k, k + 2, k + 3), 1).view(-1, 3)  # 2S×3
     faces = side_faces + (4 * len(sides) * torch.arange(n))[:, None, None]
     per_box = 2 * len(sides)
-    solid = torch.arange(n).repeat_interleave(per_box) if bottom else None
+    # A box with a size <= 0 is flat or inside out (its faces point inward): an open surface, not a solid.
+    closed = (half > 0).all(1) if bottom else torch.zeros(n, dtype=torch.bool)
+    solid = torch.where(closed, torch.arange(n), -1).repeat_interleave(per_box)
     return Mesh(
         p.reshape(-1, 3), faces.reshape(-1, 3), uv.reshape(-1, 2), material.repeat_interleave(per_box), solid
     )
@@ -136,7 +138,8 @@ def prism(center, radius: float, width: float, sides: int = 8, material: int = 0
             torch.stack((torch.full_like(k, hub_r), sides + k, sides + k1), 1),
         )
     )
-    return Mesh(verts, faces, None, material, torch.zeros(faces.shape[0], dtype=torch.int64))
+    closed = radius > 0 and width > 0  # else flat or inside out: an open surface
+    return Mesh(verts, faces, None, material, torch.full((faces.shape[0],), 0 if closed else -1))
 
 
 def subdivide(verts: torch.Tensor, faces: torch.Tensor, n: int):

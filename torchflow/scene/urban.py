@@ -149,6 +149,11 @@ def vehicle(
     """A low-poly car in its own frame: body, cabin and four wheels; x forward, z up, origin on the ground
     below the centre of the body. 118 triangles."""
     wheel_r, wheel_w = 0.33, 0.22
+    if not (length > 0 and width > 2 * wheel_w and height > wheel_r):
+        raise ValueError(
+            f"vehicle needs length > 0, width > {2 * wheel_w} and height > {wheel_r} m (room for the "
+            f"wheels and a body), got {length}, {width}, {height}"
+        )
     body_h = 0.55 * height - wheel_r * 0.5
     body = primitives.box((0.0, 0.0, wheel_r * 0.5 + body_h / 2), (length, width, body_h), paint)
     cabin_h = height - (wheel_r * 0.5 + body_h)
