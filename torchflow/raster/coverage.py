@@ -10,6 +10,8 @@ the ~11 bits of a span length):
    vertex's pixel-centre column and row cells): a face whose corners share an outside bit, or that lies
    in front of the near plane between two neighbouring centre columns or rows (so it covers no centre),
    is dropped before any per-face float gather. Most faces of a finely tessellated scene go here.
+   With solids (`rasterize`'s face_solid), the back faces of a solid none of whose corners is behind the
+   near plane are dropped as well, once their plane is known (`unclipped_solid_faces`).
 2. Faces crossing the near plane are clipped to one or two triangles in front of it. The clipped part
    keeps the original face's plane, so depth and barycentrics never depend on the clip.
 3. Each screen triangle becomes two trapezoids (above and below its middle vertex). Each trapezoid is
@@ -104,6 +106,29 @@ class VertexCodes:
         differ = (c0 ^ c1) | (c1 ^ c2)
         spans_centre = ((differ & self.col_mask) != 0) & ((differ & self.row_mask) != 0)
         return ~outside & (crosses | spans_centre), crosses
+
+
+def unclipped_solid_faces(codes, corner_ids, face_solid, batch, num_verts):
+    """(B·F,) bool: the face is part of a solid (id >= 0) none of whose corners lies behind the near
+    plane in this view, so that its back faces can be skipped (see `rasterize`'s face_solid); None when
+    no face is part of a solid. `corner_ids` are the faces' three corner columns."""
+    if face_solid is None or face_solid.numel() == 0 or int(face_solid.max()) < 0:
+        return None
+    num_solids = int(face_solid.max()) + 2  # slot 0: open surfaces
+    solid1 = face_solid + 1
+    if batch > 1:
+        item = torch.arange(batch, device=face_solid.device).repeat_interleave(face_solid.shape[0])
+        solid1 = solid1.repeat(batch) + item * num_solids
+        vid = [(c.repeat(batch) + item * num_verts) for c in corner_ids]
+    else:
+        vid = corner_ids
+    code = codes.code
+    behind = (
+        code.index_select(0, vid[0]) | code.index_select(0, vid[1]) | code.index_select(0, vid[2])
+    ) & NEAR
+    clipped = torch.zeros(batch * num_solids, dtype=code.dtype, device=code.device)
+    clipped.scatter_reduce_(0, solid1, behind, "amax")
+    return (clipped.index_select(0, solid1) == 0) & (face_solid >= 0).repeat(batch)
 
 
 def budget_slices(counts: torch.Tensor, budget: int) -> list[tuple[int, int]]:

@@ -9,7 +9,6 @@ import torch
 
 from torchflow.camera import Intrinsics
 from torchflow.raster import coverage
-from torchflow.raster.coverage import NEAR
 from torchflow.raster.fragments import Fragments
 
 # Clipped vertices project to ~ x / near pixels; below this the float64 screen set-up loses coverage.
@@ -197,7 +196,7 @@ def _resolve_depth(
     in_solid = (
         None
         if cull_backfaces
-        else _faces_of_unclipped_solids(codes, corner_ids, face_solid, batch, num_verts)
+        else coverage.unclipped_solid_faces(codes, corner_ids, face_solid, batch, num_verts)
     )
 
     for t0 in range(0, batch * num_faces, max_faces):
@@ -293,28 +292,6 @@ def _resolve_depth(
                     id_bits,
                     width,
                 )
-
-
-def _faces_of_unclipped_solids(codes, corner_ids, face_solid, batch, num_verts):
-    """(B·F,) bool: the face is part of a solid (id >= 0) none of whose corners lies behind the near
-    plane in this view; None when no face is part of a solid."""
-    if face_solid is None or face_solid.numel() == 0 or int(face_solid.max()) < 0:
-        return None
-    num_solids = int(face_solid.max()) + 2  # slot 0: open surfaces
-    solid1 = face_solid + 1
-    if batch > 1:
-        item = torch.arange(batch, device=face_solid.device).repeat_interleave(face_solid.shape[0])
-        solid1 = solid1.repeat(batch) + item * num_solids
-        vid = [(c.repeat(batch) + item * num_verts) for c in corner_ids]
-    else:
-        vid = corner_ids
-    code = codes.code
-    behind = (
-        code.index_select(0, vid[0]) | code.index_select(0, vid[1]) | code.index_select(0, vid[2])
-    ) & NEAR
-    clipped = torch.zeros(batch * num_solids, dtype=code.dtype, device=code.device)
-    clipped.scatter_reduce_(0, solid1, behind, "amax")
-    return (clipped.index_select(0, solid1) == 0) & (face_solid >= 0).repeat(batch)
 
 
 def _fragments_from_keys(keys, verts, faces, cam, face_object, id_bits):
