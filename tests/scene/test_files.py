@@ -5,10 +5,12 @@ from __future__ import annotations
 import math
 from pathlib import Path
 
+import numpy as np
 import pytest
 import torch
 
 from torchflow.presets import paper_sequence
+from torchflow.raster import rasterize
 from torchflow.scene import files, load_scene, transforms
 from torchflow.scene.materials import Material
 
@@ -207,6 +209,30 @@ class TestGeometry:
         assert mesh.verts.min(0).values.tolist() == [-0.5, -0.5, 1.5] and mesh.verts.max(
             0
         ).values.tolist() == [5.5, 0.5, 2.5]
+
+    def test_closed_mesh_files_are_solids(self, tmp_path):
+        """A watertight, outward mesh piece is a solid, an open one is not, a mirrored placement drops it;
+        a scene with such solids renders the same with and without them."""
+        trimesh = pytest.importorskip("trimesh")
+        group = trimesh.Scene()
+        group.add_geometry(trimesh.creation.box(extents=(1.0, 1.0, 1.0)))
+        open_box = trimesh.creation.box(extents=(1.0, 1.0, 1.0))
+        open_box.update_faces(np.arange(len(open_box.faces)) >= 2)  # one side missing
+        group.add_geometry(open_box, transform=trimesh.transformations.translation_matrix((0.0, 3.0, 0.0)))
+        mirror = np.diag([1.0, -1.0, 1.0, 1.0])
+        mirror[:3, 3] = (0.0, -3.0, 0.0)
+        group.add_geometry(trimesh.creation.box(extents=(1.0, 1.0, 1.0)), transform=mirror)
+        group.export(tmp_path / "three.glb")
+        scene = load_scene(write(tmp_path, with_object('mesh = "three.glb"\n')))
+        mesh = scene.objects[2].mesh
+        piece_y = mesh.verts[mesh.faces].mean(1)[:, 1].round()  # 0: closed, 3: open, -3: mirrored
+        assert mesh.face_solid[piece_y == 0].unique().tolist() == [0]
+        assert mesh.face_solid[piece_y != 0].unique().tolist() == [-1]
+        geometry, cams = scene.geometry, scene.camera_T_objects(0)
+        verts = geometry.to_camera(cams).to(torch.float32)
+        with_solids = rasterize(verts, geometry.faces, scene.intrinsics, face_solid=geometry.solids(cams))
+        plain = rasterize(verts, geometry.faces, scene.intrinsics)
+        assert torch.equal(with_solids.face_id, plain.face_id) and torch.equal(with_solids.depth, plain.depth)
 
     def test_tomli_missing_on_python_310(self, tmp_path, monkeypatch):
         monkeypatch.setattr(files, "tomllib", None)

@@ -265,11 +265,16 @@ def _mesh_file(table: Table, folder: Path) -> Mesh:
         verts = transforms.apply(pose, torch.tensor(geometry.vertices, dtype=torch.float64))
         uv = getattr(geometry.visual, "uv", None)
         uv = None if uv is None or len(uv) != len(verts) else torch.tensor(uv, dtype=torch.float64)
-        pieces.append(table.build("mesh", Mesh, verts, torch.tensor(geometry.faces, dtype=torch.int64), uv))
+        faces = torch.tensor(geometry.faces, dtype=torch.int64)
+        # A closed, outward-facing piece (its corners welded by position) is a solid, unless placed mirrored.
+        welded = trimesh.Trimesh(geometry.vertices, geometry.faces, process=True)
+        closed = bool(welded.is_volume) and float(torch.linalg.det(pose[:3, :3])) > 0
+        solid = torch.full((faces.shape[0],), 0 if closed else -1)
+        pieces.append(table.build("mesh", Mesh, verts, faces, uv, face_solid=solid))
     if not pieces:
         raise table.error("mesh", f"a mesh file with triangles; {file} has none")
     mesh = Mesh.concatenate(pieces)
-    return Mesh(mesh.verts, mesh.faces, mesh.uv, _material(table))
+    return Mesh(mesh.verts, mesh.faces, mesh.uv, _material(table), mesh.face_solid)
 
 
 def _placement(table: Table) -> torch.Tensor | None:
