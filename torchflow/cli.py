@@ -42,9 +42,10 @@ def cmd_demo(args) -> int:
     view = demo_view(width=args.width, height=args.height)
     verts = view.verts_camera(torch.float32, device=args.device)
     faces, face_object = view.faces.to(args.device), view.face_object.to(args.device)
-    rasterize(verts, faces, view.intrinsics, face_object=face_object)  # warm-up
+    solids = view.face_solid.to(args.device)  # the buildings' far walls are skipped, as in render_pair
+    rasterize(verts, faces, view.intrinsics, face_object=face_object, face_solid=solids)  # warm-up
     start = time.perf_counter()
-    fragments = rasterize(verts, faces, view.intrinsics, face_object=face_object)
+    fragments = rasterize(verts, faces, view.intrinsics, face_object=face_object, face_solid=solids)
     elapsed = (time.perf_counter() - start) * 1e3
     depth = fragments.depth[0].cpu().numpy()
     ids = fragments.object_id[0].cpu().numpy()
