@@ -112,9 +112,10 @@ def unclipped_solid_faces(codes, corner_ids, face_solid, batch, num_verts):
     """(B·F,) bool: the face is part of a solid (id >= 0) none of whose corners lies behind the near
     plane in this view, so that its back faces can be skipped (see `rasterize`'s face_solid); None when
     no face is part of a solid. `corner_ids` are the faces' three corner columns."""
-    if face_solid is None or face_solid.numel() == 0 or int(face_solid.max()) < 0:
+    top = -1 if face_solid is None or face_solid.numel() == 0 else int(face_solid.max())
+    if top < 0:
         return None
-    num_solids = int(face_solid.max()) + 2  # slot 0: open surfaces
+    num_solids = top + 2  # slot 0: open surfaces
     solid1 = face_solid + 1
     if batch > 1:
         item = torch.arange(batch, device=face_solid.device).repeat_interleave(face_solid.shape[0])

@@ -262,15 +262,15 @@ def _mesh_file(table: Table, folder: Path) -> Mesh:
         if not isinstance(geometry, trimesh.Trimesh) or len(geometry.faces) == 0:
             continue
         pose = torch.tensor(world_T_node, dtype=torch.float64)
-        verts = transforms.apply(pose, torch.tensor(geometry.vertices, dtype=torch.float64))
+        verts = torch.tensor(geometry.vertices, dtype=torch.float64)
         uv = getattr(geometry.visual, "uv", None)
         uv = None if uv is None or len(uv) != len(verts) else torch.tensor(uv, dtype=torch.float64)
         faces = torch.tensor(geometry.faces, dtype=torch.int64)
-        # A closed, outward-facing piece (its corners welded by position) is a solid, unless placed mirrored.
-        welded = trimesh.Trimesh(geometry.vertices, geometry.faces, process=True)
-        closed = bool(welded.is_volume) and float(torch.linalg.det(pose[:3, :3])) > 0
+        # A closed, outward-facing piece (its corners welded by position) is a solid; placing it by a
+        # mirroring node transform opens it again (`Mesh.transformed`).
+        closed = bool(trimesh.Trimesh(geometry.vertices, geometry.faces, process=True).is_volume)
         solid = torch.full((faces.shape[0],), 0 if closed else -1)
-        pieces.append(table.build("mesh", Mesh, verts, faces, uv, face_solid=solid))
+        pieces.append(table.build("mesh", Mesh, verts, faces, uv, face_solid=solid).transformed(pose))
     if not pieces:
         raise table.error("mesh", f"a mesh file with triangles; {file} has none")
     mesh = Mesh.concatenate(pieces)
