@@ -35,7 +35,7 @@ def _paper_cases(args, default) -> list[str]:
 
 
 def cmd_bench(args) -> int:
-    from torchflow import bench
+    from torchflow import bench, bench_loader
 
     if args.what == "raster":
         cases = args.cases.split(",") if args.cases else list(bench.RASTER_CASES)
@@ -53,7 +53,7 @@ def cmd_bench(args) -> int:
         bench.bench_silhouettes(cases, args.repeats, args.device)
     elif args.what == "dataset":
         supersample = int(args.supersample.split(",")[0])
-        bench.bench_dataset("paper", supersample, batches=max(1, args.repeats), batch_size=4, workers=2)
+        bench_loader.bench_dataset("paper", supersample, max(1, args.repeats), batch_size=4, workers=2)
     elif args.what == "accuracy":
         from torchflow.accuracy import accuracy_report
 
