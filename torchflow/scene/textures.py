@@ -33,6 +33,17 @@ import torch
 import torch.nn.functional as F
 
 from torchflow.scene.materials import FACADES, PAINTS, Material
+from torchflow.scene.procedural import (
+    blend,
+    box_band,
+    draw_generator,
+    fbm,
+    pick_palette,
+    texel_centres,
+    tinted_grey,
+    uniform,
+    value_noise,
+)
 
 ROAD_WIDTH = 7.0  # m, uv[1] across the road runs 0..7 from the right edge
 ROAD_TILE_LENGTH = 12.0  # m: one 3 m dash and a 9 m gap of the centre line
@@ -49,8 +60,6 @@ SKY_HORIZON = (0.78, 0.85, 0.92)  # RGB at and below the horizon
 _ROAD_GAIN = {1: 0.1, 2: 0.25, 3: 0.5, 4: 0.8}
 _ASPHALT = 0.34
 _PAINT_WHITE = (0.86, 0.86, 0.83)
-# Salts keep the streams of different texture kinds apart for the same seed.
-_SALT = {"road": 1, "sidewalk": 2, "kerb": 3, "facade": 4, "paint": 5, "glass": 6, "palette": 7}
 
 
 @dataclass(frozen=True)
@@ -101,84 +110,6 @@ def rms_contrast(image: torch.Tensor) -> float:
     return float(luminance.std(correction=0) / mean)
 
 
-def _generator(kind: str, seed: int, variant: int = 0) -> torch.Generator:
-    for name, value in (("seed", seed), ("variant", variant)):
-        if isinstance(value, bool) or not isinstance(value, Integral) or value < 0:
-            raise ValueError(f"{name} must be a non-negative int, got {value!r}")
-    return torch.Generator().manual_seed((int(seed) * 1_000_003 + int(variant) * 1_009 + _SALT[kind]) % 2**63)
-
-
-def _palette(seed: int, variant: int, palette) -> int:
-    """Index of a variant's colour: consecutive variants get different colours, the seed rotates them."""
-    offset = int(torch.randint(0, len(palette), (1,), generator=_generator("palette", seed)))
-    return (variant + offset) % len(palette)
-
-
-def _rand(gen: torch.Generator, *shape: int) -> torch.Tensor:
-    return torch.rand(shape, generator=gen, dtype=torch.float32)
-
-
-def _smooth_axis(lattice: torch.Tensor, n: int, dim: int, shift: int) -> torch.Tensor:
-    """Periodic smoothstep interpolation of `lattice` along `dim` from its length to n samples, the
-    result rolled by `shift` samples."""
-    cells = lattice.shape[dim]
-    step = n // cells
-    i = torch.remainder(torch.arange(n) - shift, n)
-    f = (i % step).to(torch.float32) / step
-    s = f * f * (3.0 - 2.0 * f)
-    a = lattice.index_select(dim, i // step)
-    b = lattice.index_select(dim, (i // step + 1) % cells)
-    s = s.view(-1, 1) if dim == 0 else s.view(1, -1)
-    return a + (b - a) * s
-
-
-def _noise(gen: torch.Generator, size: tuple[int, int], cells: tuple[int, int]) -> torch.Tensor:
-    """(H, W) periodic value noise in [0, 1), mean 1/2: uniform values on a cells[0] × cells[1] lattice,
-    smoothstep-interpolated, shifted by a random sub-cell offset so octaves do not share a grid."""
-    (h, w), (ch, cw) = size, cells
-    if h % ch or w % cw:
-        raise ValueError(f"noise cells {cells} must divide the texture size {size}")
-    lattice = _rand(gen, ch, cw)
-    shift = torch.randint(0, max(h // ch, w // cw), (2,), generator=gen)
-    # Interpolate the short axis of the small lattice first, then copy rows: cheap contiguous gathers.
-    rows = _smooth_axis(lattice, w, 1, int(shift[1]) % (w // cw))
-    return _smooth_axis(rows, h, 0, int(shift[0]) % (h // ch))
-
-
-def _fbm(gen: torch.Generator, size: tuple[int, int], octaves) -> torch.Tensor:
-    """Zero-mean sum of value-noise octaves, each given as (cells_h, cells_w, amplitude)."""
-    total = torch.zeros(size, dtype=torch.float32)
-    for ch, cw, amplitude in octaves:
-        total = total + (_noise(gen, size, (ch, cw)) - 0.5) * amplitude
-    return total
-
-
-def _centres(n: int, metres: float) -> torch.Tensor:
-    """Texel-centre coordinates in metres along an axis of n texels (float64)."""
-    return (torch.arange(n, dtype=torch.float64) + 0.5) * (metres / n)
-
-
-def _band(x: torch.Tensor, texel: float, lo: float, hi: float, period: float | None = None) -> torch.Tensor:
-    """Fraction of each texel [x ± texel/2] inside [lo, hi] (a box-filtered, alias-free edge); with a
-    period, of the band repeated every period (lo, hi within one period)."""
-    if period is not None:
-        x = x - torch.floor(x / period) * period
-        return sum(_band(x, texel, lo + k * period, hi + k * period) for k in (-1, 0, 1))
-    inside = (x + texel / 2).clamp(max=hi) - (x - texel / 2).clamp(min=lo)
-    return (inside.clamp(min=0.0) / texel).clamp(max=1.0)
-
-
-def _mix(base: torch.Tensor, colour, alpha: torch.Tensor) -> torch.Tensor:
-    """Blend a (3, H, W) image towards an RGB colour (tuple or (3, H, W)) with weight alpha (H, W)."""
-    colour = torch.as_tensor(colour, dtype=torch.float32)
-    colour = colour.view(3, 1, 1) if colour.dim() == 1 else colour
-    return base + (colour - base) * alpha.to(torch.float32)
-
-
-def _grey(value: torch.Tensor, tint) -> torch.Tensor:
-    return value[None] * torch.tensor(tint, dtype=torch.float32).view(3, 1, 1)
-
-
 def _finish(image: torch.Tensor, metres: tuple[float, float]) -> Texture:
     return Texture(image.clamp(0.0, 1.0).contiguous(), (float(metres[0]), float(metres[1])))
 
@@ -217,7 +148,7 @@ def _road(level: int, seed: int, markings: bool) -> Texture:
     value = _ASPHALT + relief * _ROAD_GAIN[level]
     image = torch.stack((value * tint, value, value * (2.0 - tint) * 1.02))
     if markings:
-        image = _mix(image, _PAINT_WHITE, paint)
+        image = blend(image, _PAINT_WHITE, paint)
     return _finish(image, (ROAD_TILE_LENGTH, ROAD_WIDTH))
 
 
@@ -225,20 +156,20 @@ def _road(level: int, seed: int, markings: bool) -> Texture:
 def _road_layers(seed: int) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
     """What T1-T4 share, (H, W) each: zero-mean asphalt relief, red/blue tint, lane-marking paint cover."""
     size = (1024, 1024)  # rows across the road, columns along it
-    gen = _generator("road", seed)
-    grain = _fbm(gen, size, [(2, 4, 0.12), (8, 16, 0.16), (32, 64, 0.2), (64, 128, 0.22), (128, 256, 0.3)])
-    stones = (_noise(gen, size, (128, 256)) - 0.75).clamp(min=0.0)
-    pores = (0.25 - _noise(gen, size, (128, 256))).clamp(min=0.0)
+    gen = draw_generator("road", seed)
+    grain = fbm(gen, size, [(2, 4, 0.12), (8, 16, 0.16), (32, 64, 0.2), (64, 128, 0.22), (128, 256, 0.3)])
+    stones = (value_noise(gen, size, (128, 256)) - 0.75).clamp(min=0.0)
+    pores = (0.25 - value_noise(gen, size, (128, 256))).clamp(min=0.0)
     relief = grain + (stones - pores) * 2.0
-    tint = 1.0 + (_noise(gen, size, (4, 8)) - 0.5) * 0.06
-    across, along = _centres(size[0], ROAD_WIDTH), _centres(size[1], ROAD_TILE_LENGTH)
+    tint = 1.0 + (value_noise(gen, size, (4, 8)) - 0.5) * 0.06
+    across, along = texel_centres(size[0], ROAD_WIDTH), texel_centres(size[1], ROAD_TILE_LENGTH)
     dy, dx = ROAD_WIDTH / size[0], ROAD_TILE_LENGTH / size[1]
     half = LINE_WIDTH / 2
-    dash = _band(along, dx, 0.0, DASH, period=ROAD_TILE_LENGTH).to(torch.float32)
-    centre = _band(across, dy, CENTRE_LINE - half, CENTRE_LINE + half).to(torch.float32)
-    edges = sum(_band(across, dy, edge - half, edge + half) for edge in EDGE_LINES).to(torch.float32)
+    dash = box_band(along, dx, 0.0, DASH, period=ROAD_TILE_LENGTH).to(torch.float32)
+    centre = box_band(across, dy, CENTRE_LINE - half, CENTRE_LINE + half).to(torch.float32)
+    edges = sum(box_band(across, dy, edge - half, edge + half) for edge in EDGE_LINES).to(torch.float32)
     cover = centre[:, None] * dash[None, :] + edges[:, None]
-    wear = (0.5 + (_noise(gen, size, (64, 128)) - 0.5) * 0.6).clamp(0.0, 1.0)
+    wear = (0.5 + (value_noise(gen, size, (64, 128)) - 0.5) * 0.6).clamp(0.0, 1.0)
     return relief, tint, cover * (0.75 + wear * 0.25)
 
 
@@ -252,16 +183,16 @@ def sidewalk_texture(seed: int = 0) -> Texture:
     """Concrete paving slabs of 0.5 m × 0.5 m with 1.2 cm dark joints, each slab of its own shade, with
     stains and grain; 512 × 512 texels over 4 m × 4 m (7.8 mm texels)."""
     size, metres, slab = (512, 512), 4.0, 0.5
-    gen = _generator("sidewalk", seed)
+    gen = draw_generator("sidewalk", seed)
     n = int(metres / slab)
-    shade = (_rand(gen, n, n) - 0.5) * 0.08
+    shade = (uniform(gen, n, n) - 0.5) * 0.08
     shade = shade.repeat_interleave(size[0] // n, 0).repeat_interleave(size[1] // n, 1)
-    value = 0.62 + shade + _fbm(gen, size, [(4, 4, 0.12), (32, 32, 0.08), (128, 128, 0.1)])
-    image = _grey(value, (1.0, 0.97, 0.91))
-    x, texel = _centres(size[1], metres), metres / size[1]
-    joint = _band(x, texel, -0.006, 0.006, period=slab)
+    value = 0.62 + shade + fbm(gen, size, [(4, 4, 0.12), (32, 32, 0.08), (128, 128, 0.1)])
+    image = tinted_grey(value, (1.0, 0.97, 0.91))
+    x, texel = texel_centres(size[1], metres), metres / size[1]
+    joint = box_band(x, texel, -0.006, 0.006, period=slab)
     joints = 1.0 - (1.0 - joint[None, :]) * (1.0 - joint[:, None])
-    return _finish(_mix(image, (0.30, 0.29, 0.27), joints * 0.9), (metres, metres))
+    return _finish(blend(image, (0.30, 0.29, 0.27), joints * 0.9), (metres, metres))
 
 
 @lru_cache(maxsize=8, typed=True)
@@ -271,14 +202,14 @@ def kerb_texture(seed: int = 0) -> Texture:
     Statistically the same at every height, so it reads the same whichever way a kerb's uv[1] runs.
     """
     size, metres = (64, 512), (2.0, 0.25)
-    gen = _generator("kerb", seed)
+    gen = draw_generator("kerb", seed)
     stone = torch.tensor([0.0, 0.05])[torch.arange(size[1]) // 256][None, :]  # two kerbstones per tile
-    value = 0.55 + stone + _fbm(gen, size, [(1, 8, 0.1), (8, 64, 0.2), (16, 128, 0.3)])
-    flecks = (_noise(gen, size, (16, 128)) - 0.75).clamp(min=0.0) * 1.6
-    value = value + flecks - (0.25 - _noise(gen, size, (16, 128))).clamp(min=0.0) * 1.6
-    x, texel = _centres(size[1], metres[0]), metres[0] / size[1]
-    joint = _band(x, texel, -0.005, 0.005, period=1.0)
-    image = _mix(_grey(value, (1.0, 1.0, 1.02)), (0.32, 0.32, 0.32), joint[None, :].expand(size))
+    value = 0.55 + stone + fbm(gen, size, [(1, 8, 0.1), (8, 64, 0.2), (16, 128, 0.3)])
+    flecks = (value_noise(gen, size, (16, 128)) - 0.75).clamp(min=0.0) * 1.6
+    value = value + flecks - (0.25 - value_noise(gen, size, (16, 128))).clamp(min=0.0) * 1.6
+    x, texel = texel_centres(size[1], metres[0]), metres[0] / size[1]
+    joint = box_band(x, texel, -0.005, 0.005, period=1.0)
+    image = blend(tinted_grey(value, (1.0, 1.0, 1.02)), (0.32, 0.32, 0.32), joint[None, :].expand(size))
     return _finish(image, metres)
 
 
@@ -316,53 +247,54 @@ def facade_texture(seed: int = 0, variant: int = 0) -> Texture:
     Returns:
         512 × 512 texels covering four bays × four storeys (texels of 1.8-2.5 cm × 2.1-2.8 cm).
     """
-    gen = _generator("facade", seed, variant)
+    gen = draw_generator("facade", seed, variant)
     size = (512, 512)
-    params = _rand(gen, 10)
+    params = uniform(gen, 10)
     # Whole bricks per bay and courses per storey, so the brick bond tiles without a seam.
     bay = round((2.2 + float(params[0])) / 0.25) * 0.25
     storey = round((2.8 + 0.8 * float(params[1])) / 0.15) * 0.15
     win_w, win_h = bay * (0.4 + 0.25 * float(params[2])), storey * (0.42 + 0.18 * float(params[3]))
     sill_z = 0.85 + 0.15 * float(params[4])
-    wall_colour = tuple(c * (0.92 + 0.16 * float(params[5])) for c in _WALLS[_palette(seed, variant, _WALLS)])
+    wall = _WALLS[pick_palette(seed, variant, _WALLS)]
+    wall_colour = tuple(c * (0.92 + 0.16 * float(params[5])) for c in wall)
     brick = bool(params[6] < 0.35)
     metres = (4 * bay, 4 * storey)
-    x, z = _centres(size[1], metres[0]), _centres(size[0], metres[1])
+    x, z = texel_centres(size[1], metres[0]), texel_centres(size[0], metres[1])
     dx, dz = metres[0] / size[1], metres[1] / size[0]
 
-    value = 1.0 + _fbm(gen, size, [(2, 2, 0.12), (16, 16, 0.06), (128, 128, 0.08)])
+    value = 1.0 + fbm(gen, size, [(2, 2, 0.12), (16, 16, 0.06), (128, 128, 0.08)])
     if brick:  # 25 × 7.5 cm courses in running bond with 1 cm mortar
         course = torch.floor(z / 0.075)
         offset = (course - torch.floor(course / 2.0) * 2.0)[:, None] * 0.125
-        mortar = 1.0 - (1.0 - _band(z, dz, -0.005, 0.005, period=0.075)[:, None]) * (
-            1.0 - _band(x[None, :] + offset, dx, -0.005, 0.005, period=0.25)
+        mortar = 1.0 - (1.0 - box_band(z, dz, -0.005, 0.005, period=0.075)[:, None]) * (
+            1.0 - box_band(x[None, :] + offset, dx, -0.005, 0.005, period=0.25)
         )
         value = value * (1.0 - mortar.to(torch.float32) * 0.3)
-    image = _grey(value, wall_colour)
+    image = tinted_grey(value, wall_colour)
     if params[8] < 0.5:  # a string course at every floor
         course_colour = tuple(c * (0.75 + 0.4 * float(params[9])) for c in wall_colour)
-        image = _mix(image, course_colour, _band(z, dz, 0.0, 0.18, period=storey)[:, None].expand(size))
+        image = blend(image, course_colour, box_band(z, dz, 0.0, 0.18, period=storey)[:, None].expand(size))
 
     def rect(x0, x1, z0, z1):
-        return _band(z, dz, z0, z1, period=storey)[:, None] * _band(x, dx, x0, x1, period=bay)[None, :]
+        return box_band(z, dz, z0, z1, period=storey)[:, None] * box_band(x, dx, x0, x1, period=bay)[None, :]
 
     x0, z0 = (bay - win_w) / 2, sill_z
     frame = 0.06
-    image = _mix(image, (0.82, 0.81, 0.78), rect(x0 - 0.08, x0 + win_w + 0.08, z0 - 0.07, z0))  # sills
+    image = blend(image, (0.82, 0.81, 0.78), rect(x0 - 0.08, x0 + win_w + 0.08, z0 - 0.07, z0))  # sills
     frame_colour = (0.92, 0.91, 0.88) if params[7] < 0.6 else (0.25, 0.18, 0.12)
-    image = _mix(image, frame_colour, rect(x0, x0 + win_w, z0, z0 + win_h))
+    image = blend(image, frame_colour, rect(x0, x0 + win_w, z0, z0 + win_h))
     pane = rect(x0 + frame, x0 + win_w - frame, z0 + frame, z0 + win_h - frame)
     window_id = torch.floor(z / storey).long()[:, None] * 4 + torch.floor(x / bay).long()[None, :]
-    choice = (_rand(gen, 16) * len(_WINDOWS)).long()
+    choice = (uniform(gen, 16) * len(_WINDOWS)).long()
     colours = torch.tensor(_WINDOWS, dtype=torch.float32)[choice]  # 16×3, one colour per window
     above_sill = z - z0
     height_in_pane = (above_sill - torch.floor(above_sill / storey) * storey)[:, None].to(
         torch.float32
     ) / win_h
     glass = colours.T[:, window_id] * (0.8 + 0.3 * height_in_pane.clamp(0.0, 1.0))  # lighter upwards
-    image = _mix(image, glass, pane)
-    mullion = _band(x, dx, bay / 2 - 0.025, bay / 2 + 0.025, period=bay)[None, :]
-    image = _mix(image, frame_colour, pane * mullion)
+    image = blend(image, glass, pane)
+    mullion = box_band(x, dx, bay / 2 - 0.025, bay / 2 + 0.025, period=bay)[None, :]
+    image = blend(image, frame_colour, pane * mullion)
     return _finish(image, metres)
 
 
@@ -382,11 +314,11 @@ _PAINTS = (
 def paint_texture(seed: int = 0, variant: int = 0) -> Texture:
     """Car paint: a solid colour (by variant) with soft horizontal reflection streaks, road dirt and
     metallic flake; 256 × 128 texels over 2 m × 1 m."""
-    gen = _generator("paint", seed, variant)
+    gen = draw_generator("paint", seed, variant)
     size = (128, 256)
-    colour = _PAINTS[_palette(seed, variant, _PAINTS)]
-    value = 1.0 + _fbm(gen, size, [(8, 1, 0.35), (2, 4, 0.2), (32, 64, 0.12), (64, 128, 0.08)])
-    image = _grey(value, colour) + (_noise(gen, size, (2, 4)) - 0.5)[None] * 0.08
+    colour = _PAINTS[pick_palette(seed, variant, _PAINTS)]
+    value = 1.0 + fbm(gen, size, [(8, 1, 0.35), (2, 4, 0.2), (32, 64, 0.12), (64, 128, 0.08)])
+    image = tinted_grey(value, colour) + (value_noise(gen, size, (2, 4)) - 0.5)[None] * 0.08
     return _finish(image, (2.0, 1.0))
 
 
@@ -395,17 +327,17 @@ def glass_texture(seed: int = 0) -> Texture:
     """Tinted car glass: dark blue-grey, lighter towards the top (sky reflection) over the first metre
     of uv[1] and darker again over the second (so the tile wraps without a step), with diagonal
     reflection bands; 128 × 256 texels over 1 m × 2 m."""
-    gen = _generator("glass", seed)
+    gen = draw_generator("glass", seed)
     size, metres = (256, 128), (1.0, 2.0)
-    x, z = _centres(size[1], metres[0]), _centres(size[0], metres[1])
+    x, z = texel_centres(size[1], metres[0]), texel_centres(size[0], metres[1])
     diagonal = x[None, :] + z[:, None]
     diagonal = diagonal - torch.floor(diagonal)  # periodic in both axes
     band = (1.0 - (diagonal - 0.35).abs() * 6.0).clamp(min=0.0) + (
         1.0 - (diagonal - 0.62).abs() * 12.0
     ).clamp(min=0.0) * 0.6
     sky = 1.0 - (z - 1.0).abs()
-    value = (0.8 + 0.35 * sky[:, None] + 0.25 * band).to(torch.float32) + _fbm(gen, size, [(8, 4, 0.1)])
-    return _finish(_grey(value, (0.16, 0.2, 0.25)), metres)
+    value = (0.8 + 0.35 * sky[:, None] + 0.25 * band).to(torch.float32) + fbm(gen, size, [(8, 4, 0.1)])
+    return _finish(tinted_grey(value, (0.16, 0.2, 0.25)), metres)
 
 
 @lru_cache(maxsize=1, typed=True)
