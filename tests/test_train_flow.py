@@ -8,8 +8,8 @@ from pathlib import Path
 import pytest
 import torch
 
+from torchflow.evaluation.metrics import epe
 from torchflow.methods import get_method
-from torchflow.metrics import epe
 from training_examples import train_flow
 from training_examples.train_flow import Config, FlowNet, masked_epe, train, warp
 

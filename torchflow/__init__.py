@@ -1,15 +1,14 @@
 """torchflow: synthetic driving sequences with exact ground-truth optical flow, in pure PyTorch."""
 
-from torchflow import presets, scene
-from torchflow.augment import Augment
+from torchflow import io, methods, raster, scene
 from torchflow.camera import Intrinsics
-from torchflow.dataset import SyntheticDrivingDataset, make_pair
-from torchflow.flow import render_pair
-from torchflow.flow_folder import FlowFolderDataset
+from torchflow.data import Augment, FlowFolderDataset, SyntheticDrivingDataset, make_pair
+from torchflow.evaluation import backward_warp, metrics, nrmse
 from torchflow.raster import Fragments, antialias, interpolate, rasterize
+from torchflow.scene import presets
 from torchflow.scene.mesh import Mesh
 from torchflow.scene.scene import CameraRig, Scene, SceneObject
-from torchflow.validate import backward_warp, nrmse
+from torchflow.truth import render_pair
 from torchflow.viz import flow_to_color
 
 __version__ = "0.1.0"
@@ -29,9 +28,13 @@ __all__ = [
     "backward_warp",
     "flow_to_color",
     "interpolate",
+    "io",
     "make_pair",
+    "methods",
+    "metrics",
     "nrmse",
     "presets",
+    "raster",
     "rasterize",
     "render_pair",
     "scene",

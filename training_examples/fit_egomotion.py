@@ -25,9 +25,8 @@ from pathlib import Path
 import torch
 import torch.nn.functional as F
 
-from torchflow import presets
-from torchflow.render import mip_textures, render_image
-from torchflow.scene import transforms
+from torchflow.render.image import mip_textures, render_image
+from torchflow.scene import presets, transforms
 
 
 def pose_from_parameters(position: torch.Tensor, yaw_deg: torch.Tensor, pitch_deg: torch.Tensor):

@@ -6,7 +6,7 @@ at 1/2 .. 1/16 resolution; at 1/16, 1/8 and 1/4 it warps the second image's feat
 flow of the level above, builds a local correlation cost volume and predicts a residual flow; the 1/4
 flow is upsampled bilinearly to full size. Training batches come from
 `torchflow.SyntheticDrivingDataset(preset="random")` through a DataLoader with workers; every
-`--eval-every` steps the network is scored with `torchflow.metrics` (EPE, AAE, Fl-all over `valid`) on
+`--eval-every` steps the network is scored with `torchflow.evaluation.metrics` (EPE, AAE, Fl-all over `valid`) on
 fixed pairs of the paper preset (`VALIDATION_PAIRS`), rendered once and kept in memory.
 
 Every step is a function of (seed, step) alone: batch j holds random-preset pairs j·B .. j·B + B - 1,
@@ -41,10 +41,10 @@ import torch.nn as nn
 import torch.nn.functional as F
 
 import torchflow
-from torchflow.dataset import worker_init
+from torchflow.data.dataset import worker_init
+from torchflow.evaluation.metrics import aae, epe, fl_all
 from torchflow.io.atomic import atomic_path, write_bytes_atomic
 from torchflow.methods import Method
-from torchflow.metrics import aae, epe, fl_all
 
 STRIDE = 16  # image sizes must be multiples of the coarsest pyramid level
 # (sequence, first frame) of the validation pairs: every speed, every texture, plain and complex.

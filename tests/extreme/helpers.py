@@ -1,6 +1,6 @@
 """Shared pieces of the extreme-case tests: small cameras, scene builders and hand-computed flow.
 
-Everything here is computed independently of `torchflow.flow`: flow by unprojecting a depth map with the
+Everything here is computed independently of `torchflow.truth.flow`: flow by unprojecting a depth map with the
 intrinsics, moving the points with camera_{t+1}_T_camera_t (or a hand-written motion) and projecting.
 """
 

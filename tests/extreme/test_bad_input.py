@@ -10,10 +10,10 @@ import torch
 
 from tests.extreme.helpers import SMALL, camera_pose, fixed_camera, ground, scene_of, two_poses
 from torchflow import Intrinsics, Mesh, rasterize
-from torchflow.flow import MASK_SKY, render_pair
 from torchflow.scene import primitives, transforms
 from torchflow.scene.scene import SceneObject
 from torchflow.scene.trajectory import ConstantVelocity, Keyframes, OnboardCamera, Static, Trajectory
+from torchflow.truth.flow import MASK_SKY, render_pair
 
 NAN, INF = float("nan"), float("inf")
 ALL_OUTPUTS = ("flow", "mask", "valid", "flow_backward", "mask_backward", "valid_backward", "depth",

@@ -9,11 +9,11 @@ import pytest
 import torch
 
 from tests.extreme.helpers import MEDIUM, camera_pose, ground, scene_of, two_poses
-from torchflow.flow import render_pair
-from torchflow.presets import paper_sequence
 from torchflow.scene import primitives
+from torchflow.scene.presets import paper_sequence
 from torchflow.scene.scene import SceneObject
 from torchflow.scene.trajectory import ConstantVelocity
+from torchflow.truth.flow import render_pair
 
 OFFSETS = [(1e5, 0.0, 0.0), (0.0, -1e5, 1e5), (-1e6, 1e6, 0.0), (1e6, 1e6, 1e6)]
 OUTPUTS = ("flow", "mask", "valid", "flow_backward", "mask_backward", "depth", "object_id")

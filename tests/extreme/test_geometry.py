@@ -21,9 +21,9 @@ from tests.extreme.helpers import (
 from tests.raster.helpers import EDGE_TOL_PX, assert_matches_reference, coverage_per_face
 from tests.raster.reference import edge_distance, polygon_coverage, project
 from torchflow import rasterize
-from torchflow.flow import render_pair
 from torchflow.scene import primitives, transforms
 from torchflow.scene.scene import SceneObject
+from torchflow.truth.flow import render_pair
 
 DTYPES = [torch.float32, torch.float64]
 

@@ -23,11 +23,11 @@ from tests.extreme.helpers import (
     scene_of,
     two_poses,
 )
-from torchflow.flow import MASK_BEHIND, MASK_LEAVES, MASK_OCCLUDED, MASK_SKY, MASK_VALID, render_pair
-from torchflow.presets import S1_SPEED, paper_sequence
 from torchflow.scene import primitives
+from torchflow.scene.presets import S1_SPEED, paper_sequence
 from torchflow.scene.scene import CameraRig, SceneObject
 from torchflow.scene.trajectory import ConstantVelocity, OnboardCamera
+from torchflow.truth.flow import MASK_BEHIND, MASK_LEAVES, MASK_OCCLUDED, MASK_SKY, MASK_VALID, render_pair
 
 OUTPUTS = ("flow", "mask", "valid", "depth", "object_id")
 

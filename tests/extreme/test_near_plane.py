@@ -23,10 +23,10 @@ from tests.extreme.helpers import (
 )
 from tests.raster.helpers import assert_matches_reference, coverage_per_face
 from torchflow import interpolate, rasterize
-from torchflow.flow import MASK_BEHIND, MASK_SKY, MASK_VALID, render_pair
 from torchflow.scene import primitives, transforms
 from torchflow.scene.scene import SceneObject
 from torchflow.scene.trajectory import ConstantVelocity
+from torchflow.truth.flow import MASK_BEHIND, MASK_SKY, MASK_VALID, render_pair
 
 NEAR = 0.05
 

@@ -14,10 +14,10 @@ from tests.extreme.helpers import SMALL, camera_motion, camera_pose, ground, rep
 from tests.raster.helpers import EDGE_TOL_PX, assert_matches_reference, cameras, coverage_per_face
 from tests.raster.reference import clip_near, edge_distance, polygon_coverage, project
 from torchflow import rasterize
-from torchflow.flow import MASK_BEHIND, MASK_LEAVES, render_pair
 from torchflow.scene import primitives
 from torchflow.scene.scene import SceneObject
 from torchflow.scene.trajectory import Static
+from torchflow.truth.flow import MASK_BEHIND, MASK_LEAVES, render_pair
 
 FEW = settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 

@@ -202,7 +202,7 @@ def test_groups_keep_touching_objects_apart():
 
 
 def test_bench_case_runs_on_a_paper_view():
-    from torchflow.bench import silhouettes_case
+    from torchflow.tools.bench import silhouettes_case
 
     row = silhouettes_case("S1T1", repeats=1, device="cpu")
     assert row["blended_pixels"] > 1000 and row["antialias_ms"] > 0

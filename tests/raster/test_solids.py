@@ -17,9 +17,9 @@ import pytest
 import torch
 
 from torchflow import Intrinsics, rasterize
-from torchflow.presets import paper_sequence
 from torchflow.scene import primitives, transforms
 from torchflow.scene.mesh import Mesh
+from torchflow.scene.presets import paper_sequence
 
 CAM = Intrinsics(fx=30.0, fy=30.0, cx=24.0, cy=20.0, width=48, height=40)
 BACK = [[-1.0, -1.0, 2.0], [1.0, -1.0, 2.0], [0.0, 1.0, 2.0]]  # clockwise in the image: a back face

@@ -9,10 +9,10 @@ import numpy as np
 import pytest
 import torch
 
-from torchflow.presets import paper_sequence
 from torchflow.raster import rasterize
 from torchflow.scene import files, load_scene, transforms
 from torchflow.scene.materials import Material
+from torchflow.scene.presets import paper_sequence
 
 SCENES = Path(__file__).resolve().parents[2] / "scenes"
 
@@ -358,7 +358,7 @@ class TestTextureFiles:
         import numpy as np
 
         from torchflow.io.png import write_png
-        from torchflow.render import mip_textures
+        from torchflow.render.image import mip_textures
 
         pixels = (np.arange(4 * 6 * 3).reshape(4, 6, 3) * 3).astype(np.uint8)
         write_png(tmp_path / "bricks.png", pixels)

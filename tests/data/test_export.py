@@ -1,0 +1,308 @@
+"""`torchflow export` (torchflow.data.export) and `FlowFolderDataset` (torchflow.data.flow_folder), at 64×48."""
+
+from __future__ import annotations
+
+import json
+import shutil
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+import torchflow.data.export as export_module
+from torchflow.data.flow_folder import FlowFolderDataset
+from torchflow.io import (
+    read_exr_depth,
+    read_exr_flow,
+    read_flo,
+    read_kitti_flow,
+    read_png,
+    write_flo,
+    write_png,
+)
+from torchflow.scene.presets import paper_sequence
+from torchflow.tools.cli import main
+from torchflow.truth.flow import render_pair
+
+SEQUENCES = ("S4T1", "complex-S4T1")  # 10 frames each: 18 pairs, a plain and a moving-object scene
+WIDTH, HEIGHT = 64, 48
+ARGS = ["--sequences", ",".join(SEQUENCES), "--size", f"{WIDTH}x{HEIGHT}", "--supersample", "1"]
+ARGS += ["--no-progress"]
+OUTPUTS = ("flow", "mask", "valid", "image1", "image2", "depth", "object_id")
+
+
+def export(out: Path, *extra: str) -> None:
+    assert main(["export", "--out", str(out), *ARGS, *extra]) == 0
+
+
+def tree(root: Path) -> dict[str, bytes]:
+    """Relative path -> bytes of every file under root, dot-files (temporaries, the lock) left out."""
+    return {
+        p.relative_to(root).as_posix(): p.read_bytes()
+        for p in sorted(root.rglob("*"))
+        if p.is_file() and not p.name.startswith(".")
+    }
+
+
+@pytest.fixture(scope="module")
+def clean(tmp_path_factory) -> Path:
+    out = tmp_path_factory.mktemp("clean")
+    export(out)
+    return out
+
+
+@pytest.fixture(scope="module")
+def truth() -> dict:
+    """render_pair of every pair of SEQUENCES, as the export renders them."""
+    result = {}
+    for name in SEQUENCES:
+        scene = paper_sequence(name, width=WIDTH, height=HEIGHT)
+        for k in range(scene.num_frames - 1):
+            result[name, k] = render_pair(scene, k, outputs=OUTPUTS, supersample=1)
+    return result
+
+
+def zeroed(flow, valid):
+    """Flow as the datasets give it: 0 where not valid."""
+    return torch.where(valid, flow, 0.0)
+
+
+def exact(a: torch.Tensor, b: torch.Tensor) -> bool:
+    """Equal bit for bit (NaN where the other is NaN)."""
+    return a.dtype == b.dtype and a.shape == b.shape and torch.equal(a.view(torch.int32), b.view(torch.int32))
+
+
+class TestLayout:
+    def test_files_and_manifest(self, clean):
+        files = tree(clean)
+        manifest = json.loads(files.pop("manifest.json"))
+        assert sorted(e["path"] for e in manifest["files"]) == sorted(files)
+        assert (manifest["width"], manifest["height"], manifest["supersample"]) == (WIDTH, HEIGHT, 1)
+        assert manifest["sequences"] == {name: {"frames": 10} for name in SEQUENCES}
+        for name in SEQUENCES:
+            kinds = {}
+            for entry in manifest["files"]:
+                if entry["sequence"] == name:
+                    kinds.setdefault(entry["kind"], []).append(entry["frame"])
+            assert kinds.pop("image") == list(range(10))  # every frame
+            assert kinds.pop("camera") == [None]
+            assert set(kinds) == {"flow", "flow_kitti", "flow_exr", "flow_viz", "depth", "mask", "object_id"}
+            assert all(frames == list(range(9)) for frames in kinds.values())  # every pair
+        assert read_png(clean / "S4T1/image/frame_0000.png").shape == (HEIGHT, WIDTH, 3)
+        assert read_png(clean / "S4T1/object_id/frame_0000.png").dtype == np.uint16
+
+    def test_camera_json(self, clean):
+        scene = paper_sequence("complex-S4T1", width=WIDTH, height=HEIGHT)
+        camera = json.loads((clean / "complex-S4T1/camera.json").read_text())
+        assert (camera["width"], camera["height"], camera["fps"]) == (WIDTH, HEIGHT, scene.fps)
+        assert torch.equal(torch.tensor(camera["K"], dtype=torch.float64), scene.intrinsics.K)
+        poses = torch.tensor(camera["world_T_camera"], dtype=torch.float64)
+        assert torch.equal(poses, torch.stack([scene.camera_pose(k) for k in range(10)]))
+
+    def test_each_frame_rendered_once(self, tmp_path, monkeypatch):
+        calls = []
+
+        def counting(scene, frame, **kwargs):
+            calls.append((scene.name, frame, frozenset(kwargs["outputs"])))
+            return render_pair(scene, frame, **kwargs)
+
+        monkeypatch.setattr(export_module, "render_pair", counting)
+        export(tmp_path, "--formats", "flo")
+        assert [(n, k) for n, k, _ in calls] == [(n, k) for n in SEQUENCES for k in range(9)]
+        assert all("image1" in outputs for _, _, outputs in calls)
+        assert [k for _, k, outputs in calls if "image2" in outputs] == [8, 8]  # the last pair only
+        assert not list(tmp_path.glob("*/flow_exr"))
+
+
+class TestRoundTrip:
+    def test_dataset_gives_back_render_pair(self, clean, truth):
+        data = FlowFolderDataset(clean)
+        assert len(data) == len(truth)
+        for item in data:
+            meta = item["meta"]
+            pair = truth[meta["sequence"], meta["frame"]]
+            assert set(item) == {"image1", "image2", "flow", "valid", "mask", "depth1", "object_id1", "meta"}
+            assert exact(item["flow"], zeroed(pair["flow"], pair["valid"]))  # from flow_exr: bit for bit
+            assert exact(item["depth1"], pair["depth"])
+            assert torch.equal(item["valid"], pair["valid"]) and torch.equal(item["mask"], pair["mask"])
+            assert torch.equal(item["object_id1"], pair["object_id"])
+            for key in ("image1", "image2"):
+                assert item[key].shape == (3, HEIGHT, WIDTH) and item[key].dtype == torch.float32
+                assert (item[key] - pair[key]).abs().max() <= 0.5 / 255 + 1e-6
+
+    def test_flow_files(self, clean, truth):
+        for (name, k), pair in truth.items():
+            stem = f"{name}/%s/frame_{k:04d}"
+            flow, valid = pair["flow"], pair["valid"]
+            assert exact(read_flo(clean / (stem % "flow" + ".flo"), unknown_to_nan=True), flow)
+            assert exact(read_exr_flow(clean / (stem % "flow_exr" + ".exr")), flow)
+            assert exact(read_exr_depth(clean / (stem % "depth" + ".exr")), pair["depth"])
+            kitti, kitti_valid = read_kitti_flow(clean / (stem % "flow_kitti" + ".png"))
+            assert torch.equal(kitti_valid, valid)
+            assert (kitti - flow)[:, valid].abs().max() <= 1 / 128
+        unknown = read_flo(clean / "S4T1/flow/frame_0000.flo")  # sky is Middlebury's unknown, 1e10
+        assert (unknown[:, ~truth["S4T1", 0]["valid"]] == 1e10).all()
+
+    def test_dataloader_batches(self, clean):
+        batch = next(iter(torch.utils.data.DataLoader(FlowFolderDataset(clean), batch_size=2)))
+        assert batch["flow"].shape == (2, 2, HEIGHT, WIDTH)
+        assert batch["meta"]["sequence"] == ["S4T1", "S4T1"] and batch["meta"]["frame"].tolist() == [0, 1]
+
+
+class TestResume:
+    def test_kill_and_resume_equals_clean(self, clean, tmp_path, monkeypatch):
+        write_file = export_module._write_file
+        written = []
+
+        def dies_after_40(path, *args):
+            if len(written) == 40:
+                raise KeyboardInterrupt  # as if killed: the next file never reaches its final name
+            write_file(path, *args)
+            written.append(path)
+
+        monkeypatch.setattr(export_module, "_write_file", dies_after_40)
+        with pytest.raises(KeyboardInterrupt):
+            export(tmp_path)
+        monkeypatch.setattr(export_module, "_write_file", write_file)
+        partial, full = tree(tmp_path), tree(clean)
+        assert "manifest.json" not in partial and len(partial) == 40
+        assert all(partial[path] == full[path] for path in partial)  # what exists is complete
+        (tmp_path / "S4T1/image/.frame_0005.png.dead.tmp").write_bytes(b"half")  # a kill -9 leftover
+        (tmp_path / "S4T1/depth/frame_0001.exr").unlink()
+
+        renders = []
+        monkeypatch.setattr(
+            export_module,
+            "render_pair",
+            lambda scene, k, **kw: renders.append((scene.name, k)) or render_pair(scene, k, **kw),
+        )
+        export(tmp_path, "--resume")
+        assert tree(tmp_path) == full
+        # complete pairs are not rendered again: S4T1's 0, 2, 3 (pair 4 was cut short, 1 lost its depth)
+        assert renders == [("S4T1", k) for k in (1, *range(4, 9))] + [("complex-S4T1", k) for k in range(9)]
+
+    def test_resume_renders_only_what_is_missing(self, clean, tmp_path, monkeypatch):
+        shutil.copytree(clean, tmp_path, dirs_exist_ok=True)
+        (tmp_path / "S4T1/image/frame_0009.png").unlink()  # the last pair's image2
+        (tmp_path / "complex-S4T1/flow_kitti/frame_0002.png").unlink()
+        (tmp_path / "manifest.json").unlink()
+        renders = []
+
+        def counting(scene, k, **kwargs):
+            renders.append((scene.name, k, set(kwargs["outputs"])))
+            return render_pair(scene, k, **kwargs)
+
+        monkeypatch.setattr(export_module, "render_pair", counting)
+        export(tmp_path, "--resume")
+        assert tree(tmp_path) == tree(clean)
+        assert renders == [("S4T1", 8, {"image2"}), ("complex-S4T1", 2, {"flow", "mask", "valid"})]
+
+    def test_resume_of_complete_export_writes_nothing(self, clean, monkeypatch, capsys):
+        monkeypatch.setattr(export_module, "_write_file", None)  # any write would fail
+        before = tree(clean)
+        export(clean, "--resume")
+        assert tree(clean) == before
+        assert "rendered 0 pairs, wrote 0 files" in capsys.readouterr().out
+
+
+class TestShards:
+    def test_two_shards_equal_a_full_export(self, clean, tmp_path):
+        export(tmp_path, "--shard", "1/2")
+        first = json.loads((tmp_path / "manifest.json").read_text())
+        frames = {(e["sequence"], e["frame"]) for e in first["files"] if e["kind"] == "flow"}
+        odd = {(n, k) for g, (n, k) in enumerate((n, k) for n in SEQUENCES for k in range(9)) if g % 2}
+        assert frames == odd
+        export(tmp_path, "--shard", "0/2")
+        assert tree(tmp_path) == tree(clean)  # manifest.json too
+
+
+class TestUserMistakes:
+    @pytest.mark.parametrize(
+        ("extra", "message"),
+        [
+            (["--shard", "2/2"], "--shard 2/2"),
+            (["--shard=-1/2"], "--shard -1/2"),  # argparse takes "-1/2" alone for an option
+            (["--shard", "0/0"], "--shard 0/0"),
+            (["--shard", "half"], "--shard half: expected I/N"),
+            (["--sequences", "S4T1,S9T9"], "unknown --sequences S9T9"),
+            (["--sequences", ","], "--sequences is empty"),
+            (["--formats", "flo,jpg"], "unknown --formats jpg"),
+            (["--size", "64"], "--size 64: expected WIDTHxHEIGHT"),
+        ],
+    )
+    def test_exit_2_with_one_line(self, tmp_path, capsys, extra, message):
+        assert main(["export", "--out", str(tmp_path / "out"), *ARGS, *extra]) == 2
+        err = capsys.readouterr().err
+        assert err.startswith(f"torchflow export: error: {message}") and err.count("\n") == 1
+        assert not (tmp_path / "out").exists()
+
+    def test_other_size_into_the_same_folder(self, clean, capsys):
+        before = tree(clean)
+        assert main(["export", "--out", str(clean), *ARGS, "--size", "32x24"]) == 2
+        assert "manifest.json has width=64, height=48" in capsys.readouterr().err
+        assert tree(clean) == before
+
+
+class TestProgress:
+    def test_lines_without_tqdm(self, tmp_path, monkeypatch, capsys):
+        monkeypatch.setitem(sys.modules, "tqdm", None)  # import tqdm raises ImportError
+        args = ["--sequences", "S4T1", "--size", "16x12", "--supersample", "1", "--formats", "flo"]
+        assert main(["export", "--out", str(tmp_path), *args, "--shard", "0/5"]) == 0
+        lines = capsys.readouterr().err.splitlines()
+        assert lines == ["export: 1/2 S4T1 pair 0", "export: 2/2 S4T1 pair 5"]
+
+
+class TestFlowFolderDataset:
+    def test_sintel_layout(self, tmp_path):
+        rng = np.random.default_rng(0)
+        flows = []
+        for k in (1, 2, 3):
+            folder = tmp_path / "clean/alley_1"
+            folder.mkdir(parents=True, exist_ok=True)
+            write_png(folder / f"frame_{k:04d}.png", rng.integers(0, 256, (6, 8, 3), dtype=np.uint8))
+        for k in (1, 2):
+            (tmp_path / "flow/alley_1").mkdir(parents=True, exist_ok=True)
+            flow = torch.from_numpy(rng.normal(size=(2, 6, 8)).astype(np.float32))
+            flow[:, 0, 0] = float("nan")
+            write_flo(tmp_path / f"flow/alley_1/frame_{k:04d}.flo", flow)
+            flows.append(flow)
+        data = FlowFolderDataset(tmp_path)
+        assert len(data) == 2
+        item = data[1]
+        assert set(item) == {"image1", "image2", "flow", "valid", "meta"}
+        assert item["meta"] == {"sequence": "alley_1", "frame": 2}
+        assert item["valid"].sum() == 6 * 8 - 1 and not item["valid"][0, 0]
+        assert exact(item["flow"], zeroed(flows[1], item["valid"]))
+        image = read_png(tmp_path / "clean/alley_1/frame_0003.png")
+        assert torch.equal(item["image2"], torch.from_numpy(image).permute(2, 0, 1).float() / 255)
+
+    def test_flo_then_kitti_when_there_is_no_exr(self, tmp_path):
+        args = ["--sequences", "S4T1", "--size", "16x12", "--supersample", "1", "--no-progress"]
+        assert main(["export", "--out", str(tmp_path), *args, "--formats", "flo,kitti"]) == 0
+        item = FlowFolderDataset(tmp_path)[3]
+        flo = read_flo(tmp_path / "S4T1/flow/frame_0003.flo", unknown_to_nan=True)
+        assert exact(item["flow"], zeroed(flo, item["valid"]))
+        for path in (tmp_path / "S4T1/flow").iterdir():
+            path.unlink()
+        item = FlowFolderDataset(tmp_path)[3]
+        kitti, valid = read_kitti_flow(tmp_path / "S4T1/flow_kitti/frame_0003.png")
+        assert torch.equal(item["valid"], valid) and torch.equal(item["flow"][:, valid], kitti[:, valid])
+        assert (item["flow"][:, ~valid] == 0).all()
+
+    def test_pairs_need_both_images(self, tmp_path):
+        args = ["--sequences", "S4T1", "--size", "16x12", "--supersample", "1", "--no-progress"]
+        assert main(["export", "--out", str(tmp_path), *args, "--formats", "flo", "--shard", "0/3"]) == 0
+        # pairs 0, 3, 6 have their flow but frames 1, 4, 7 belong to the other shards; pair 8 is not here
+        with pytest.raises(ValueError, match="no image pairs with flow"):
+            FlowFolderDataset(tmp_path)
+        assert main(["export", "--out", str(tmp_path), *args, "--formats", "flo", "--shard", "1/3"]) == 0
+        data = FlowFolderDataset(tmp_path)
+        assert [item["meta"]["frame"] for item in data] == [0, 3, 6]
+
+    def test_no_pairs_or_no_folder(self, tmp_path):
+        with pytest.raises(ValueError, match="no image pairs with flow"):
+            FlowFolderDataset(tmp_path)
+        with pytest.raises(FileNotFoundError, match="no such folder"):
+            FlowFolderDataset(tmp_path / "missing")

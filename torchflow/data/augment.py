@@ -1,0 +1,335 @@
+"""Augmentation of rendered pairs that keeps the ground truth exact.
+
+Flow training loops augment every pair with a random scale, a random crop to the training size, a
+horizontal flip and colour jitter (the recipe of FlowNet, Dosovitskiy et al. 2015, and RAFT, Teed & Deng
+2020). Done on a finished image and flow, the scale step resamples the flow, which smears it across
+motion boundaries and leaves the valid mask approximate. Here every geometric step is exact:
+
+- Zoom and crop go through the camera. A zoom s scales the focal lengths and a crop at offset (ox, oy)
+  of the zoomed image moves the principal point:
+
+      fx' = s·fx,  fy' = s·fy,  cx' = s·cx − ox,  cy' = s·cy − oy,  (width, height) = crop size,
+
+  and the pair is rendered with that camera (`crop_intrinsics`), so image, flow, valid, mask, depth and
+  object ids are all exact at the training size; nothing is resampled. The zoomed full image covers
+  [0, s·W) × [0, s·H) of the scene camera's W × H; the crop (h, w) lies inside it: the offsets are
+  integers drawn uniformly in 0 <= ox <= s·W − w and 0 <= oy <= s·H − h, which needs
+  s >= max(h / H, w / W) (checked when the dataset is built). With s = 1 the sample is a pixel-exact
+  crop of the full render.
+- The horizontal flip (`flip_sample`) mirrors every image-shaped output along x and negates u of the
+  flows. Pixel column i becomes W − 1 − i, i.e. the centre u becomes W − u, so a point moving from u to
+  u + du moves from W − u to W − u − du in the mirror: the flipped flow is exact for the flipped images.
+  The flipped sample is the exact view of the mirrored world, and "intrinsics" and "poses" say so:
+  cx' = W − cx, and world'_T_camera' = F_w · world_T_camera · F_c with F_c = diag(−1, 1, 1, 1) (camera x
+  mirrored) and F_w = diag(1, −1, 1, 1) (the world mirrored in its y = 0 plane, so the car keeps driving
+  along +x). Both poses stay proper rigid transforms, and depth1 + intrinsics + poses reproject to the
+  flipped flow wherever the world is static.
+- Photometric jitter (`jitter_images`) changes image1 and image2 only, after the render: per-channel
+  gain, brightness, contrast, saturation and hue, then a Gaussian blur, then Gaussian noise, then a clamp
+  to [0, 1]. The colour transform and the blur are the same on both frames (a camera's response does not
+  change between frames) unless `colour_per_frame`; the noise is drawn independently per frame.
+
+Every draw of a sample comes from one torch.Generator seeded by (Augment.seed, dataset seed, index)
+(`augment_generator`), as a fixed-length vector of uniforms followed by the noise, so the augmentation of
+sample i is the same whatever the worker, the order of access, the batch size or the process.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, fields
+
+import torch
+
+from torchflow.camera import Intrinsics
+from torchflow.data.photometric import colour_matrix, gaussian_blur, hue_matrix, jitter_images
+
+_DRAWS = 20  # uniforms per sample: zoom, ox, oy, flip, 7 colour numbers per frame, noise, blur
+_COLOUR = 7  # gain r, g, b, brightness, contrast, saturation, hue
+# Keys a sample may hold, by how a horizontal flip treats them.
+_MIRRORED = ("image1", "image2", "valid", "valid_backward", "mask", "depth1", "object_id1")
+_FLOWS = ("flow", "flow_backward")
+_MIRROR_WORLD = (1.0, -1.0, 1.0, 1.0)  # F_w: world y -> -y
+_MIRROR_CAMERA = (-1.0, 1.0, 1.0, 1.0)  # F_c: camera x -> -x
+
+
+@dataclass(frozen=True)
+class AugmentParams:
+    """The draws of one sample (what `Augment.draw` returns and the dataset's meta["augment"] reports).
+
+    Attributes:
+        zoom: focal-length scale s.
+        offset: (ox, oy) integer crop offset in the zoomed image, pixels.
+        flip: whether the sample is mirrored horizontally.
+        gain: per frame, the (r, g, b) channel gains.
+        brightness, contrast, saturation: per frame, the factors (1 leaves the image as it is).
+        hue_deg: per frame, the hue rotation in degrees.
+        noise_sigma: standard deviation of the Gaussian noise (image units, [0, 1] scale).
+        blur_sigma: standard deviation of the Gaussian blur, pixels.
+        size: (h, w) of the augmented sample.
+        colour_per_frame: whether each frame has its own colour transform (`Augment.colour_per_frame`).
+    """
+
+    zoom: float
+    offset: tuple[int, int]
+    flip: bool
+    gain: tuple[tuple[float, float, float], tuple[float, float, float]]
+    brightness: tuple[float, float]
+    contrast: tuple[float, float]
+    saturation: tuple[float, float]
+    hue_deg: tuple[float, float]
+    noise_sigma: float
+    blur_sigma: float
+    size: tuple[int, int]
+    colour_per_frame: bool = False
+
+    def meta(self) -> dict:
+        """The geometric draws as a small dict of numbers: zoom, crop_x, crop_y, flip."""
+        return {"zoom": self.zoom, "crop_x": self.offset[0], "crop_y": self.offset[1], "flip": self.flip}
+
+
+@dataclass(frozen=True)
+class Augment:
+    """Ranges of an exact training augmentation (module docstring); the defaults change nothing.
+
+    Every range is an inclusive (min, max) drawn uniformly per sample, except `zoom`, drawn log-uniformly.
+
+    Attributes:
+        crop: (h, w), the output size, two positive ints; None keeps the dataset's size (then a zoom
+            above 1 crops the zoomed image back to it).
+        zoom: focal-length scale factor s, > 0; needs s >= max(h / H, w / W) for the dataset's (H, W)
+            (e.g. (1.0, 2.0) zooms in up to 2×; below 1 zooms out, down to that minimum).
+        flip: probability of a horizontal flip, in [0, 1].
+        gain: per-channel (r, g, b) multiplier, each channel drawn on its own, >= 0 (colour balance).
+        brightness: image multiplier, >= 0 (ColorJitter's brightness 0.4 is (0.6, 1.4)).
+        contrast: factor c of x -> m + c · (x − m), m the mean grey of the pair (of the frame with
+            `colour_per_frame`), >= 0.
+        saturation: factor s of x -> grey + s · (x − grey), grey the BT.601 luma, >= 0 (0: grey image).
+        hue_deg: rotation of the colours about the grey axis r = g = b, degrees in [-180, 180]
+            (120 maps red to green, green to blue and blue to red).
+        noise_sigma: standard deviation of additive Gaussian noise, in image units, >= 0.
+        blur_sigma: standard deviation of a Gaussian blur, pixels, >= 0.
+        colour_per_frame: draw the colour transform (gain to hue) for each frame on its own instead of
+            once for the pair (RAFT's "asymmetric" jitter).
+        seed: an int in [0, 2**31); the draws of sample i depend only on (seed, dataset seed, i).
+
+    Example:
+        >>> augment = Augment(crop=(240, 320), zoom=(1.0, 1.5), flip=0.5, brightness=(0.6, 1.4))
+        >>> params = augment.draw(augment_generator(augment.seed, 7), (480, 640))
+        >>> 1.0 <= params.zoom <= 1.5
+        True
+    """
+
+    crop: tuple[int, int] | None = None
+    zoom: tuple[float, float] = (1.0, 1.0)
+    flip: float = 0.0
+    gain: tuple[float, float] = (1.0, 1.0)
+    brightness: tuple[float, float] = (1.0, 1.0)
+    contrast: tuple[float, float] = (1.0, 1.0)
+    saturation: tuple[float, float] = (1.0, 1.0)
+    hue_deg: tuple[float, float] = (0.0, 0.0)
+    noise_sigma: tuple[float, float] = (0.0, 0.0)
+    blur_sigma: tuple[float, float] = (0.0, 0.0)
+    colour_per_frame: bool = False
+    seed: int = 0
+
+    def __post_init__(self):
+        if self.crop is not None and not (
+            isinstance(self.crop, tuple)
+            and len(self.crop) == 2
+            and all(type(s) is int and s > 0 for s in self.crop)
+        ):
+            raise ValueError(f"Augment.crop must be None or (h, w), two positive ints, got {self.crop!r}")
+        if isinstance(self.flip, bool) or not isinstance(self.flip, (int, float)) or not 0 <= self.flip <= 1:
+            raise ValueError(f"Augment.flip must be a probability in [0, 1], got {self.flip!r}")
+        if type(self.colour_per_frame) is not bool:
+            raise ValueError(f"Augment.colour_per_frame must be a bool, got {self.colour_per_frame!r}")
+        if type(self.seed) is not int or not 0 <= self.seed < 2**31:
+            raise ValueError(f"Augment.seed must be an int in [0, 2**31), got {self.seed!r}")
+        for f in fields(self):
+            if f.name in ("crop", "flip", "colour_per_frame", "seed"):
+                continue
+            value = getattr(self, f.name)
+            low, high = {"hue_deg": (-180.0, 180.0)}.get(f.name, (0.0, math.inf))
+            ok = (
+                isinstance(value, tuple)
+                and len(value) == 2
+                and all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in value)
+                and low <= value[0] <= value[1] <= high
+                and not (f.name == "zoom" and value[0] <= 0)
+                and all(math.isfinite(v) for v in value)
+            )
+            if not ok:
+                bound = "0 < min" if f.name == "zoom" else f"{low} <= min"
+                raise ValueError(
+                    f"Augment.{f.name} must be a tuple (min, max) of finite numbers with {bound} <= max"
+                    f"{'' if high == math.inf else f' <= {high}'}, got {value!r}"
+                )
+
+    def output_size(self, size: tuple[int, int]) -> tuple[int, int]:
+        """(h, w) of the augmented samples of a dataset of size (H, W); raises ValueError when the crop
+        cannot lie inside the zoomed image at the smallest zoom."""
+        crop = size if self.crop is None else self.crop
+        needed = max(crop[0] / size[0], crop[1] / size[1])
+        if self.zoom[0] * size[0] < crop[0] - 1e-9 or self.zoom[0] * size[1] < crop[1] - 1e-9:
+            raise ValueError(
+                f"Augment.zoom {self.zoom} puts the crop {crop} outside the zoomed image of size {size}: "
+                f"the smallest zoom must be >= max(h / H, w / W) = {needed:.6g}"
+            )
+        return crop
+
+    def draw(self, generator: torch.Generator, size: tuple[int, int]) -> AugmentParams:
+        """The draws of one sample for a scene camera of size (H, W), from `generator` (it advances by
+        a fixed number of uniforms, whatever the ranges)."""
+        h, w = self.output_size(size)
+        u = torch.rand(_DRAWS, generator=generator, dtype=torch.float64).tolist()
+        low, high = self.zoom
+        zoom = low if low == high else low * (high / low) ** u[0]
+
+        def offset(full: int, crop: int, x: float) -> int:
+            span = max(0, math.floor(zoom * full - crop + 1e-9))
+            return min(int(x * (span + 1)), span)
+
+        def uniform(bounds, x: float) -> float:
+            return bounds[0] + (bounds[1] - bounds[0]) * x
+
+        colours = []
+        for k in (0, 1):
+            c = u[4 + _COLOUR * (k if self.colour_per_frame else 0) :][:_COLOUR]
+            colours.append(
+                (
+                    tuple(uniform(self.gain, x) for x in c[:3]),
+                    uniform(self.brightness, c[3]),
+                    uniform(self.contrast, c[4]),
+                    uniform(self.saturation, c[5]),
+                    uniform(self.hue_deg, c[6]),
+                )
+            )
+        gain, brightness, contrast, saturation, hue = zip(*colours, strict=True)
+        return AugmentParams(
+            zoom=zoom,
+            offset=(offset(size[1], w, u[1]), offset(size[0], h, u[2])),
+            flip=u[3] < self.flip,
+            gain=gain,
+            brightness=brightness,
+            contrast=contrast,
+            saturation=saturation,
+            hue_deg=hue,
+            noise_sigma=uniform(self.noise_sigma, u[18]),
+            blur_sigma=uniform(self.blur_sigma, u[19]),
+            size=(h, w),
+            colour_per_frame=self.colour_per_frame,
+        )
+
+    def camera(self, intrinsics: Intrinsics, params: AugmentParams) -> Intrinsics:
+        """The scene camera zoomed and cropped as `params` says (`crop_intrinsics`)."""
+        size = self.output_size(intrinsics.size)
+        return crop_intrinsics(intrinsics, params.zoom, params.offset, size)
+
+    def apply(self, sample: dict, params: AugmentParams, generator: torch.Generator) -> dict:
+        """Flip and jitter a sample rendered with `self.camera(...)`; `generator` draws the noise."""
+        if params.flip:
+            sample = flip_sample(sample, params.size[1])
+        if "image1" in sample or "image2" in sample:
+            sample = dict(sample)
+            images = jitter_images(sample.get("image1"), sample.get("image2"), params, generator)
+            for key, image in zip(("image1", "image2"), images, strict=True):
+                if image is not None:
+                    sample[key] = image
+        return sample
+
+
+def augment_generator(augment_seed: int, index: int, dataset_seed: int = 0) -> torch.Generator:
+    """The torch.Generator of sample `index`'s augmentation: a function of its three arguments alone.
+
+    torch's CPU generator keeps 32 bits of its seed, so the stream is index + base (mod 2**32) with
+    base = 0x80000000 + dataset_seed · 0x9E3779B1 + augment_seed · 0x85EBCA77: within one pair of seeds
+    every index < 2**32 has its own stream, and the 2**31 offset keeps it away from the random preset's
+    scene stream of the same index (index + dataset_seed · 0x9E3779B1).
+    """
+    base = 0x80000000 + dataset_seed * 0x9E3779B1 + augment_seed * 0x85EBCA77
+    return torch.Generator().manual_seed((index + base) % 2**32)
+
+
+def crop_intrinsics(
+    intrinsics: Intrinsics, zoom: float, offset: tuple[float, float], size: tuple[int, int]
+) -> Intrinsics:
+    """The camera that sees the crop at `offset` of the image zoomed by `zoom` (module docstring).
+
+    Args:
+        intrinsics: the full camera.
+        zoom: focal-length scale s > 0.
+        offset: (ox, oy) of the crop's top-left corner in the zoomed image, pixels (any real numbers;
+            the dataset draws integers, so that s = 1 gives a pixel-exact crop).
+        size: (h, w) of the crop.
+
+    Returns:
+        Intrinsics(s·fx, s·fy, s·cx − ox, s·cy − oy, w, h).
+
+    Example:
+        >>> crop_intrinsics(Intrinsics(500.0, 500.0, 320.0, 240.0, 640, 480), 2.0, (100, 50), (240, 320))
+        Intrinsics(fx=1000.0, fy=1000.0, cx=540.0, cy=430.0, width=320, height=240)
+    """
+    if isinstance(zoom, bool) or not isinstance(zoom, (int, float)) or not (0 < zoom < math.inf):
+        raise ValueError(f"zoom must be a positive finite number, got {zoom!r}")
+    if len(offset) != 2 or not all(isinstance(o, (int, float)) and math.isfinite(o) for o in offset):
+        raise ValueError(f"offset must be (ox, oy), two finite numbers, got {offset!r}")
+    if len(size) != 2 or not all(type(s) is int and s > 0 for s in size):
+        raise ValueError(f"size must be (h, w), two positive ints, got {size!r}")
+    return Intrinsics(
+        fx=intrinsics.fx * zoom,
+        fy=intrinsics.fy * zoom,
+        cx=intrinsics.cx * zoom - offset[0],
+        cy=intrinsics.cy * zoom - offset[1],
+        width=size[1],
+        height=size[0],
+    )
+
+
+def flip_sample(sample: dict, width: int) -> dict:
+    """A sample mirrored horizontally, exactly (module docstring); returns a new dict.
+
+    Images, valid, mask, depth1 and object_id1 are mirrored along x; flow and flow_backward are mirrored
+    and their u negated; intrinsics get cx -> width − cx; poses become F_w · world_T_camera · F_c; meta
+    is copied unchanged.
+
+    Args:
+        sample: a dict with keys of `SyntheticDrivingDataset` (unbatched: (C, H, W) or (H, W) entries).
+        width: the image width W (used for the intrinsics).
+    """
+    known = {*_MIRRORED, *_FLOWS, "intrinsics", "poses", "meta"}
+    unknown = sorted(set(sample) - known)
+    if unknown:
+        raise ValueError(f"sample has keys flip_sample does not know how to mirror: {unknown}")
+    out = {}
+    for key, value in sample.items():
+        if key in _MIRRORED:
+            out[key] = value.flip(-1)
+        elif key in _FLOWS:
+            mirrored = value.flip(-1)
+            # + 0.0 turns the -0.0 of negated zeros into 0.0, so invalid pixels stay exactly +0.
+            out[key] = torch.cat((-mirrored[:1] + 0.0, mirrored[1:]))
+        elif key == "intrinsics":
+            k = value.clone()
+            k[0, 2] = width - k[0, 2]
+            out[key] = k
+        elif key == "poses":
+            world = torch.tensor(_MIRROR_WORLD, dtype=value.dtype, device=value.device)
+            camera = torch.tensor(_MIRROR_CAMERA, dtype=value.dtype, device=value.device)
+            out[key] = world[:, None] * value * camera  # diag(F_w) · P · diag(F_c)
+        else:
+            out[key] = dict(value)
+    return out
+
+
+__all__ = [
+    "Augment",
+    "AugmentParams",
+    "augment_generator",
+    "colour_matrix",
+    "crop_intrinsics",
+    "flip_sample",
+    "gaussian_blur",
+    "hue_matrix",
+    "jitter_images",
+]

@@ -1,0 +1,310 @@
+"""Export the paper's sequences to a folder laid out like MPI Sintel (Butler et al., ECCV 2012).
+
+Layout, with k the frame number from 0 and pair k the frames (k, k + 1):
+
+    DIR/<sequence>/image/frame_<k>.png       8-bit RGB of every frame (k = 0 .. F - 1)
+    DIR/<sequence>/flow/frame_<k>.flo        forward flow of pair k, Middlebury .flo (invalid -> unknown)
+    DIR/<sequence>/flow_kitti/frame_<k>.png  the same, KITTI 16-bit PNG with its valid channel
+    DIR/<sequence>/flow_exr/frame_<k>.exr    the same, OpenEXR channels u, v (float32, NaN invalid)
+    DIR/<sequence>/flow_viz/frame_<k>.png    the same, Middlebury colour wheel (8-bit RGB)
+    DIR/<sequence>/depth/frame_<k>.exr       camera z of frame k, OpenEXR channel Z (float32, +inf sky)
+    DIR/<sequence>/mask/frame_<k>.png        uint8 mask codes of pair k (`torchflow.truth.flow`, 0 = valid)
+    DIR/<sequence>/object_id/frame_<k>.png   uint16 object id + 1 of frame k (0 = sky)
+    DIR/<sequence>/camera.json               K, width, height, fps and world_T_camera (4×4) per frame
+    DIR/manifest.json                        every file with its sequence, frame and kind
+
+Each frame is rendered once: the image of frame k is pair k's image1, the last frame's is the last
+pair's image2. Pairs are numbered globally over the chosen sequences (in `PAPER_SEQUENCES` order), and
+shard I/N exports the pairs whose global index % N == I. Every file is written atomically, so a file
+under its final name is complete and `resume` can skip it; the manifest is written last and merges with
+the one already in DIR.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import functools
+import json
+import os
+from collections.abc import Iterator, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from torchflow.io import write_exr_depth, write_exr_flow, write_flo, write_kitti_flow, write_png
+from torchflow.io.atomic import write_bytes_atomic
+from torchflow.progress import progress
+from torchflow.scene.presets import PAPER_SEQUENCES, paper_sequence
+from torchflow.truth.flow import render_pair
+
+FLOW_FORMATS = {"png": "flow_viz", "flo": "flow", "kitti": "flow_kitti", "exr": "flow_exr"}
+"""--formats name -> the kind (and folder) of the flow file it writes."""
+SUFFIX = {
+    "image": ".png",
+    "flow": ".flo",
+    "flow_kitti": ".png",
+    "flow_exr": ".exr",
+    "flow_viz": ".png",
+    "depth": ".exr",
+    "mask": ".png",
+    "object_id": ".png",
+}
+"""Kind of a per-frame file -> its extension; the kind is also the folder name."""
+MANIFEST = "manifest.json"
+MANIFEST_VERSION = 1
+
+
+@dataclass(frozen=True)
+class _File:
+    """One planned file: `kind` of `frame` of `sequence` (frame None for camera.json)."""
+
+    sequence: str
+    kind: str
+    frame: int | None
+
+    @property
+    def relpath(self) -> str:
+        if self.kind == "camera":
+            return f"{self.sequence}/camera.json"
+        return f"{self.sequence}/{self.kind}/frame_{self.frame:04d}{SUFFIX[self.kind]}"
+
+    def entry(self) -> dict:
+        return {"path": self.relpath, "sequence": self.sequence, "frame": self.frame, "kind": self.kind}
+
+
+def parse_shard(text: str) -> tuple[int, int]:
+    """ "I/N" -> (I, N) with 0 <= I < N, or a `ValueError` naming the mistake."""
+    parts = text.split("/")
+    try:
+        index, count = (int(p) for p in parts)
+    except ValueError:
+        raise ValueError(f"--shard {text}: expected I/N such as 0/4 (shard I of N, counted from 0)") from None
+    if count < 1 or not 0 <= index < count:
+        raise ValueError(f"--shard {text}: need N >= 1 and 0 <= I < N, e.g. 0/{max(count, 2)}")
+    return index, count
+
+
+def parse_sequences(names: Sequence[str] | None) -> list[str]:
+    """The chosen paper sequences, deduplicated, in `PAPER_SEQUENCES` order (all of them for None)."""
+    if names is None:
+        return list(PAPER_SEQUENCES)
+    unknown = [n for n in names if n not in PAPER_SEQUENCES]
+    if unknown:
+        raise ValueError(
+            f"unknown --sequences {','.join(unknown)}; choose paper sequences such as S1T1 or complex-S4T4"
+        )
+    if not names:
+        raise ValueError("--sequences is empty; give comma-separated names such as S1T1,S4T1")
+    return [n for n in PAPER_SEQUENCES if n in set(names)]
+
+
+def parse_formats(names: Sequence[str]) -> list[str]:
+    """Flow formats, deduplicated, in `FLOW_FORMATS` order, or a `ValueError` naming the unknown ones."""
+    unknown = [n for n in names if n not in FLOW_FORMATS]
+    if unknown:
+        raise ValueError(f"unknown --formats {','.join(unknown)}; choose from {','.join(FLOW_FORMATS)}")
+    if not names:
+        raise ValueError(f"--formats is empty; choose from {','.join(FLOW_FORMATS)}")
+    return [n for n in FLOW_FORMATS if n in set(names)]
+
+
+def export(
+    out: str | os.PathLike,
+    sequences: Sequence[str] | None = None,
+    *,
+    formats: Sequence[str] = tuple(FLOW_FORMATS),
+    size: tuple[int, int] = (640, 480),
+    shard: tuple[int, int] = (0, 1),
+    resume: bool = False,
+    supersample: int = 2,
+    device=None,
+    progress: bool = True,
+) -> dict:
+    """Render and write the chosen paper sequences to `out` (layout in the module docstring).
+
+    Args:
+        out: the folder (created).
+        sequences: names from `PAPER_SEQUENCES` (default all 32).
+        formats: flow formats from `FLOW_FORMATS` (images, depth, mask, ids and camera are always written).
+        size: (width, height) in pixels.
+        shard: (I, N): export only the pairs whose global index % N == I.
+        resume: skip files that already exist (complete, thanks to atomic writes); render the pairs that
+            miss any file and write only the missing ones.
+        supersample: image supersampling factor passed to `render_pair` (1, 2 or 4).
+        device: where to render.
+        progress: a progress bar (tqdm) or progress lines on stderr.
+
+    Returns:
+        {"pairs": pairs in this shard, "rendered": pairs rendered, "written": files written,
+         "skipped": files skipped, "manifest": path of the manifest}.
+
+    Example:
+        >>> export("out/paper", ["S4T1"], size=(64, 48), supersample=1)  # doctest: +SKIP
+    """
+    names = parse_sequences(sequences)
+    formats = parse_formats(formats)
+    index, count = shard
+    if count < 1 or not 0 <= index < count:
+        raise ValueError(f"shard must be (I, N) with 0 <= I < N, got {shard!r}")
+    width, height = size
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    header = {"preset": "paper", "width": width, "height": height, "supersample": supersample}
+    _check_manifest(out, header)
+
+    scenes = {name: paper_sequence(name, width=width, height=height) for name in names}
+    jobs = [(name, k) for name in names for k in range(scenes[name].num_frames - 1)]
+    mine = [job for g, job in enumerate(jobs) if g % count == index]
+    planned: list[_File] = []
+    started: set[str] = set()
+    stats = {"pairs": len(mine), "rendered": 0, "written": 0, "skipped": 0}
+    bar = _progress(len(mine), progress)
+    for name, k in mine:
+        scene = scenes[name]
+        files = _pair_files(name, k, scene.num_frames, formats)
+        if name not in started:  # camera.json comes with the sequence's first pair in this shard
+            started.add(name)
+            files.insert(0, _File(name, "camera", None))
+        planned += files
+        bar.set_postfix_str(f"{name} pair {k}")
+        todo = [f for f in files if not (resume and (out / f.relpath).is_file())]
+        stats["skipped"] += len(files) - len(todo)
+        if todo:
+            _write_pair(out, scene, k, todo, supersample, device)
+            stats["written"] += len(todo)
+            stats["rendered"] += any(f.kind != "camera" for f in todo)
+        bar.update(1)
+    bar.close()
+    stats["manifest"] = str(_write_manifest(out, header, planned, scenes))
+    return stats
+
+
+def _pair_files(name: str, k: int, num_frames: int, formats: Sequence[str]) -> list[_File]:
+    """Files of pair k: image k (and k + 1 for the last pair), flow in each format, depth, mask, ids."""
+    files = [_File(name, "image", k)]
+    if k == num_frames - 2:
+        files.append(_File(name, "image", k + 1))
+    files += [_File(name, FLOW_FORMATS[f], k) for f in formats]
+    files += [_File(name, kind, k) for kind in ("depth", "mask", "object_id")]
+    return files
+
+
+def _write_pair(out: Path, scene, k: int, todo: list[_File], supersample: int, device) -> None:
+    """Render what the files `todo` of pair k need, once, and write them."""
+    kinds = {f.kind for f in todo}
+    outputs = set()
+    if kinds & {"flow", "flow_kitti", "flow_exr", "flow_viz", "mask"}:
+        outputs |= {"flow", "mask", "valid"}  # always with the mask: flow alone skips the occlusion test
+    if "depth" in kinds:
+        outputs.add("depth")
+    if "object_id" in kinds:
+        outputs.add("object_id")
+    frames = {f.frame for f in todo if f.kind == "image"}
+    if k in frames:
+        outputs.add("image1")
+    if k + 1 in frames:
+        outputs.add("image2")
+    pair = render_pair(scene, k, outputs=outputs, supersample=supersample, device=device) if outputs else {}
+    for file in todo:
+        path = out / file.relpath
+        path.parent.mkdir(parents=True, exist_ok=True)
+        _write_file(path, file, k, pair, scene)
+
+
+def _write_file(path: Path, file: _File, k: int, pair: dict, scene) -> None:
+    """Write one file of pair k from the rendered `pair`."""
+    kind = file.kind
+    if kind == "camera":
+        write_bytes_atomic(path, _camera_json(scene))
+    elif kind == "image":
+        write_png(path, _to_uint8(pair["image1" if file.frame == k else "image2"]))
+    elif kind == "flow":
+        write_flo(path, pair["flow"])
+    elif kind == "flow_kitti":
+        write_kitti_flow(path, pair["flow"], pair["valid"])
+    elif kind == "flow_exr":
+        write_exr_flow(path, pair["flow"])
+    elif kind == "flow_viz":
+        from torchflow.viz import flow_to_color
+
+        write_png(path, flow_to_color(pair["flow"], valid=pair["valid"]).permute(1, 2, 0).cpu().numpy())
+    elif kind == "depth":
+        write_exr_depth(path, pair["depth"])
+    elif kind == "mask":
+        write_png(path, pair["mask"].cpu().numpy().astype(np.uint8))
+    elif kind == "object_id":
+        write_png(path, (pair["object_id"] + 1).cpu().numpy().astype(np.uint16))
+
+
+def _to_uint8(image: torch.Tensor) -> np.ndarray:
+    """(3, H, W) float in [0, 1] -> (H, W, 3) uint8, rounded to nearest."""
+    return (image.clamp(0, 1) * 255).round().to(torch.uint8).permute(1, 2, 0).cpu().numpy()
+
+
+def _camera_json(scene) -> bytes:
+    """camera.json: intrinsics K (3×3), width, height, fps, and world_T_camera (4×4) of every frame."""
+    intrinsics = scene.intrinsics
+    camera = {
+        "sequence": scene.name,
+        "width": intrinsics.width,
+        "height": intrinsics.height,
+        "fps": scene.fps,
+        "K": intrinsics.K.tolist(),
+        "frames": scene.num_frames,
+        "world_T_camera": [scene.camera_pose(k).tolist() for k in range(scene.num_frames)],
+    }
+    return (json.dumps(camera, indent=1) + "\n").encode()
+
+
+def _check_manifest(out: Path, header: dict) -> None:
+    """Refuse to mix exports of another size, supersampling or preset in one folder."""
+    path = out / MANIFEST
+    if not path.is_file():
+        return
+    old = json.loads(path.read_text())
+    differ = [key for key in header if old.get(key) != header[key]]
+    if differ:
+        was = ", ".join(f"{key}={old.get(key)!r}" for key in differ)
+        now = ", ".join(f"{key}={header[key]!r}" for key in differ)
+        raise ValueError(f"--out {out}: its {MANIFEST} has {was}, this export {now}; use another --out")
+
+
+def _write_manifest(out: Path, header: dict, planned: list[_File], scenes: dict) -> Path:
+    """Merge this run's files into DIR/manifest.json (by path, sorted) and write it atomically."""
+    path = out / MANIFEST
+    with _locked(out / f".{MANIFEST}.lock"):
+        _check_manifest(out, header)
+        old = json.loads(path.read_text()) if path.is_file() else {"files": [], "sequences": {}}
+        files = {entry["path"]: entry for entry in old["files"]}
+        files.update((f.relpath, f.entry()) for f in planned)
+        sequences = dict(old["sequences"])
+        sequences.update({f.sequence: {"frames": scenes[f.sequence].num_frames} for f in planned})
+        manifest = {
+            "version": MANIFEST_VERSION,
+            **header,
+            "sequences": {name: sequences[name] for name in PAPER_SEQUENCES if name in sequences},
+            "files": [files[key] for key in sorted(files)],
+        }
+        write_bytes_atomic(path, (json.dumps(manifest, indent=1) + "\n").encode())
+    return path
+
+
+@contextlib.contextmanager
+def _locked(path: Path) -> Iterator[None]:
+    """An exclusive advisory lock (POSIX flock) so that shards running at once merge the manifest in turn."""
+    try:
+        import fcntl
+    except ImportError:  # no flock on Windows: shards there should not finish at the same moment
+        yield
+        return
+    with open(path, "a") as handle:
+        fcntl.flock(handle, fcntl.LOCK_EX)
+        try:
+            yield
+        finally:
+            fcntl.flock(handle, fcntl.LOCK_UN)
+
+
+_progress = functools.partial(progress, desc="export", unit="pair")

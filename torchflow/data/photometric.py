@@ -1,0 +1,111 @@
+"""The photometric jitter of `torchflow.data.augment`: colour steps as one affine map of RGB, a Gaussian blur
+and noise, applied to the images of a sample only (the ground truth does not depend on them)."""
+
+from __future__ import annotations
+
+import math
+from typing import TYPE_CHECKING
+
+import torch
+
+from torchflow.render.image import optical_blur
+
+if TYPE_CHECKING:
+    from torchflow.data.augment import AugmentParams
+
+# ITU-R BT.601 luma weights (the grey of torchvision's rgb_to_grayscale and ColorJitter).
+_LUMA = (0.299, 0.587, 0.114)
+
+
+def hue_matrix(degrees: float) -> torch.Tensor:
+    """(3, 3) float64 rotation of RGB colours by `degrees` about the grey axis (1, 1, 1) / √3.
+
+    Rodrigues' formula R = cos θ I + sin θ [a]× + (1 − cos θ) a aᵀ; it keeps r + g + b and the grey
+    colours, and 120° maps red to green, green to blue and blue to red.
+    """
+    theta = math.radians(degrees)
+    c = 1.0 / math.sqrt(3.0)
+    a = torch.full((3,), c, dtype=torch.float64)
+    cross = torch.tensor([[0.0, -c, c], [c, 0.0, -c], [-c, c, 0.0]], dtype=torch.float64)  # [a]×
+    return (
+        math.cos(theta) * torch.eye(3, dtype=torch.float64)
+        + math.sin(theta) * cross
+        + (1 - math.cos(theta)) * torch.outer(a, a)
+    )
+
+
+def gaussian_blur(image: torch.Tensor, sigma: float) -> torch.Tensor:
+    """(C, H, W) image convolved with a separable Gaussian of standard deviation `sigma` pixels,
+    radius ceil(3 sigma), with replicated borders; sigma = 0 returns the image
+    (`torchflow.render.optical_blur` with border "replicate")."""
+    if sigma < 0 or not math.isfinite(sigma):
+        raise ValueError(f"sigma must be a finite number >= 0, got {sigma!r}")
+    return optical_blur(image, sigma, border="replicate")
+
+
+def colour_matrix(params: AugmentParams, frame: int, mean_grey: float) -> tuple[torch.Tensor, torch.Tensor]:
+    """The colour steps of `jitter_images` for one frame as one affine map x -> A x + b of RGB.
+
+    Gain and brightness D = diag(gain · brightness), contrast x -> m + c (x − m), saturation
+    S = s I + (1 − s) 1 wᵀ (w the BT.601 luma weights), hue R (`hue_matrix`): A = R S c D and, since S and
+    R keep grey colours (S 1 = R 1 = 1), b = (1 − c) m 1.
+
+    Args:
+        params: the draws; frame: 0 or 1; mean_grey: m, the mean grey after gain and brightness.
+
+    Returns:
+        A (3, 3) and b (3,), float64.
+    """
+    d = torch.tensor(params.gain[frame], dtype=torch.float64) * params.brightness[frame]
+    luma = torch.tensor(_LUMA, dtype=torch.float64)
+    saturation = params.saturation[frame]
+    s = saturation * torch.eye(3, dtype=torch.float64) + (1 - saturation) * torch.outer(torch.ones(3), luma)
+    contrast = params.contrast[frame]
+    a = hue_matrix(params.hue_deg[frame]) @ s @ torch.diag(contrast * d)
+    return a, torch.full((3,), (1 - contrast) * mean_grey, dtype=torch.float64)
+
+
+def jitter_images(image1, image2, params: AugmentParams, generator: torch.Generator):
+    """(image1, image2) with the photometric jitter of `params`; either may be None (left None).
+
+    In order: gain · brightness, contrast about the mean grey (of the frames given, or of each frame
+    with `colour_per_frame`), saturation about the BT.601 grey, hue rotation (`hue_matrix`) — together
+    one affine map of RGB (`colour_matrix`) — then a clamp to [0, 1], a Gaussian blur (`gaussian_blur`),
+    additive Gaussian noise drawn from `generator` (independent per frame, image1's first, always both
+    drawn when noise_sigma > 0 so the stream does not depend on which images were requested) and a clamp
+    to [0, 1]. Steps at their identity (all factors 1 and hue 0; sigma 0) are skipped, so the identity
+    leaves the images bit-identical.
+    """
+    images = [image1, image2]
+    present = [k for k, im in enumerate(images) if im is not None]
+    if not present:
+        return image1, image2
+    luma = torch.tensor(_LUMA, dtype=torch.float64)
+    # m_k = mean grey of frame k after gain and brightness = luma · D_k · (channel means of frame k).
+    greys = {}
+    for k in present:
+        channel_means = images[k].mean(dim=(-2, -1), dtype=torch.float64).cpu()
+        scale = torch.tensor(params.gain[k], dtype=torch.float64) * params.brightness[k]
+        greys[k] = float(luma @ (scale * channel_means))
+    for k in present:
+        identity = (
+            params.gain[k] == (1.0, 1.0, 1.0)
+            and params.brightness[k] == params.contrast[k] == params.saturation[k] == 1
+            and params.hue_deg[k] == 0
+        )
+        if identity:
+            continue
+        mean = greys[k] if params.colour_per_frame else sum(greys.values()) / len(greys)
+        a, b = colour_matrix(params, k, mean)
+        image = images[k]
+        flat = torch.addmm(b.to(image)[:, None], a.to(image), image.reshape(3, -1))
+        images[k] = flat.view_as(image).clamp_(0.0, 1.0)
+    images = [None if im is None else gaussian_blur(im, params.blur_sigma) for im in images]
+    if params.noise_sigma > 0:
+        noise = torch.randn((2, *images[present[0]].shape), generator=generator, dtype=torch.float32)
+        for k in present:
+            images[k] = (images[k] + params.noise_sigma * noise[k].to(images[k])).clamp_(0.0, 1.0)
+    return images[0], images[1]
+
+
+__all__ = ["colour_matrix", "gaussian_blur", "hue_matrix", "jitter_images"]

@@ -1,0 +1,348 @@
+"""Benchmarks: `torchflow bench raster` times the rasteriser on the demo driving view.
+
+Each case runs in a fresh subprocess so that its peak resident memory is its own. Timings are medians
+over repeated runs after warm-up, in milliseconds per frame; when open3d is importable, its Embree ray
+caster (`RaycastingScene.cast_rays`) is timed on the same rays in the same subprocess.
+"""
+
+from __future__ import annotations
+
+import json
+import resource
+import statistics
+import subprocess
+import sys
+import time
+
+import torch
+
+from torchflow.scene import presets
+
+# name -> subdivision factor of the demo view (each triangle into n² triangles)
+RASTER_CASES = {"3.4k": 1, "84k": 5, "970k": 17}
+
+
+def _median_ms(fn, repeats: int, warmup: int = 10) -> float:
+    for _ in range(warmup):
+        fn()
+    times = []
+    for _ in range(repeats):
+        start = time.perf_counter()
+        fn()
+        times.append((time.perf_counter() - start) * 1e3)
+    return statistics.median(times)
+
+
+def _peak_rss_mb() -> float:
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+
+
+def raster_case(subdivision: int, repeats: int, device: str, with_open3d: bool) -> dict:
+    """Time one case in this process; returns a dict of figures."""
+    from torchflow.raster import rasterize
+    from torchflow.scene.demo import demo_view
+
+    view = demo_view()
+    if subdivision > 1:
+        view = view.subdivided(subdivision)
+    verts = view.verts_camera(torch.float32, device=device)
+    faces = view.faces.to(device)
+    face_object = view.face_object.to(device)
+    rss_before = _peak_rss_mb()
+
+    solids = None if view.face_solid is None else view.face_solid.to(device)
+
+    def run(face_solid=None):
+        fragments = rasterize(verts, faces, view.intrinsics, face_object=face_object, face_solid=face_solid)
+        if device.startswith("cuda"):
+            torch.cuda.synchronize()
+        return fragments
+
+    result = {
+        "triangles": int(faces.shape[0]),
+        "size": [view.intrinsics.height, view.intrinsics.width],
+        "device": device,
+        "threads": torch.get_num_threads(),
+        "torchflow_ms": _median_ms(run, repeats),
+        "torchflow_solids_ms": _median_ms(lambda: run(solids), repeats),  # back faces of buildings skipped
+        "covered_fraction": float(run().covered.float().mean()),
+        "peak_rss_mb": _peak_rss_mb(),
+        "rss_before_mb": rss_before,
+    }
+    if device.startswith("cuda"):
+        result["peak_cuda_mb"] = torch.cuda.max_memory_allocated() / 2**20
+    if with_open3d:
+        result.update(_open3d_case(view, verts.cpu(), repeats))
+    return result
+
+
+def _open3d_case(view, verts, repeats: int) -> dict:
+    try:
+        import numpy as np
+        import open3d as o3d
+    except ImportError:
+        return {}
+    scene = o3d.t.geometry.RaycastingScene()
+    scene.add_triangles(
+        o3d.core.Tensor(verts.numpy().astype(np.float32)),
+        o3d.core.Tensor(view.faces.numpy().astype(np.uint32)),
+    )
+    rx, ry = view.intrinsics.pixel_rays(torch.float32)
+    dirs = torch.stack(torch.broadcast_tensors(rx[None, :], ry[:, None], torch.ones(())), -1)
+    rays = o3d.core.Tensor(torch.cat((torch.zeros_like(dirs), dirs), -1).numpy())
+    threads = torch.get_num_threads()
+    return {"open3d_ms": _median_ms(lambda: scene.cast_rays(rays, nthreads=threads), repeats)}
+
+
+def bench_raster(cases: list[str], repeats: int, device: str, with_open3d: bool = True) -> list[dict]:
+    """Run each case in a subprocess and print a table and one JSON line."""
+    results = []
+    for name in cases:
+        if name not in RASTER_CASES:
+            raise ValueError(f"unknown raster case {name!r}; choose from {', '.join(RASTER_CASES)}")
+        code = (
+            "import json, torchflow.tools.bench as b; "
+            f"print(json.dumps(b.raster_case({RASTER_CASES[name]}, {repeats}, {device!r}, {with_open3d})))"
+        )
+        proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=False)
+        if proc.returncode != 0:
+            raise RuntimeError(f"raster case {name} failed:\n{proc.stderr}")
+        row = json.loads(proc.stdout.strip().splitlines()[-1])
+        row["case"] = name
+        if "open3d_ms" in row:
+            row["ratio_vs_open3d"] = row["torchflow_ms"] / row["open3d_ms"]
+        results.append(row)
+        peer = (
+            f"  open3d {row['open3d_ms']:7.1f} ms  ratio {row['ratio_vs_open3d']:.2f}"
+            if "open3d_ms" in row
+            else ""
+        )
+        print(
+            f"raster {name:>5} ({row['triangles']:>7} triangles, {row['size'][1]}x{row['size'][0]}, "
+            f"{row['device']}, {row['threads']} threads): torchflow {row['torchflow_ms']:7.1f} ms "
+            f"(with face_solid {row['torchflow_solids_ms']:.1f} ms){peer}  "
+            f"peak RSS {row['peak_rss_mb']:.0f} MB",
+            flush=True,
+        )
+    print(json.dumps({"bench": "raster", "results": results}))
+    return results
+
+
+FLOW_CASES = ("S1T1", "complex-S4T4")
+
+
+def flow_case(name: str, repeats: int, device: str) -> dict:
+    """Time `render_pair` (flow + mask) and its two rasters for the first pair of a paper sequence."""
+    from torchflow.raster import rasterize
+    from torchflow.scene.presets import paper_sequence
+    from torchflow.truth.flow import render_pair
+
+    scene = paper_sequence(name)
+    geometry = scene.geometry
+    faces = geometry.faces.to(device)
+
+    def sync():
+        if device.startswith("cuda"):
+            torch.cuda.synchronize()
+
+    def pair():
+        out = render_pair(scene, 0, outputs=("flow", "mask", "valid"), device=device)
+        sync()
+        return out
+
+    def rasters():
+        for frame in (0, 1):
+            verts = scene.camera_triangles(frame, device=device)
+            solids = geometry.solids(scene.camera_T_objects(frame)).to(device)
+            face_object = geometry.face_slot.to(device)
+            rasterize(verts, faces, scene.intrinsics, face_object=face_object, face_solid=solids)
+        sync()
+
+    out = pair()
+    magnitude = out["flow"].norm(dim=0)[out["valid"]]
+    return {
+        "sequence": name,
+        "triangles": int(faces.shape[0]),
+        "device": device,
+        "threads": torch.get_num_threads(),
+        "render_pair_ms": _median_ms(pair, repeats),
+        "two_rasters_ms": _median_ms(rasters, repeats),
+        "valid_fraction": float(out["valid"].float().mean()),
+        "max_displacement_px": float(magnitude.max()),
+        "peak_rss_mb": _peak_rss_mb(),
+    }
+
+
+def bench_flow(cases: list[str], repeats: int, device: str) -> list[dict]:
+    """Time render_pair for each case and print a line each plus one JSON line."""
+    results = []
+    for name in cases:
+        row = flow_case(name, repeats, device)
+        results.append(row)
+        print(
+            f"flow {name:>13} ({row['triangles']} triangles, 640x480, {device}, {row['threads']} threads): "
+            f"render_pair {row['render_pair_ms']:6.1f} ms per pair (of which two rasters "
+            f"{row['two_rasters_ms']:.1f} ms), max displacement {row['max_displacement_px']:.2f} px",
+            flush=True,
+        )
+    print(json.dumps({"bench": "flow", "results": results}))
+    return results
+
+
+def silhouettes_case(name: str, repeats: int, device: str) -> dict:
+    """Time `raster.antialias` on frame 0 of a paper sequence: the pass alone, and rasterize + interpolated
+    colours + antialias forward and backward (the cost of an image with silhouette gradients)."""
+    from torchflow.raster import antialias, edge_topology, interpolate, rasterize
+    from torchflow.scene.presets import paper_sequence
+
+    scene = paper_sequence(name)
+    geometry = scene.geometry
+    faces = geometry.faces.to(device)
+    base = scene.camera_triangles(0, device=device)
+    colours = torch.rand(base.shape[0], 3, device=device, generator=torch.Generator(device).manual_seed(0))
+    topology_ms = _median_ms(lambda: edge_topology(faces, base, geometry.vert_slot.to(device)), repeats, 2)
+    topology = edge_topology(faces, base, geometry.vert_slot.to(device))
+    fragments = rasterize(base, faces, scene.intrinsics)
+    colour = interpolate(colours, fragments, faces)
+
+    def sync():
+        if device.startswith("cuda"):
+            torch.cuda.synchronize()
+
+    def blend():
+        antialias(colour, fragments, base, faces, scene.intrinsics, topology=topology)
+        sync()
+
+    def forward(verts):
+        frags = rasterize(verts, faces, scene.intrinsics)
+        return antialias(interpolate(colours, frags, faces), frags, verts, faces, scene.intrinsics,
+                         topology=topology)  # fmt: skip
+
+    def plain():
+        verts = base.clone().requires_grad_(True)
+        frags = rasterize(verts, faces, scene.intrinsics)
+        interpolate(colours, frags, faces).sum().backward()
+        sync()
+
+    def with_silhouettes():
+        verts = base.clone().requires_grad_(True)
+        forward(verts).sum().backward()
+        sync()
+
+    changed = int((forward(base) != colour).any(-1).sum())
+    return {
+        "sequence": name,
+        "triangles": int(faces.shape[0]),
+        "device": device,
+        "threads": torch.get_num_threads(),
+        "topology_ms": topology_ms,
+        "antialias_ms": _median_ms(blend, repeats),
+        "backward_plain_ms": _median_ms(plain, repeats),
+        "backward_silhouettes_ms": _median_ms(with_silhouettes, repeats),
+        "blended_pixels": changed,
+    }
+
+
+def bench_silhouettes(cases: list[str], repeats: int, device: str) -> list[dict]:
+    """Time the silhouette pass for each case; a line each plus one JSON line."""
+    results = []
+    for name in cases:
+        row = silhouettes_case(name, repeats, device)
+        results.append(row)
+        print(
+            f"silhouettes {name:>13} ({row['triangles']} triangles, 640x480, {device}, "
+            f"{row['threads']} threads): antialias {row['antialias_ms']:.1f} ms ({row['blended_pixels']} "
+            f"pixels blended), edge_topology {row['topology_ms']:.1f} ms once; rasterize + interpolate "
+            "forward and backward "
+            f"{row['backward_plain_ms']:.1f} ms, with antialias {row['backward_silhouettes_ms']:.1f} ms",
+            flush=True,
+        )
+    print(json.dumps({"bench": "silhouettes", "results": results}))
+    return results
+
+
+IMAGE_CASES = ("S1T1", "S4T4", "complex-S1T1", "complex-S4T4")
+
+
+def bench_images(cases, supersamples, sigmas, repeats: int, device: str) -> list[dict]:
+    """NRMSE of the back-warped first pair and ms per pair for each supersampling factor and blur."""
+    from torchflow.evaluation.validate import backward_warp, nrmse
+    from torchflow.scene.presets import paper_sequence
+    from torchflow.truth.flow import render_pair
+
+    results = []
+    outputs = ("flow", "valid", "image1", "image2")
+    for name in cases:
+        scene = paper_sequence(name)
+        render_pair(scene, 0, outputs=outputs, device=device)  # textures and caches
+        for k in supersamples:
+            for sigma in sigmas:
+
+                def pair(k=k, sigma=sigma, scene=scene):
+                    return render_pair(
+                        scene, 0, outputs=outputs, supersample=k, blur_sigma=sigma, device=device
+                    )
+
+                out = pair()
+                warped, mask = backward_warp(out["image2"], out["flow"], out["valid"])
+                row = {
+                    "sequence": name,
+                    "supersample": k,
+                    "blur_sigma": sigma,
+                    "nrmse": nrmse(out["image1"], warped, mask),
+                    "paper_nrmse": presets.PAPER_NRMSE.get(name),
+                    "warp_fraction": float(mask.float().mean()),
+                    "ms_per_pair": _median_ms(pair, repeats, warmup=1),
+                    "threads": torch.get_num_threads(),
+                }
+                results.append(row)
+                print(
+                    f"images {name:>13} k={k} blur={sigma:.1f}: NRMSE {row['nrmse']:.4f} "
+                    f"(paper {row['paper_nrmse']}), {row['ms_per_pair']:.0f} ms per pair "
+                    f"(flow + mask + two images, {row['threads']} threads)",
+                    flush=True,
+                )
+    print(json.dumps({"bench": "images", "results": results}))
+    return results
+
+
+def bench_images_all_pairs(cases, supersample: int, sigma: float, device: str) -> list[dict]:
+    """Mean (and worst) NRMSE over every consecutive pair of each sequence, with a progress line."""
+    from torchflow.evaluation.validate import backward_warp, nrmse
+    from torchflow.scene.presets import paper_sequence
+    from torchflow.truth.flow import render_pair
+
+    results = []
+    for name in cases:
+        scene = paper_sequence(name)
+        scores = []
+        start = time.perf_counter()
+        for frame in range(scene.num_frames - 1):
+            out = render_pair(
+                scene, frame, outputs=("flow", "valid", "image1", "image2"), supersample=supersample,
+                blur_sigma=sigma, device=device,
+            )  # fmt: skip
+            warped, mask = backward_warp(out["image2"], out["flow"], out["valid"])
+            scores.append(nrmse(out["image1"], warped, mask))
+            print(f"\r  {name}: pair {frame + 1}/{scene.num_frames - 1}", end="", file=sys.stderr, flush=True)
+        print(file=sys.stderr)
+        row = {
+            "sequence": name,
+            "pairs": len(scores),
+            "supersample": supersample,
+            "blur_sigma": sigma,
+            "mean_nrmse": statistics.mean(scores),
+            "max_nrmse": max(scores),
+            "first_nrmse": scores[0],
+            "paper_nrmse": presets.PAPER_NRMSE.get(name),
+            "seconds": time.perf_counter() - start,
+        }
+        results.append(row)
+        print(
+            f"images {name:>13} all {row['pairs']} pairs, k={supersample} blur={sigma:.1f}: mean NRMSE "
+            f"{row['mean_nrmse']:.4f}, worst {row['max_nrmse']:.4f}, first {row['first_nrmse']:.4f} "
+            f"(paper, first pair: {row['paper_nrmse']})",
+            flush=True,
+        )
+    print(json.dumps({"bench": "images-all-pairs", "results": results}))
+    return results

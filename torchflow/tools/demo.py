@@ -1,0 +1,97 @@
+"""The README's main job (`torchflow demo`): the demo view's depth and object ids, then the first pair of
+the paper's complex-S4T4 with its flow, mask, back-warped frame and NRMSE, as PNG files in one folder."""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+
+
+def _colourise_ids(ids: np.ndarray) -> np.ndarray:
+    """(H, W) int ids -> (H, W, 3) uint8, a fixed pseudo-random colour per id, black for -1."""
+    rng = np.random.default_rng(12345)
+    palette = rng.integers(48, 256, size=(int(ids.max()) + 2, 3), dtype=np.uint8)
+    palette[0] = 0
+    return palette[ids + 1]
+
+
+def _depth_image(depth: np.ndarray) -> np.ndarray:
+    """(H, W) depth -> (H, W) uint8 inverse-depth image (near bright, sky black)."""
+    inverse = np.where(np.isfinite(depth), 1.0 / depth, 0.0)
+    top = inverse.max() if inverse.max() > 0 else 1.0
+    return np.round(inverse / top * 255).astype(np.uint8)
+
+
+def write_demo(out: Path, width: int = 640, height: int = 480, device: str = "cpu") -> None:
+    """Write the demo folder `out` (created if needed) and print one line per part with its timing."""
+    from torchflow.io.png import write_png
+    from torchflow.raster import rasterize
+    from torchflow.scene.demo import demo_view
+
+    out.mkdir(parents=True, exist_ok=True)
+    view = demo_view(width=width, height=height)
+    verts = view.verts_camera(torch.float32, device=device)
+    faces, face_object = view.faces.to(device), view.face_object.to(device)
+    solids = view.face_solid.to(device)  # the buildings' far walls are skipped, as in render_pair
+    rasterize(verts, faces, view.intrinsics, face_object=face_object, face_solid=solids)  # warm-up
+    start = time.perf_counter()
+    fragments = rasterize(verts, faces, view.intrinsics, face_object=face_object, face_solid=solids)
+    elapsed = (time.perf_counter() - start) * 1e3
+    depth = fragments.depth[0].cpu().numpy()
+    ids = fragments.object_id[0].cpu().numpy()
+    write_png(out / "depth.png", _depth_image(depth))
+    write_png(
+        out / "depth_mm.png",
+        np.where(np.isfinite(depth), np.clip(depth * 1000, 0, 65535), 0).astype(np.uint16),
+    )
+    write_png(out / "object_id.png", _colourise_ids(ids))
+    write_png(out / "object_id_raw.png", (ids + 1).astype(np.uint16))
+    print(
+        f"rendered demo view: {faces.shape[0]} triangles at {width}x{height} in {elapsed:.1f} ms "
+        f"({torch.get_num_threads()} threads, {device}); wrote depth.png, depth_mm.png, object_id.png, "
+        f"object_id_raw.png to {out}"
+    )
+    _demo_flow(out, width, height, device)
+
+
+MASK_COLOURS = np.array(
+    [[40, 160, 60], [20, 20, 20], [230, 200, 40], [220, 50, 50], [120, 60, 200]], np.uint8
+)
+
+
+def _demo_flow(out: Path, width: int, height: int, device: str) -> None:
+    """The first pair of complex-S4T4: both frames, flow colour, mask, back-warped frame and its NRMSE."""
+    from torchflow.evaluation.validate import backward_warp, nrmse
+    from torchflow.io.png import write_png
+    from torchflow.scene.presets import paper_sequence
+    from torchflow.truth.flow import render_pair
+    from torchflow.viz import color_wheel_legend, flow_to_color
+
+    def rgb(image):
+        return (image.clamp(0, 1) * 255).round().to(torch.uint8).permute(1, 2, 0).cpu().numpy()
+
+    scene = paper_sequence("complex-S4T4", width=width, height=height)
+    outputs = ("flow", "mask", "valid", "image1", "image2")
+    render_pair(scene, 0, outputs=outputs, device=device)  # builds and caches the textures
+    start = time.perf_counter()
+    pair = render_pair(scene, 0, outputs=outputs, device=device)
+    elapsed = (time.perf_counter() - start) * 1e3
+    warped, mask = backward_warp(pair["image2"], pair["flow"], pair["valid"])
+    score = nrmse(pair["image1"], warped, mask)
+    write_png(out / "image1.png", rgb(pair["image1"]))
+    write_png(out / "image2.png", rgb(pair["image2"]))
+    write_png(out / "warped.png", rgb(warped))
+    colour = flow_to_color(pair["flow"], valid=pair["valid"]).permute(1, 2, 0).cpu().numpy()
+    write_png(out / "flow_color.png", colour)
+    write_png(out / "mask.png", MASK_COLOURS[pair["mask"].cpu().numpy()])
+    write_png(out / "flow_legend.png", color_wheel_legend().permute(1, 2, 0).numpy())
+    magnitude = pair["flow"].norm(dim=0)[pair["valid"]]
+    print(
+        f"rendered complex-S4T4 pair 0 (flow, mask, two images) in {elapsed:.0f} ms: max displacement "
+        f"{float(magnitude.max()):.2f} px, {float(pair['valid'].float().mean()) * 100:.1f}% valid, back-warp "
+        f"NRMSE {score:.4f} (paper 0.0115); wrote image1.png, image2.png, warped.png, flow_color.png, "
+        "mask.png (green valid, black sky, yellow leaves, red occluded, violet behind), flow_legend.png"
+    )
