@@ -17,11 +17,13 @@ from dataclasses import dataclass
 
 import torch
 
+from torchflow.errors import UserError
+
 
 def _check_size(width, height) -> None:
     for name, value in (("width", width), ("height", height)):
         if isinstance(value, bool) or not isinstance(value, int) or value <= 0:
-            raise ValueError(f"Intrinsics {name} must be a positive int, got {value!r}")
+            raise UserError(f"Intrinsics {name} must be a positive int, got {value!r}")
 
 
 @dataclass(frozen=True)
@@ -48,9 +50,9 @@ class Intrinsics:
         for name in ("fx", "fy", "cx", "cy"):
             value = getattr(self, name)
             if not isinstance(value, (int, float)) or not math.isfinite(value):
-                raise ValueError(f"Intrinsics.{name} must be a finite number, got {value!r}")
+                raise UserError(f"Intrinsics.{name} must be a finite number, got {value!r}")
         if self.fx <= 0 or self.fy <= 0:
-            raise ValueError(f"Intrinsics focal lengths must be positive, got fx={self.fx}, fy={self.fy}")
+            raise UserError(f"Intrinsics focal lengths must be positive, got fx={self.fx}, fy={self.fy}")
         _check_size(self.width, self.height)
 
     @classmethod
@@ -67,9 +69,9 @@ class Intrinsics:
         """
         _check_size(width, height)
         if not (math.isfinite(focal_mm) and focal_mm > 0):
-            raise ValueError(f"focal_mm must be a positive finite number, got {focal_mm!r}")
+            raise UserError(f"focal_mm must be a positive finite number, got {focal_mm!r}")
         if not (math.isfinite(sensor_width_mm) and sensor_width_mm > 0):
-            raise ValueError(f"sensor_width_mm must be a positive finite number, got {sensor_width_mm!r}")
+            raise UserError(f"sensor_width_mm must be a positive finite number, got {sensor_width_mm!r}")
         f = focal_mm / sensor_width_mm * width
         return cls(fx=f, fy=f, cx=width / 2.0, cy=height / 2.0, width=width, height=height)
 
@@ -102,7 +104,7 @@ class Intrinsics:
             so callers mask them by depth first.
         """
         if points.shape[-1] != 3:
-            raise ValueError(f"points must have shape (..., 3), got {tuple(points.shape)}")
+            raise UserError(f"points must have shape (..., 3), got {tuple(points.shape)}")
         z = points[..., 2]
         u = self.fx * points[..., 0] / z + self.cx
         v = self.fy * points[..., 1] / z + self.cy
@@ -119,9 +121,9 @@ class Intrinsics:
             (..., 3) camera-space points.
         """
         if uv.shape[-1] != 2:
-            raise ValueError(f"uv must have shape (..., 2), got {tuple(uv.shape)}")
+            raise UserError(f"uv must have shape (..., 2), got {tuple(uv.shape)}")
         if depth.shape != uv.shape[:-1]:
-            raise ValueError(f"depth must have shape {tuple(uv.shape[:-1])}, got {tuple(depth.shape)}")
+            raise UserError(f"depth must have shape {tuple(uv.shape[:-1])}, got {tuple(depth.shape)}")
         x = (uv[..., 0] - self.cx) / self.fx * depth
         y = (uv[..., 1] - self.cy) / self.fy * depth
         return torch.stack((x, y, depth), dim=-1)

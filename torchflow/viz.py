@@ -13,6 +13,8 @@ import math
 
 import torch
 
+from torchflow.errors import UserError
+
 _RAMPS = ((15, (1, 0, 0), (1, 1, 0)), (6, (1, 1, 0), (0, 1, 0)), (4, (0, 1, 0), (0, 1, 1)),
           (11, (0, 1, 1), (0, 0, 1)), (13, (0, 0, 1), (1, 0, 1)), (6, (1, 0, 1), (1, 0, 0)))  # fmt: skip
 
@@ -45,9 +47,9 @@ def flow_to_color(
         (3, H, W) or (B, 3, H, W) uint8 RGB.
     """
     if flow.dim() not in (3, 4) or flow.shape[-3] != 2:
-        raise ValueError(f"flow must have shape (2, H, W) or (B, 2, H, W), got {tuple(flow.shape)}")
+        raise UserError(f"flow must have shape (2, H, W) or (B, 2, H, W), got {tuple(flow.shape)}")
     if max_flow is not None and not (math.isfinite(max_flow) and max_flow > 0):
-        raise ValueError(f"max_flow must be a positive finite number, got {max_flow!r}")
+        raise UserError(f"max_flow must be a positive finite number, got {max_flow!r}")
     batched = flow.dim() == 4
     f = (flow if batched else flow[None]).to(torch.float64)
     ok = torch.isfinite(f).all(1)

@@ -43,6 +43,7 @@ import torch
 
 from torchflow.camera import Intrinsics
 from torchflow.data.photometric import colour_matrix, gaussian_blur, hue_matrix, jitter_images
+from torchflow.errors import UserError
 
 _DRAWS = 20  # uniforms per sample: zoom, ox, oy, flip, 7 colour numbers per frame, noise, blur
 _COLOUR = 7  # gain r, g, b, brightness, contrast, saturation, hue
@@ -139,13 +140,13 @@ class Augment:
             and len(self.crop) == 2
             and all(type(s) is int and s > 0 for s in self.crop)
         ):
-            raise ValueError(f"Augment.crop must be None or (h, w), two positive ints, got {self.crop!r}")
+            raise UserError(f"Augment.crop must be None or (h, w), two positive ints, got {self.crop!r}")
         if isinstance(self.flip, bool) or not isinstance(self.flip, (int, float)) or not 0 <= self.flip <= 1:
-            raise ValueError(f"Augment.flip must be a probability in [0, 1], got {self.flip!r}")
+            raise UserError(f"Augment.flip must be a probability in [0, 1], got {self.flip!r}")
         if type(self.colour_per_frame) is not bool:
-            raise ValueError(f"Augment.colour_per_frame must be a bool, got {self.colour_per_frame!r}")
+            raise UserError(f"Augment.colour_per_frame must be a bool, got {self.colour_per_frame!r}")
         if type(self.seed) is not int or not 0 <= self.seed < 2**31:
-            raise ValueError(f"Augment.seed must be an int in [0, 2**31), got {self.seed!r}")
+            raise UserError(f"Augment.seed must be an int in [0, 2**31), got {self.seed!r}")
         for f in fields(self):
             if f.name in ("crop", "flip", "colour_per_frame", "seed"):
                 continue
@@ -161,7 +162,7 @@ class Augment:
             )
             if not ok:
                 bound = "0 < min" if f.name == "zoom" else f"{low} <= min"
-                raise ValueError(
+                raise UserError(
                     f"Augment.{f.name} must be a tuple (min, max) of finite numbers with {bound} <= max"
                     f"{'' if high == math.inf else f' <= {high}'}, got {value!r}"
                 )
@@ -172,7 +173,7 @@ class Augment:
         crop = size if self.crop is None else self.crop
         needed = max(crop[0] / size[0], crop[1] / size[1])
         if self.zoom[0] * size[0] < crop[0] - 1e-9 or self.zoom[0] * size[1] < crop[1] - 1e-9:
-            raise ValueError(
+            raise UserError(
                 f"Augment.zoom {self.zoom} puts the crop {crop} outside the zoomed image of size {size}: "
                 f"the smallest zoom must be >= max(h / H, w / W) = {needed:.6g}"
             )
@@ -271,11 +272,11 @@ def crop_intrinsics(
         Intrinsics(fx=1000.0, fy=1000.0, cx=540.0, cy=430.0, width=320, height=240)
     """
     if isinstance(zoom, bool) or not isinstance(zoom, (int, float)) or not (0 < zoom < math.inf):
-        raise ValueError(f"zoom must be a positive finite number, got {zoom!r}")
+        raise UserError(f"zoom must be a positive finite number, got {zoom!r}")
     if len(offset) != 2 or not all(isinstance(o, (int, float)) and math.isfinite(o) for o in offset):
-        raise ValueError(f"offset must be (ox, oy), two finite numbers, got {offset!r}")
+        raise UserError(f"offset must be (ox, oy), two finite numbers, got {offset!r}")
     if len(size) != 2 or not all(type(s) is int and s > 0 for s in size):
-        raise ValueError(f"size must be (h, w), two positive ints, got {size!r}")
+        raise UserError(f"size must be (h, w), two positive ints, got {size!r}")
     return Intrinsics(
         fx=intrinsics.fx * zoom,
         fy=intrinsics.fy * zoom,
@@ -300,7 +301,7 @@ def flip_sample(sample: dict, width: int) -> dict:
     known = {*_MIRRORED, *_FLOWS, "intrinsics", "poses", "meta"}
     unknown = sorted(set(sample) - known)
     if unknown:
-        raise ValueError(f"sample has keys flip_sample does not know how to mirror: {unknown}")
+        raise UserError(f"sample has keys flip_sample does not know how to mirror: {unknown}")
     out = {}
     for key, value in sample.items():
         if key in _MIRRORED:

@@ -32,6 +32,7 @@ import bisect
 import torch
 
 from torchflow.data.augment import Augment, AugmentParams, augment_generator
+from torchflow.errors import UserError
 from torchflow.scene import presets
 from torchflow.scene.random_scenes import MOTIONS, RandomRanges, make_pair_scene, random_pair
 from torchflow.scene.scene import Scene
@@ -67,11 +68,11 @@ def worker_init(worker_id: int) -> None:
 
 def _check_outputs(outputs) -> tuple[str, ...]:
     if isinstance(outputs, str):
-        raise ValueError(f"outputs must be a sequence of names, got the string {outputs!r}")
+        raise UserError(f"outputs must be a sequence of names, got the string {outputs!r}")
     names = tuple(_ALIASES.get(name, name) for name in outputs)
     unknown = sorted(set(names) - set(_SOURCES))
     if unknown:
-        raise ValueError(f"outputs has unknown names {unknown}; choose from {sorted(_SOURCES)}")
+        raise UserError(f"outputs has unknown names {unknown}; choose from {sorted(_SOURCES)}")
     return names
 
 
@@ -121,12 +122,12 @@ def _check_sequences(sequences) -> tuple[str, ...]:
     sequences = (sequences,) if isinstance(sequences, str) else tuple(sequences)
     for name in sequences:
         if name not in presets.PAPER_SEQUENCES:
-            raise ValueError(
+            raise UserError(
                 f"unknown sequence {name!r}; choose from torchflow.scene.presets.PAPER_SEQUENCES "
                 "(S1T1..S4T4, complex-S1T1..complex-S4T4)"
             )
     if len(set(sequences)) != len(sequences) or not sequences:
-        raise ValueError(f"sequences must be distinct and at least one, got {list(sequences)}")
+        raise UserError(f"sequences must be distinct and at least one, got {list(sequences)}")
     return sequences
 
 
@@ -189,32 +190,32 @@ class SyntheticDrivingDataset(torch.utils.data.Dataset):
         augment: Augment | None = None,
     ):
         if preset not in ("paper", "random"):
-            raise ValueError(f"preset must be 'paper' or 'random', got {preset!r}")
+            raise UserError(f"preset must be 'paper' or 'random', got {preset!r}")
         if preset == "paper":
             if length is not None or ranges is not None or seed != 0:
-                raise ValueError("length, seed and ranges apply only to preset='random'")
+                raise UserError("length, seed and ranges apply only to preset='random'")
             sequences = _check_sequences(sequences)
         else:
             if sequences is not None:
-                raise ValueError("sequences applies only to preset='paper'")
+                raise UserError("sequences applies only to preset='paper'")
             if type(length) is not int or length < 1:
-                raise ValueError(f"preset='random' needs length, a positive int, got {length!r}")
+                raise UserError(f"preset='random' needs length, a positive int, got {length!r}")
             if type(seed) is not int or not 0 <= seed < 2**31:
-                raise ValueError(f"seed must be an int in [0, 2**31), got {seed!r}")
+                raise UserError(f"seed must be an int in [0, 2**31), got {seed!r}")
             ranges = RandomRanges() if ranges is None else ranges
             if not isinstance(ranges, RandomRanges):
-                raise ValueError(f"ranges must be a RandomRanges, got {type(ranges).__name__}")
+                raise UserError(f"ranges must be a RandomRanges, got {type(ranges).__name__}")
         if size is not None:
             if len(size) != 2 or not all(type(s) is int and s > 0 for s in size):
-                raise ValueError(f"size must be (H, W), two positive ints, or None, got {size!r}")
+                raise UserError(f"size must be (H, W), two positive ints, or None, got {size!r}")
             size = (int(size[0]), int(size[1]))
         if dtype not in (torch.float32, torch.float64):
-            raise ValueError(f"dtype must be torch.float32 or torch.float64, got {dtype}")
+            raise UserError(f"dtype must be torch.float32 or torch.float64, got {dtype}")
         if supersample not in (1, 2, 4):
-            raise ValueError(f"supersample must be 1, 2 or 4, got {supersample!r}")
+            raise UserError(f"supersample must be 1, 2 or 4, got {supersample!r}")
         if augment is not None:
             if not isinstance(augment, Augment):
-                raise ValueError(f"augment must be a torchflow.data.augment.Augment or None, got {augment!r}")
+                raise UserError(f"augment must be a torchflow.data.augment.Augment or None, got {augment!r}")
             augment.output_size((480, 640) if size is None else size)
         self.augment = augment
         self.preset = preset
@@ -248,7 +249,7 @@ class SyntheticDrivingDataset(torch.utils.data.Dataset):
     def locate(self, index: int) -> tuple[str, int]:
         """(sequence name, first frame of the pair) of an index of the paper preset."""
         if self.preset != "paper":
-            raise ValueError("locate applies only to preset='paper'; use pair_scene")
+            raise UserError("locate applies only to preset='paper'; use pair_scene")
         index = self._check_index(index)
         k = bisect.bisect_right(self._starts, index) - 1
         return self.sequences[k], index - self._starts[k]

@@ -33,6 +33,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from torchflow.errors import UserError
 from torchflow.io import write_exr_depth, write_exr_flow, write_flo, write_kitti_flow, write_png
 from torchflow.io.atomic import write_bytes_atomic
 from torchflow.progress import progress
@@ -80,9 +81,9 @@ def parse_shard(text: str) -> tuple[int, int]:
     try:
         index, count = (int(p) for p in parts)
     except ValueError:
-        raise ValueError(f"--shard {text}: expected I/N such as 0/4 (shard I of N, counted from 0)") from None
+        raise UserError(f"--shard {text}: expected I/N such as 0/4 (shard I of N, counted from 0)") from None
     if count < 1 or not 0 <= index < count:
-        raise ValueError(f"--shard {text}: need N >= 1 and 0 <= I < N, e.g. 0/{max(count, 2)}")
+        raise UserError(f"--shard {text}: need N >= 1 and 0 <= I < N, e.g. 0/{max(count, 2)}")
     return index, count
 
 
@@ -92,11 +93,11 @@ def parse_sequences(names: Sequence[str] | None) -> list[str]:
         return list(PAPER_SEQUENCES)
     unknown = [n for n in names if n not in PAPER_SEQUENCES]
     if unknown:
-        raise ValueError(
+        raise UserError(
             f"unknown --sequences {','.join(unknown)}; choose paper sequences such as S1T1 or complex-S4T4"
         )
     if not names:
-        raise ValueError("--sequences is empty; give comma-separated names such as S1T1,S4T1")
+        raise UserError("--sequences is empty; give comma-separated names such as S1T1,S4T1")
     return [n for n in PAPER_SEQUENCES if n in set(names)]
 
 
@@ -104,9 +105,9 @@ def parse_formats(names: Sequence[str]) -> list[str]:
     """Flow formats, deduplicated, in `FLOW_FORMATS` order, or a `ValueError` naming the unknown ones."""
     unknown = [n for n in names if n not in FLOW_FORMATS]
     if unknown:
-        raise ValueError(f"unknown --formats {','.join(unknown)}; choose from {','.join(FLOW_FORMATS)}")
+        raise UserError(f"unknown --formats {','.join(unknown)}; choose from {','.join(FLOW_FORMATS)}")
     if not names:
-        raise ValueError(f"--formats is empty; choose from {','.join(FLOW_FORMATS)}")
+        raise UserError(f"--formats is empty; choose from {','.join(FLOW_FORMATS)}")
     return [n for n in FLOW_FORMATS if n in set(names)]
 
 
@@ -147,7 +148,7 @@ def export(
     formats = parse_formats(formats)
     index, count = shard
     if count < 1 or not 0 <= index < count:
-        raise ValueError(f"shard must be (I, N) with 0 <= I < N, got {shard!r}")
+        raise UserError(f"shard must be (I, N) with 0 <= I < N, got {shard!r}")
     width, height = size
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
@@ -268,7 +269,7 @@ def _check_manifest(out: Path, header: dict) -> None:
     if differ:
         was = ", ".join(f"{key}={old.get(key)!r}" for key in differ)
         now = ", ".join(f"{key}={header[key]!r}" for key in differ)
-        raise ValueError(f"--out {out}: its {MANIFEST} has {was}, this export {now}; use another --out")
+        raise UserError(f"--out {out}: its {MANIFEST} has {was}, this export {now}; use another --out")
 
 
 def _write_manifest(out: Path, header: dict, planned: list[_File], scenes: dict) -> Path:

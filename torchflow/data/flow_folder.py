@@ -22,6 +22,7 @@ import numpy as np
 import torch
 from torch.utils.data import Dataset
 
+from torchflow.errors import MissingFileError, UserError
 from torchflow.io import read_exr_depth, read_exr_flow, read_flo, read_kitti_flow, read_png
 
 _FLOW_FOLDERS = (("flow_exr", ".exr"), ("flow", ".flo"), ("flow_kitti", ".png"))
@@ -65,13 +66,13 @@ class FlowFolderDataset(Dataset):
     def __init__(self, root: str | os.PathLike, *, pass_name: str = "clean") -> None:
         self.root = Path(root)
         if not self.root.is_dir():
-            raise FileNotFoundError(f"FlowFolderDataset: no such folder {self.root}")
+            raise MissingFileError(f"FlowFolderDataset: no such folder {self.root}")
         if (self.root / "flow").is_dir() and (self.root / pass_name).is_dir():
             self.pairs = _sintel_pairs(self.root, pass_name)
         else:
             self.pairs = _export_pairs(self.root)
         if not self.pairs:
-            raise ValueError(
+            raise UserError(
                 f"FlowFolderDataset: no image pairs with flow under {self.root}; expected "
                 f"<sequence>/image/*.png with <sequence>/flow/*.flo (or flow_exr, flow_kitti), or Sintel's "
                 f"{pass_name}/<sequence>/*.png with flow/<sequence>/*.flo"

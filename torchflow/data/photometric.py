@@ -8,6 +8,7 @@ from typing import TYPE_CHECKING
 
 import torch
 
+from torchflow.errors import UserError
 from torchflow.render.image import optical_blur
 
 if TYPE_CHECKING:
@@ -39,7 +40,7 @@ def gaussian_blur(image: torch.Tensor, sigma: float) -> torch.Tensor:
     radius ceil(3 sigma), with replicated borders; sigma = 0 returns the image
     (`torchflow.render.optical_blur` with border "replicate")."""
     if sigma < 0 or not math.isfinite(sigma):
-        raise ValueError(f"sigma must be a finite number >= 0, got {sigma!r}")
+        raise UserError(f"sigma must be a finite number >= 0, got {sigma!r}")
     return optical_blur(image, sigma, border="replicate")
 
 

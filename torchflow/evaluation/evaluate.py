@@ -22,6 +22,7 @@ from pathlib import Path
 import torch
 import torch.nn.functional as F
 
+from torchflow.errors import UserError
 from torchflow.evaluation.metrics import DEFAULT_BOUNDARY_RADIUS, flow_metrics
 from torchflow.io.atomic import write_bytes_atomic
 from torchflow.methods import Method, get_method
@@ -91,7 +92,7 @@ def evaluate(
         if missing:
             raise ImportError(f'method {method.name!r} needs {", ".join(missing)}: pip install -e ".[eval]"')
     if pairs_per_sequence < 1:
-        raise ValueError(f"pairs_per_sequence must be >= 1, got {pairs_per_sequence}")
+        raise UserError(f"pairs_per_sequence must be >= 1, got {pairs_per_sequence}")
     width, height = size
     scenes = [paper_sequence(name, width=width, height=height) for name in sequences]
     jobs = [(scene, k) for scene in scenes for k in range(min(pairs_per_sequence, scene.num_frames - 1))]

@@ -14,6 +14,7 @@ import math
 import torch
 import torch.nn.functional as F
 
+from torchflow.errors import UserError
 from torchflow.truth.flow import MASK_LEAVES, MASK_OCCLUDED
 
 FL_ABSOLUTE_PX = 3.0
@@ -27,7 +28,7 @@ def _batched(flow: torch.Tensor, name: str) -> torch.Tensor:
     if flow.dim() == 3:
         flow = flow[None]
     if flow.dim() != 4 or flow.shape[1] != 2:
-        raise ValueError(f"{name} must be (2, H, W) or (B, 2, H, W), got {tuple(flow.shape)}")
+        raise UserError(f"{name} must be (2, H, W) or (B, 2, H, W), got {tuple(flow.shape)}")
     return flow
 
 
@@ -35,14 +36,14 @@ def _check(pred: torch.Tensor, gt: torch.Tensor, valid: torch.Tensor | None):
     """(B, 2, H, W) pred and gt and the (B, H, W) bool selection: valid & finite gt & finite pred."""
     pred, gt = _batched(pred, "pred"), _batched(gt, "gt")
     if pred.shape != gt.shape:
-        raise ValueError(
+        raise UserError(
             f"pred and gt must have the same shape, got {tuple(pred.shape)} and {tuple(gt.shape)}"
         )
     select = torch.isfinite(gt).all(1)
     if valid is not None:
         valid = valid[None] if valid.dim() == 2 else valid
         if valid.shape != select.shape:
-            raise ValueError(
+            raise UserError(
                 f"valid must be (H, W) or (B, H, W) matching the flow {tuple(gt.shape)}, "
                 f"got {tuple(valid.shape)}"
             )
@@ -136,9 +137,9 @@ def occlusion_boundary(mask: torch.Tensor, radius: int = DEFAULT_BOUNDARY_RADIUS
         bool tensor of the shape of `mask` (the occluded/leaving pixels themselves included).
     """
     if isinstance(radius, bool) or not isinstance(radius, int) or radius < 0:
-        raise ValueError(f"radius must be an int >= 0, got {radius!r}")
+        raise UserError(f"radius must be an int >= 0, got {radius!r}")
     if mask.dim() not in (2, 3):
-        raise ValueError(f"mask must be (H, W) or (B, H, W), got {tuple(mask.shape)}")
+        raise UserError(f"mask must be (H, W) or (B, H, W), got {tuple(mask.shape)}")
     seeds = ((mask == MASK_OCCLUDED) | (mask == MASK_LEAVES)).float()
     batched = seeds[None] if mask.dim() == 2 else seeds
     grown = F.max_pool2d(batched[:, None], 2 * radius + 1, stride=1, padding=radius)[:, 0] > 0
@@ -162,7 +163,7 @@ def region_masks(
     regions: dict[str, torch.Tensor | None] = {"all": valid, "moving": None, "static": None}
     if object_id is not None:
         if object_id.shape != valid.shape:
-            raise ValueError(
+            raise UserError(
                 f"object_id must have the shape of valid {tuple(valid.shape)}, got {object_id.shape}"
             )
         ids = torch.as_tensor(list(moving_ids), dtype=object_id.dtype, device=object_id.device)
@@ -171,7 +172,7 @@ def region_masks(
     regions["occlusion_boundary"] = None
     if mask is not None:
         if mask.shape != valid.shape:
-            raise ValueError(
+            raise UserError(
                 f"mask must have the shape of valid {tuple(valid.shape)}, got {tuple(mask.shape)}"
             )
         regions["occlusion_boundary"] = valid & occlusion_boundary(mask, radius)

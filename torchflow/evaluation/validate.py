@@ -10,6 +10,8 @@ from __future__ import annotations
 import torch
 from kornia.geometry.transform import remap
 
+from torchflow.errors import UserError
+
 
 def backward_warp(image2: torch.Tensor, flow: torch.Tensor, valid: torch.Tensor | None = None):
     """Warp frame t + 1 onto frame t with forward flow.
@@ -31,12 +33,12 @@ def backward_warp(image2: torch.Tensor, flow: torch.Tensor, valid: torch.Tensor 
     """
     batched = image2.dim() == 4
     if image2.dim() not in (3, 4) or flow.dim() != image2.dim() or flow.shape[-3] != 2:
-        raise ValueError(
+        raise UserError(
             f"image2 must be (C, H, W) or (B, C, H, W) and flow (2, H, W) or (B, 2, H, W), got "
             f"{tuple(image2.shape)} and {tuple(flow.shape)}"
         )
     if flow.shape[-2:] != image2.shape[-2:]:
-        raise ValueError(
+        raise UserError(
             f"flow size {tuple(flow.shape[-2:])} differs from image2 size {tuple(image2.shape[-2:])}"
         )
     img = image2 if batched else image2[None]
@@ -75,7 +77,7 @@ def nrmse(image1: torch.Tensor, warped: torch.Tensor, mask: torch.Tensor) -> flo
         The NRMSE, a float; NaN if the mask is empty or image1 is constant over it.
     """
     if image1.shape != warped.shape or image1.shape[-2:] != mask.shape:
-        raise ValueError(
+        raise UserError(
             f"image1 {tuple(image1.shape)}, warped {tuple(warped.shape)} and mask {tuple(mask.shape)} "
             "disagree"
         )

@@ -5,6 +5,8 @@ from __future__ import annotations
 import numpy as np
 import torch
 
+from torchflow.errors import UserError
+
 
 def float_array(
     value, name: str, *, channels: int | None = None, dtype: torch.dtype = torch.float32
@@ -23,8 +25,8 @@ def float_array(
     """
     tensor = torch.as_tensor(value)
     if not tensor.is_floating_point():
-        raise ValueError(f"{name} must be a floating-point tensor, got {tensor.dtype}")
+        raise UserError(f"{name} must be a floating-point tensor, got {tensor.dtype}")
     expected, ndim = ("(H, W)", 2) if channels is None else (f"({channels}, H, W)", 3)
     if tensor.ndim != ndim or (channels is not None and tensor.shape[0] != channels) or tensor.numel() == 0:
-        raise ValueError(f"{name} must have shape {expected} with H, W > 0, got {tuple(tensor.shape)}")
+        raise UserError(f"{name} must have shape {expected} with H, W > 0, got {tuple(tensor.shape)}")
     return np.ascontiguousarray(tensor.detach().to("cpu", dtype).numpy())

@@ -9,6 +9,8 @@ import secrets
 from collections.abc import Iterator
 from pathlib import Path
 
+from torchflow.errors import MissingFileError
+
 
 @contextlib.contextmanager
 def atomic_path(path: str | os.PathLike) -> Iterator[Path]:
@@ -30,7 +32,7 @@ def atomic_path(path: str | os.PathLike) -> Iterator[Path]:
     """
     path = Path(path)
     if not path.parent.is_dir():
-        raise FileNotFoundError(errno.ENOENT, "no such folder to write into", str(path.parent))
+        raise MissingFileError(errno.ENOENT, "no such folder to write into", str(path.parent))
     tmp = path.with_name(f".{path.name}.{secrets.token_hex(4)}.tmp")
     # reserve the name exclusively; unlike tempfile.mkstemp (mode 0600) this honours the umask
     open(tmp, "xb").close()

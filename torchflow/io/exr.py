@@ -13,6 +13,7 @@ import numpy as np
 import OpenEXR
 import torch
 
+from torchflow.errors import UserError
 from torchflow.io._arrays import float_array
 from torchflow.io.atomic import atomic_path
 
@@ -35,22 +36,22 @@ def read_exr(path: str | os.PathLike) -> dict[str, torch.Tensor]:
     with open(path, "rb") as file:
         magic = file.read(len(_MAGIC))
     if magic != _MAGIC:
-        raise ValueError(f"{path}: not an OpenEXR file (starts with {magic!r})")
+        raise UserError(f"{path}: not an OpenEXR file (starts with {magic!r})")
     try:
         exr = OpenEXR.File(str(path), separate_channels=True)
     except RuntimeError as error:
-        raise ValueError(f"{path}: cannot read OpenEXR file: {error}") from error
+        raise UserError(f"{path}: cannot read OpenEXR file: {error}") from error
     if not exr.parts:  # the bindings report unreadable pixel data as a file with no parts
-        raise ValueError(f"{path}: OpenEXR pixel data is truncated or corrupt")
+        raise UserError(f"{path}: OpenEXR pixel data is truncated or corrupt")
     if len(exr.parts) > 1:
-        raise ValueError(f"{path}: multi-part OpenEXR ({len(exr.parts)} parts) is not supported")
+        raise UserError(f"{path}: multi-part OpenEXR ({len(exr.parts)} parts) is not supported")
     channels = {}
     for name, channel in exr.parts[0].channels.items():
         if channel.pixels.dtype not in (np.float16, np.float32):
             kind = channel.type().name
-            raise ValueError(f"{path}: channel {name!r} is {kind}; only HALF and FLOAT channels are read")
+            raise UserError(f"{path}: channel {name!r} is {kind}; only HALF and FLOAT channels are read")
         if channel.xSampling != 1 or channel.ySampling != 1:
-            raise ValueError(f"{path}: channel {name!r} is subsampled, which is not supported")
+            raise UserError(f"{path}: channel {name!r} is subsampled, which is not supported")
         channels[name] = torch.from_numpy(channel.pixels.astype(np.float32))
     return channels
 
@@ -67,15 +68,15 @@ def write_exr(path: str | os.PathLike, channels: Mapping[str, torch.Tensor]) -> 
         >>> write_exr("frame_0001.exr", {"u": flow[0], "v": flow[1], "Z": depth})  # doctest: +SKIP
     """
     if not channels:
-        raise ValueError("channels must hold at least one channel")
+        raise UserError("channels must hold at least one channel")
     arrays = {}
     for name, value in channels.items():
         if not isinstance(name, str) or not name:
-            raise ValueError(f"channel names must be non-empty strings, got {name!r}")
+            raise UserError(f"channel names must be non-empty strings, got {name!r}")
         arrays[name] = float_array(value, f"channels[{name!r}]")
     shapes = {name: array.shape for name, array in arrays.items()}
     if len(set(shapes.values())) > 1:
-        raise ValueError(f"channels must all have the same shape (H, W), got {shapes}")
+        raise UserError(f"channels must all have the same shape (H, W), got {shapes}")
     with atomic_path(path) as tmp:
         # a fresh header each time: OpenEXR.File fills the dict it is given (dataWindow, ...) in place
         header = {"compression": OpenEXR.ZIP_COMPRESSION, "type": OpenEXR.scanlineimage}
@@ -86,7 +87,7 @@ def read_exr_flow(path: str | os.PathLike) -> torch.Tensor:
     """Read flow from the "u" and "v" channels of an OpenEXR file: (2, H, W) float32, u then v."""
     channels = read_exr(path)
     if "u" not in channels or "v" not in channels:
-        raise ValueError(f"{path}: flow needs channels 'u' and 'v', the file has {sorted(channels)}")
+        raise UserError(f"{path}: flow needs channels 'u' and 'v', the file has {sorted(channels)}")
     return torch.stack((channels["u"], channels["v"]))
 
 
@@ -100,7 +101,7 @@ def read_exr_depth(path: str | os.PathLike) -> torch.Tensor:
     """Read depth from the "Z" channel of an OpenEXR file: (H, W) float32."""
     channels = read_exr(path)
     if "Z" not in channels:
-        raise ValueError(f"{path}: depth needs channel 'Z', the file has {sorted(channels)}")
+        raise UserError(f"{path}: depth needs channel 'Z', the file has {sorted(channels)}")
     return channels["Z"]
 
 

@@ -15,6 +15,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from torchflow.errors import UserError
 from torchflow.io._arrays import float_array
 from torchflow.io.atomic import write_bytes_atomic
 
@@ -44,20 +45,20 @@ def read_flo(path: str | os.PathLike, unknown_to_nan: bool = False) -> torch.Ten
     path = Path(path)
     data = path.read_bytes()
     if len(data) < _HEADER.size:
-        raise ValueError(f"{path}: truncated .flo file: {len(data)} bytes, shorter than the 12-byte header")
+        raise UserError(f"{path}: truncated .flo file: {len(data)} bytes, shorter than the 12-byte header")
     tag, width, height = _HEADER.unpack_from(data)
     if tag != _TAG:
-        raise ValueError(f"{path}: not a .flo file: magic {tag!r}, expected {_TAG!r} (float 202021.25)")
+        raise UserError(f"{path}: not a .flo file: magic {tag!r}, expected {_TAG!r} (float 202021.25)")
     if width < 1 or height < 1:
-        raise ValueError(f"{path}: .flo header gives an impossible size width={width}, height={height}")
+        raise UserError(f"{path}: .flo header gives an impossible size width={width}, height={height}")
     expected = _HEADER.size + 8 * width * height
     if len(data) < expected:
-        raise ValueError(
+        raise UserError(
             f"{path}: truncated .flo file: header says {width}x{height} ({expected} bytes), "
             f"file has {len(data)}"
         )
     if len(data) > expected:
-        raise ValueError(
+        raise UserError(
             f"{path}: .flo size does not match the data: header says {width}x{height} ({expected} bytes), "
             f"file has {len(data)}"
         )

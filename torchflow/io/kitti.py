@@ -13,6 +13,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from torchflow.errors import UserError
 from torchflow.io._arrays import float_array
 from torchflow.io.png import decode_png, png_header, write_png
 
@@ -38,7 +39,7 @@ def read_kitti_flow(path: str | os.PathLike) -> tuple[torch.Tensor, torch.Tensor
     data = path.read_bytes()
     header = png_header(data, path)
     if header.bit_depth != 16 or header.colour_type != 2:
-        raise ValueError(f"{path}: a KITTI flow PNG is 16-bit RGB, this one is {header.describe()}")
+        raise UserError(f"{path}: a KITTI flow PNG is 16-bit RGB, this one is {header.describe()}")
     image = decode_png(data, path).astype(np.float32)  # H×W×3 (R, G, B) as on disk
     valid = image[:, :, 2] > 0
     flow = (image[:, :, :2].transpose(2, 0, 1) - _OFFSET) / _SCALE  # exact in float32
@@ -63,7 +64,7 @@ def write_kitti_flow(path: str | os.PathLike, flow: torch.Tensor, valid: torch.T
     if valid is not None:
         mask = torch.as_tensor(valid)
         if tuple(mask.shape) != keep.shape:
-            raise ValueError(f"valid must have shape {keep.shape} (H, W) like flow, got {tuple(mask.shape)}")
+            raise UserError(f"valid must have shape {keep.shape} (H, W) like flow, got {tuple(mask.shape)}")
         keep &= mask.detach().cpu().numpy() != 0
     encoded = np.clip(np.rint(np.where(keep, array, 0.0) * _SCALE + _OFFSET), 0, 65535)
     image = np.zeros((*keep.shape, 3), np.uint16)  # H×W×3, invalid pixels stay 0, 0, 0

@@ -15,6 +15,7 @@ from pathlib import Path
 import kornia_rs.io
 import numpy as np
 
+from torchflow.errors import UserError
 from torchflow.io.atomic import write_bytes_atomic
 
 _SIGNATURE = b"\x89PNG\r\n\x1a\n"
@@ -47,11 +48,11 @@ def encode_png(image: np.ndarray) -> bytes:
     """Encode an (H, W) or (H, W, C) uint8 or uint16 array (C in 1, 3, 4) as PNG bytes."""
     array = np.asarray(image)
     if array.dtype not in (np.uint8, np.uint16):
-        raise ValueError(f"image must be uint8 or uint16, got {array.dtype}")
+        raise UserError(f"image must be uint8 or uint16, got {array.dtype}")
     if array.ndim == 2:
         array = array[:, :, None]
     if array.ndim != 3 or array.shape[2] not in _COLOR_TYPES or array.shape[0] == 0 or array.shape[1] == 0:
-        raise ValueError(f"image must have shape (H, W) or (H, W, C) with C in 1, 3, 4, got {image.shape}")
+        raise UserError(f"image must have shape (H, W) or (H, W, C) with C in 1, 3, 4, got {image.shape}")
     height, width, channels = array.shape
     depth = 8 if array.dtype == np.uint8 else 16
     rows = array.astype(">u2" if depth == 16 else np.uint8).reshape(height, -1).view(np.uint8)
@@ -65,9 +66,9 @@ def encode_png(image: np.ndarray) -> bytes:
 def png_header(data: bytes, source: str | os.PathLike) -> PngHeader:
     """Parse the signature and IHDR chunk of PNG bytes; `source` names the file in errors."""
     if data[:8] != _SIGNATURE:
-        raise ValueError(f"{source}: not a PNG file (starts with {data[:8]!r})")
+        raise UserError(f"{source}: not a PNG file (starts with {data[:8]!r})")
     if len(data) < 33 or data[8:16] != b"\x00\x00\x00\x0dIHDR":
-        raise ValueError(f"{source}: truncated or malformed PNG header")
+        raise UserError(f"{source}: truncated or malformed PNG header")
     width, height, bit_depth, colour_type = struct.unpack(">IIBB", data[16:26])
     return PngHeader(width, height, bit_depth, colour_type)
 
@@ -77,7 +78,7 @@ def decode_png(data: bytes, source: str | os.PathLike) -> np.ndarray:
     header = png_header(data, source)
     # kornia_rs would hand back palette indices as if they were grey values: refuse instead
     if header.colour_type not in _CHANNELS or header.bit_depth not in (8, 16):
-        raise ValueError(
+        raise UserError(
             f"{source}: {header.describe()} PNG is not supported; "
             "torchflow reads 8- and 16-bit grey, RGB and RGBA"
         )
@@ -86,7 +87,7 @@ def decode_png(data: bytes, source: str | os.PathLike) -> np.ndarray:
     try:
         image = decode(data, (header.height, header.width), _KORNIA_MODES[channels])
     except Exception as error:  # kornia_rs raises a bare Exception for corrupt or truncated data
-        raise ValueError(f"{source}: cannot decode {header.describe()} PNG: {error}") from error
+        raise UserError(f"{source}: cannot decode {header.describe()} PNG: {error}") from error
     return image[:, :, 0] if channels == 1 else image
 
 

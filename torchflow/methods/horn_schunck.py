@@ -21,6 +21,8 @@ from __future__ import annotations
 import torch
 import torch.nn.functional as F
 
+from torchflow.errors import UserError
+
 REC709 = (0.2126, 0.7152, 0.0722)
 
 
@@ -29,7 +31,7 @@ def to_grey(image: torch.Tensor) -> torch.Tensor:
     if image.shape[1] == 1:
         return image
     if image.shape[1] != 3:
-        raise ValueError(f"images must have 1 or 3 channels, got {image.shape[1]}")
+        raise UserError(f"images must have 1 or 3 channels, got {image.shape[1]}")
     weights = torch.tensor(REC709, dtype=image.dtype, device=image.device).view(1, 3, 1, 1)
     return (image * weights).sum(1, keepdim=True)
 
@@ -125,14 +127,14 @@ def horn_schunck(
         tensor(True)
     """
     if image1.shape != image2.shape or image1.dim() not in (3, 4):
-        raise ValueError(
+        raise UserError(
             f"image1 and image2 must be (C, H, W) or (B, C, H, W) of one shape, got {tuple(image1.shape)} "
             f"and {tuple(image2.shape)}"
         )
     if not 0 < scale < 1:
-        raise ValueError(f"scale must be in (0, 1), got {scale!r}")
+        raise UserError(f"scale must be in (0, 1), got {scale!r}")
     if alpha <= 0 or iterations < 1 or warps < 1:
-        raise ValueError(
+        raise UserError(
             f"alpha > 0, iterations >= 1 and warps >= 1 required, got {alpha}, {iterations}, {warps}"
         )
     unbatched = image1.dim() == 3

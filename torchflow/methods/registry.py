@@ -18,6 +18,8 @@ from pathlib import Path
 
 import torch
 
+from torchflow.errors import UserError
+
 _NAME = re.compile(r"^[A-Za-z0-9_.+-]+$")  # no commas or spaces: the CLI takes comma-separated names
 _REGISTRY: dict[str, Method] = {}
 
@@ -45,7 +47,7 @@ class Method:
     def __call__(self, image1: torch.Tensor, image2: torch.Tensor) -> torch.Tensor:
         """Flow from image1 to image2 as (2, H, W) float32 on image1's device."""
         if image1.dim() != 3 or image1.shape != image2.shape:
-            raise ValueError(
+            raise UserError(
                 f"method {self.name!r}: image1 and image2 must be (C, H, W) of one shape, got "
                 f"{tuple(image1.shape)} and {tuple(image2.shape)}"
             )
@@ -54,7 +56,7 @@ class Method:
             flow = flow[0]
         expected = (2, *image1.shape[1:])
         if tuple(flow.shape) != expected:
-            raise ValueError(
+            raise UserError(
                 f"method {self.name!r} returned flow of shape {tuple(flow.shape)}, expected {expected}"
             )
         return flow.to(dtype=torch.float32, device=image1.device)
@@ -87,11 +89,11 @@ def register_method(
 
         return decorator
     if not isinstance(name, str) or not _NAME.match(name):
-        raise ValueError(f"method name must be letters, digits, '_', '.', '+' or '-', got {name!r}")
+        raise UserError(f"method name must be letters, digits, '_', '.', '+' or '-', got {name!r}")
     if not callable(fn):
-        raise ValueError(f"method {name!r}: fn must be callable, got {type(fn).__name__}")
+        raise UserError(f"method {name!r}: fn must be callable, got {type(fn).__name__}")
     if name in _REGISTRY and not overwrite:
-        raise ValueError(f"method {name!r} is already registered (pass overwrite=True to replace it)")
+        raise UserError(f"method {name!r} is already registered (pass overwrite=True to replace it)")
     method = Method(name, fn, tuple(requires), description)
     _REGISTRY[name] = method
     return method
@@ -100,7 +102,7 @@ def register_method(
 def unregister_method(name: str) -> None:
     """Remove a registered method (ValueError if there is none of that name)."""
     if name not in _REGISTRY:
-        raise ValueError(f"no method {name!r} is registered")
+        raise UserError(f"no method {name!r} is registered")
     del _REGISTRY[name]
 
 
@@ -133,7 +135,7 @@ def _load_attribute(name: str):
             module = importlib.import_module(source)
         return getattr(module, attribute)
     except (ImportError, AttributeError) as error:
-        raise ValueError(f"method {name!r}: cannot import {attribute!r} from {source!r}: {error}") from None
+        raise UserError(f"method {name!r}: cannot import {attribute!r} from {source!r}: {error}") from None
 
 
 def get_method(name: str) -> Method:
@@ -153,9 +155,9 @@ def get_method(name: str) -> Method:
         if isinstance(fn, Method):
             return fn
         if not callable(fn):
-            raise ValueError(f"method {name!r}: {name.rpartition(':')[2]!r} is not callable")
+            raise UserError(f"method {name!r}: {name.rpartition(':')[2]!r} is not callable")
         return Method(name, fn)
-    raise ValueError(
+    raise UserError(
         f"unknown method {name!r}; registered: {', '.join(available_methods())} "
         "(or give package.module:function or path/to/file.py:function)"
     )

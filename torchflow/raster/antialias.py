@@ -38,6 +38,7 @@ from dataclasses import dataclass
 import torch
 
 from torchflow.camera import Intrinsics
+from torchflow.errors import UserError
 from torchflow.raster.fragments import Fragments
 
 
@@ -69,16 +70,16 @@ def edge_topology(
         The `EdgeTopology` of `faces`.
     """
     if not isinstance(faces, torch.Tensor) or faces.dtype != torch.int64 or tuple(faces.shape[1:]) != (3,):
-        raise ValueError("faces must be an int64 tensor of shape (F, 3)")
+        raise UserError("faces must be an int64 tensor of shape (F, 3)")
     faces = faces.detach()
     if verts is not None:
         if not isinstance(verts, torch.Tensor) or verts.shape[-1] != 3 or verts.dim() not in (2, 3):
             shape = getattr(verts, "shape", None)
-            raise ValueError(f"verts must have shape (V, 3) or (B, V, 3), got {shape}")
+            raise UserError(f"verts must have shape (V, 3) or (B, V, 3), got {shape}")
         points = (verts[0] if verts.dim() == 3 else verts).detach().to(torch.float64)
         if groups is not None:
             if not isinstance(groups, torch.Tensor) or groups.shape != points.shape[:1]:
-                raise ValueError(
+                raise UserError(
                     f"groups must be a ({points.shape[0]},) tensor, got {getattr(groups, 'shape', None)}"
                 )
             points = torch.cat((points, groups.to(points)[:, None]), 1)
@@ -136,20 +137,20 @@ def antialias(
     color = color[None] if squeeze else color
     batch, height, width = fragments.face_id.shape
     if color.dim() != 4 or tuple(color.shape[:3]) != (batch, height, width) or not color.is_floating_point():
-        raise ValueError(
+        raise UserError(
             f"color must be a float tensor of shape (B, H, W, C) = ({batch}, {height}, {width}, C) matching "
             f"the fragments, got {tuple(color.shape)} {color.dtype}"
         )
     verts = verts_cam[None] if verts_cam.dim() == 2 else verts_cam
     if verts.dim() != 3 or verts.shape[-1] != 3 or verts.shape[0] not in (1, batch):
-        raise ValueError(f"verts_cam must have shape (V, 3) or ({batch}, V, 3), got {tuple(verts_cam.shape)}")
+        raise UserError(f"verts_cam must have shape (V, 3) or ({batch}, V, 3), got {tuple(verts_cam.shape)}")
     cams = [intrinsics] * batch if isinstance(intrinsics, Intrinsics) else list(intrinsics)
     if len(cams) != batch or any(c.size != (height, width) for c in cams):
-        raise ValueError(f"intrinsics must be one Intrinsics or {batch} of size {height}×{width}")
+        raise UserError(f"intrinsics must be one Intrinsics or {batch} of size {height}×{width}")
     if topology is None:
         topology = edge_topology(faces, verts)
     if topology.neighbour.shape != faces.shape:
-        raise ValueError(f"topology is for {topology.neighbour.shape[0]} faces, faces has {faces.shape[0]}")
+        raise UserError(f"topology is for {topology.neighbour.shape[0]} faces, faces has {faces.shape[0]}")
     verts = verts.expand(batch, -1, -1)
     screen = _ScreenTriangles(verts, faces, cams, near, topology)
 

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import torch
 
+from torchflow.errors import UserError
 from torchflow.raster.fragments import Fragments
 
 
@@ -27,23 +28,23 @@ def interpolate(attr: torch.Tensor, fragments: Fragments, faces: torch.Tensor) -
         >>> uv_image = interpolate(uv, fragments, faces)  # (B, H, W, 2)
     """
     if not isinstance(attr, torch.Tensor) or attr.dim() not in (2, 3):
-        raise ValueError(f"attr must have shape (V, C) or (B, V, C), got {getattr(attr, 'shape', attr)!r}")
+        raise UserError(f"attr must have shape (V, C) or (B, V, C), got {getattr(attr, 'shape', attr)!r}")
     if not attr.is_floating_point():
-        raise ValueError(f"attr must be a floating-point tensor, got {attr.dtype}")
+        raise UserError(f"attr must be a floating-point tensor, got {attr.dtype}")
     if (
         not isinstance(faces, torch.Tensor)
         or faces.dtype != torch.int64
         or faces.dim() != 2
         or faces.shape[1] != 3
     ):
-        raise ValueError("faces must be an int64 tensor of shape (F, 3)")
+        raise UserError("faces must be an int64 tensor of shape (F, 3)")
     batch, height, width = fragments.face_id.shape
     if attr.dim() == 3 and attr.shape[0] != batch:
-        raise ValueError(f"attr has batch size {attr.shape[0]}, fragments have {batch}")
+        raise UserError(f"attr has batch size {attr.shape[0]}, fragments have {batch}")
     num_verts, channels = attr.shape[-2], attr.shape[-1]
     low, high = (int(faces.min()), int(faces.max())) if faces.numel() else (0, -1)
     if low < 0 or high >= num_verts:
-        raise ValueError(f"faces must index vertices 0..{num_verts - 1} of attr, found {low}..{high}")
+        raise UserError(f"faces must index vertices 0..{num_verts - 1} of attr, found {low}..{high}")
 
     flat_face = fragments.face_id.reshape(-1)
     pix = (flat_face >= 0).nonzero().view(-1)

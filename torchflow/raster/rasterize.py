@@ -8,6 +8,7 @@ from collections.abc import Sequence
 import torch
 
 from torchflow.camera import Intrinsics
+from torchflow.errors import UserError
 from torchflow.raster import coverage
 from torchflow.raster.fragments import Fragments
 
@@ -72,7 +73,7 @@ def rasterize(
     verts, cams = _check_inputs(verts_cam, faces, intrinsics, near, face_object, face_solid)
     for name, value in (("max_chunk_faces", max_chunk_faces), ("max_chunk_fragments", max_chunk_fragments)):
         if not isinstance(value, int) or value < 1:
-            raise ValueError(f"{name} must be a positive int, got {value!r}")
+            raise UserError(f"{name} must be a positive int, got {value!r}")
     batch, num_verts, _ = verts.shape
     cam = coverage.CameraBatch(cams, verts.device)
     num_faces = faces.shape[0]
@@ -97,26 +98,26 @@ def rasterize(
 
 def _check_inputs(verts_cam, faces, intrinsics, near, face_object, face_solid):
     if not isinstance(verts_cam, torch.Tensor):
-        raise ValueError(f"verts_cam must be a torch.Tensor, got {type(verts_cam).__name__}")
+        raise UserError(f"verts_cam must be a torch.Tensor, got {type(verts_cam).__name__}")
     if verts_cam.dtype not in (torch.float32, torch.float64):
-        raise ValueError(f"verts_cam must be float32 or float64, got {verts_cam.dtype}")
+        raise UserError(f"verts_cam must be float32 or float64, got {verts_cam.dtype}")
     if verts_cam.dim() not in (2, 3) or verts_cam.shape[-1] != 3:
-        raise ValueError(f"verts_cam must have shape (V, 3) or (B, V, 3), got {tuple(verts_cam.shape)}")
+        raise UserError(f"verts_cam must have shape (V, 3) or (B, V, 3), got {tuple(verts_cam.shape)}")
     verts = verts_cam if verts_cam.dim() == 3 else verts_cam.unsqueeze(0)
     if verts.shape[0] == 0:
-        raise ValueError("verts_cam must have a batch size B >= 1")
+        raise UserError("verts_cam must have a batch size B >= 1")
     if not bool(torch.isfinite(verts).all()):
-        raise ValueError("verts_cam contains NaN or Inf")
+        raise UserError("verts_cam contains NaN or Inf")
     if not isinstance(faces, torch.Tensor) or faces.dtype != torch.int64:
         found = faces.dtype if isinstance(faces, torch.Tensor) else type(faces).__name__
-        raise ValueError(f"faces must be an int64 tensor, got {found}")
+        raise UserError(f"faces must be an int64 tensor, got {found}")
     if faces.dim() != 2 or faces.shape[1] != 3:
-        raise ValueError(f"faces must have shape (F, 3), got {tuple(faces.shape)}")
+        raise UserError(f"faces must have shape (F, 3), got {tuple(faces.shape)}")
     if faces.device != verts.device:
-        raise ValueError(f"faces is on {faces.device} but verts_cam is on {verts.device}")
+        raise UserError(f"faces is on {faces.device} but verts_cam is on {verts.device}")
     corners = _face_corners(faces)
     if faces.numel() and (corners.min_id < 0 or corners.max_id >= verts.shape[1]):
-        raise ValueError(
+        raise UserError(
             f"faces must index vertices 0..{verts.shape[1] - 1}, found {corners.min_id}..{corners.max_id}"
         )
     if isinstance(intrinsics, Intrinsics):
@@ -124,32 +125,32 @@ def _check_inputs(verts_cam, faces, intrinsics, near, face_object, face_solid):
     elif isinstance(intrinsics, Sequence) and all(isinstance(c, Intrinsics) for c in intrinsics):
         cams = list(intrinsics)
         if len(cams) != verts.shape[0]:
-            raise ValueError(f"intrinsics has {len(cams)} entries for a batch of {verts.shape[0]}")
+            raise UserError(f"intrinsics has {len(cams)} entries for a batch of {verts.shape[0]}")
         if len({c.size for c in cams}) > 1:
-            raise ValueError(f"intrinsics must share one image size, got {sorted({c.size for c in cams})}")
+            raise UserError(f"intrinsics must share one image size, got {sorted({c.size for c in cams})}")
     else:
-        raise ValueError(
+        raise UserError(
             f"intrinsics must be an Intrinsics or a sequence of them, got {type(intrinsics).__name__}"
         )
     if not isinstance(near, (int, float)) or not (near >= MIN_NEAR and near < float("inf")):
-        raise ValueError(f"near must be a finite number >= {MIN_NEAR} (metres), got {near!r}")
+        raise UserError(f"near must be a finite number >= {MIN_NEAR} (metres), got {near!r}")
     if face_object is not None:
         if not isinstance(face_object, torch.Tensor) or face_object.dtype != torch.int64:
-            raise ValueError("face_object must be an int64 tensor of shape (F,)")
+            raise UserError("face_object must be an int64 tensor of shape (F,)")
         if face_object.shape != (faces.shape[0],):
-            raise ValueError(
+            raise UserError(
                 f"face_object must have shape ({faces.shape[0]},), got {tuple(face_object.shape)}"
             )
     if face_solid is not None:
         if not isinstance(face_solid, torch.Tensor) or face_solid.dtype != torch.int64:
-            raise ValueError("face_solid must be an int64 tensor of shape (F,)")
+            raise UserError("face_solid must be an int64 tensor of shape (F,)")
         if face_solid.shape != (faces.shape[0],) or face_solid.device != verts.device:
-            raise ValueError(
+            raise UserError(
                 f"face_solid must have shape ({faces.shape[0]},) on {verts.device}, got "
                 f"{tuple(face_solid.shape)} on {face_solid.device}"
             )
         if face_solid.numel() and int(face_solid.min()) < -1:
-            raise ValueError(f"face_solid must be >= -1 (-1: open surface), got {int(face_solid.min())}")
+            raise UserError(f"face_solid must be >= -1 (-1: open surface), got {int(face_solid.min())}")
     return verts, cams
 
 

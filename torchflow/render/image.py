@@ -24,6 +24,7 @@ from dataclasses import dataclass
 import torch
 import torch.nn.functional as F
 
+from torchflow.errors import UserError
 from torchflow.raster import antialias as raster_antialias
 from torchflow.raster import edge_topology, rasterize
 from torchflow.raster.fragments import Fragments
@@ -231,9 +232,9 @@ def render_image(
         >>> ((image - target) ** 2).mean().backward()  # pose.grad: (4, 4)
     """
     if supersample not in (1, 2, 4):
-        raise ValueError(f"supersample must be 1, 2 or 4, got {supersample!r}")
+        raise UserError(f"supersample must be 1, 2 or 4, got {supersample!r}")
     if dtype not in (torch.float32, torch.float64):
-        raise ValueError(f"dtype must be torch.float32 or torch.float64, got {dtype!r}")
+        raise UserError(f"dtype must be torch.float32 or torch.float64, got {dtype!r}")
     if camera_pose is not None and (
         not isinstance(camera_pose, torch.Tensor)
         or camera_pose.shape != (4, 4)
@@ -241,7 +242,7 @@ def render_image(
         or not bool(torch.isfinite(camera_pose.detach()).all())
     ):
         found = getattr(camera_pose, "shape", camera_pose)
-        raise ValueError(f"camera_pose must be a finite float (4, 4) world_T_camera, got {found!r}")
+        raise UserError(f"camera_pose must be a finite float (4, 4) world_T_camera, got {found!r}")
     device = torch.device("cpu") if device is None else torch.device(device)
     geometry = scene.geometry
     faces = geometry.faces.to(device)
@@ -301,9 +302,9 @@ def optical_blur(image: torch.Tensor, sigma: float, border: str = "reflect") -> 
     returns the image.
     """
     if sigma < 0 or not math.isfinite(sigma):
-        raise ValueError(f"blur_sigma must be a finite number >= 0, got {sigma!r}")
+        raise UserError(f"blur_sigma must be a finite number >= 0, got {sigma!r}")
     if border not in ("reflect", "replicate"):
-        raise ValueError(f"border must be 'reflect' or 'replicate', got {border!r}")
+        raise UserError(f"border must be 'reflect' or 'replicate', got {border!r}")
     if sigma == 0:
         return image
     radius = max(1, math.ceil(3 * sigma))

@@ -16,6 +16,8 @@ from dataclasses import dataclass, field
 import torch
 import torch.nn.functional as F
 
+from torchflow.errors import UserError
+
 SAMPLE_BLOCK = 1 << 17  # points per block of texture sampling (see TextureAtlas.sample_planar)
 
 
@@ -24,7 +26,7 @@ class MipTexture:
 
     def __init__(self, image: torch.Tensor, metres, device=None):
         if image.dim() != 3 or image.shape[0] != 3:
-            raise ValueError(f"texture image must have shape (3, H, W), got {tuple(image.shape)}")
+            raise UserError(f"texture image must have shape (3, H, W), got {tuple(image.shape)}")
         self.metres = (float(metres[0]), float(metres[1]))
         level = image.to(device=device, dtype=torch.float32)
         self.levels = [F.pad(level[None], (1, 1, 1, 1), mode="circular")]
@@ -90,10 +92,10 @@ class TextureAtlas:
     def build(cls, textures: dict, device=None) -> TextureAtlas:
         """The atlas of {material id (int >= 0): MipTexture}; see `texture_atlas` for the cached one."""
         if any(not isinstance(t, MipTexture) for t in textures.values()):
-            raise ValueError("textures must map material ids to MipTexture (see mip_textures)")
+            raise UserError("textures must map material ids to MipTexture (see mip_textures)")
         materials = sorted(int(m) for m in textures)
         if materials and materials[0] < 0:
-            raise ValueError(f"textures: material ids must be >= 0, got {materials[0]}")
+            raise UserError(f"textures: material ids must be >= 0, got {materials[0]}")
         mips = [textures[m] for m in materials]
         max_levels = max((len(t.levels) for t in mips), default=1)
         rects = [[0, 0, 0, 0] for _ in range(len(mips) * max_levels)]
@@ -248,7 +250,7 @@ def _rect_view(texels: torch.Tensor, rect) -> torch.Tensor:
 def check_slots(slots: torch.Tensor, materials: torch.Tensor) -> None:
     """ValueError naming the first material whose slot is -1 (no texture)."""
     if slots.numel() and int(slots.min()) < 0:
-        raise ValueError(f"textures has no MipTexture for material {int(materials[slots < 0][0])}")
+        raise UserError(f"textures has no MipTexture for material {int(materials[slots < 0][0])}")
 
 
 _MIP_CACHE: dict = {}

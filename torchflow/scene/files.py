@@ -16,6 +16,7 @@ from pathlib import Path
 import torch
 
 from torchflow.camera import Intrinsics
+from torchflow.errors import MissingFileError
 from torchflow.scene import primitives, transforms
 from torchflow.scene.materials import Material
 from torchflow.scene.mesh import Mesh
@@ -68,7 +69,7 @@ def load_scene(path: str | os.PathLike) -> Scene:
         raise ImportError("reading scene files on Python 3.10 needs the 'tomli' package: pip install tomli")
     path = Path(path)
     if not path.is_file():
-        raise FileNotFoundError(errno.ENOENT, "scene file not found", str(path))
+        raise MissingFileError(errno.ENOENT, "scene file not found", str(path))
     try:
         with path.open("rb") as f:
             data = tomllib.load(f)

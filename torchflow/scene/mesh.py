@@ -6,6 +6,8 @@ from dataclasses import dataclass, field
 
 import torch
 
+from torchflow.errors import UserError
+
 
 @dataclass(frozen=True)
 class Mesh:
@@ -33,20 +35,20 @@ class Mesh:
         verts = torch.as_tensor(self.verts, dtype=torch.float64)
         faces = torch.as_tensor(self.faces)
         if verts.dim() != 2 or verts.shape[1] != 3:
-            raise ValueError(f"Mesh.verts must have shape (V, 3), got {tuple(verts.shape)}")
+            raise UserError(f"Mesh.verts must have shape (V, 3), got {tuple(verts.shape)}")
         if not bool(torch.isfinite(verts).all()):
-            raise ValueError("Mesh.verts contains NaN or Inf")
+            raise UserError("Mesh.verts contains NaN or Inf")
         if faces.dtype not in (torch.int32, torch.int64) or faces.dim() != 2 or faces.shape[1] != 3:
-            raise ValueError(
+            raise UserError(
                 f"Mesh.faces must be an integer (F, 3) tensor, got {faces.dtype} {tuple(faces.shape)}"
             )
         faces = faces.to(torch.int64)
         if faces.numel() and (int(faces.min()) < 0 or int(faces.max()) >= verts.shape[0]):
-            raise ValueError(f"Mesh.faces index vertices outside 0..{verts.shape[0] - 1}")
+            raise UserError(f"Mesh.faces index vertices outside 0..{verts.shape[0] - 1}")
         uv = torch.zeros(verts.shape[0], 2, dtype=torch.float64) if self.uv is None else self.uv
         uv = torch.as_tensor(uv, dtype=torch.float64)
         if uv.shape != (verts.shape[0], 2):
-            raise ValueError(f"Mesh.uv must have shape ({verts.shape[0]}, 2), got {tuple(uv.shape)}")
+            raise UserError(f"Mesh.uv must have shape ({verts.shape[0]}, 2), got {tuple(uv.shape)}")
         material = (
             torch.zeros(faces.shape[0], dtype=torch.int64)
             if self.face_material is None
@@ -56,13 +58,13 @@ class Mesh:
         solid = torch.full((faces.shape[0],), -1) if self.face_solid is None else self.face_solid
         solid = torch.as_tensor(solid)
         if solid.dtype not in (torch.int32, torch.int64) or solid.shape != (faces.shape[0],):
-            raise ValueError(
+            raise UserError(
                 f"Mesh.face_solid must be an integer ({faces.shape[0]},) tensor, got "
                 f"{solid.dtype} {tuple(solid.shape)}"
             )
         solid = solid.to(torch.int64)
         if solid.numel() and int(solid.min()) < -1:
-            raise ValueError(f"Mesh.face_solid must be >= -1 (-1: open surface), got {int(solid.min())}")
+            raise UserError(f"Mesh.face_solid must be >= -1 (-1: open surface), got {int(solid.min())}")
         fields = (("verts", verts), ("faces", faces), ("uv", uv), ("face_material", material))
         for name, value in (*fields, ("face_solid", solid)):
             object.__setattr__(self, name, value)

@@ -15,6 +15,7 @@ from __future__ import annotations
 import re
 
 from torchflow.camera import Intrinsics
+from torchflow.errors import UserError
 from torchflow.scene.materials import Material
 from torchflow.scene.scene import CameraRig, Scene, SceneObject
 from torchflow.scene.trajectory import ConstantVelocity, OnboardCamera
@@ -48,7 +49,7 @@ def paper_sequence(name: str, *, width: int = 640, height: int = 480, seed: int 
     """The scene of one of the paper's sequences, e.g. "S1T1" or "complex-S4T4" (see PAPER_SEQUENCES)."""
     match = _NAME.match(name) if isinstance(name, str) else None
     if match is None:
-        raise ValueError(
+        raise UserError(
             f"unknown paper sequence {name!r}; expected one of S1T1..S4T4 or complex-S1T1..complex-S4T4"
         )
     complex_, speed, texture = bool(match.group(1)), int(match.group(2)), int(match.group(3))

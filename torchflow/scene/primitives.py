@@ -11,6 +11,7 @@ import math
 
 import torch
 
+from torchflow.errors import UserError
 from torchflow.scene.mesh import Mesh
 
 
@@ -27,7 +28,7 @@ def grid(corner, edge_u, edge_v, nu: int, nv: int, material: int = 0) -> Mesh:
         A Mesh with uv in metres along the two edges.
     """
     if nu < 1 or nv < 1:
-        raise ValueError(f"grid needs nu, nv >= 1, got {nu}, {nv}")
+        raise UserError(f"grid needs nu, nv >= 1, got {nu}, {nv}")
     c = torch.as_tensor(corner, dtype=torch.float64)
     eu = torch.as_tensor(edge_u, dtype=torch.float64)
     ev = torch.as_tensor(edge_v, dtype=torch.float64)
@@ -92,7 +93,7 @@ def boxes(centers, sizes, materials, *, bottom: bool = True) -> Mesh:
     material = torch.as_tensor(materials, dtype=torch.int64)
     n = c.shape[0]
     if c.dim() != 2 or c.shape[1] != 3 or half.shape != c.shape or material.shape != (n,):
-        raise ValueError(
+        raise UserError(
             "boxes needs centers (N, 3), sizes (N, 3) and materials (N,), got "
             f"{tuple(c.shape)}, {tuple(half.shape)}, {tuple(material.shape)}"
         )
@@ -153,7 +154,7 @@ def subdivide(verts: torch.Tensor, faces: torch.Tensor, n: int):
         verts (float64), faces (F·n², 3) int64 and parent (F·n²,) int64, the source face of each new one.
     """
     if n < 1:
-        raise ValueError(f"subdivide needs n >= 1, got {n}")
+        raise UserError(f"subdivide needs n >= 1, got {n}")
     if n == 1:
         return verts.to(torch.float64), faces, torch.arange(faces.shape[0])
     # Lattice points (i, j) with i + j <= n: weights (n - i - j, i, j) on corners (0, 1, 2).

@@ -12,6 +12,8 @@ from numbers import Integral
 
 import torch
 
+from torchflow.errors import UserError
+
 # Salts keep the streams of different texture kinds apart for the same seed.
 SALT = {"road": 1, "sidewalk": 2, "kerb": 3, "facade": 4, "paint": 5, "glass": 6, "palette": 7}
 
@@ -19,7 +21,7 @@ SALT = {"road": 1, "sidewalk": 2, "kerb": 3, "facade": 4, "paint": 5, "glass": 6
 def draw_generator(kind: str, seed: int, variant: int = 0) -> torch.Generator:
     for name, value in (("seed", seed), ("variant", variant)):
         if isinstance(value, bool) or not isinstance(value, Integral) or value < 0:
-            raise ValueError(f"{name} must be a non-negative int, got {value!r}")
+            raise UserError(f"{name} must be a non-negative int, got {value!r}")
     return torch.Generator().manual_seed((int(seed) * 1_000_003 + int(variant) * 1_009 + SALT[kind]) % 2**63)
 
 
@@ -52,7 +54,7 @@ def value_noise(gen: torch.Generator, size: tuple[int, int], cells: tuple[int, i
     smoothstep-interpolated, shifted by a random sub-cell offset so octaves do not share a grid."""
     (h, w), (ch, cw) = size, cells
     if h % ch or w % cw:
-        raise ValueError(f"noise cells {cells} must divide the texture size {size}")
+        raise UserError(f"noise cells {cells} must divide the texture size {size}")
     lattice = uniform(gen, ch, cw)
     shift = torch.randint(0, max(h // ch, w // cw), (2,), generator=gen)
     # Interpolate the short axis of the small lattice first, then copy rows: cheap contiguous gathers.

@@ -13,6 +13,7 @@ from functools import lru_cache
 
 import torch
 
+from torchflow.errors import UserError
 from torchflow.scene import presets
 from torchflow.scene.materials import Material
 from torchflow.scene.primitives import box, grid
@@ -60,7 +61,7 @@ class RandomRanges:
             )
             if not ok:
                 kind = "ints" if integer else "numbers"
-                raise ValueError(
+                raise UserError(
                     f"RandomRanges.{f.name} must be a tuple (min, max) of {kind} with "
                     f"{low} <= min <= max <= {high}, got {value!r}"
                 )
@@ -154,7 +155,7 @@ def make_pair_scene(size: tuple[int, int] = (64, 64), motion: str = "forward", s
         seed: places the box (3-6 m ahead, up to 1 m to either side).
     """
     if motion not in MOTIONS:
-        raise ValueError(f"motion must be one of {MOTIONS}, got {motion!r}")
+        raise UserError(f"motion must be one of {MOTIONS}, got {motion!r}")
     height, width = size
     gen = torch.Generator().manual_seed(seed)
     ahead, side = (torch.rand(2, generator=gen, dtype=torch.float64) * torch.tensor([3.0, 2.0])).tolist()

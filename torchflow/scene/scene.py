@@ -14,6 +14,7 @@ from functools import cached_property
 import torch
 
 from torchflow.camera import Intrinsics
+from torchflow.errors import UserError
 from torchflow.scene import transforms
 from torchflow.scene.mesh import Mesh
 from torchflow.scene.trajectory import Static, Trajectory
@@ -37,7 +38,7 @@ class SceneObject:
 
     def __post_init__(self):
         if isinstance(self.object_id, bool) or not isinstance(self.object_id, int) or self.object_id < 0:
-            raise ValueError(
+            raise UserError(
                 f"SceneObject {self.name!r}: object_id must be an int >= 0, got {self.object_id!r}"
             )
 
@@ -78,18 +79,18 @@ class Scene:
     def __post_init__(self):
         object.__setattr__(self, "objects", tuple(self.objects))
         if isinstance(self.num_frames, bool) or not isinstance(self.num_frames, int) or self.num_frames < 1:
-            raise ValueError(f"Scene.num_frames must be an int >= 1, got {self.num_frames!r}")
+            raise UserError(f"Scene.num_frames must be an int >= 1, got {self.num_frames!r}")
         if not (self.fps > 0 and self.fps < float("inf")):
-            raise ValueError(f"Scene.fps must be a positive number, got {self.fps!r}")
+            raise UserError(f"Scene.fps must be a positive number, got {self.fps!r}")
         ids = [o.object_id for o in self.objects]
         if len(set(ids)) != len(ids):
-            raise ValueError(f"Scene object ids must be unique, got {ids}")
+            raise UserError(f"Scene object ids must be unique, got {ids}")
 
     # --- time -------------------------------------------------------------------------------------
     def time(self, frame: int) -> float:
         """Time in seconds of a frame; raises ValueError outside 0 .. num_frames - 1."""
         if isinstance(frame, bool) or not isinstance(frame, int) or not 0 <= frame < self.num_frames:
-            raise ValueError(
+            raise UserError(
                 f"frame must be an int in [0, {self.num_frames - 1}] for scene {self.name!r}, got {frame!r}"
             )
         return frame / self.fps

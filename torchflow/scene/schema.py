@@ -11,10 +11,12 @@ from __future__ import annotations
 import difflib
 import math
 
+from torchflow.errors import UserError
+
 REQUIRED = object()
 
 
-class SceneFileError(ValueError):
+class SceneFileError(UserError):
     """A bad scene file; the message names the file, the key path and what was expected."""
 
 

@@ -32,6 +32,7 @@ from numbers import Integral
 import torch
 import torch.nn.functional as F
 
+from torchflow.errors import UserError
 from torchflow.scene.materials import FACADES, PAINTS, Material
 from torchflow.scene.procedural import (
     blend,
@@ -78,15 +79,15 @@ class Texture:
     def __post_init__(self):
         image = self.image
         if not (isinstance(image, torch.Tensor) and image.is_floating_point() and image.dim() == 3):
-            raise ValueError(
+            raise UserError(
                 f"Texture.image must be a float (3, H, W) tensor, got {getattr(image, 'shape', image)!r}"
             )
         if image.shape[0] != 3 or image.shape[1] == 0 or image.shape[2] == 0:
-            raise ValueError(
+            raise UserError(
                 f"Texture.image must have shape (3, H, W) with H, W > 0, got {tuple(image.shape)}"
             )
         if len(self.metres) != 2 or not all(0 < m < math.inf for m in self.metres):
-            raise ValueError(f"Texture.metres must be two positive lengths, got {self.metres!r}")
+            raise UserError(f"Texture.metres must be two positive lengths, got {self.metres!r}")
 
 
 def rms_contrast(image: torch.Tensor) -> float:
@@ -101,12 +102,12 @@ def rms_contrast(image: torch.Tensor) -> float:
         image: (3, H, W) RGB, any float dtype.
     """
     if image.dim() != 3 or image.shape[0] != 3 or image.numel() == 0:
-        raise ValueError(f"image must have shape (3, H, W) with H, W > 0, got {tuple(image.shape)}")
+        raise UserError(f"image must have shape (3, H, W) with H, W > 0, got {tuple(image.shape)}")
     weights = torch.tensor([0.2126, 0.7152, 0.0722], dtype=torch.float64, device=image.device)
     luminance = (image.to(torch.float64) * weights[:, None, None]).sum(0)
     mean = luminance.mean()
     if not mean > 0:
-        raise ValueError("image has zero mean luminance; its RMS contrast is undefined")
+        raise UserError("image has zero mean luminance; its RMS contrast is undefined")
     return float(luminance.std(correction=0) / mean)
 
 
@@ -116,7 +117,7 @@ def _finish(image: torch.Tensor, metres: tuple[float, float]) -> Texture:
 
 def _check_level(level) -> int:
     if isinstance(level, bool) or not isinstance(level, Integral) or level not in ROAD_LEVELS:
-        raise ValueError(f"road texture level must be one of 1, 2, 3, 4 (T1-T4), got {level!r}")
+        raise UserError(f"road texture level must be one of 1, 2, 3, 4 (T1-T4), got {level!r}")
     return int(level)
 
 

@@ -12,20 +12,21 @@ from dataclasses import dataclass
 
 import torch
 
+from torchflow.errors import UserError
 from torchflow.scene import transforms
 
 
 def _vector3(value, name: str) -> tuple[float, float, float]:
     values = tuple(float(v) for v in value)
     if len(values) != 3 or not all(math.isfinite(v) for v in values):
-        raise ValueError(f"{name} must be three finite numbers, got {value!r}")
+        raise UserError(f"{name} must be three finite numbers, got {value!r}")
     return values
 
 
 def _finite(value, name: str) -> float:
     value = float(value)
     if not math.isfinite(value):
-        raise ValueError(f"{name} must be a finite number, got {value!r}")
+        raise UserError(f"{name} must be a finite number, got {value!r}")
     return value
 
 
@@ -118,9 +119,9 @@ class OnboardCamera(Trajectory):
     def __post_init__(self):
         object.__setattr__(self, "start", _vector3(self.start, "start"))
         if not (math.isfinite(self.speed) and self.speed >= 0):
-            raise ValueError(f"speed must be a finite number >= 0 (m/s), got {self.speed!r}")
+            raise UserError(f"speed must be a finite number >= 0 (m/s), got {self.speed!r}")
         if not (math.isfinite(self.period_s) and self.period_s > 0):
-            raise ValueError(f"period_s must be a positive number of seconds, got {self.period_s!r}")
+            raise UserError(f"period_s must be a positive number of seconds, got {self.period_s!r}")
         for name in ("heading_deg", "yaw_amplitude_deg", "pitch_amplitude_deg"):
             _finite(getattr(self, name), name)
 
@@ -155,17 +156,17 @@ class Keyframes(Trajectory):
     def __init__(self, times: Sequence[float], poses: Sequence[torch.Tensor]):
         times = [float(t) for t in times]
         if len(times) == 0 or len(times) != len(poses):
-            raise ValueError(
+            raise UserError(
                 f"Keyframes needs as many times as poses (>= 1), got {len(times)} and {len(poses)}"
             )
         increasing = all(b > a for a, b in zip(times, times[1:], strict=False))
         if not all(math.isfinite(t) for t in times) or not increasing:
-            raise ValueError(f"Keyframes times must be finite and strictly increasing, got {times}")
+            raise UserError(f"Keyframes times must be finite and strictly increasing, got {times}")
         self.times = times
         self.poses = [torch.as_tensor(p, dtype=torch.float64) for p in poses]
         for p in self.poses:
             if p.shape != (4, 4) or not bool(torch.isfinite(p).all()):
-                raise ValueError("Keyframes poses must be finite (4, 4) transforms")
+                raise UserError("Keyframes poses must be finite (4, 4) transforms")
         self.quats = [transforms.quaternion_from_matrix(p[:3, :3]) for p in self.poses]
 
     @property

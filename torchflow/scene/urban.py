@@ -13,6 +13,7 @@ from functools import lru_cache
 
 import torch
 
+from torchflow.errors import UserError
 from torchflow.scene import primitives
 from torchflow.scene.materials import FACADES, Material
 from torchflow.scene.mesh import Mesh
@@ -53,14 +54,14 @@ class StreetLayout:
     def __post_init__(self):
         for name in ("half_road", "sidewalk", "kerb_height", "length", "cross_width", "cross_length"):
             if not getattr(self, name) > 0:
-                raise ValueError(f"StreetLayout.{name} must be positive, got {getattr(self, name)!r}")
+                raise UserError(f"StreetLayout.{name} must be positive, got {getattr(self, name)!r}")
         if self.setback < 0:
-            raise ValueError(f"StreetLayout.setback must be >= 0, got {self.setback!r}")
+            raise UserError(f"StreetLayout.setback must be >= 0, got {self.setback!r}")
         for name in ("building_width", "building_depth", "building_height", "building_gap"):
             low, high = getattr(self, name)
             positive = low > 0 if name != "building_gap" else low >= 0
             if not (positive and high >= low):
-                raise ValueError(
+                raise UserError(
                     f"StreetLayout.{name} must be (min, max) with 0 < min <= max, got {(low, high)!r}"
                 )
 
@@ -150,7 +151,7 @@ def vehicle(
     below the centre of the body. 118 triangles."""
     wheel_r, wheel_w = 0.33, 0.22
     if not (length > 0 and width > 2 * wheel_w and height > wheel_r):
-        raise ValueError(
+        raise UserError(
             f"vehicle needs length > 0, width > {2 * wheel_w} and height > {wheel_r} m (room for the "
             f"wheels and a body), got {length}, {width}, {height}"
         )

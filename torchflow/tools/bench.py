@@ -16,6 +16,7 @@ import time
 
 import torch
 
+from torchflow.errors import UserError
 from torchflow.scene import presets
 
 # name -> subdivision factor of the demo view (each triangle into n² triangles)
@@ -99,7 +100,7 @@ def bench_raster(cases: list[str], repeats: int, device: str, with_open3d: bool 
     results = []
     for name in cases:
         if name not in RASTER_CASES:
-            raise ValueError(f"unknown raster case {name!r}; choose from {', '.join(RASTER_CASES)}")
+            raise UserError(f"unknown raster case {name!r}; choose from {', '.join(RASTER_CASES)}")
         code = (
             "import json, torchflow.tools.bench as b; "
             f"print(json.dumps(b.raster_case({RASTER_CASES[name]}, {repeats}, {device!r}, {with_open3d})))"

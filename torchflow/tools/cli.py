@@ -11,9 +11,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-
-class UserError(Exception):
-    """A mistake in the command line: reported as one line, exit status 2."""
+from torchflow.errors import UserError
 
 
 def cmd_demo(args) -> int:

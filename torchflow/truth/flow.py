@@ -35,6 +35,7 @@ from __future__ import annotations
 
 import torch
 
+from torchflow.errors import UserError
 from torchflow.raster import rasterize
 from torchflow.raster.fragments import Fragments
 from torchflow.scene import transforms
@@ -113,16 +114,16 @@ def render_pair(
     outputs = set(outputs)
     unknown = outputs - OUTPUTS
     if unknown:
-        raise ValueError(f"outputs has unknown names {sorted(unknown)}; choose from {sorted(OUTPUTS)}")
+        raise UserError(f"outputs has unknown names {sorted(unknown)}; choose from {sorted(OUTPUTS)}")
     if dtype not in (torch.float32, torch.float64):
-        raise ValueError(f"dtype must be torch.float32 or torch.float64, got {dtype}")
+        raise UserError(f"dtype must be torch.float32 or torch.float64, got {dtype}")
     if not isinstance(frame, int) or isinstance(frame, bool) or not 0 <= frame < scene.num_frames - 1:
-        raise ValueError(
+        raise UserError(
             f"frame must be an int in [0, {scene.num_frames - 2}] (the pair's first frame) for scene "
             f"{scene.name!r} with {scene.num_frames} frames, got {frame!r}"
         )
     if not (occlusion_tolerance >= 0 and occlusion_tolerance < 1):
-        raise ValueError(f"occlusion_tolerance must be in [0, 1), got {occlusion_tolerance!r}")
+        raise UserError(f"occlusion_tolerance must be in [0, 1), got {occlusion_tolerance!r}")
     device = torch.device("cpu") if device is None else torch.device(device)
     geometry = scene.geometry
     faces = geometry.faces.to(device)
@@ -132,7 +133,7 @@ def render_pair(
         if not bool(torch.isfinite(camera_T_objects).all()) or not bool(
             torch.isfinite(scene.camera_pose(frame + k)).all()
         ):
-            raise ValueError(
+            raise UserError(
                 f"scene {scene.name!r}: a trajectory gives a NaN or Inf pose at frame {frame + k} "
                 "(the camera's or an object's)"
             )
