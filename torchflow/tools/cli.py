@@ -17,7 +17,7 @@ from torchflow.errors import UserError
 def cmd_demo(args) -> int:
     from torchflow.tools.demo import write_demo
 
-    write_demo(Path(args.out), args.width, args.height, args.device)
+    write_demo(Path(args.out), (args.height, args.width), args.device)
     return 0
 
 

@@ -25,8 +25,12 @@ def _depth_image(depth: np.ndarray) -> np.ndarray:
     return np.round(inverse / top * 255).astype(np.uint8)
 
 
-def write_demo(out: Path, width: int = 640, height: int = 480, device: str = "cpu") -> None:
-    """Write the demo folder `out` (created if needed) and print one line per part with its timing."""
+def write_demo(out: Path, size: tuple[int, int] = (480, 640), device: str = "cpu") -> None:
+    """Write the demo folder `out` (created if needed) and print one line per part with its timing.
+
+    `size` is (H, W).
+    """
+    height, width = size
     from torchflow.io.png import write_png
     from torchflow.raster import rasterize
     from torchflow.scene.demo import demo_view
