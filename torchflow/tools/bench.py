@@ -38,12 +38,14 @@ def _peak_rss_mb() -> float:
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
 
 
-def raster_case(subdivision: int, repeats: int, device: str, with_open3d: bool) -> dict:
-    """Time one case in this process; returns a dict of figures."""
+def raster_case(
+    subdivision: int, repeats: int, device: str, with_open3d: bool, size: tuple[int, int] = (480, 640)
+) -> dict:
+    """Time one case in this process at `size` (H, W); returns a dict of figures."""
     from torchflow.raster import rasterize
     from torchflow.scene.demo import demo_view
 
-    view = demo_view()
+    view = demo_view(width=size[1], height=size[0])
     if subdivision > 1:
         view = view.subdivided(subdivision)
     verts = view.verts_camera(torch.float32, device=device)
@@ -95,15 +97,18 @@ def _open3d_case(view, verts, repeats: int) -> dict:
     return {"open3d_ms": _median_ms(lambda: scene.cast_rays(rays, nthreads=threads), repeats)}
 
 
-def bench_raster(cases: list[str], repeats: int, device: str, with_open3d: bool = True) -> list[dict]:
-    """Run each case in a subprocess and print a table and one JSON line."""
+def bench_raster(
+    cases: list[str], repeats: int, device: str, with_open3d: bool = True, size: tuple[int, int] = (480, 640)
+) -> list[dict]:
+    """Run each case at `size` (H, W) in a subprocess and print a table and one JSON line."""
     results = []
     for name in cases:
         if name not in RASTER_CASES:
             raise UserError(f"unknown raster case {name!r}; choose from {', '.join(RASTER_CASES)}")
         code = (
             "import json, torchflow.tools.bench as b; "
-            f"print(json.dumps(b.raster_case({RASTER_CASES[name]}, {repeats}, {device!r}, {with_open3d})))"
+            f"print(json.dumps(b.raster_case({RASTER_CASES[name]}, {repeats}, {device!r}, {with_open3d}, "
+            f"{tuple(size)!r})))"
         )
         proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=False)
         if proc.returncode != 0:
@@ -132,13 +137,14 @@ def bench_raster(cases: list[str], repeats: int, device: str, with_open3d: bool 
 FLOW_CASES = ("S1T1", "complex-S4T4")
 
 
-def flow_case(name: str, repeats: int, device: str) -> dict:
-    """Time `render_pair` (flow + mask) and its two rasters for the first pair of a paper sequence."""
+def flow_case(name: str, repeats: int, device: str, size: tuple[int, int] = (480, 640)) -> dict:
+    """Time `render_pair` (flow + mask) and its two rasters for the first pair of a paper sequence at
+    `size` (H, W)."""
     from torchflow.raster import rasterize
     from torchflow.scene.presets import paper_sequence
     from torchflow.truth.flow import render_pair
 
-    scene = paper_sequence(name)
+    scene = paper_sequence(name, width=size[1], height=size[0])
     geometry = scene.geometry
     faces = geometry.faces.to(device)
 
@@ -164,6 +170,7 @@ def flow_case(name: str, repeats: int, device: str) -> dict:
     return {
         "sequence": name,
         "triangles": int(faces.shape[0]),
+        "size": list(size),
         "device": device,
         "threads": torch.get_num_threads(),
         "render_pair_ms": _median_ms(pair, repeats),
@@ -174,14 +181,15 @@ def flow_case(name: str, repeats: int, device: str) -> dict:
     }
 
 
-def bench_flow(cases: list[str], repeats: int, device: str) -> list[dict]:
-    """Time render_pair for each case and print a line each plus one JSON line."""
+def bench_flow(cases: list[str], repeats: int, device: str, size: tuple[int, int] = (480, 640)) -> list[dict]:
+    """Time render_pair for each case at `size` (H, W) and print a line each plus one JSON line."""
     results = []
     for name in cases:
-        row = flow_case(name, repeats, device)
+        row = flow_case(name, repeats, device, size)
         results.append(row)
         print(
-            f"flow {name:>13} ({row['triangles']} triangles, 640x480, {device}, {row['threads']} threads): "
+            f"flow {name:>13} ({row['triangles']} triangles, {size[1]}x{size[0]}, {device}, "
+            f"{row['threads']} threads): "
             f"render_pair {row['render_pair_ms']:6.1f} ms per pair (of which two rasters "
             f"{row['two_rasters_ms']:.1f} ms), max displacement {row['max_displacement_px']:.2f} px",
             flush=True,
@@ -190,13 +198,14 @@ def bench_flow(cases: list[str], repeats: int, device: str) -> list[dict]:
     return results
 
 
-def silhouettes_case(name: str, repeats: int, device: str) -> dict:
-    """Time `raster.antialias` on frame 0 of a paper sequence: the pass alone, and rasterize + interpolated
-    colours + antialias forward and backward (the cost of an image with silhouette gradients)."""
+def silhouettes_case(name: str, repeats: int, device: str, size: tuple[int, int] = (480, 640)) -> dict:
+    """Time `raster.antialias` on frame 0 of a paper sequence at `size` (H, W): the pass alone, and
+    rasterize + interpolated colours + antialias forward and backward (the cost of an image with silhouette
+    gradients)."""
     from torchflow.raster import antialias, edge_topology, interpolate, rasterize
     from torchflow.scene.presets import paper_sequence
 
-    scene = paper_sequence(name)
+    scene = paper_sequence(name, width=size[1], height=size[0])
     geometry = scene.geometry
     faces = geometry.faces.to(device)
     base = scene.camera_triangles(0, device=device)
@@ -234,6 +243,7 @@ def silhouettes_case(name: str, repeats: int, device: str) -> dict:
     return {
         "sequence": name,
         "triangles": int(faces.shape[0]),
+        "size": list(size),
         "device": device,
         "threads": torch.get_num_threads(),
         "topology_ms": topology_ms,
@@ -244,14 +254,16 @@ def silhouettes_case(name: str, repeats: int, device: str) -> dict:
     }
 
 
-def bench_silhouettes(cases: list[str], repeats: int, device: str) -> list[dict]:
-    """Time the silhouette pass for each case; a line each plus one JSON line."""
+def bench_silhouettes(
+    cases: list[str], repeats: int, device: str, size: tuple[int, int] = (480, 640)
+) -> list[dict]:
+    """Time the silhouette pass for each case at `size` (H, W); a line each plus one JSON line."""
     results = []
     for name in cases:
-        row = silhouettes_case(name, repeats, device)
+        row = silhouettes_case(name, repeats, device, size)
         results.append(row)
         print(
-            f"silhouettes {name:>13} ({row['triangles']} triangles, 640x480, {device}, "
+            f"silhouettes {name:>13} ({row['triangles']} triangles, {size[1]}x{size[0]}, {device}, "
             f"{row['threads']} threads): antialias {row['antialias_ms']:.1f} ms ({row['blended_pixels']} "
             f"pixels blended), edge_topology {row['topology_ms']:.1f} ms once; rasterize + interpolate "
             "forward and backward "
@@ -265,8 +277,11 @@ def bench_silhouettes(cases: list[str], repeats: int, device: str) -> list[dict]
 IMAGE_CASES = ("S1T1", "S4T4", "complex-S1T1", "complex-S4T4")
 
 
-def bench_images(cases, supersamples, sigmas, repeats: int, device: str) -> list[dict]:
-    """NRMSE of the back-warped first pair and ms per pair for each supersampling factor and blur."""
+def bench_images(
+    cases, supersamples, sigmas, repeats: int, device: str, size: tuple[int, int] = (480, 640)
+) -> list[dict]:
+    """NRMSE of the back-warped first pair and ms per pair for each supersampling factor and blur, at
+    `size` (H, W)."""
     from torchflow.evaluation.validate import backward_warp, nrmse
     from torchflow.scene.presets import paper_sequence
     from torchflow.truth.flow import render_pair
@@ -274,7 +289,7 @@ def bench_images(cases, supersamples, sigmas, repeats: int, device: str) -> list
     results = []
     outputs = ("flow", "valid", "image1", "image2")
     for name in cases:
-        scene = paper_sequence(name)
+        scene = paper_sequence(name, width=size[1], height=size[0])
         render_pair(scene, 0, outputs=outputs, device=device)  # textures and caches
         for k in supersamples:
             for sigma in sigmas:
@@ -288,6 +303,7 @@ def bench_images(cases, supersamples, sigmas, repeats: int, device: str) -> list
                 warped, mask = backward_warp(out["image2"], out["flow"], out["valid"])
                 row = {
                     "sequence": name,
+                    "size": list(size),
                     "supersample": k,
                     "blur_sigma": sigma,
                     "nrmse": nrmse(out["image1"], warped, mask),
@@ -298,7 +314,7 @@ def bench_images(cases, supersamples, sigmas, repeats: int, device: str) -> list
                 }
                 results.append(row)
                 print(
-                    f"images {name:>13} k={k} blur={sigma:.1f}: NRMSE {row['nrmse']:.4f} "
+                    f"images {name:>13} {size[1]}x{size[0]} k={k} blur={sigma:.1f}: NRMSE {row['nrmse']:.4f} "
                     f"(paper {row['paper_nrmse']}), {row['ms_per_pair']:.0f} ms per pair "
                     f"(flow + mask + two images, {row['threads']} threads)",
                     flush=True,
@@ -307,15 +323,18 @@ def bench_images(cases, supersamples, sigmas, repeats: int, device: str) -> list
     return results
 
 
-def bench_images_all_pairs(cases, supersample: int, sigma: float, device: str) -> list[dict]:
-    """Mean (and worst) NRMSE over every consecutive pair of each sequence, with a progress line."""
+def bench_images_all_pairs(
+    cases, supersample: int, sigma: float, device: str, size: tuple[int, int] = (480, 640)
+) -> list[dict]:
+    """Mean (and worst) NRMSE over every consecutive pair of each sequence at `size` (H, W), with a progress
+    line."""
     from torchflow.evaluation.validate import backward_warp, nrmse
     from torchflow.scene.presets import paper_sequence
     from torchflow.truth.flow import render_pair
 
     results = []
     for name in cases:
-        scene = paper_sequence(name)
+        scene = paper_sequence(name, width=size[1], height=size[0])
         scores = []
         start = time.perf_counter()
         for frame in range(scene.num_frames - 1):
@@ -330,6 +349,7 @@ def bench_images_all_pairs(cases, supersample: int, sigma: float, device: str) -
         row = {
             "sequence": name,
             "pairs": len(scores),
+            "size": list(size),
             "supersample": supersample,
             "blur_sigma": sigma,
             "mean_nrmse": statistics.mean(scores),
@@ -340,7 +360,8 @@ def bench_images_all_pairs(cases, supersample: int, sigma: float, device: str) -
         }
         results.append(row)
         print(
-            f"images {name:>13} all {row['pairs']} pairs, k={supersample} blur={sigma:.1f}: mean NRMSE "
+            f"images {name:>13} {size[1]}x{size[0]} all {row['pairs']} pairs, k={supersample} "
+            f"blur={sigma:.1f}: mean NRMSE "
             f"{row['mean_nrmse']:.4f}, worst {row['max_nrmse']:.4f}, first {row['first_nrmse']:.4f} "
             f"(paper, first pair: {row['paper_nrmse']})",
             flush=True,
