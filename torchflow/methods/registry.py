@@ -7,8 +7,10 @@ returning a tensor or a NumPy array of that shape can be registered.
 
 from __future__ import annotations
 
+import contextlib
 import importlib
 import importlib.util
+import os
 import re
 import sys
 import zlib
@@ -111,8 +113,25 @@ def available_methods() -> list[str]:
     return list(_REGISTRY)
 
 
+@contextlib.contextmanager
+def _working_folder_on_path():
+    """The current working directory first on sys.path for the duration, as `python -m` puts it there."""
+    folder = os.getcwd()
+    if folder in sys.path:
+        yield
+        return
+    sys.path.insert(0, folder)
+    importlib.invalidate_caches()  # a module written since the last import must be seen
+    try:
+        yield
+    finally:
+        with contextlib.suppress(ValueError):
+            sys.path.remove(folder)
+
+
 def _load_attribute(name: str):
-    """The object named by "package.module:attribute" or "path/to/file.py:attribute"."""
+    """The object named by "package.module:attribute" (looked up from the current working directory first,
+    then sys.path, as `python -m` does) or "path/to/file.py:attribute"."""
     source, _, attribute = name.rpartition(":")
     try:
         if source.endswith(".py"):
@@ -132,7 +151,8 @@ def _load_attribute(name: str):
                     del sys.modules[module_name]
                     raise
         else:
-            module = importlib.import_module(source)
+            with _working_folder_on_path():
+                module = importlib.import_module(source)
         return getattr(module, attribute)
     except (ImportError, AttributeError) as error:
         raise UserError(f"method {name!r}: cannot import {attribute!r} from {source!r}: {error}") from None
@@ -141,6 +161,9 @@ def _load_attribute(name: str):
 def get_method(name: str) -> Method:
     """The method registered as `name`, or an attribute imported from `"package.module:attribute"` or
     `"path/to/file.py:attribute"` (a script outside any installed package, e.g. a training example).
+
+    `package.module` is found as `python -m package.module` would find it: in the current working
+    directory first, then on sys.path.
 
     An imported `Method` is returned as it is (with its own name); any other callable is wrapped as a
     Method named `name`.
