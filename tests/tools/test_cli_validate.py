@@ -162,15 +162,6 @@ class TestValidateCommand:
             assert score == pytest.approx(results[0][0], abs=1e-3)
             assert score < 0.01
 
-    def test_nothing_warps(self, tmp_path, capsys):
-        image1, image2 = write_pair(tmp_path)
-        flow = tmp_path / "flow.flo"
-        write_flo_by_hand(flow, np.full((HEIGHT, WIDTH), 1e10), np.full((HEIGHT, WIDTH), 1e10))
-        status, out, _ = run_validate(capsys, [image1, image2, flow, "--out", tmp_path / "out"])
-        assert status == 0
-        assert out.startswith("NRMSE nan over 0 pixels (0.0% ")
-        assert json.loads((tmp_path / "out" / "metrics.json").read_text())["nrmse"] is None
-
     def test_help(self, capsys):
         with pytest.raises(SystemExit) as exit_info:
             main(["validate", "--help"])
@@ -207,6 +198,16 @@ def _mistake(tmp_path, case: str) -> list:
         return [image1, grey, flow]
     if case == "out is a file":
         return [image1, image2, flow, "--out", image1]
+    if case == "out under a file":
+        return [image1, image2, flow, "--out", tmp_path / "frame1.png" / "report"]
+    if case == "nothing warps":
+        unknown = tmp_path / "unknown.flo"
+        write_flo_by_hand(unknown, np.full((HEIGHT, WIDTH), 1e10), np.full((HEIGHT, WIDTH), 1e10))
+        return [image1, image2, unknown, "--out", tmp_path / "report"]
+    if case == "flow leads outside":
+        outside = tmp_path / "outside.flo"
+        write_flo_by_hand(outside, np.full((HEIGHT, WIDTH), 2.0 * WIDTH), np.zeros((HEIGHT, WIDTH)))
+        return [image1, image2, outside, "--out", tmp_path / "report"]
     raise AssertionError(case)
 
 
@@ -219,6 +220,9 @@ MISTAKES = {
     "image not a PNG": "flow.flo: not a PNG file",
     "grey and colour": "grey.png is grey",
     "out is a file": "exists and is not a folder",
+    "out under a file": "frame1.png is a file, not a folder",
+    "nothing warps": "unknown.flo: no pixel of IMAGE1 has a warp",
+    "flow leads outside": "outside.flo: no pixel of IMAGE1 has a warp",
 }
 
 
@@ -231,3 +235,4 @@ class TestValidateMistakes:
         assert err.endswith("\n") and err.count("\n") == 1, err
         assert err.startswith("torchflow validate: error: ")
         assert MISTAKES[case] in err
+        assert not (tmp_path / "report").exists()

@@ -1,10 +1,17 @@
-"""The `torchflow` command: demo, bench, info, validate, evaluate, export."""
+"""The `torchflow` command: demo, bench, info, validate, evaluate, export.
+
+Exit status: 0 when the job is done; 1 when it fails (the traceback is printed); 2 for a mistake in what
+was asked (one line `torchflow COMMAND: error: ...` on stderr, raised as `torchflow.errors.UserError`);
+130 when interrupted (Ctrl-C). docs/cli.md describes every command.
+"""
 
 from __future__ import annotations
 
 import argparse
+import inspect
 import json
 import math
+import os
 import sys
 from pathlib import Path
 
@@ -13,63 +20,160 @@ import torch
 
 from torchflow.errors import UserError
 
+PAPER_HINT = "paper sequences such as S1T1,complex-S4T4"
+
+
+def parse_size(text: str) -> tuple[int, int]:
+    """`--size` text "WIDTHxHEIGHT" (e.g. 640x480) -> (height, width), or a UserError naming --size."""
+    try:
+        width, height = (int(part) for part in text.lower().split("x"))
+    except ValueError:
+        raise UserError(f"--size {text}: expected WIDTHxHEIGHT such as 640x480") from None
+    if width < 8 or height < 8:
+        raise UserError(f"--size {text}: width and height must be >= 8")
+    return height, width
+
+
+def parse_device(text: str) -> str:
+    """`--device` text -> a torch device name that exists here (cpu, cuda, cuda:N, mps), or a UserError."""
+    try:
+        device = torch.device(text)
+    except RuntimeError:
+        raise UserError(f"--device {text}: not a torch device; expected cpu, cuda or cuda:N") from None
+    if device.type == "cuda":
+        count = torch.cuda.device_count() if torch.cuda.is_available() else 0
+        if count == 0:
+            raise UserError(f"--device {text}: CUDA is not available here")
+        if device.index is not None and device.index >= count:
+            raise UserError(
+                f"--device {text}: there are {count} CUDA devices here, cuda:0 to cuda:{count - 1}"
+            )
+    elif device.type == "mps":
+        if not torch.backends.mps.is_available():
+            raise UserError(f"--device {text}: MPS is not available here")
+    elif device.type != "cpu":
+        raise UserError(f"--device {text}: torchflow renders on cpu, cuda or mps")
+    return str(device)
+
+
+def check_out(text: str) -> Path:
+    """`--out` text -> a Path to a folder that can be created and written into, or a UserError.
+
+    The folder need not exist; but it must not be a file nor lie under one, and the nearest folder of its
+    path that exists must be writable (by its permissions and by its file system). Nothing is created, so
+    a command that stops at a later mistake leaves no empty folder behind.
+    """
+    out = Path(text)
+    for path in (out, *out.parents):
+        if not (path.exists() or path.is_symlink()):
+            continue
+        if not path.is_dir():
+            problem = "exists and is not a folder" if path == out else f"{path} is a file, not a folder"
+            raise UserError(f"--out {text}: {problem}")
+        if not os.access(path, os.W_OK | os.X_OK):
+            raise UserError(f"--out {text}: cannot write into {path} (read-only or permission denied)")
+        break
+    return out
+
+
+def _check_counts(args) -> None:
+    """A UserError for a count option below its least value (--repeats 0, --workers -1, ...)."""
+    for name, least in (("repeats", 1), ("batch_size", 1), ("workers", 0)):
+        value = getattr(args, name, least)
+        if value < least:
+            raise UserError(f"--{name.replace('_', '-')} {value}: must be >= {least}")
+
+
+def _names(text: str, allowed, option: str, hint: str) -> list[str]:
+    """Comma-separated `text` of `option` -> its names, each one of `allowed`; a UserError otherwise."""
+    names = [name.strip() for name in text.split(",") if name.strip()]
+    if not names:
+        raise UserError(f"{option} is empty; give comma-separated {hint}")
+    unknown = [name for name in names if name not in allowed]
+    if unknown:
+        raise UserError(f"unknown {option} {','.join(unknown)}; choose {hint}")
+    return names
+
+
+def _numbers(text: str, option: str, kind: type) -> list:
+    """Comma-separated numbers of `option` as `kind`, or a UserError."""
+    try:
+        return [kind(item) for item in text.split(",")]
+    except ValueError:
+        raise UserError(f"{option} {text}: expected comma-separated numbers") from None
+
+
+def library_default(function, parameter: str):
+    """The default value of `parameter` in `function`'s signature, so that a flag shows the library's own."""
+    return inspect.signature(function).parameters[parameter].default
+
 
 def cmd_demo(args) -> int:
     from torchflow.tools.demo import write_demo
 
-    write_demo(Path(args.out), (args.height, args.width), args.device)
+    write_demo(args.out, size=args.size, device=args.device)
     return 0
 
 
-def _paper_cases(args, default) -> list[str]:
-    """The paper sequences of --cases (default `default`); a UserError names unknown ones."""
+def cmd_bench_raster(args) -> int:
+    from torchflow.tools import bench
+
+    cases = _names(args.cases, bench.RASTER_CASES, "--cases", ",".join(bench.RASTER_CASES))
+    bench.bench_raster(cases, args.repeats, args.device, with_open3d=not args.no_open3d, size=args.size)
+    return 0
+
+
+def cmd_bench_flow(args) -> int:
     from torchflow.scene.presets import PAPER_SEQUENCES
+    from torchflow.tools import bench
 
-    cases = args.cases.split(",") if args.cases else list(default)
-    unknown = [c for c in cases if c not in PAPER_SEQUENCES]
-    if unknown:
-        raise UserError(f"unknown --cases {','.join(unknown)}; choose paper sequences such as S1T1")
-    return cases
+    bench.bench_flow(_names(args.cases, PAPER_SEQUENCES, "--cases", PAPER_HINT), args.repeats, args.device,
+                     size=args.size)  # fmt: skip
+    return 0
 
 
-def cmd_bench(args) -> int:
-    from torchflow.tools import bench, bench_loader
+def cmd_bench_silhouettes(args) -> int:
+    from torchflow.scene.presets import PAPER_SEQUENCES
+    from torchflow.tools import bench
 
-    if args.what == "raster":
-        cases = args.cases.split(",") if args.cases else list(bench.RASTER_CASES)
-        unknown = [c for c in cases if c not in bench.RASTER_CASES]
-        if unknown:
+    cases = _names(args.cases, PAPER_SEQUENCES, "--cases", PAPER_HINT)
+    bench.bench_silhouettes(cases, args.repeats, args.device, size=args.size)
+    return 0
+
+
+def cmd_bench_images(args) -> int:
+    from torchflow.scene.presets import PAPER_SEQUENCES
+    from torchflow.tools import bench
+
+    cases = _names(args.cases, PAPER_SEQUENCES, "--cases", PAPER_HINT)
+    supersamples = _numbers(args.supersample, "--supersample", int)
+    sigmas = _numbers(args.blur, "--blur", float)
+    if args.all_pairs:
+        if len(supersamples) != 1 or len(sigmas) != 1:
             raise UserError(
-                f"unknown --cases {','.join(unknown)}; choose from {','.join(bench.RASTER_CASES)}"
+                f"--all-pairs takes one --supersample and one --blur value, got --supersample "
+                f"{args.supersample} and --blur {args.blur}"
             )
-        bench.bench_raster(cases, args.repeats, args.device, with_open3d=not args.no_open3d)
-    elif args.what == "flow":
-        cases = _paper_cases(args, bench.FLOW_CASES)
-        bench.bench_flow(cases, args.repeats, args.device)
-    elif args.what == "silhouettes":
-        cases = _paper_cases(args, bench.FLOW_CASES)
-        bench.bench_silhouettes(cases, args.repeats, args.device)
-    elif args.what == "dataset":
-        supersample = int(args.supersample.split(",")[0])
-        bench_loader.bench_dataset("paper", supersample, max(1, args.repeats), batch_size=4, workers=2)
-    elif args.what == "accuracy":
-        from torchflow.tools.accuracy import accuracy_report
+        bench.bench_images_all_pairs(cases, supersamples[0], sigmas[0], args.device, size=args.size)
+    else:
+        bench.bench_images(cases, supersamples, sigmas, args.repeats, args.device, size=args.size)
+    return 0
 
-        sequences = _paper_cases(args, ("S1T1", "complex-S4T4"))
-        accuracy_report(args.out, sequences=sequences, repeats=max(1, min(args.repeats, 5)), quick=args.quick)
-    elif args.what == "images":
-        cases = _paper_cases(args, bench.IMAGE_CASES)
-        try:
-            supersamples = [int(k) for k in args.supersample.split(",")]
-            sigmas = [float(s) for s in args.blur.split(",")]
-        except ValueError as error:
-            raise UserError(f"--supersample and --blur take comma-separated numbers: {error}") from None
-        if args.all_pairs:
-            if len(supersamples) != 1 or len(sigmas) != 1:
-                raise UserError("--all-pairs takes one --supersample and one --blur value")
-            bench.bench_images_all_pairs(cases, supersamples[0], sigmas[0], args.device)
-        else:
-            bench.bench_images(cases, supersamples, sigmas, args.repeats, args.device)
+
+def cmd_bench_dataset(args) -> int:
+    from torchflow.tools import bench_loader
+
+    bench_loader.bench_dataset(args.preset, args.supersample, args.repeats, batch_size=args.batch_size,
+                               workers=args.workers, size=args.size)  # fmt: skip
+    return 0
+
+
+def cmd_bench_accuracy(args) -> int:
+    from torchflow.scene.presets import PAPER_SEQUENCES
+    from torchflow.tools.accuracy import accuracy_report
+
+    sequences = _names(args.cases, PAPER_SEQUENCES, "--cases", PAPER_HINT)
+    accuracy_report(args.out, sequences=sequences, repeats=args.repeats, quick=args.quick)
     return 0
 
 
@@ -142,9 +246,7 @@ def cmd_validate(args) -> int:
     image1_path = _existing_file(args.image1, "IMAGE1")
     image2_path = _existing_file(args.image2, "IMAGE2")
     flow_path = _existing_file(args.flow, "FLOW")
-    out = Path(args.out) if args.out is not None else None
-    if out is not None and out.exists() and not out.is_dir():
-        raise UserError(f"--out {out}: exists and is not a folder")
+    out = args.out
     flow, valid = _read_flow(flow_path)
     height, width = flow.shape[-2:]
     image1, image2 = _read_image(image1_path), _read_image(image2_path)
@@ -162,6 +264,11 @@ def cmd_validate(args) -> int:
     warped, mask = backward_warp(image2, flow, valid)
     score = nrmse(image1, warped, mask)
     pixels = int(mask.sum())
+    if pixels == 0:
+        raise UserError(
+            f"FLOW {flow_path}: no pixel of IMAGE1 has a warp (every vector is unknown or leads outside "
+            "IMAGE2), so there is no NRMSE to report"
+        )
     fraction = pixels / (height * width)
     line = (
         f"NRMSE {score:.6f} over {pixels} pixels ({fraction * 100:.1f}% of {width}x{height} have a warp); "
@@ -190,18 +297,6 @@ def cmd_validate(args) -> int:
     return 0
 
 
-def _parse_size(text: str) -> tuple[int, int]:
-    """ "WIDTHxHEIGHT" (e.g. 640x480) -> (width, height), or a UserError."""
-    parts = text.lower().split("x")
-    try:
-        width, height = (int(p) for p in parts)
-    except ValueError:
-        raise UserError(f"--size {text}: expected WIDTHxHEIGHT such as 640x480") from None
-    if width < 8 or height < 8:
-        raise UserError(f"--size {text}: width and height must be >= 8")
-    return width, height
-
-
 def cmd_evaluate(args) -> int:
     from torchflow.evaluation import evaluate
     from torchflow.methods import get_method
@@ -225,7 +320,7 @@ def cmd_evaluate(args) -> int:
         value = getattr(args, name)
         if value is not None and value < 1:
             raise UserError(f"--{name.replace('_', '-')} must be >= 1")
-    size = _parse_size(args.size)
+    size = args.size[::-1]  # evaluate takes (width, height)
     rows = evaluate.evaluate(
         methods, sequences, pairs_per_sequence=args.pairs_per_sequence, limit=args.limit, size=size,
         device=args.device, radius=args.boundary_radius, progress=not args.no_progress,
@@ -254,7 +349,7 @@ def cmd_export(args) -> int:
     sequences = export.parse_sequences(names(args.sequences, "--sequences"))
     formats = export.parse_formats(names(args.formats, "--formats"))
     shard = export.parse_shard(args.shard)
-    size = _parse_size(args.size)
+    size = args.size[::-1]  # export takes (width, height)
     out = Path(args.out)
     if out.exists() and not out.is_dir():
         raise UserError(f"--out {out}: exists and is not a folder")
@@ -270,46 +365,164 @@ def cmd_export(args) -> int:
     return 0
 
 
-def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="torchflow", description=__doc__)
-    sub = parser.add_subparsers(dest="command", required=True)
+class HelpFormatter(argparse.ArgumentDefaultsHelpFormatter):
+    """Help that shows each option's default, except where there is none to show (unset, a switch off)."""
 
-    demo = sub.add_parser(
-        "demo",
-        help="render the demo driving view (depth, object ids) and complex-S4T4 pair 0 (frames, flow, NRMSE)",
-    )
-    demo.add_argument("--out", default="out/demo", help="output folder (created)")
-    demo.add_argument("--width", type=int, default=640)
-    demo.add_argument("--height", type=int, default=480)
-    demo.add_argument("--device", default="cpu")
-    demo.set_defaults(func=cmd_demo)
+    def _get_help_string(self, action):
+        if action.default is None or action.default is False:
+            return action.help
+        return super()._get_help_string(action)
 
-    bench = sub.add_parser("bench", help="benchmarks")
-    bench.add_argument("what", choices=["raster", "flow", "silhouettes", "images", "accuracy", "dataset"])
-    bench.add_argument(
-        "--cases",
-        default=None,
-        help="raster: subset of 3.4k,84k,970k; flow, silhouettes: paper sequences (S1T1,complex-S4T4)",
-    )
-    bench.add_argument("--repeats", type=int, default=20)
-    bench.add_argument("--supersample", default="1,2,4", help="images: supersampling factors")
-    bench.add_argument("--blur", default="0,0.8", help="images: Gaussian blur sigmas in pixels")
-    bench.add_argument(
-        "--all-pairs", action="store_true", help="images: mean NRMSE over every pair of each sequence"
-    )
-    bench.add_argument("--out", default="out/accuracy", help="accuracy: folder for the report")
-    bench.add_argument("--quick", action="store_true", help="accuracy: leave out 1280x960")
-    bench.add_argument("--device", default="cpu")
-    bench.add_argument("--no-open3d", action="store_true", help="skip the Open3D peer even if installed")
-    bench.set_defaults(func=cmd_bench)
 
-    info = sub.add_parser("info", help="version, device, threads, optional extras")
-    info.set_defaults(func=cmd_info)
+def _command(sub, name: str, summary: str, func=None) -> argparse.ArgumentParser:
+    """A subcommand parser whose help line and description are `summary`, running `func`."""
+    parser = sub.add_parser(name, help=summary, description=summary, formatter_class=HelpFormatter)
+    if func is not None:
+        parser.set_defaults(func=func, prog=parser.prog)
+    return parser
 
-    validate = sub.add_parser(
-        "validate",
-        help="back-warp IMAGE2 onto IMAGE1 with FLOW; report the NRMSE where the warp exists",
+
+def _add_size(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--size", default="640x480", metavar="WxH", help="frame width x height in pixels")
+
+
+def _add_device(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--device", default="cpu", help="torch device to render on: cpu, cuda, cuda:N or mps")
+
+
+def _add_repeats(parser: argparse.ArgumentParser, default: int, what: str = "timed runs per case") -> None:
+    parser.add_argument("--repeats", type=int, default=default, metavar="N", help=what)
+
+
+def _add_cases(parser: argparse.ArgumentParser, default, what: str) -> None:
+    parser.add_argument("--cases", default=",".join(default), help=f"comma-separated {what}")
+
+
+def _add_progress(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")
+
+
+def _add_demo(sub) -> None:
+    demo = _command(
+        sub, "demo",
+        "render the demo driving view (depth, object ids) and complex-S4T4 pair 0 (frames, flow, NRMSE)",
+        cmd_demo,
+    )  # fmt: skip
+    demo.add_argument("--out", default="out/demo", metavar="DIR", help="output folder (created)")
+    _add_size(demo)
+    _add_device(demo)
+
+
+def _add_bench_raster(sub) -> None:
+    from torchflow.tools.bench import RASTER_CASES
+
+    raster = _command(
+        sub, "raster", "time the rasteriser on the demo view, subdivided to more triangles", cmd_bench_raster
     )
+    _add_cases(raster, RASTER_CASES, "triangle counts of the demo view")
+    _add_repeats(raster, 20)
+    _add_size(raster)
+    _add_device(raster)
+    raster.add_argument("--no-open3d", action="store_true", help="skip the Open3D peer even if installed")
+
+
+def _add_bench_flow(sub) -> None:
+    from torchflow.tools.bench import FLOW_CASES
+
+    flow = _command(sub, "flow", "time render_pair (flow, mask) on the first pair of paper sequences",
+                    cmd_bench_flow)  # fmt: skip
+    _add_cases(flow, FLOW_CASES, "paper sequences")
+    _add_repeats(flow, 20)
+    _add_size(flow)
+    _add_device(flow)
+
+
+def _add_bench_silhouettes(sub) -> None:
+    from torchflow.tools.bench import FLOW_CASES
+
+    silhouettes = _command(
+        sub, "silhouettes", "time the antialias (silhouette gradient) pass on frame 0 of paper sequences",
+        cmd_bench_silhouettes,
+    )  # fmt: skip
+    _add_cases(silhouettes, FLOW_CASES, "paper sequences")
+    _add_repeats(silhouettes, 20)
+    _add_size(silhouettes)
+    _add_device(silhouettes)
+
+
+def _add_bench_images(sub) -> None:
+    from torchflow.tools.bench import IMAGE_CASES
+
+    images = _command(
+        sub, "images", "back-warp NRMSE and ms per pair for each image supersampling factor and blur",
+        cmd_bench_images,
+    )  # fmt: skip
+    _add_cases(images, IMAGE_CASES, "paper sequences")
+    images.add_argument("--supersample", default="1,2,4", metavar="K,...", help="supersampling factors")
+    images.add_argument("--blur", default="0,0.8", metavar="SIGMA,...", help="Gaussian blur sigmas in pixels")
+    images.add_argument(
+        "--all-pairs", action="store_true",
+        help="mean NRMSE over every pair of each sequence (one --supersample, one --blur; --repeats unused)",
+    )  # fmt: skip
+    _add_repeats(images, 3, "timed runs per setting")
+    _add_size(images)
+    _add_device(images)
+
+
+def _add_bench_dataset(sub) -> None:
+    from torchflow.data.dataset import SyntheticDrivingDataset
+
+    dataset = _command(
+        sub, "dataset", "pairs/s of SyntheticDrivingDataset through a DataLoader, and on one thread alone",
+        cmd_bench_dataset,
+    )  # fmt: skip
+    dataset.add_argument(
+        "--preset", default=library_default(SyntheticDrivingDataset, "preset"), choices=["paper", "random"],
+        help="the dataset's preset",
+    )  # fmt: skip
+    dataset.add_argument(
+        "--supersample", type=int, default=library_default(SyntheticDrivingDataset, "supersample"),
+        choices=[1, 2, 4], help="image supersampling factor (SyntheticDrivingDataset's own default)",
+    )  # fmt: skip
+    _add_repeats(dataset, 20, "timed batches")
+    dataset.add_argument("--batch-size", type=int, default=4, metavar="N", help="pairs per batch")
+    dataset.add_argument("--workers", type=int, default=2, metavar="N", help="DataLoader worker processes")
+    _add_size(dataset)
+
+
+def _add_bench_accuracy(sub) -> None:
+    from torchflow.tools.accuracy import accuracy_report
+
+    accuracy = _command(
+        sub, "accuracy", "report ground-truth error against run time over precision, supersampling, "
+        "resolution and occlusion tolerance", cmd_bench_accuracy,
+    )  # fmt: skip
+    _add_cases(accuracy, library_default(accuracy_report, "sequences"), "paper sequences")
+    _add_repeats(accuracy, 5, "timed runs per setting")
+    accuracy.add_argument("--quick", action="store_true", help="leave out the 1280x960 setting")
+    accuracy.add_argument(
+        "--out", default="out/accuracy", metavar="DIR",
+        help="folder (created) for accuracy.md, accuracy.csv and accuracy.png",
+    )  # fmt: skip
+
+
+def _add_bench(sub) -> None:
+    bench = _command(sub, "bench", "benchmarks: raster, flow, silhouettes, images, dataset, accuracy")
+    kinds = bench.add_subparsers(dest="what", required=True, metavar="BENCHMARK")
+    for add in (_add_bench_raster, _add_bench_flow, _add_bench_silhouettes, _add_bench_images,
+                _add_bench_dataset, _add_bench_accuracy):  # fmt: skip
+        add(kinds)
+
+
+def _add_info(sub) -> None:
+    _command(sub, "info", "print the version, CUDA availability, torch threads and optional extras", cmd_info)
+
+
+def _add_validate(sub) -> None:
+    validate = _command(
+        sub, "validate", "back-warp IMAGE2 onto IMAGE1 with FLOW; report the NRMSE where the warp exists",
+        cmd_validate,
+    )  # fmt: skip
     validate.add_argument("image1", metavar="IMAGE1", help="frame t, PNG (8- or 16-bit grey, RGB or RGBA)")
     validate.add_argument("image2", metavar="IMAGE2", help="frame t + 1, PNG like IMAGE1")
     validate.add_argument(
@@ -318,80 +531,109 @@ def build_parser() -> argparse.ArgumentParser:
         help="forward flow t -> t + 1: Middlebury .flo, KITTI flow .png or .exr (u, v)",
     )
     validate.add_argument(
-        "--out",
-        default=None,
-        metavar="DIR",
+        "--out", default=None, metavar="DIR",
         help="folder (created) for warped.png, error.png, flow_color.png and metrics.json",
-    )
-    validate.set_defaults(func=cmd_validate)
+    )  # fmt: skip
 
-    evaluate = sub.add_parser(
-        "evaluate",
-        help="run flow methods on the paper's sequences: Table 3 (AAE, EPE), metrics per sequence, run time",
-    )
+
+def _add_evaluate(sub) -> None:
+    from torchflow.evaluation.evaluate import evaluate as run_evaluation
+
+    evaluate = _command(
+        sub, "evaluate",
+        "run flow methods on the paper's sequences: Table 3 (AAE, EPE), metrics per sequence, run time",
+        cmd_evaluate,
+    )  # fmt: skip
     evaluate.add_argument(
-        "--methods",
-        default="tvl1,dis,farneback,horn-schunck",
-        help="comma-separated: registered names (torchflow.methods), package.module:function or "
-        "path/to/file.py:function",
-    )
+        "--methods", default="tvl1,dis,farneback,horn-schunck",
+        help="comma-separated: registered names (torchflow.methods), package.module:function (found from "
+        "the current folder first, as python -m finds modules) or path/to/file.py:function",
+    )  # fmt: skip
     evaluate.add_argument("--preset", default="paper", choices=["paper"], help="the sequences to choose from")
     evaluate.add_argument(
         "--sequences", default=None, help="comma-separated subset, e.g. S1T1,complex-S4T4 (default: all 32)"
     )
     evaluate.add_argument(
-        "--pairs-per-sequence", type=int, default=1, metavar="N", help="the first N pairs of each sequence"
-    )
+        "--pairs-per-sequence", type=int, default=library_default(run_evaluation, "pairs_per_sequence"),
+        metavar="N", help="the first N pairs of each sequence",
+    )  # fmt: skip
     evaluate.add_argument("--limit", type=int, default=None, metavar="N", help="at most N pairs in all")
-    evaluate.add_argument("--size", default="640x480", metavar="WxH", help="frame width x height in pixels")
+    _add_size(evaluate)
     evaluate.add_argument(
         "--boundary-radius", type=int, default=3, metavar="R", help="occlusion-boundary region radius in px"
     )
     evaluate.add_argument("--out", default="out/evaluate", metavar="DIR", help="output folder (created)")
-    evaluate.add_argument("--device", default="cpu")
-    evaluate.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")
-    evaluate.set_defaults(func=cmd_evaluate)
+    _add_device(evaluate)
+    _add_progress(evaluate)
 
-    export = sub.add_parser(
-        "export",
-        help="render paper sequences to a Sintel-style folder: images, flow, depth, masks, ids, cameras",
-    )
+
+def _add_export(sub) -> None:
+    from torchflow.data.export import export as run_export
+
+    export = _command(
+        sub, "export",
+        "render paper sequences to a Sintel-style folder: images, flow, depth, masks, ids, cameras",
+        cmd_export,
+    )  # fmt: skip
     export.add_argument("--preset", default="paper", choices=["paper"], help="the sequences to choose from")
     export.add_argument("--out", required=True, metavar="DIR", help="output folder (created)")
     export.add_argument(
         "--sequences", default=None, help="comma-separated subset, e.g. S1T1,complex-S4T4 (default: all 32)"
     )
     export.add_argument(
-        "--formats",
-        default="png,flo,kitti,exr",
+        "--formats", default="png,flo,kitti,exr",
         help="flow formats: png (colour wheel, flow_viz/), flo (flow/), kitti (flow_kitti/), exr (flow_exr/)",
-    )
-    export.add_argument("--size", default="640x480", metavar="WxH", help="frame width x height in pixels")
+    )  # fmt: skip
+    _add_size(export)
     export.add_argument(
         "--shard", default="0/1", metavar="I/N", help="export only the pairs whose global index %% N == I"
     )
     export.add_argument("--resume", action="store_true", help="skip files that already exist (complete)")
-    export.add_argument("--supersample", type=int, default=2, choices=[1, 2, 4], help="image supersampling")
-    export.add_argument("--device", default="cpu")
-    export.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")
-    export.set_defaults(func=cmd_export)
+    export.add_argument(
+        "--supersample", type=int, default=library_default(run_export, "supersample"), choices=[1, 2, 4],
+        help="image supersampling factor",
+    )  # fmt: skip
+    _add_device(export)
+    _add_progress(export)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="torchflow",
+        description="Synthetic driving sequences with exact ground-truth optical flow.",
+        epilog="exit status: 0 done, 1 the job failed (traceback), 2 a mistake in the command (one line), "
+        "130 interrupted. Each command has its own --help; docs/cli.md describes them all.",
+        formatter_class=HelpFormatter,
+    )
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    for add in (_add_demo, _add_bench, _add_info, _add_validate, _add_evaluate, _add_export):
+        add(sub)
     return parser
 
 
+def _check_arguments(args) -> None:
+    """Turn --size, --device and --out into what the commands take, or raise a UserError naming the flag."""
+    if hasattr(args, "size"):
+        args.size = parse_size(args.size)
+    if hasattr(args, "device"):
+        args.device = parse_device(args.device)
+    if getattr(args, "out", None) is not None:
+        args.out = check_out(args.out)
+    _check_counts(args)
+
+
 def main(argv: list[str] | None = None) -> int:
-    parser = build_parser()
-    args = parser.parse_args(argv)
-    device = getattr(args, "device", "cpu")
+    """Run the command line `argv` (default sys.argv[1:]); returns the exit status (module docstring)."""
+    args = build_parser().parse_args(argv)
     try:
-        if device.startswith("cuda") and not torch.cuda.is_available():
-            raise UserError(f"--device {device} requested but CUDA is not available")
-        for name in ("width", "height", "repeats"):
-            if getattr(args, name, 1) < 1:
-                raise UserError(f"--{name} must be >= 1")
+        _check_arguments(args)
         return args.func(args)
-    except (UserError, ValueError, FileNotFoundError) as error:
-        print(f"torchflow {args.command}: error: {error}", file=sys.stderr)
+    except UserError as error:
+        print(f"{args.prog}: error: {' '.join(str(error).splitlines())}", file=sys.stderr)
         return 2
+    except KeyboardInterrupt:
+        print(f"{args.prog}: interrupted", file=sys.stderr)
+        return 130
 
 
 if __name__ == "__main__":
