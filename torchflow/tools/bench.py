@@ -1,8 +1,10 @@
-"""Benchmarks: `torchflow bench raster` times the rasteriser on the demo driving view.
+"""The benchmarks behind `torchflow bench raster`, `flow`, `silhouettes` and `images` (`dataset` is in
+bench_loader.py, `accuracy` in accuracy.py); each takes the (H, W) size to render at.
 
-Each case runs in a fresh subprocess so that its peak resident memory is its own. Timings are medians
-over repeated runs after warm-up, in milliseconds per frame; when open3d is importable, its Embree ray
-caster (`RaycastingScene.cast_rays`) is timed on the same rays in the same subprocess.
+`raster` times the rasteriser on the demo driving view. Each case runs in a fresh subprocess so that its
+peak resident memory is its own. Timings are medians over repeated runs after warm-up, in milliseconds
+per frame; when open3d is importable, its Embree ray caster (`RaycastingScene.cast_rays`) is timed on
+the same rays in the same subprocess.
 """
 
 from __future__ import annotations
