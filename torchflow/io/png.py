@@ -1,7 +1,9 @@
 """PNG writer and reader for 8- and 16-bit grey, RGB and RGBA, after the PNG specification (ISO/IEC 15948).
 
 The writer needs only the standard library (zlib, struct); the reader parses the header itself and hands
-the pixel data to kornia_rs (Rust `png` crate), which needs the colour type and size up front.
+the pixel data to kornia_rs (Rust `png` crate), which needs the colour type and size up front. The reader
+refuses a header that claims more pixels than `MAX_DECODED_BYTES` or than the file's compressed data can
+hold: kornia_rs would otherwise try to allocate the claimed size and, failing, panic.
 """
 
 from __future__ import annotations
@@ -17,6 +19,12 @@ import numpy as np
 
 from torchflow.errors import UserError
 from torchflow.io.atomic import write_bytes_atomic
+
+MAX_DECODED_BYTES = 1 << 30
+"""Largest decoded image the reader accepts: 1 GiB, e.g. a 16-bit RGBA image of 16384×8192 pixels."""
+
+DEFLATE_MAX_RATIO = 1032
+"""Most bytes one byte of DEFLATE data can expand to (a 258-byte match coded in two bits)."""
 
 _SIGNATURE = b"\x89PNG\r\n\x1a\n"
 _COLOR_TYPES = {1: 0, 3: 2, 4: 6}  # channels -> PNG colour type (grey, RGB, RGBA)
@@ -73,6 +81,41 @@ def png_header(data: bytes, source: str | os.PathLike) -> PngHeader:
     return PngHeader(width, height, bit_depth, colour_type)
 
 
+def _compressed_bytes(data: bytes) -> int:
+    """Bytes of IDAT payload in PNG bytes; a chunk cut short by the end of the file counts what is there."""
+    total, offset = 0, len(_SIGNATURE)
+    while offset + 8 <= len(data):
+        length, tag = struct.unpack(">I4s", data[offset : offset + 8])
+        if tag == b"IDAT":
+            total += min(length, len(data) - offset - 8)
+        elif tag == b"IEND":
+            break
+        offset += 12 + length  # length, tag, payload, CRC
+    return total
+
+
+def _check_size(data: bytes, header: PngHeader, channels: int, source: str | os.PathLike) -> None:
+    """Refuse a header whose pixels exceed `MAX_DECODED_BYTES` or what the compressed data can hold."""
+    claim = f"{source}: the PNG header claims {header.width}×{header.height} {header.describe()}"
+    if header.width == 0 or header.height == 0:
+        raise UserError(f"{claim}, an empty image, which PNG does not allow")
+    decoded = header.width * header.height * channels * header.bit_depth // 8
+    if decoded > MAX_DECODED_BYTES:
+        raise UserError(f"{claim}, {decoded} bytes decoded, over the limit of {MAX_DECODED_BYTES} bytes")
+    compressed = _compressed_bytes(data)
+    if decoded > compressed * DEFLATE_MAX_RATIO:
+        raise UserError(
+            f"{claim}, {decoded} bytes decoded, but its {compressed} bytes of image data "
+            f"hold at most {compressed * DEFLATE_MAX_RATIO}; the file is truncated or corrupt"
+        )
+
+
+def _is_rust_panic(error: BaseException) -> bool:
+    """True for pyo3's PanicException (a BaseException, not importable), raised by a panic in kornia_rs."""
+    kind = type(error)
+    return kind.__module__ == "pyo3_runtime" and kind.__name__ == "PanicException"
+
+
 def decode_png(data: bytes, source: str | os.PathLike) -> np.ndarray:
     """Decode PNG bytes (see `read_png`); `source` names the file in errors."""
     header = png_header(data, source)
@@ -83,11 +126,17 @@ def decode_png(data: bytes, source: str | os.PathLike) -> np.ndarray:
             "torchflow reads 8- and 16-bit grey, RGB and RGBA"
         )
     channels = _CHANNELS[header.colour_type]
+    _check_size(data, header, channels, source)
     decode = kornia_rs.io.decode_image_png_u16 if header.bit_depth == 16 else kornia_rs.io.decode_image_png_u8
     try:
         image = decode(data, (header.height, header.width), _KORNIA_MODES[channels])
     except Exception as error:  # kornia_rs raises a bare Exception for corrupt or truncated data
         raise UserError(f"{source}: cannot decode {header.describe()} PNG: {error}") from error
+    except BaseException as error:
+        if not _is_rust_panic(error):
+            raise
+        message = f"{source}: cannot decode {header.describe()} PNG: kornia_rs panicked: {error}"
+        raise UserError(message) from error
     return image[:, :, 0] if channels == 1 else image
 
 
@@ -99,7 +148,8 @@ def read_png(path: str | os.PathLike) -> np.ndarray:
 
     Returns:
         A numpy array, uint8 or uint16 as stored, of shape (H, W) for grey or (H, W, C) with channels in
-        file order (R, G, B[, A]). Palette, grey+alpha and sub-8-bit PNGs raise `ValueError`.
+        file order (R, G, B[, A]). Palette, grey+alpha and sub-8-bit PNGs raise `ValueError`, and so does
+        a header claiming more than `MAX_DECODED_BYTES` or more than the file's data can hold.
 
     Example:
         >>> image = read_png("frame_0000.png")  # doctest: +SKIP
