@@ -1,5 +1,6 @@
 from __future__ import annotations
 
+import cv2
 import kornia_rs.io
 import numpy as np
 import pytest
@@ -13,7 +14,8 @@ class TestWriteKittiFlow:
         flow = torch.tensor([[[1.0, -0.5]], [[2.0, 0.25]]])  # 2×1×2
         valid = torch.tensor([[True, False]])
         write_kitti_flow(tmp_path / "k.png", flow, valid)
-        image = kornia_rs.io.read_image_png_u16(str(tmp_path / "k.png"), "rgb")  # H×W×3, R G B as on disk
+        image = cv2.imread(str(tmp_path / "k.png"), cv2.IMREAD_UNCHANGED)[:, :, ::-1]  # H×W×(R, G, B)
+        assert image.dtype == np.uint16
         np.testing.assert_array_equal(image[0, 0], [32768 + 64, 32768 + 128, 1])
         np.testing.assert_array_equal(image[0, 1], [0, 0, 0])
 

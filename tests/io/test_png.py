@@ -1,5 +1,6 @@
 from __future__ import annotations
 
+import os
 import struct
 import zlib
 
@@ -89,6 +90,15 @@ class TestWritePng:
         with pytest.raises(ValueError, match="shape"):
             write_png(tmp_path / "a.png", np.zeros((0, 2, 3), np.uint8))
         assert not (tmp_path / "a.png").exists()
+
+    def test_failed_write_names_the_file_and_leaves_nothing(self, tmp_path, monkeypatch):
+        def fail(path, image, mode):
+            raise Exception("No space left on device (os error 28)")
+
+        monkeypatch.setattr(kornia_rs.io, "write_image_png_u8", fail)
+        with pytest.raises(OSError, match=r"a\.png: cannot write PNG: No space left"):
+            write_png(tmp_path / "a.png", np.zeros((2, 2), np.uint8))
+        assert os.listdir(tmp_path) == []
 
 
 class TestReadPng:

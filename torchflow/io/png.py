@@ -1,16 +1,15 @@
 """PNG writer and reader for 8- and 16-bit grey, RGB and RGBA, after the PNG specification (ISO/IEC 15948).
 
-The writer needs only the standard library (zlib, struct); the reader parses the header itself and hands
-the pixel data to kornia_rs (Rust `png` crate), which needs the colour type and size up front. The reader
-refuses a header that claims more pixels than `MAX_DECODED_BYTES` or than the file's compressed data can
-hold: kornia_rs would otherwise try to allocate the claimed size and, failing, panic.
+Both directions go through kornia_rs (Rust `png` crate). Its decoder needs the colour type and size up
+front, so the reader parses the IHDR chunk itself first, and refuses a header that claims more pixels than
+`MAX_DECODED_BYTES` or than the file's compressed data can hold: kornia_rs would otherwise try to allocate
+the claimed size and, failing, panic.
 """
 
 from __future__ import annotations
 
 import os
 import struct
-import zlib
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -18,7 +17,7 @@ import kornia_rs.io
 import numpy as np
 
 from torchflow.errors import UserError
-from torchflow.io.atomic import write_bytes_atomic
+from torchflow.io.atomic import atomic_path
 
 MAX_DECODED_BYTES = 1 << 30
 """Largest decoded image the reader accepts: 1 GiB, e.g. a 16-bit RGBA image of 16384×8192 pixels."""
@@ -27,8 +26,7 @@ DEFLATE_MAX_RATIO = 1032
 """Most bytes one byte of DEFLATE data can expand to (a 258-byte match coded in two bits)."""
 
 _SIGNATURE = b"\x89PNG\r\n\x1a\n"
-_COLOR_TYPES = {1: 0, 3: 2, 4: 6}  # channels -> PNG colour type (grey, RGB, RGBA)
-_CHANNELS = {colour_type: channels for channels, colour_type in _COLOR_TYPES.items()}
+_CHANNELS = {0: 1, 2: 3, 6: 4}  # PNG colour type (grey, RGB, RGBA) -> channels
 _KORNIA_MODES = {1: "mono", 3: "rgb", 4: "rgba"}
 _COLOUR_NAMES = {0: "grey", 2: "RGB", 3: "palette", 4: "grey+alpha", 6: "RGBA"}
 
@@ -46,29 +44,6 @@ class PngHeader:
         """E.g. '16-bit RGB'."""
         colour = _COLOUR_NAMES.get(self.colour_type, f"colour type {self.colour_type}")
         return f"{self.bit_depth}-bit {colour}"
-
-
-def _chunk(tag: bytes, data: bytes) -> bytes:
-    return struct.pack(">I", len(data)) + tag + data + struct.pack(">I", zlib.crc32(tag + data) & 0xFFFFFFFF)
-
-
-def encode_png(image: np.ndarray) -> bytes:
-    """Encode an (H, W) or (H, W, C) uint8 or uint16 array (C in 1, 3, 4) as PNG bytes."""
-    array = np.asarray(image)
-    if array.dtype not in (np.uint8, np.uint16):
-        raise UserError(f"image must be uint8 or uint16, got {array.dtype}")
-    if array.ndim == 2:
-        array = array[:, :, None]
-    if array.ndim != 3 or array.shape[2] not in _COLOR_TYPES or array.shape[0] == 0 or array.shape[1] == 0:
-        raise UserError(f"image must have shape (H, W) or (H, W, C) with C in 1, 3, 4, got {image.shape}")
-    height, width, channels = array.shape
-    depth = 8 if array.dtype == np.uint8 else 16
-    rows = array.astype(">u2" if depth == 16 else np.uint8).reshape(height, -1).view(np.uint8)
-    raw = np.concatenate((np.zeros((height, 1), np.uint8), rows), axis=1).tobytes()  # filter 0 per row
-    header = struct.pack(">IIBBBBB", width, height, depth, _COLOR_TYPES[channels], 0, 0, 0)
-    return (
-        _SIGNATURE + _chunk(b"IHDR", header) + _chunk(b"IDAT", zlib.compress(raw, 6)) + _chunk(b"IEND", b"")
-    )
 
 
 def png_header(data: bytes, source: str | os.PathLike) -> PngHeader:
@@ -159,5 +134,26 @@ def read_png(path: str | os.PathLike) -> np.ndarray:
 
 
 def write_png(path: str | os.PathLike, image: np.ndarray) -> None:
-    """Write an (H, W) or (H, W, C) uint8 or uint16 array (C in 1, 3, 4) as PNG, atomically."""
-    write_bytes_atomic(path, encode_png(image))
+    """Write an image as PNG, atomically (see `torchflow.io.atomic`).
+
+    Args:
+        path: the file to write; its folder must exist.
+        image: an (H, W) or (H, W, C) uint8 or uint16 array, C in 1, 3, 4 (grey, RGB, RGBA), H, W > 0;
+            stored as 8- or 16-bit PNG like its dtype.
+
+    Example:
+        >>> write_png("mask.png", np.zeros((480, 640), np.uint8))  # doctest: +SKIP
+    """
+    array = np.asarray(image)
+    if array.dtype not in (np.uint8, np.uint16):
+        raise UserError(f"image must be uint8 or uint16, got {array.dtype}")
+    if array.ndim == 2:
+        array = array[:, :, None]
+    if array.ndim != 3 or array.shape[2] not in _KORNIA_MODES or array.shape[0] == 0 or array.shape[1] == 0:
+        raise UserError(f"image must have shape (H, W) or (H, W, C) with C in 1, 3, 4, got {image.shape}")
+    write = kornia_rs.io.write_image_png_u16 if array.dtype == np.uint16 else kornia_rs.io.write_image_png_u8
+    with atomic_path(path) as tmp:
+        try:
+            write(str(tmp), np.ascontiguousarray(array), _KORNIA_MODES[array.shape[2]])
+        except Exception as error:  # kornia_rs raises a bare Exception when the file cannot be written
+            raise OSError(f"{path}: cannot write PNG: {error}") from error
