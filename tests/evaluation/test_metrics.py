@@ -8,7 +8,17 @@ import kornia.metrics
 import pytest
 import torch
 
-from torchflow.evaluation.metrics import aae, epe, fl_all, flow_metrics, occlusion_boundary, region_masks
+from torchflow.evaluation.metrics import (
+    FLOW_METRIC_KEYS,
+    aae,
+    angular_error_map,
+    endpoint_error_map,
+    epe,
+    fl_all,
+    flow_metrics,
+    occlusion_boundary,
+    region_masks,
+)
 from torchflow.truth.flow import MASK_LEAVES, MASK_OCCLUDED, MASK_SKY, MASK_VALID
 
 
@@ -81,6 +91,61 @@ class TestFlAll:
         assert math.isnan(float(fl_all(constant(1, 0), constant(0, 0), torch.zeros(3, 4, dtype=torch.bool))))
 
 
+NON_FINITE = (math.nan, math.inf, -math.inf)
+
+
+class TestNonFinitePredictions:
+    """A NaN or infinite prediction is an error: EPE and AAE +inf, an outlier for Fl (module docstring)."""
+
+    @pytest.mark.parametrize("bad", NON_FINITE)
+    def test_all_bad_scores_worst(self, device, bad):
+        pred, gt = torch.full((2, 3, 4), bad, device=device), constant(1, 0, device=device)
+        assert float(epe(pred, gt)) == math.inf
+        assert float(aae(pred, gt)) == math.inf
+        assert float(fl_all(pred, gt)) == 100.0
+
+    @pytest.mark.parametrize("channel", [0, 1])
+    def test_one_bad_pixel(self, channel):
+        gt = constant(1, 0)
+        pred = gt.clone()
+        pred[channel, 0, 0] = math.nan  # one component is enough
+        assert float(fl_all(pred, gt)) == pytest.approx(100.0 / 12)  # 1 outlier of 12, the rest exact
+        assert float(epe(pred, gt)) == math.inf and float(aae(pred, gt)) == math.inf
+
+    def test_outside_the_selection_not_scored(self):
+        gt, pred = constant(1, 0), constant(1, 0)
+        pred[:, 0, 0] = math.nan
+        valid = torch.ones(3, 4, dtype=torch.bool)
+        valid[0, 0] = False
+        assert float(epe(pred, gt, valid)) == 0.0 and float(aae(pred, gt, valid)) == pytest.approx(0.0)
+        assert float(fl_all(pred, gt, valid)) == 0.0
+
+    def test_nan_ground_truth_still_not_scored(self):
+        gt, pred = constant(1, 0), constant(1, 0)
+        gt[:, 0, 0], pred[:, 0, 0] = math.nan, math.nan
+        assert float(epe(pred, gt)) == 0.0 and float(fl_all(pred, gt)) == 0.0
+
+    def test_error_maps(self):
+        gt, pred = constant(0, 0), constant(3, 4)
+        pred[1, 0, 0], gt[0, 2, 3] = math.inf, math.nan
+        for error_map in (endpoint_error_map, angular_error_map):
+            errors = error_map(pred, gt)[0]
+            assert errors[0, 0] == math.inf and math.isnan(errors[2, 3])
+            assert torch.isfinite(errors).sum() == 10
+        assert float(endpoint_error_map(pred, gt)[0, 1, 1]) == 5.0
+
+    def test_regions(self):
+        # 1 × 4 strip: static pixels exact, the moving object's pixels NaN
+        gt = torch.zeros(2, 1, 4)
+        pred = gt.clone()
+        pred[:, 0, 2:] = math.nan
+        object_id = torch.tensor([[0, 0, 1, 1]])
+        result = flow_metrics(pred, gt, torch.ones(1, 4, dtype=torch.bool), object_id, moving_ids=(1,))
+        assert result["epe_static"] == 0.0 and result["fl_all_static"] == 0.0
+        assert result["epe_moving"] == math.inf and result["aae_moving"] == math.inf
+        assert result["fl_all_moving"] == 100.0 and result["fl_all"] == 50.0 and result["epe"] == math.inf
+
+
 class TestRegions:
     def test_occlusion_boundary_dilation(self):
         mask = torch.full((7, 7), MASK_VALID, dtype=torch.uint8)
@@ -134,6 +199,10 @@ class TestFlowMetrics:
         assert result["epe"] == 1.0
         for key in ("epe_moving", "aae_static", "fl_all_occlusion_boundary", "fraction_moving"):
             assert math.isnan(result[key])
+
+    def test_keys(self):
+        result = flow_metrics(constant(1, 0), constant(0, 0), torch.ones(3, 4, dtype=torch.bool))
+        assert tuple(result) == FLOW_METRIC_KEYS
 
     def test_no_moving_pixels_is_nan(self):
         result = flow_metrics(

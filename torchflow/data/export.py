@@ -38,7 +38,7 @@ from torchflow.io import write_exr_depth, write_exr_flow, write_flo, write_kitti
 from torchflow.io.atomic import write_bytes_atomic
 from torchflow.progress import progress
 from torchflow.scene.presets import PAPER_SEQUENCES, paper_sequence
-from torchflow.truth.flow import render_pair
+from torchflow.truth import render_pair
 
 FLOW_FORMATS = {"png": "flow_viz", "flo": "flow", "kitti": "flow_kitti", "exr": "flow_exr"}
 """--formats name -> the kind (and folder) of the flow file it writes."""

@@ -28,7 +28,7 @@ from torchflow.io.atomic import write_bytes_atomic
 from torchflow.methods import Method, get_method
 from torchflow.progress import progress
 from torchflow.scene.presets import PAPER_SEQUENCES, paper_sequence
-from torchflow.truth.flow import render_pair
+from torchflow.truth import render_pair
 
 PRESETS = {"paper": PAPER_SEQUENCES}
 TABLE3_SEQUENCES = ("S1T1", "S4T4", "complex-S1T1", "complex-S4T4")

@@ -5,6 +5,11 @@ Every function takes flow as (2, H, W) or (B, 2, H, W) (channel 0 = u, 1 = v, pi
 every sample). Ground truth that is NaN is never scored, whatever the mask says. An empty selection
 gives NaN, never an error, so that a region absent from a frame (no moving object, no occlusion)
 shows as a missing value in a table.
+
+Non-finite predictions are errors, never skipped: a scored pixel whose predicted u or v is NaN or ±inf
+has end-point error +inf and angular error +inf, so EPE and AAE over any selection holding it are +inf,
+and it is an outlier for Fl. A method cannot improve its score by giving up on hard pixels, and one
+that returns all-NaN flow scores EPE = AAE = inf and Fl-all = 100 %.
 """
 
 from __future__ import annotations
@@ -33,7 +38,7 @@ def _batched(flow: torch.Tensor, name: str) -> torch.Tensor:
 
 
 def _check(pred: torch.Tensor, gt: torch.Tensor, valid: torch.Tensor | None):
-    """(B, 2, H, W) pred and gt and the (B, H, W) bool selection: valid & finite gt & finite pred."""
+    """(B, 2, H, W) pred and gt and the (B, H, W) bool selection: valid & finite gt (any pred)."""
     pred, gt = _batched(pred, "pred"), _batched(gt, "gt")
     if pred.shape != gt.shape:
         raise UserError(
@@ -59,18 +64,27 @@ def _masked_mean(values: torch.Tensor, select: torch.Tensor) -> torch.Tensor:
     return torch.where(select, values, torch.zeros_like(values)).sum() / count
 
 
+def _nonfinite_to_inf(error: torch.Tensor, pred: torch.Tensor, gt: torch.Tensor) -> torch.Tensor:
+    """`error` with +inf where pred is not finite and NaN where gt is not finite (never scored)."""
+    error = error.masked_fill(~torch.isfinite(pred).all(1), math.inf)
+    return error.masked_fill(~torch.isfinite(gt).all(1), math.nan)
+
+
 def endpoint_error_map(pred: torch.Tensor, gt: torch.Tensor) -> torch.Tensor:
-    """(B, H, W) Euclidean distance |pred - gt| per pixel (B added for unbatched input)."""
+    """(B, H, W) Euclidean distance |pred - gt| per pixel (B added for unbatched input); +inf where pred
+    is NaN or infinite, NaN where gt is."""
     pred, gt = _batched(pred, "pred"), _batched(gt, "gt")
-    return (pred - gt).pow(2).sum(1).sqrt()
+    difference = pred - gt
+    return _nonfinite_to_inf(torch.hypot(difference[:, 0], difference[:, 1]), pred, gt)
 
 
 def angular_error_map(pred: torch.Tensor, gt: torch.Tensor) -> torch.Tensor:
-    """(B, H, W) angle in degrees between (u, v, 1) and (u_gt, v_gt, 1), cosine clamped to [-1, 1]."""
+    """(B, H, W) angle in degrees between (u, v, 1) and (u_gt, v_gt, 1), cosine clamped to [-1, 1]; +inf
+    where pred is NaN or infinite, NaN where gt is."""
     pred, gt = _batched(pred, "pred"), _batched(gt, "gt")
     dot = 1.0 + (pred * gt).sum(1)
     norms = (1.0 + pred.pow(2).sum(1)).sqrt() * (1.0 + gt.pow(2).sum(1)).sqrt()
-    return torch.rad2deg(torch.acos((dot / norms).clamp(-1.0, 1.0)))
+    return _nonfinite_to_inf(torch.rad2deg(torch.acos((dot / norms).clamp(-1.0, 1.0))), pred, gt)
 
 
 def epe(pred: torch.Tensor, gt: torch.Tensor, valid: torch.Tensor | None = None) -> torch.Tensor:
@@ -82,14 +96,14 @@ def epe(pred: torch.Tensor, gt: torch.Tensor, valid: torch.Tensor | None = None)
         valid: (H, W) or (B, H, W) bool, or None for every pixel with finite gt.
 
     Returns:
-        0-d tensor; NaN when no pixel is selected.
+        0-d tensor; NaN when no pixel is selected, +inf when a selected pixel's pred is not finite.
 
     Example:
         >>> epe(torch.zeros(2, 4, 4), torch.ones(2, 4, 4))
         tensor(1.4142)
     """
     pred, gt, select = _check(pred, gt, valid)
-    return _masked_mean(endpoint_error_map(pred, torch.nan_to_num(gt)), select)
+    return _masked_mean(endpoint_error_map(pred, gt), select)
 
 
 def aae(pred: torch.Tensor, gt: torch.Tensor, valid: torch.Tensor | None = None) -> torch.Tensor:
@@ -98,31 +112,32 @@ def aae(pred: torch.Tensor, gt: torch.Tensor, valid: torch.Tensor | None = None)
     [-1, 1] against rounding (Barron, Fleet & Beauchemin, "Performance of Optical Flow Techniques",
     IJCV 1994; Baker et al., IJCV 2011, Sec. 4.1).
 
-    Args and Returns as `epe` (degrees; NaN when no pixel is selected).
+    Args and Returns as `epe` (degrees; NaN when no pixel is selected, +inf when a selected pixel's pred
+    is not finite).
 
     Example:
         >>> aae(torch.zeros(2, 1, 1), torch.tensor([1.0, 0.0]).view(2, 1, 1))
         tensor(45.)
     """
     pred, gt, select = _check(pred, gt, valid)
-    return _masked_mean(angular_error_map(pred, torch.nan_to_num(gt)), select)
+    return _masked_mean(angular_error_map(pred, gt), select)
 
 
 def fl_all(pred: torch.Tensor, gt: torch.Tensor, valid: torch.Tensor | None = None) -> torch.Tensor:
     """Percentage of outliers, pixels whose end-point error is > 3 px and > 5 % of |gt| (KITTI 2015 "Fl-all",
     Menze & Geiger, "Object Scene Flow for Autonomous Vehicles", CVPR 2015, and its devkit).
 
-    Args and Returns as `epe` (percent in [0, 100]; NaN when no pixel is selected).
+    Args and Returns as `epe` (percent in [0, 100]; NaN when no pixel is selected); a selected pixel
+    whose pred is not finite is an outlier.
 
     Example:
         >>> fl_all(torch.zeros(2, 1, 2), torch.tensor([[[4.0, 2.0]], [[0.0, 0.0]]]))
         tensor(50.)
     """
     pred, gt, select = _check(pred, gt, valid)
-    gt = torch.nan_to_num(gt)
-    error = endpoint_error_map(pred, gt)
-    outlier = (error > FL_ABSOLUTE_PX) & (error > FL_RELATIVE * gt.pow(2).sum(1).sqrt())
-    return 100.0 * _masked_mean(outlier.to(error.dtype), select)
+    error = endpoint_error_map(pred, gt)  # +inf where pred is not finite: never an inlier
+    inlier = (error <= FL_ABSOLUTE_PX) | (error <= FL_RELATIVE * torch.hypot(gt[:, 0], gt[:, 1]))
+    return 100.0 * _masked_mean((~inlier).to(error.dtype), select)
 
 
 def occlusion_boundary(mask: torch.Tensor, radius: int = DEFAULT_BOUNDARY_RADIUS) -> torch.Tensor:
@@ -177,6 +192,18 @@ def region_masks(
             )
         regions["occlusion_boundary"] = valid & occlusion_boundary(mask, radius)
     return regions
+
+
+def _flow_metric_keys() -> tuple[str, ...]:
+    keys = []
+    for region in REGIONS:
+        suffix = "" if region == "all" else f"_{region}"
+        keys += [name + suffix for name in METRICS] + ([f"fraction_{region}"] if suffix else [])
+    return tuple(keys)
+
+
+FLOW_METRIC_KEYS = _flow_metric_keys()
+"""The keys of `flow_metrics`' result, in its order."""
 
 
 def flow_metrics(
