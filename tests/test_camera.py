@@ -21,7 +21,7 @@ class TestIntrinsics:
 
     def test_from_focal_length(self):
         # The paper's camera: 35 mm lens, 640×480; a 36 mm wide film back.
-        cam = Intrinsics.from_focal_length(35.0, 36.0, 640, 480)
+        cam = Intrinsics.from_focal_length(35.0, 36.0, width=640, height=480)
         assert cam.fx == pytest.approx(622.2222222222222, rel=1e-15) and cam.fy == cam.fx
         assert (cam.cx, cam.cy, cam.width, cam.height) == (320.0, 240.0, 640, 480)
 
@@ -139,12 +139,12 @@ class TestIntrinsicsExceptions:
     )
     def test_from_focal_length_bad_value_names_argument(self, args, name):
         with pytest.raises(ValueError, match=name):
-            Intrinsics.from_focal_length(*args)
+            Intrinsics.from_focal_length(*args[:2], width=args[2], height=args[3])
 
     @pytest.mark.parametrize("width", [0, -640])
     def test_from_focal_length_bad_width_names_width(self, width):
         with pytest.raises(ValueError, match="width"):
-            Intrinsics.from_focal_length(35.0, 36.0, width, 480)
+            Intrinsics.from_focal_length(35.0, 36.0, width=width, height=480)
 
     @pytest.mark.parametrize("size, name", [((0, 640), "height"), ((480, 0), "width")])
     def test_scaled_bad_size_names_it(self, size, name):

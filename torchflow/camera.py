@@ -56,15 +56,13 @@ class Intrinsics:
         _check_size(self.width, self.height)
 
     @classmethod
-    def from_focal_length(
-        cls, focal_mm: float, sensor_width_mm: float, width: int, height: int
-    ) -> Intrinsics:
+    def from_focal_length(cls, focal_mm: float, sensor_width_mm: float, *, width: int, height: int) -> Intrinsics:
         """Intrinsics of a lens of focal length `focal_mm` on a sensor `sensor_width_mm` wide.
 
         Pixels are square (fy = fx) and the principal point is the image centre.
 
         Example:
-            >>> Intrinsics.from_focal_length(35.0, 36.0, 640, 480).fx
+            >>> Intrinsics.from_focal_length(35.0, 36.0, width=640, height=480).fx
             622.2222222222222
         """
         _check_size(width, height)

@@ -25,8 +25,9 @@ from pathlib import Path
 import torch
 import torch.nn.functional as F
 
-from torchflow.render.image import mip_textures, render_image
+from torchflow.render import mip_textures, render_image
 from torchflow.scene import presets, transforms
+from torchflow.view import FrameView
 
 
 def pose_from_parameters(position: torch.Tensor, yaw_deg: torch.Tensor, pitch_deg: torch.Tensor):
@@ -78,7 +79,7 @@ def fit(
     """
     height, width = size
     scene = presets.paper_sequence(sequence, width=width, height=height)
-    textures = mip_textures(None, scene, "cpu")
+    textures = mip_textures(scene.textures, "cpu")
     origin, _, _ = parameters_from_pose(scene.camera_pose(frame))
     true_position, true_yaw, true_pitch = parameters_from_pose(scene.camera_pose(frame + 1))
     motion = true_position - origin  # the ego-motion's translation
@@ -95,9 +96,8 @@ def fit(
     params = torch.cat((start / unit, angles / angle_offset_deg))
 
     def render(pose=None) -> torch.Tensor:
-        return render_image(
-            scene, frame + 1, textures, supersample=supersample, camera_pose=pose, silhouettes=True
-        )
+        view = FrameView.of(scene, frame + 1, camera_pose=pose)
+        return render_image(view, textures, supersample=supersample, silhouettes=True)
 
     with torch.no_grad():
         target = pyramid(render())  # frame t + 1 as the scene has it

@@ -6,8 +6,8 @@ at 1/2 .. 1/16 resolution; at 1/16, 1/8 and 1/4 it warps the second image's feat
 flow of the level above, builds a local correlation cost volume and predicts a residual flow; the 1/4
 flow is upsampled bilinearly to full size. Training batches come from
 `torchflow.SyntheticDrivingDataset(preset="random")` through a DataLoader with workers; every
-`--eval-every` steps the network is scored with `torchflow.evaluation.metrics` (EPE, AAE, Fl-all over `valid`) on
-fixed pairs of the paper preset (`VALIDATION_PAIRS`), rendered once and kept in memory.
+`--eval-every` steps the network is scored with `torchflow.evaluation.metrics` (EPE, AAE, Fl-all over
+`valid`) on fixed pairs of the paper preset (`VALIDATION_PAIRS`), rendered once and kept in memory.
 
 Every step is a function of (seed, step) alone: batch j holds random-preset pairs j·B .. j·B + B - 1,
 each batch serves `--reuse` consecutive steps, and the crops and flips of step s come from a generator

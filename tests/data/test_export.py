@@ -24,7 +24,7 @@ from torchflow.io import (
 )
 from torchflow.scene.presets import paper_sequence
 from torchflow.tools.cli import main
-from torchflow.truth.flow import render_pair
+from torchflow.truth import render_pair
 
 SEQUENCES = ("S4T1", "complex-S4T1")  # 10 frames each: 18 pairs, a plain and a moving-object scene
 WIDTH, HEIGHT = 64, 48

@@ -13,7 +13,7 @@ from torchflow.evaluation import evaluate
 from torchflow.methods import register_method, unregister_method
 from torchflow.scene.presets import paper_sequence
 from torchflow.tools.cli import main
-from torchflow.truth.flow import render_pair
+from torchflow.truth import render_pair
 
 SIZE = (64, 48)
 SEQUENCES = ("S1T1", "complex-S4T4")

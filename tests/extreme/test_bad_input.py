@@ -13,7 +13,7 @@ from torchflow import Intrinsics, Mesh, rasterize
 from torchflow.scene import primitives, transforms
 from torchflow.scene.scene import SceneObject
 from torchflow.scene.trajectory import ConstantVelocity, Keyframes, OnboardCamera, Static, Trajectory
-from torchflow.truth.flow import MASK_SKY, render_pair
+from torchflow.truth import MASK_SKY, render_pair
 
 NAN, INF = float("nan"), float("inf")
 ALL_OUTPUTS = ("flow", "mask", "valid", "flow_backward", "mask_backward", "valid_backward", "depth",
@@ -140,7 +140,7 @@ class TestBadIntrinsics:
     @pytest.mark.parametrize("args", [(NAN, 36.0), (35.0, INF), (-35.0, 36.0), (35.0, 0.0)])
     def test_from_focal_length_raises(self, args):
         with pytest.raises(ValueError):
-            Intrinsics.from_focal_length(*args, 64, 48)
+            Intrinsics.from_focal_length(*args, width=64, height=48)
 
 
 def assert_empty_result(out, shape=(48, 64)):

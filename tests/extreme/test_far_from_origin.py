@@ -13,7 +13,7 @@ from torchflow.scene import primitives
 from torchflow.scene.presets import paper_sequence
 from torchflow.scene.scene import SceneObject
 from torchflow.scene.trajectory import ConstantVelocity
-from torchflow.truth.flow import render_pair
+from torchflow.truth import render_pair
 
 OFFSETS = [(1e5, 0.0, 0.0), (0.0, -1e5, 1e5), (-1e6, 1e6, 0.0), (1e6, 1e6, 1e6)]
 OUTPUTS = ("flow", "mask", "valid", "flow_backward", "mask_backward", "depth", "object_id")

@@ -23,7 +23,7 @@ from tests.raster.reference import edge_distance, polygon_coverage, project
 from torchflow import rasterize
 from torchflow.scene import primitives, transforms
 from torchflow.scene.scene import SceneObject
-from torchflow.truth.flow import render_pair
+from torchflow.truth import render_pair
 
 DTYPES = [torch.float32, torch.float64]
 

@@ -27,7 +27,7 @@ from torchflow.scene import primitives
 from torchflow.scene.presets import S1_SPEED, paper_sequence
 from torchflow.scene.scene import CameraRig, SceneObject
 from torchflow.scene.trajectory import ConstantVelocity, OnboardCamera
-from torchflow.truth.flow import MASK_BEHIND, MASK_LEAVES, MASK_OCCLUDED, MASK_SKY, MASK_VALID, render_pair
+from torchflow.truth import MASK_BEHIND, MASK_LEAVES, MASK_OCCLUDED, MASK_SKY, MASK_VALID, render_pair
 
 OUTPUTS = ("flow", "mask", "valid", "depth", "object_id")
 

@@ -26,7 +26,7 @@ from torchflow import interpolate, rasterize
 from torchflow.scene import primitives, transforms
 from torchflow.scene.scene import SceneObject
 from torchflow.scene.trajectory import ConstantVelocity
-from torchflow.truth.flow import MASK_BEHIND, MASK_SKY, MASK_VALID, render_pair
+from torchflow.truth import MASK_BEHIND, MASK_SKY, MASK_VALID, render_pair
 
 NEAR = 0.05
 

@@ -9,7 +9,7 @@ import torch
 from tests.raster.reference import rasterize_reference
 from torchflow import Intrinsics, rasterize
 from torchflow.scene.presets import paper_sequence
-from torchflow.truth.flow import render_pair
+from torchflow.truth import render_pair
 
 FLOW_TOL_PX = 2e-4  # observed worst 3.0e-5 px at 160×120
 MASK_AGREEMENT = 0.999  # observed worst 0.99995 (one pixel of 19,200)

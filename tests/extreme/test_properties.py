@@ -17,7 +17,7 @@ from torchflow import rasterize
 from torchflow.scene import primitives
 from torchflow.scene.scene import SceneObject
 from torchflow.scene.trajectory import Static
-from torchflow.truth.flow import MASK_BEHIND, MASK_LEAVES, render_pair
+from torchflow.truth import MASK_BEHIND, MASK_LEAVES, render_pair
 
 FEW = settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 

@@ -2,36 +2,40 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import pytest
 import torch
 import torch.nn.functional as F
 
-from torchflow import render
 from torchflow.evaluation.validate import backward_warp, nrmse
 from torchflow.raster import rasterize
-from torchflow.render import texturing
-from torchflow.render.image import (
+from torchflow.render import (
     MipTexture,
     TextureAtlas,
     mip_textures,
     optical_blur,
     render_image,
     shade,
+    sky_image,
     texture_atlas,
+    texturing,
 )
 from torchflow.scene import transforms
+from torchflow.scene.lighting import Lighting
 from torchflow.scene.materials import Material
 from torchflow.scene.presets import PAPER_NRMSE, paper_intrinsics, paper_sequence
 from torchflow.scene.primitives import grid
 from torchflow.scene.scene import CameraRig, Scene, SceneObject
+from torchflow.scene.textures import default_textures
 from torchflow.scene.trajectory import OnboardCamera, Static
-from torchflow.truth.flow import render_pair
+from torchflow.truth import render_pair
+from torchflow.view import FrameView
 
 
 def reference_sample(texture: MipTexture, uv: torch.Tensor, level: torch.Tensor) -> torch.Tensor:
-    """The former sampler, kept as the oracle: a loop over mip levels, each a grid_sample of its points."""
+    """A slow reference sampler, the oracle: a loop over mip levels, each a grid_sample of its points."""
     s = uv[:, 0] / texture.metres[0]
     t = uv[:, 1] / texture.metres[1]
     s, t = s - torch.floor(s), t - torch.floor(t)
@@ -172,7 +176,7 @@ class TestTextureAtlas:
 
         scene = wall_scene()
         scene = Scene(scene.objects, scene.camera, 1, textures={3: Texture(torch.rand(3, 4, 6), (3.0, 2.0))})
-        first, second = mip_textures(None, scene, "cpu"), mip_textures(None, scene, "cpu")
+        first, second = mip_textures(scene.textures, "cpu"), mip_textures(scene.textures, "cpu")
         assert first[3] is second[3] and first[3].width == 6
         assert texture_atlas(first) is texture_atlas(second)
 
@@ -245,14 +249,14 @@ class TestRenderedImages:
         assert nrmse(pair["image1"], warped, mask) < PAPER_NRMSE[name]
 
 
-class TestAgainstTheFormerSampler:
+class TestAgainstTheReferenceSampler:
     @pytest.mark.parametrize("supersample", [1, 2])
     def test_paper_frame_matches(self, supersample, monkeypatch):
         scene = paper_sequence("complex-S4T4")
-        mips = mip_textures(None, scene, "cpu")
-        image = render_image(scene, 0, mips, supersample=supersample)
+        mips = mip_textures(scene.textures, "cpu")
+        image = render_image(FrameView.of(scene, 0), mips, supersample=supersample)
         monkeypatch.setattr(TextureAtlas, "sample_planar", reference_sample_planar(mips))
-        expected = render_image(scene, 0, mips, supersample=supersample)
+        expected = render_image(FrameView.of(scene, 0), mips, supersample=supersample)
         # float32 atlas coordinates place a lookup within ~2e-4 texel (TextureAtlas): a few 1e-5 of colour
         # for these textures, 1/40 of an 8-bit step
         assert float((image - expected).abs().max()) < 1e-4
@@ -261,43 +265,50 @@ class TestAgainstTheFormerSampler:
 class TestShadingPaths:
     def test_same_image_with_and_without_autograd(self):
         scene = paper_sequence("complex-S2T3", width=160, height=120)
-        mips = mip_textures(None, scene, "cpu")
+        mips = mip_textures(scene.textures, "cpu")
         pose = scene.camera_pose(2).clone().requires_grad_(True)
-        with_grad = render_image(scene, 2, mips, supersample=1, camera_pose=pose)
+        with_grad = render_image(FrameView.of(scene, 2, camera_pose=pose), mips, supersample=1)
         assert with_grad.requires_grad
         with torch.no_grad():
-            without = render_image(scene, 2, mips, supersample=1, camera_pose=pose)
+            without = render_image(FrameView.of(scene, 2, camera_pose=pose), mips, supersample=1)
         assert torch.equal(with_grad.detach(), without)
-        assert torch.equal(without, render_image(scene, 2, mips, supersample=1))
+        assert torch.equal(without, render_image(FrameView.of(scene, 2), mips, supersample=1))
 
     def test_only_visible_faces_need_a_texture(self):
         scene = wall_scene()
-        mips = mip_textures(None, scene, "cpu")
+        mips = mip_textures(scene.textures, "cpu")
         without_road = {m: t for m, t in mips.items() if m != Material.ROAD}
         with pytest.raises(ValueError, match=f"material {int(Material.ROAD)}"):
-            render_image(scene, 0, without_road, supersample=1)
+            render_image(FrameView.of(scene, 0), without_road, supersample=1)
         # a face behind the camera (never visible) may lack a texture
         hidden = grid((-5.0, 1.0, 0.5), (0.0, -2.0, 0.0), (0.0, 0.0, 2.0), 1, 1, Material.FACADE)
         both = Scene(scene.objects + (SceneObject("hidden", hidden, 1, Static()),), scene.camera, 1,
                      meta=scene.meta)  # fmt: skip
         no_facade = {m: t for m, t in mips.items() if m != Material.FACADE}
-        alone = render_image(scene, 0, no_facade, supersample=1)
-        assert torch.equal(render_image(both, 0, no_facade, supersample=1), alone)
+        alone = render_image(FrameView.of(scene, 0), no_facade, supersample=1)
+        assert torch.equal(render_image(FrameView.of(both, 0), no_facade, supersample=1), alone)
+
+    def test_the_sky_is_the_scenes_lighting(self):
+        red = Lighting(sky_horizon=(1.0, 0.0, 0.0), sky_zenith=(1.0, 0.0, 0.0))
+        scene = dataclasses.replace(wall_scene(), objects=(), lighting=red)  # nothing but sky
+        image = render_image(FrameView.of(scene, 0), supersample=1)
+        expected = torch.tensor([1.0, 0.0, 0.0])[:, None, None].expand_as(image)
+        torch.testing.assert_close(image, expected, rtol=0, atol=1e-6)
 
     def test_a_view_of_sky_only_needs_no_texture(self):
-        cam = paper_intrinsics(32, 24)
+        cam = paper_intrinsics(width=32, height=24)
         verts = torch.tensor([[0.0, 0.0, -1.0], [1.0, 0.0, -1.0], [0.0, 1.0, -1.0]])  # behind the camera
         faces = torch.tensor([[0, 1, 2]])
         camera_T_world = torch.eye(4, dtype=torch.float64)  # noqa: N806
         image = shade(rasterize(verts, faces, cam), verts, faces, torch.zeros(3, 2), torch.tensor([99]), {},
                       camera_T_world, cam)  # fmt: skip
-        assert torch.equal(image, render.image._sky(cam, camera_T_world, render.Lighting(), "cpu"))
+        assert torch.equal(image, sky_image(cam, camera_T_world, Lighting(), "cpu"))
 
     def test_sky_only_over_the_rows_that_show_some_is_the_whole_sky(self):
         # Street view with the sky on top, and a hole through a wall in the middle rows: every uncovered
         # pixel is exactly the full-image sky, every covered one the shaded surface.
         scene = paper_sequence("S2T1", width=64, height=48)
-        mips = mip_textures(None, scene, "cpu")
+        mips = mip_textures(scene.textures, "cpu")
         verts = scene.camera_triangles(3)
         faces = scene.geometry.faces
         frags = rasterize(verts, faces, scene.intrinsics)
@@ -309,7 +320,7 @@ class TestShadingPaths:
         for fragments in (frags, holed_frags):
             image = shade(fragments, verts, faces, scene.geometry.uv, material, mips, camera_T_world,
                           scene.intrinsics)  # fmt: skip
-            sky = render.image._sky(scene.intrinsics, camera_T_world, render.Lighting(), "cpu")
+            sky = sky_image(scene.intrinsics, camera_T_world, Lighting(), "cpu")
             empty = fragments.face_id[0] < 0
             assert 0 < int(empty.any(1).sum()) < 48  # rows with some sky, and rows without
             assert torch.equal(image[:, empty], sky[:, empty])
@@ -321,10 +332,10 @@ class TestShadingPaths:
 
     def test_sampling_in_blocks_changes_nothing(self, monkeypatch):
         scene = paper_sequence("complex-S2T3", width=160, height=120)
-        mips = mip_textures(None, scene, "cpu")
-        whole = render_image(scene, 2, mips, supersample=1)
+        mips = mip_textures(scene.textures, "cpu")
+        whole = render_image(FrameView.of(scene, 2), mips, supersample=1)
         monkeypatch.setattr(texturing, "SAMPLE_BLOCK", 977)  # ~20 blocks with a short last one
-        assert torch.equal(render_image(scene, 2, mips, supersample=1), whole)
+        assert torch.equal(render_image(FrameView.of(scene, 2), mips, supersample=1), whole)
 
     def test_sky_gradient_in_the_camera_rotation(self):
         scene = wall_scene((12, 16))
@@ -336,9 +347,7 @@ class TestShadingPaths:
             pitch = torch.stack((torch.stack((one, zero, zero)), torch.stack((zero, c, -s)),
                                  torch.stack((zero, s, c))))  # fmt: skip
             camera_T_world = torch.cat((pitch @ base[:3], base[3:]))  # noqa: N806
-            return render.image._sky(
-                scene.intrinsics, camera_T_world, render.Lighting(), "cpu", torch.float64
-            )
+            return sky_image(scene.intrinsics, camera_T_world, Lighting(), "cpu", torch.float64)
 
         angle = torch.tensor([0.05], dtype=torch.float64, requires_grad=True)
         image = sky(angle[0])
@@ -351,9 +360,12 @@ def wall_scene(size=(24, 32), distance: float = 3.0) -> Scene:
     wall = grid((distance, 4.0, -1.5), (0.0, -8.0, 0.0), (0.0, 0.0, 6.0), 1, 1, Material.ROAD)
     return Scene(
         objects=(SceneObject("wall", wall, 0, Static()),),
-        camera=CameraRig(paper_intrinsics(size[1], size[0]), OnboardCamera(start=(0.0, 0.0, 1.5))),
+        camera=CameraRig(
+            paper_intrinsics(width=size[1], height=size[0]), OnboardCamera(start=(0.0, 0.0, 1.5))
+        ),
         num_frames=1,
         meta={"texture": 2},
+        textures=default_textures(2),
     )
 
 
@@ -371,7 +383,7 @@ class TestGradients:
         verts = base @ rotation.T + torch.cat((params[:2], zero[None]))
         fragments = rasterize(verts, g.faces, scene.intrinsics)
         camera_T_world = transforms.inverse(scene.camera_pose(0))  # noqa: N806
-        mips = mip_textures(None, scene, "cpu")
+        mips = mip_textures(scene.textures, "cpu")
         return shade(fragments, verts, g.faces, g.uv, g.face_material, mips, camera_T_world, scene.intrinsics,
                      mip_bias=mip_bias)  # fmt: skip
 
@@ -395,14 +407,14 @@ class TestGradients:
 
     def test_camera_translation_gradient_matches_finite_differences(self):
         scene = wall_scene()
-        mips = mip_textures(None, scene, "cpu")
+        mips = mip_textures(scene.textures, "cpu")
         weights = torch.rand(3, 24, 32, dtype=torch.float64)
         base = scene.camera_pose(0)
 
         def loss(offset):  # the wall is magnified at mip_bias -8: level 0 everywhere, so no level changes
             pose = base + F.pad(offset[:, None], (3, 0, 0, 1))
-            image = render_image(scene, 0, mips, supersample=1, camera_pose=pose, dtype=torch.float64,
-                                 mip_bias=-8.0)  # fmt: skip
+            view = FrameView.of(scene, 0, camera_pose=pose, dtype=torch.float64)
+            image = render_image(view, mips, supersample=1, mip_bias=-8.0)
             return (image * weights).sum()
 
         offset = torch.tensor([0.002, -0.003, 0.001], dtype=torch.float64, requires_grad=True)
@@ -417,34 +429,36 @@ class TestGradients:
 class TestCameraPose:
     def test_scene_pose_gives_the_same_image(self):
         scene = paper_sequence("complex-S2T3", width=80, height=60)
-        mips = mip_textures(None, scene, "cpu")
-        default = render_image(scene, 3, mips, supersample=1)
-        given = render_image(scene, 3, mips, supersample=1, camera_pose=scene.camera_pose(3))
+        mips = mip_textures(scene.textures, "cpu")
+        default = render_image(FrameView.of(scene, 3), mips, supersample=1)
+        given = render_image(FrameView.of(scene, 3, camera_pose=scene.camera_pose(3)), mips, supersample=1)
         assert torch.equal(default, given)
         moved = scene.camera_pose(3).clone()
         moved[:3, 3] += torch.tensor([0.0, 0.0, 0.3], dtype=torch.float64)
-        assert not torch.equal(default, render_image(scene, 3, mips, supersample=1, camera_pose=moved))
+        moved_image = render_image(FrameView.of(scene, 3, camera_pose=moved), mips, supersample=1)
+        assert not torch.equal(default, moved_image)
 
     def test_bad_camera_pose_and_dtype(self):
         scene = wall_scene()
-        mips = mip_textures(None, scene, "cpu")
+        mips = mip_textures(scene.textures, "cpu")
         for pose in (torch.eye(3), torch.full((4, 4), math.nan), "eye"):
             with pytest.raises(ValueError, match="camera_pose"):
-                render_image(scene, 0, mips, camera_pose=pose)
+                render_image(FrameView.of(scene, 0, camera_pose=pose), mips)
         with pytest.raises(ValueError, match="dtype"):
-            render_image(scene, 0, mips, dtype=torch.float16)
+            render_image(FrameView.of(scene, 0, dtype=torch.float16), mips)
 
     def test_fit_the_camera_by_gradient_descent(self):
         scene = wall_scene(size=(24, 32))
-        mips = mip_textures(None, scene, "cpu")
-        target = render_image(scene, 0, mips, supersample=1, dtype=torch.float64, blur_sigma=2.0)
+        mips = mip_textures(scene.textures, "cpu")
+        target = render_image(
+            FrameView.of(scene, 0, dtype=torch.float64), mips, supersample=1, blur_sigma=2.0
+        )
         offset = torch.tensor([0.0, 0.03, -0.02], dtype=torch.float64, requires_grad=True)
         optimiser = torch.optim.Adam([offset], lr=2e-3)
         for _ in range(40):
             pose = scene.camera_pose(0) + F.pad(offset[:, None], (3, 0, 0, 1))
-            image = render_image(
-                scene, 0, mips, supersample=1, camera_pose=pose, dtype=torch.float64, blur_sigma=2.0
-            )
+            view = FrameView.of(scene, 0, camera_pose=pose, dtype=torch.float64)
+            image = render_image(view, mips, supersample=1, blur_sigma=2.0)
             optimiser.zero_grad()
             ((image - target) ** 2).mean().backward()
             optimiser.step()
@@ -459,23 +473,24 @@ class TestSilhouettes:
         panel = grid((3.0, 1.0, 0.5), (0.0, -2.0, 0.0), (0.0, 0.0, 2.0), 1, 1, Material.ROAD)
         return Scene(
             objects=(SceneObject("panel", panel, 0, Static()),),
-            camera=CameraRig(paper_intrinsics(32, 24), OnboardCamera(start=(0.0, 0.0, 1.5))),
+            camera=CameraRig(paper_intrinsics(width=32, height=24), OnboardCamera(start=(0.0, 0.0, 1.5))),
             num_frames=1,
             meta={"texture": 2},
+            textures=default_textures(2),
         )
 
     def gradients(self, silhouettes: bool):
         """(autograd, central differences of the blended image) of a weighted image sum with respect to
         the camera's lateral and vertical position; level 0 everywhere (mip_bias -8), no blur."""
         scene = self.scene()
-        mips = mip_textures(None, scene, "cpu")
+        mips = mip_textures(scene.textures, "cpu")
         weights = torch.rand(3, 24, 32, dtype=torch.float64, generator=torch.Generator().manual_seed(1))
 
         def loss(offset, blend=True):
             shift = torch.cat((torch.zeros(1, dtype=offset.dtype), offset))
             pose = scene.camera_pose(0) + F.pad(shift[:, None], (3, 0, 0, 1))
-            image = render_image(scene, 0, mips, supersample=1, camera_pose=pose, dtype=torch.float64,
-                                 mip_bias=-8.0, blur_sigma=0.0, silhouettes=blend)  # fmt: skip
+            view = FrameView.of(scene, 0, camera_pose=pose, dtype=torch.float64)
+            image = render_image(view, mips, supersample=1, mip_bias=-8.0, blur_sigma=0.0, silhouettes=blend)
             return (image * weights).sum()
 
         offset = torch.tensor([0.0123, -0.0071], dtype=torch.float64, requires_grad=True)
@@ -495,8 +510,8 @@ class TestSilhouettes:
 
     def test_off_by_default_and_same_colours_inside(self):
         scene = self.scene()
-        mips = mip_textures(None, scene, "cpu")
-        plain = render_image(scene, 0, mips, supersample=1, blur_sigma=0.0)
-        blended = render_image(scene, 0, mips, supersample=1, blur_sigma=0.0, silhouettes=True)
+        mips = mip_textures(scene.textures, "cpu")
+        plain = render_image(FrameView.of(scene, 0), mips, supersample=1, blur_sigma=0.0)
+        blended = render_image(FrameView.of(scene, 0), mips, supersample=1, blur_sigma=0.0, silhouettes=True)
         changed = (plain != blended).any(0)
         assert 0 < int(changed.sum()) < 0.25 * changed.numel()  # only along the panel's outline

@@ -11,6 +11,7 @@ import torch
 
 from torchflow.raster import rasterize
 from torchflow.scene import files, load_scene, transforms
+from torchflow.scene.lighting import Lighting
 from torchflow.scene.materials import Material
 from torchflow.scene.presets import paper_sequence
 
@@ -78,8 +79,13 @@ class TestUrbanFile:
         loaded, preset = urban
         assert (loaded.num_frames, loaded.fps, loaded.name) == (preset.num_frames, preset.fps, preset.name)
         assert (
-            loaded.intrinsics == preset.intrinsics and loaded.sky == preset.sky and loaded.meta == preset.meta
+            loaded.intrinsics == preset.intrinsics
+            and loaded.lighting == preset.lighting
+            and loaded.meta == preset.meta
         )
+        # the same textures: the procedural ones with road texture T1
+        assert loaded.textures.keys() == preset.textures.keys()
+        assert all(loaded.textures[m] is preset.textures[m] for m in preset.textures)
         assert [(o.name, o.object_id) for o in loaded.objects] == [
             (o.name, o.object_id) for o in preset.objects
         ]
@@ -180,7 +186,7 @@ class TestKeyframes:
 class TestGeometry:
     def test_base_scene(self, tmp_path):
         scene = load_scene(write(tmp_path, BASE, "ok.toml"))
-        assert scene.name == "ok" and scene.fps == 24.0 and scene.sky == (0.55, 0.7, 0.9)
+        assert scene.name == "ok" and scene.fps == 24.0 and scene.lighting == Lighting()
         assert [o.mesh.num_faces for o in scene.objects] == [2, 12]
         torch.testing.assert_close(
             scene.object_poses(2)[1][:3, 3], torch.tensor([2 / 24, 0.0, 0.0], dtype=torch.float64)
@@ -358,7 +364,7 @@ class TestTextureFiles:
         import numpy as np
 
         from torchflow.io.png import write_png
-        from torchflow.render.image import mip_textures
+        from torchflow.render import mip_textures
 
         pixels = (np.arange(4 * 6 * 3).reshape(4, 6, 3) * 3).astype(np.uint8)
         write_png(tmp_path / "bricks.png", pixels)
@@ -369,8 +375,26 @@ class TestTextureFiles:
         torch.testing.assert_close(
             texture.image, torch.tensor(pixels / 255.0, dtype=torch.float32).permute(2, 0, 1)
         )
-        mips = mip_textures(None, scene, "cpu")
+        mips = mip_textures(scene.textures, "cpu")
         assert mips[int(Material.FACADE)].width == 6 and mips[int(Material.ROAD)].width > 6
+
+    def test_lighting_table_and_road_texture(self, tmp_path):
+        from torchflow.scene.textures import default_textures
+
+        lighting = '[lighting]\nsun = 0.5\nambient = 0.25\nsky_horizon = [1.0, 0.5, 0.0]\n'
+        path = self.write_scene(tmp_path, lighting)
+        text = path.read_text().replace("[scene]\n", "[scene]\nroad_texture = 3\n")
+        path.write_text(text)
+        scene = load_scene(path)
+        assert scene.lighting == Lighting(sun=0.5, ambient=0.25, sky_horizon=(1.0, 0.5, 0.0))
+        road = int(Material.ROAD)
+        assert scene.textures[road] is default_textures(3)[road]
+        path.write_text(text.replace("sun = 0.5", "sun = -1.0"))
+        with pytest.raises(ValueError, match=r"lighting\.sun"):
+            load_scene(path)
+        path.write_text(text.replace("road_texture = 3", "road_texture = 5"))
+        with pytest.raises(ValueError, match=r"scene\.road_texture"):
+            load_scene(path)
 
     def test_missing_image_and_unknown_material(self, tmp_path):
         path = self.write_scene(tmp_path, '[textures.facade]\nimage = "nope.png"\nmetres = [3.0, 2.0]\n')

@@ -5,7 +5,7 @@ from __future__ import annotations
 import torch
 
 from torchflow.tools.accuracy import _ground_scene, _plane_flow, accuracy_report, pareto_front
-from torchflow.truth.flow import render_pair
+from torchflow.truth import render_pair
 
 
 class TestParetoFront:

@@ -8,12 +8,15 @@ import pytest
 import torch
 
 import torchflow.truth.flow as flow_module
-from torchflow import Intrinsics
+import torchflow.truth.occlusion as occlusion_module
+import torchflow.truth.pair as pair_module
+import torchflow.view as view_module
+from torchflow import Intrinsics, rasterize
 from torchflow.scene import primitives, transforms
 from torchflow.scene.presets import PAPER_SEQUENCES, paper_sequence
 from torchflow.scene.scene import CameraRig, Scene, SceneObject
 from torchflow.scene.trajectory import ConstantVelocity, Keyframes, OnboardCamera
-from torchflow.truth.flow import MASK_LEAVES, MASK_OCCLUDED, MASK_SKY, MASK_VALID, render_pair
+from torchflow.truth import MASK_LEAVES, MASK_OCCLUDED, MASK_SKY, MASK_VALID, render_pair
 
 CAM = Intrinsics(fx=150.0, fy=150.0, cx=80.0, cy=60.0, width=160, height=120)
 HEIGHT = 1.5
@@ -238,8 +241,8 @@ class TestPaperSequences:
 class TestRenderPairRequests:
     def test_flow_only_uses_one_raster(self, monkeypatch):
         calls = []
-        real = flow_module.rasterize
-        monkeypatch.setattr(flow_module, "rasterize", lambda *a, **k: calls.append(1) or real(*a, **k))
+        real = view_module.rasterize
+        monkeypatch.setattr(view_module, "rasterize", lambda *a, **k: calls.append(1) or real(*a, **k))
         scene = paper_sequence("S1T1", width=80, height=60)
         out = render_pair(scene, 0, outputs=("flow",))
         assert len(calls) == 1 and set(out) == {"flow", "intrinsics", "world_T_camera"}
@@ -248,8 +251,10 @@ class TestRenderPairRequests:
 
     def test_static_scene_uses_one_motion(self, monkeypatch):
         seen = []
-        real = flow_module._motions
-        monkeypatch.setattr(flow_module, "_motions", lambda *a: seen.append(real(*a).shape[0]) or real(*a))
+        real = pair_module.object_motions
+        monkeypatch.setattr(
+            pair_module, "object_motions", lambda *a: seen.append(real(*a).shape[0]) or real(*a)
+        )
         render_pair(paper_sequence("S2T2", width=80, height=60), 0)
         render_pair(paper_sequence("complex-S2T2", width=80, height=60), 0)
         assert seen == [1, 3]
@@ -303,7 +308,7 @@ def _occlusion_reference(face_dst, verts_dst, faces, intrinsics, face_src, u, v,
         other = int(face_dst[row, col])
         if other < 0 or other == int(face_src[k]):
             return False, False
-        depth, hit = flow_module.ray_triangle(
+        depth, hit = occlusion_module.ray_triangle(
             verts_dst, faces, torch.tensor([other]), u[k : k + 1], v[k : k + 1], intrinsics
         )
         nearer = bool(depth[0] < z[k] * (1 - tolerance))
@@ -326,13 +331,13 @@ class TestPointFlowReference:
     def test_occlusion_matches_per_pixel_reference(self, monkeypatch, name, frame):
         scene = paper_sequence(name, width=64, height=48)
         seen = []
-        real = flow_module._occluded
+        real = flow_module.occluded
 
         def capture(*args):
             seen.append((args, real(*args)))
             return seen[-1][1]
 
-        monkeypatch.setattr(flow_module, "_occluded", capture)
+        monkeypatch.setattr(flow_module, "occluded", capture)
         out = render_pair(scene, frame, outputs=("mask", "mask_backward"))
         second_stage = 0
         for args, occluded in seen:
@@ -352,10 +357,8 @@ class TestPointFlowReference:
         geometry = scene.geometry
         cams = (scene.camera_T_objects(1), scene.camera_T_objects(2))
         verts = geometry.to_camera(cams[0]).float()
-        fragments = flow_module.rasterize(
-            verts, geometry.faces, scene.intrinsics, face_object=geometry.face_slot
-        )
-        motion = flow_module._motions(cams[0], cams[1], True)
+        fragments = rasterize(verts, geometry.faces, scene.intrinsics, face_object=geometry.face_slot)
+        motion = flow_module.object_motions(cams[0], cams[1], True)
         flow, mask = flow_module.point_flow(fragments, motion, scene.intrinsics, 0.05)
         slot = fragments.object_id[0]
         assert mask is None and {0, 1, 2} <= set(slot.unique().tolist())

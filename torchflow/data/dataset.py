@@ -36,7 +36,7 @@ from torchflow.errors import UserError
 from torchflow.scene import presets
 from torchflow.scene.random_scenes import MOTIONS, RandomRanges, make_pair_scene, random_pair
 from torchflow.scene.scene import Scene
-from torchflow.truth.flow import render_pair
+from torchflow.truth import render_pair
 
 PAPER_LENGTH = 460
 DEFAULT_OUTPUTS = ("image1", "image2", "flow", "valid")

@@ -9,7 +9,7 @@ from typing import TYPE_CHECKING
 import torch
 
 from torchflow.errors import UserError
-from torchflow.render.image import optical_blur
+from torchflow.render.blur import optical_blur
 
 if TYPE_CHECKING:
     from torchflow.data.augment import AugmentParams

@@ -1,24 +1,29 @@
-"""Image formation: textured, Lambertian-shaded surfaces under a sun, a sky, supersampling and blur."""
+"""Image formation: textured, Lambertian-shaded surfaces under a sun, a sky, supersampling and blur.
 
+`render_image(view)` renders one `torchflow.view.FrameView`; `shade` colours Fragments from plain tensors;
+`torchflow.render.texturing` holds mip pyramids, the texture atlas and trilinear sampling.
+"""
+
+from torchflow.render.blur import optical_blur
 from torchflow.render.image import (
     DEFAULT_BLUR_SIGMA,
     DEFAULT_MIP_BIAS,
-    Lighting,
-    optical_blur,
+    DEFAULT_SUPERSAMPLE,
     render_image,
-    shade,
 )
+from torchflow.render.shading import shade, sky_image
 from torchflow.render.texturing import MipTexture, TextureAtlas, mip_textures, texture_atlas
 
 __all__ = [
     "DEFAULT_BLUR_SIGMA",
     "DEFAULT_MIP_BIAS",
-    "Lighting",
+    "DEFAULT_SUPERSAMPLE",
     "MipTexture",
     "TextureAtlas",
     "mip_textures",
     "optical_blur",
     "render_image",
     "shade",
+    "sky_image",
     "texture_atlas",
 ]

@@ -10,13 +10,13 @@ pixels, whatever its number of materials and levels. `torchflow.render.shade` us
 from __future__ import annotations
 
 import math
-from collections import OrderedDict
 from dataclasses import dataclass, field
 
 import torch
 import torch.nn.functional as F
 
 from torchflow.errors import UserError
+from torchflow.render.cache import IdentityCache
 
 SAMPLE_BLOCK = 1 << 17  # points per block of texture sampling (see TextureAtlas.sample_planar)
 
@@ -253,73 +253,39 @@ def check_slots(slots: torch.Tensor, materials: torch.Tensor) -> None:
         raise UserError(f"textures has no MipTexture for material {int(materials[slots < 0][0])}")
 
 
-_MIP_CACHE: dict = {}
-_ATLAS_CACHE: OrderedDict = OrderedDict()
-_ATLAS_CACHE_SIZE = 8
+_ATLASES = IdentityCache(8)  # texture sets in use: a scene's, or a few scenes' alternated
+_MIPS = IdentityCache(64)  # textures of those sets
 
 
 def texture_atlas(textures: dict, device=None) -> TextureAtlas:
     """The `TextureAtlas` of {material id: MipTexture}, built once per texture set and device.
 
-    The cache holds the last few sets by identity of their MipTexture objects (so a scene's own textures
-    get their own atlas, and the cached default textures of `mip_textures` reuse theirs).
+    The set is recognised by the identity of its MipTexture objects (`torchflow.render.cache`), so every
+    frame of a scene, whose textures `mip_textures` maps to the same MipTexture objects, reuses one atlas.
     """
     device = torch.device("cpu") if device is None else torch.device(device)
     items = tuple(sorted(((int(m), t) for m, t in textures.items()), key=lambda item: item[0]))
-    key = (str(device), tuple((m, id(t)) for m, t in items))
-    hit = _ATLAS_CACHE.get(key)
-    if hit is not None and all(a is b for (_, a), (_, b) in zip(hit[0], items, strict=True)):
-        _ATLAS_CACHE.move_to_end(key)
-        return hit[1]
-    atlas = TextureAtlas.build(dict(items), device)
-    _ATLAS_CACHE[key] = (items, atlas)
-    while len(_ATLAS_CACHE) > _ATLAS_CACHE_SIZE:
-        _ATLAS_CACHE.popitem(last=False)
-    return atlas
+    key = (str(device), tuple(m for m, _ in items))
+    return _ATLASES.get([t for _, t in items], key, lambda: TextureAtlas.build(dict(items), device))
 
 
-def mip_textures(textures: dict | None, scene, device) -> dict:
-    """{material id: MipTexture} from given textures, or the scene's: its own `scene.textures` over the
-    default procedural ones.
+def mip_textures(textures: dict, device=None) -> dict:
+    """{material id: MipTexture} of {material id: Texture or MipTexture} (a scene's `textures`).
 
-    Default textures (road level scene.meta["texture"], 1 when absent) are built once per level and
-    device and cached; so are the scene's own (by identity of its Texture objects), so that every frame
-    of a scene gets the same MipTexture objects and with them the same cached `TextureAtlas`.
+    A `torchflow.scene.textures.Texture` gets its MipTexture built once per device and kept while the
+    Texture lives, so that every frame of a scene gets the same MipTexture objects and with them the same
+    `TextureAtlas`; MipTextures are passed through.
     """
     device = torch.device("cpu") if device is None else torch.device(device)
-    if textures is None:
-        from torchflow.scene.textures import default_textures
-
-        level = int(scene.meta.get("texture", 1))
-        key = (level, str(device))
-        if key not in _MIP_CACHE:
-            _MIP_CACHE[key] = {
-                m: MipTexture(t.image, t.metres, device) for m, t in default_textures(level).items()
-            }
-        textures = {**_MIP_CACHE[key], **{m: _scene_mip(t, device) for m, t in scene.textures.items()}}
-    return {
-        m: t if isinstance(t, MipTexture) else MipTexture(t.image, t.metres, device)
-        for m, t in textures.items()
-    }
+    return {int(m): _mip(t, device) for m, t in textures.items()}
 
 
-_SCENE_MIP_CACHE: OrderedDict = OrderedDict()
-
-
-def _scene_mip(texture, device: torch.device) -> MipTexture:
-    """The MipTexture of one of a scene's own Textures, cached by identity (the last 64)."""
+def _mip(texture, device: torch.device) -> MipTexture:
     if isinstance(texture, MipTexture):
         return texture
-    key = (id(texture), str(device))
-    hit = _SCENE_MIP_CACHE.get(key)
-    if hit is not None and hit[0] is texture:
-        _SCENE_MIP_CACHE.move_to_end(key)
-        return hit[1]
-    mip = MipTexture(texture.image, texture.metres, device)
-    _SCENE_MIP_CACHE[key] = (texture, mip)
-    while len(_SCENE_MIP_CACHE) > 64:
-        _SCENE_MIP_CACHE.popitem(last=False)
-    return mip
+    if not hasattr(texture, "image") or not hasattr(texture, "metres"):
+        raise UserError(f"textures must map material ids to Texture or MipTexture, got {texture!r}")
+    return _MIPS.get([texture], str(device), lambda: MipTexture(texture.image, texture.metres, device))
 
 
 def mip_level(u, v, same, texels_u, texels_v, mip_bias: float) -> torch.Tensor:

@@ -18,10 +18,12 @@ import torch
 from torchflow.camera import Intrinsics
 from torchflow.errors import MissingFileError
 from torchflow.scene import primitives, transforms
+from torchflow.scene.lighting import Lighting
 from torchflow.scene.materials import Material
 from torchflow.scene.mesh import Mesh
 from torchflow.scene.scene import CameraRig, Scene, SceneObject
 from torchflow.scene.schema import SceneFileError, Table
+from torchflow.scene.textures import default_textures
 from torchflow.scene.trajectory import (
     CameraAxes,
     ConstantVelocity,
@@ -79,8 +81,10 @@ def load_scene(path: str | os.PathLike) -> Scene:
     scene_table = root.table("scene")
     fps = scene_table.number("fps", 24.0, positive=True)
     num_frames = scene_table.integer("num_frames", minimum=1)
-    sky = scene_table.vector("sky", 3, (0.55, 0.7, 0.9), low=0.0, high=1.0)
     name = scene_table.string("name", path.stem)
+    road_texture = scene_table.integer("road_texture", 1, minimum=1)
+    if road_texture > 4:
+        raise scene_table.error("road_texture", "an integer in 1..4 (the paper's T1-T4)", road_texture)
     meta = scene_table.free_table("meta")
     scene_table.finish()
     camera = _camera(root.table("camera"), fps)
@@ -93,9 +97,30 @@ def load_scene(path: str | os.PathLike) -> Scene:
             )
         ids[obj.object_id] = index
         objects.append(obj)
-    textures = _textures(root, path.parent) if root.has("textures") else {}
+    own = _textures(root, path.parent) if root.has("textures") else {}
+    lighting = _lighting(root.table("lighting")) if root.has("lighting") else Lighting()
     root.finish()
-    return Scene(tuple(objects), camera, num_frames, fps, sky, name, meta, textures)
+    textures = {**default_textures(road_texture), **own}
+    return Scene(
+        tuple(objects), camera, num_frames, fps, name=name, meta=meta, textures=textures, lighting=lighting
+    )
+
+
+def _lighting(table: Table) -> Lighting:
+    """[lighting]: the sun, ambient light and sky gradient (`torchflow.scene.lighting.Lighting`)."""
+    default = Lighting()
+    direction = table.vector("sun_direction", 3, default.sun_direction)
+    if not any(direction):
+        raise table.error("sun_direction", "a non-zero direction", list(direction))
+    lighting = Lighting(
+        sun_direction=direction,
+        sun=table.number("sun", default.sun, minimum=0.0),
+        ambient=table.number("ambient", default.ambient, minimum=0.0),
+        sky_horizon=table.vector("sky_horizon", 3, default.sky_horizon, low=0.0, high=1.0),
+        sky_zenith=table.vector("sky_zenith", 3, default.sky_zenith, low=0.0, high=1.0),
+    )
+    table.finish()
+    return lighting
 
 
 def _textures(root: Table, folder: Path) -> dict:
@@ -149,7 +174,7 @@ def _camera(table: Table, fps: float) -> CameraRig:
             "focal_mm", positive=True, expected="a focal length in mm > 0 (or give fx, fy)"
         )
         sensor_mm = table.number("sensor_width_mm", positive=True)
-        intrinsics = Intrinsics.from_focal_length(focal_mm, sensor_mm, width, height)
+        intrinsics = Intrinsics.from_focal_length(focal_mm, sensor_mm, width=width, height=height)
     trajectory = _trajectory(table.table("trajectory"), fps, camera=True)
     table.finish()
     return CameraRig(intrinsics, trajectory)

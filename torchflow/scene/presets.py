@@ -18,6 +18,7 @@ from torchflow.camera import Intrinsics
 from torchflow.errors import UserError
 from torchflow.scene.materials import Material
 from torchflow.scene.scene import CameraRig, Scene, SceneObject
+from torchflow.scene.textures import default_textures
 from torchflow.scene.trajectory import ConstantVelocity, OnboardCamera
 from torchflow.scene.urban import street, vehicle
 
@@ -40,9 +41,9 @@ PAPER_SEQUENCES: tuple[str, ...] = tuple(
 _NAME = re.compile(r"^(complex-)?S([1-4])T([1-4])$")
 
 
-def paper_intrinsics(width: int = 640, height: int = 480) -> Intrinsics:
+def paper_intrinsics(*, width: int = 640, height: int = 480) -> Intrinsics:
     """The paper's camera: 35 mm focal length on a 36 mm film back, at the given image size."""
-    return Intrinsics.from_focal_length(35.0, 36.0, width, height)
+    return Intrinsics.from_focal_length(35.0, 36.0, width=width, height=height)
 
 
 def paper_sequence(name: str, *, width: int = 640, height: int = 480, seed: int = 0) -> Scene:
@@ -80,9 +81,10 @@ def paper_sequence(name: str, *, width: int = 640, height: int = 480, seed: int 
         ]
     return Scene(
         objects=tuple(objects),
-        camera=CameraRig(paper_intrinsics(width, height), camera),
+        camera=CameraRig(paper_intrinsics(width=width, height=height), camera),
         num_frames=COMPLEX_FRAMES if complex_ else FRAMES[speed],
         fps=FPS,
         name=name,
         meta={"speed": speed, "texture": texture, "complex": complex_, "speed_mps": S1_SPEED * speed},
+        textures=default_textures(texture),
     )

@@ -146,6 +146,9 @@ def prism(center, radius: float, width: float, sides: int = 8, material: int = 0
 def subdivide(verts: torch.Tensor, faces: torch.Tensor, n: int):
     """Split every triangle into n² congruent triangles (each edge into n segments).
 
+    `verts` is (V, D): positions, or positions with other per-vertex attributes appended (e.g. uv as
+    (V, 5)), which are interpolated the same way; vertices are welded only where every column agrees.
+
     New vertices on an edge are computed from the edge's two end vertices in a canonical order (by
     vertex index), so both faces sharing the edge get bit-identical points and the mesh stays
     watertight; equal points are then welded into one vertex.
@@ -176,12 +179,12 @@ def subdivide(verts: torch.Tensor, faces: torch.Tensor, n: int):
     sorted_w = (
         weights[:, None, :].expand(-1, faces.shape[0], -1).gather(2, order[None].expand(len(ij), -1, -1))
     )
-    corners = v64[sorted_ids]  # F×3×3
+    corners = v64[sorted_ids]  # F×3×D
     w = sorted_w.to(torch.float64)  # L×F×3
     points = (w[..., 0:1] * corners[None, :, 0] + w[..., 1:2] * corners[None, :, 1]) + w[..., 2:3] * corners[
         None, :, 2
     ]
-    points = (points / n).permute(1, 0, 2).reshape(-1, 3)  # (F·L)×3
+    points = (points / n).permute(1, 0, 2).reshape(-1, v64.shape[1])  # (F·L)×D
     welded, inverse = torch.unique(points, dim=0, return_inverse=True)
     local = small[None] + (torch.arange(faces.shape[0]) * len(ij))[:, None, None]
     new_faces = inverse[local.reshape(-1, 3)]

@@ -18,6 +18,7 @@ from torchflow.scene import presets
 from torchflow.scene.materials import Material
 from torchflow.scene.primitives import box, grid
 from torchflow.scene.scene import CameraRig, Scene, SceneObject
+from torchflow.scene.textures import default_textures
 from torchflow.scene.trajectory import ConstantVelocity, OnboardCamera, Static
 from torchflow.scene.urban import StreetLayout, street, vehicle
 
@@ -135,11 +136,12 @@ def random_pair(seed: int, index: int, ranges: RandomRanges, size: tuple[int, in
     }
     scene = Scene(
         objects=tuple(objects),
-        camera=CameraRig(presets.paper_intrinsics(width, height), camera),
+        camera=CameraRig(presets.paper_intrinsics(width=width, height=height), camera),
         num_frames=frame + 2,
         fps=presets.FPS,
         name=meta["sequence"],
         meta={"speed": meta["speed"], "texture": texture, "complex": vehicles > 0, "speed_mps": speed},
+        textures=default_textures(texture),
     )
     return scene, frame, meta
 
@@ -173,9 +175,10 @@ def make_pair_scene(size: tuple[int, int] = (64, 64), motion: str = "forward", s
     )
     return Scene(
         objects=(SceneObject("ground", ground, 0, Static()), SceneObject("box", cube, 1, Static())),
-        camera=CameraRig(presets.paper_intrinsics(width, height), camera),
+        camera=CameraRig(presets.paper_intrinsics(width=width, height=height), camera),
         num_frames=2,
         fps=fps,
         name=f"make_pair-{motion}",
         meta={"speed": 1 if motion == "forward" else 0, "texture": 1, "complex": False},
+        textures=default_textures(1),
     )

@@ -1,4 +1,4 @@
-"""The scene model: rigid objects on trajectories, a camera rig, frame rate and sky.
+"""The scene model: rigid objects on trajectories, a camera rig, frame rate, textures and light.
 
 A scene describes what exists and how it moves; it holds no rasterisation code. The renderer reads it
 at a frame through `camera_triangles`, which composes every transform in float64 relative to the
@@ -16,6 +16,7 @@ import torch
 from torchflow.camera import Intrinsics
 from torchflow.errors import UserError
 from torchflow.scene import transforms
+from torchflow.scene.lighting import Lighting
 from torchflow.scene.mesh import Mesh
 from torchflow.scene.trajectory import Static, Trajectory
 
@@ -53,28 +54,29 @@ class CameraRig:
 
 @dataclass(frozen=True)
 class Scene:
-    """Objects, a camera, a frame rate and a number of frames.
+    """Objects, a camera, a frame rate, a number of frames, and the textures and light of the images.
 
     Attributes:
         objects: the rigid objects.
         camera: the camera rig.
         num_frames: frames 0 .. num_frames - 1, frame k at time k / fps.
         fps: frames per second (> 0).
-        sky: RGB colour in [0, 1] of the sky (used by image formation).
         name: a label, e.g. the paper sequence name.
         meta: free-form facts about the scene (speed, texture, ...).
-        textures: {material id: `torchflow.scene.textures.Texture`} overriding the procedural
-            defaults of image formation (e.g. image files named in a scene file).
+        textures: {material id: `torchflow.scene.textures.Texture`}, the texture of every material the
+            images show (presets put the procedural textures of `torchflow.scene.textures` here, scene
+            files their own images over those).
+        lighting: the sun, ambient light and sky gradient of the images.
     """
 
     objects: tuple[SceneObject, ...]
     camera: CameraRig
     num_frames: int
     fps: float = 24.0
-    sky: tuple[float, float, float] = (0.55, 0.7, 0.9)
     name: str = ""
     meta: dict = field(default_factory=dict)
     textures: dict = field(default_factory=dict)
+    lighting: Lighting = field(default_factory=Lighting)
 
     def __post_init__(self):
         object.__setattr__(self, "objects", tuple(self.objects))

@@ -27,8 +27,9 @@ from torchflow.io.atomic import write_bytes_atomic
 from torchflow.scene import primitives, transforms
 from torchflow.scene.presets import paper_sequence
 from torchflow.scene.scene import CameraRig, Scene, SceneObject
+from torchflow.scene.textures import default_textures
 from torchflow.scene.trajectory import Keyframes
-from torchflow.truth.flow import render_pair
+from torchflow.truth import render_pair
 
 SIZES = {"320x240": (240, 320), "640x480": (480, 640), "1280x960": (960, 1280)}
 
@@ -55,8 +56,15 @@ def _ground_scene(height: int, width: int) -> Scene:
     plane = primitives.grid((-100.0, 200.0, 0.0), (400.0, 0, 0), (0, -400.0, 0), 8, 8)
     rotation = transforms.rotation_zyx(0.0, -8.0) @ transforms.WORLD_R_CAMERA
     poses = [transforms.rigid(rotation, (0.0, 0.0, 1.5)), transforms.rigid(rotation, (0.3, 0.05, 1.5))]
-    camera = CameraRig(paper_intrinsics(width, height), Keyframes([0.0, 1.0 / 24], poses))
-    return Scene((SceneObject("ground", plane, 0),), camera, num_frames=2, fps=24.0, name="ground-plane")
+    camera = CameraRig(paper_intrinsics(width=width, height=height), Keyframes([0.0, 1.0 / 24], poses))
+    return Scene(
+        (SceneObject("ground", plane, 0),),
+        camera,
+        num_frames=2,
+        fps=24.0,
+        name="ground-plane",
+        textures=default_textures(1),
+    )
 
 
 def _plane_flow(scene: Scene) -> torch.Tensor:

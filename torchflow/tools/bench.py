@@ -45,17 +45,12 @@ def raster_case(
 ) -> dict:
     """Time one case in this process at `size` (H, W); returns a dict of figures."""
     from torchflow.raster import rasterize
-    from torchflow.scene.demo import demo_view
+    from torchflow.scene.demo import demo_scene
+    from torchflow.view import FrameView
 
-    view = demo_view(width=size[1], height=size[0])
-    if subdivision > 1:
-        view = view.subdivided(subdivision)
-    verts = view.verts_camera(torch.float32, device=device)
-    faces = view.faces.to(device)
-    face_object = view.face_object.to(device)
+    view = FrameView.of(demo_scene(size=size, subdivide=subdivision), 0, device=device)
+    verts, faces, face_object, solids = view.verts, view.faces, view.face_slot, view.face_solid
     rss_before = _peak_rss_mb()
-
-    solids = None if view.face_solid is None else view.face_solid.to(device)
 
     def run(face_solid=None):
         fragments = rasterize(verts, faces, view.intrinsics, face_object=face_object, face_solid=face_solid)
@@ -142,13 +137,12 @@ FLOW_CASES = ("S1T1", "complex-S4T4")
 def flow_case(name: str, repeats: int, device: str, size: tuple[int, int] = (480, 640)) -> dict:
     """Time `render_pair` (flow + mask) and its two rasters for the first pair of a paper sequence at
     `size` (H, W)."""
-    from torchflow.raster import rasterize
     from torchflow.scene.presets import paper_sequence
-    from torchflow.truth.flow import render_pair
+    from torchflow.truth import render_pair
+    from torchflow.view import FrameView
 
     scene = paper_sequence(name, width=size[1], height=size[0])
-    geometry = scene.geometry
-    faces = geometry.faces.to(device)
+    faces = scene.geometry.faces
 
     def sync():
         if device.startswith("cuda"):
@@ -159,12 +153,9 @@ def flow_case(name: str, repeats: int, device: str, size: tuple[int, int] = (480
         sync()
         return out
 
-    def rasters():
+    def rasters():  # the two frame views render_pair makes, each rasterised once
         for frame in (0, 1):
-            verts = scene.camera_triangles(frame, device=device)
-            solids = geometry.solids(scene.camera_T_objects(frame)).to(device)
-            face_object = geometry.face_slot.to(device)
-            rasterize(verts, faces, scene.intrinsics, face_object=face_object, face_solid=solids)
+            FrameView.of(scene, frame, device=device).fragments()
         sync()
 
     out = pair()
@@ -286,7 +277,7 @@ def bench_images(
     `size` (H, W)."""
     from torchflow.evaluation.validate import backward_warp, nrmse
     from torchflow.scene.presets import paper_sequence
-    from torchflow.truth.flow import render_pair
+    from torchflow.truth import render_pair
 
     results = []
     outputs = ("flow", "valid", "image1", "image2")
@@ -332,7 +323,7 @@ def bench_images_all_pairs(
     line."""
     from torchflow.evaluation.validate import backward_warp, nrmse
     from torchflow.scene.presets import paper_sequence
-    from torchflow.truth.flow import render_pair
+    from torchflow.truth import render_pair
 
     results = []
     for name in cases:

@@ -25,38 +25,50 @@ def _depth_image(depth: np.ndarray) -> np.ndarray:
     return np.round(inverse / top * 255).astype(np.uint8)
 
 
+DEPTH_CM_MAX = 65534  # cm: 655.34 m; 65535 marks farther surfaces, 0 the sky
+
+
+def _depth_cm(depth: np.ndarray) -> np.ndarray:
+    """(H, W) depth in metres -> uint16 centimetres, rounded; 0 where no surface (sky), 65535 where the
+    surface is farther than 655.34 m (the demo street ends well before that)."""
+    cm = np.round(np.where(np.isfinite(depth), depth, 0.0) * 100)
+    return np.where(cm > DEPTH_CM_MAX, 65535, cm).astype(np.uint16)
+
+
 def write_demo(out: Path, size: tuple[int, int] = (480, 640), device: str = "cpu") -> None:
     """Write the demo folder `out` (created if needed) and print one line per part with its timing.
 
-    `size` is (H, W).
+    `size` is (H, W). The folder gets depth.png (inverse depth, near bright), depth_cm.png (uint16 camera
+    z in centimetres, 0 on sky, 65535 past 655.34 m), material.png and material_raw.png (the surface
+    material per pixel, colour-coded and as uint16 material id + 1, 0 on sky) of the demo street, then
+    image1.png, image2.png, warped.png, flow_color.png, mask.png and flow_legend.png of complex-S4T4's
+    first pair.
     """
     height, width = size
     from torchflow.io.png import write_png
-    from torchflow.raster import rasterize
-    from torchflow.scene.demo import demo_view
+    from torchflow.scene.demo import demo_scene
+    from torchflow.view import FrameView
 
     out.mkdir(parents=True, exist_ok=True)
-    view = demo_view(width=width, height=height)
-    verts = view.verts_camera(torch.float32, device=device)
-    faces, face_object = view.faces.to(device), view.face_object.to(device)
-    solids = view.face_solid.to(device)  # the buildings' far walls are skipped, as in render_pair
-    rasterize(verts, faces, view.intrinsics, face_object=face_object, face_solid=solids)  # warm-up
+    scene = demo_scene(size=size)
+    FrameView.of(scene, 0, device=device).fragments()  # warm-up
+    view = FrameView.of(scene, 0, device=device)
     start = time.perf_counter()
-    fragments = rasterize(verts, faces, view.intrinsics, face_object=face_object, face_solid=solids)
+    fragments = view.fragments()  # the buildings' far walls are skipped, as in render_pair
     elapsed = (time.perf_counter() - start) * 1e3
+    faces = view.faces
     depth = fragments.depth[0].cpu().numpy()
-    ids = fragments.object_id[0].cpu().numpy()
+    # the demo street is one object: colour its surfaces by material instead
+    material = torch.cat((torch.tensor([-1]), scene.geometry.face_material))
+    ids = material.index_select(0, (fragments.face_id[0].cpu() + 1).view(-1)).view(height, width).numpy()
     write_png(out / "depth.png", _depth_image(depth))
-    write_png(
-        out / "depth_mm.png",
-        np.where(np.isfinite(depth), np.clip(depth * 1000, 0, 65535), 0).astype(np.uint16),
-    )
-    write_png(out / "object_id.png", _colourise_ids(ids))
-    write_png(out / "object_id_raw.png", (ids + 1).astype(np.uint16))
+    write_png(out / "depth_cm.png", _depth_cm(depth))
+    write_png(out / "material.png", _colourise_ids(ids))
+    write_png(out / "material_raw.png", (ids + 1).astype(np.uint16))
     print(
         f"rendered demo view: {faces.shape[0]} triangles at {width}x{height} in {elapsed:.1f} ms "
-        f"({torch.get_num_threads()} threads, {device}); wrote depth.png, depth_mm.png, object_id.png, "
-        f"object_id_raw.png to {out}"
+        f"({torch.get_num_threads()} threads, {device}); wrote depth.png, depth_cm.png, material.png, "
+        f"material_raw.png to {out}"
     )
     _demo_flow(out, width, height, device)
 
@@ -71,7 +83,7 @@ def _demo_flow(out: Path, width: int, height: int, device: str) -> None:
     from torchflow.evaluation.validate import backward_warp, nrmse
     from torchflow.io.png import write_png
     from torchflow.scene.presets import paper_sequence
-    from torchflow.truth.flow import render_pair
+    from torchflow.truth import render_pair
     from torchflow.viz import color_wheel_legend, flow_to_color
 
     def rgb(image):

@@ -1,17 +1,16 @@
 """Ground truth between frames of a scene: flow under ego and object motion, and occlusion masks."""
 
 from torchflow.truth.flow import (
-    DEFAULT_OUTPUTS,
     MASK_BEHIND,
     MASK_LEAVES,
     MASK_OCCLUDED,
     MASK_SKY,
     MASK_VALID,
-    OUTPUTS,
+    object_motions,
     point_flow,
-    ray_triangle,
-    render_pair,
 )
+from torchflow.truth.occlusion import occluded, ray_triangle
+from torchflow.truth.pair import DEFAULT_OUTPUTS, OUTPUTS, render_pair
 
 __all__ = [
     "DEFAULT_OUTPUTS",
@@ -21,6 +20,8 @@ __all__ = [
     "MASK_SKY",
     "MASK_VALID",
     "OUTPUTS",
+    "object_motions",
+    "occluded",
     "point_flow",
     "ray_triangle",
     "render_pair",

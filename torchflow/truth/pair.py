@@ -1,0 +1,160 @@
+"""`render_pair`: the ground truth (and images) between `frame` and `frame + 1` of a scene.
+
+Both frames are read as `torchflow.view.FrameView`s, made once each; every output is computed from them
+(the flow from the first view's Fragments, the occlusion test against the second's, images from the same
+Fragments where the image resolution allows), and only what is asked for is computed: without a mask
+the second frame is never rasterised, without images nothing is textured.
+"""
+
+from __future__ import annotations
+
+import torch
+
+from torchflow.errors import UserError
+from torchflow.render import DEFAULT_BLUR_SIGMA, DEFAULT_SUPERSAMPLE, render_image
+from torchflow.scene.lighting import Lighting
+from torchflow.scene.scene import Scene
+from torchflow.truth.flow import object_motions, point_flow
+from torchflow.view import FrameView
+
+__all__ = ["DEFAULT_OUTPUTS", "OUTPUTS", "render_pair"]
+
+OUTPUTS = frozenset(
+    {
+        "flow",
+        "mask",
+        "valid",
+        "flow_backward",
+        "mask_backward",
+        "valid_backward",
+        "depth",
+        "object_id",
+        "face_id",
+        "image1",
+        "image2",
+    }
+)
+DEFAULT_OUTPUTS = ("flow", "mask", "valid")
+_DIRECTIONS = (("flow", "mask", "valid", 0, 1), ("flow_backward", "mask_backward", "valid_backward", 1, 0))
+
+
+def render_pair(
+    scene: Scene,
+    frame: int,
+    *,
+    outputs=DEFAULT_OUTPUTS,
+    dtype: torch.dtype = torch.float32,
+    device=None,
+    near: float = 0.05,
+    occlusion_tolerance: float = 1e-3,
+    supersample: int = DEFAULT_SUPERSAMPLE,
+    blur_sigma: float | None = None,
+    textures: dict | None = None,
+    lighting: Lighting | None = None,
+) -> dict:
+    """Ground truth between `frame` and `frame + 1` of a scene.
+
+    Args:
+        scene: the scene.
+        frame: first frame of the pair, in [0, num_frames - 2].
+        outputs: names to compute, from `torchflow.truth.OUTPUTS`; only these are computed.
+        dtype: float32 or float64 for every floating output except the images (float32).
+        device: where to render (default CPU).
+        near: near plane of the camera.
+        occlusion_tolerance: relative depth margin of the occlusion test (`torchflow.truth.occlusion`).
+        supersample: images only: k in (1, 2, 4), rendered at k× resolution and box-filtered
+            (`torchflow.render`); the flow stays at the final pixel centres. Default 2: with the
+            default blur it keeps the back-warp NRMSE of every paper pair below the paper's.
+        blur_sigma: images only: Gaussian anti-aliasing filter in pixels (default
+            `torchflow.render.DEFAULT_BLUR_SIGMA`; 0 for none).
+        textures: images only: {material id: Texture or MipTexture}; default the scene's own textures.
+        lighting: images only: a `torchflow.scene.lighting.Lighting`; default the scene's.
+
+    Without "mask" or "valid" (or their backward twins) no second raster is made and occlusion is not
+    tested: "flow" is then NaN on sky, behind the camera and leaving the image, and carries the true
+    motion of points that are hidden at the other frame.
+
+    Returns:
+        A dict with the requested entries:
+            "flow", "flow_backward": (2, H, W) dtype, channel 0 = u (right), 1 = v (down), in pixels;
+                forward from `frame` to `frame + 1`, backward from `frame + 1` to `frame`; NaN where the
+                mask is not 0.
+            "mask", "mask_backward": (H, W) uint8 codes (`torchflow.truth.flow`: 0 valid, 1 sky,
+                2 leaves the image, 3 occluded, 4 behind the camera).
+            "valid", "valid_backward": (H, W) bool, mask == 0.
+            "depth": (H, W) camera z of `frame` (+inf on sky); "object_id", "face_id": (H, W) int64 (-1 sky).
+            "image1", "image2": (3, H, W) float32 RGB in [0, 1] of `frame` and `frame + 1`.
+        and always "intrinsics" (3, 3) float64 K and "world_T_camera" (2, 4, 4) float64, the poses of
+        `frame` and `frame + 1`.
+    """
+    outputs = _check_request(scene, frame, outputs, dtype, occlusion_tolerance)
+    views = tuple(FrameView.of(scene, frame + k, dtype=dtype, device=device, near=near) for k in (0, 1))
+    result = {
+        "intrinsics": scene.intrinsics.K,
+        "world_T_camera": torch.stack([view.world_T_camera for view in views]),
+    }
+    result.update(_flows(views, outputs, scene.moving_objects, occlusion_tolerance))
+    result.update(_first_frame(views[0], outputs))
+    if outputs & {"image1", "image2"}:
+        if dtype != torch.float32:  # images are float32 whatever the ground truth's dtype
+            views = tuple(FrameView.of(scene, v.frame, device=device, near=near) for v in views)
+        blur = DEFAULT_BLUR_SIGMA if blur_sigma is None else blur_sigma
+        for key, view in (("image1", views[0]), ("image2", views[1])):
+            if key in outputs:
+                result[key] = render_image(
+                    view, textures, supersample=supersample, lighting=lighting, blur_sigma=blur
+                )
+    return result
+
+
+def _check_request(scene: Scene, frame, outputs, dtype, occlusion_tolerance) -> set:
+    """The requested output names as a set, after checking every argument of a request."""
+    outputs = set(outputs)
+    unknown = outputs - OUTPUTS
+    if unknown:
+        raise UserError(f"outputs has unknown names {sorted(unknown)}; choose from {sorted(OUTPUTS)}")
+    if dtype not in (torch.float32, torch.float64):
+        raise UserError(f"dtype must be torch.float32 or torch.float64, got {dtype}")
+    if not isinstance(frame, int) or isinstance(frame, bool) or not 0 <= frame < scene.num_frames - 1:
+        raise UserError(
+            f"frame must be an int in [0, {scene.num_frames - 2}] (the pair's first frame) for scene "
+            f"{scene.name!r} with {scene.num_frames} frames, got {frame!r}"
+        )
+    if not (occlusion_tolerance >= 0 and occlusion_tolerance < 1):
+        raise UserError(f"occlusion_tolerance must be in [0, 1), got {occlusion_tolerance!r}")
+    return outputs
+
+
+def _flows(views, outputs: set, moving: bool, tolerance: float) -> dict:
+    """The requested flows, masks and valid maps of both directions."""
+    result = {}
+    for flow_key, mask_key, valid_key, src, dst in _DIRECTIONS:
+        wanted = outputs & {flow_key, mask_key, valid_key}
+        if not wanted:
+            continue
+        source, target = views[src], views[dst]
+        motion = object_motions(source.camera_T_objects, target.camera_T_objects, moving)
+        # the destination is rasterised only for the occlusion test of a mask
+        occlusion = (target.fragments(), target.verts, target.faces) if wanted - {flow_key} else (None,) * 3
+        flow, mask = point_flow(
+            source.fragments(), motion, source.intrinsics, source.near, *occlusion, tolerance
+        )
+        values = {flow_key: flow, mask_key: mask, valid_key: None if mask is None else mask == 0}
+        result.update({key: values[key] for key in wanted})
+    return result
+
+
+def _first_frame(view: FrameView, outputs: set) -> dict:
+    """Depth, face ids and object ids of the first frame, where asked for."""
+    result = {}
+    fragments = view.fragments() if outputs & {"depth", "face_id", "object_id"} else None
+    if "depth" in outputs:
+        result["depth"] = fragments.depth[0]
+    if "face_id" in outputs:
+        result["face_id"] = fragments.face_id[0]
+    if "object_id" in outputs:
+        slot = fragments.object_id[0]
+        slot_ids = view.geometry.slot_ids.to(view.device)
+        table = torch.cat((slot_ids.new_full((1,), -1), slot_ids))  # entry 0: sky
+        result["object_id"] = table.index_select(0, (slot + 1).view(-1)).view(slot.shape)
+    return result

@@ -1,0 +1,168 @@
+"""One frame of a scene seen from its camera: the object every stage that renders a frame reads.
+
+`FrameView.of(scene, frame)` composes every transform in float64 relative to the camera and casts the
+camera-space vertices once; ground truth, images, the benchmarks and the demo all take the view, and its
+Fragments are rasterised on first use and kept, so a frame is rasterised once however many stages read
+it. A supersampled image asks for `fragments(k)`, the same triangles through the camera scaled k times.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import torch
+
+from torchflow.camera import Intrinsics
+from torchflow.errors import UserError
+from torchflow.raster import rasterize
+from torchflow.raster.fragments import Fragments
+from torchflow.scene import transforms
+from torchflow.scene.scene import Scene, SceneGeometry
+
+__all__ = ["FrameView"]
+
+
+@dataclass(frozen=True, eq=False)
+class FrameView:
+    """The camera-space triangles of one frame, with everything per face that rendering reads.
+
+    Attributes:
+        scene: the scene the view was made from (its textures and lighting are the images' defaults).
+        frame: the frame (a real-valued frame for a pose given explicitly is still labelled by it).
+        verts: (V, 3) camera-space vertices in the view's dtype and device, composed in float64 and then
+            cast; differentiable in `world_T_camera` when that requires grad.
+        faces: (F, 3) int64 on the view's device.
+        face_slot: (F,) int64 index of each face's object in `scene.objects`; the rasteriser copies it
+            into `Fragments.object_id`.
+        face_solid: (F,) int64 closed-surface id per face (-1 open, and for objects whose transform
+            mirrors), for the rasteriser's back-face skipping.
+        world_T_camera: (4, 4) float64 camera pose (OpenCV camera axes).
+        camera_T_objects: (O, 4, 4) float64 camera_T_object of every object, composed in float64.
+        intrinsics: the camera at the final image size.
+        near: near plane of the camera.
+    """
+
+    scene: Scene
+    frame: int
+    verts: torch.Tensor
+    faces: torch.Tensor
+    face_slot: torch.Tensor
+    face_solid: torch.Tensor
+    world_T_camera: torch.Tensor  # noqa: N815 - frame names follow dst_T_src
+    camera_T_objects: torch.Tensor  # noqa: N815
+    intrinsics: Intrinsics
+    near: float = 0.05
+    _fragments: dict = field(default_factory=dict, repr=False)
+
+    @classmethod
+    def of(
+        cls,
+        scene: Scene,
+        frame: int,
+        *,
+        dtype: torch.dtype = torch.float32,
+        device=None,
+        near: float = 0.05,
+        camera_pose: torch.Tensor | None = None,
+    ) -> FrameView:
+        """The view of `frame` of `scene`.
+
+        Args:
+            scene: the scene.
+            frame: a frame in [0, scene.num_frames - 1].
+            dtype: float32 or float64, of the camera-space vertices (and so of everything rendered).
+            device: where to render (default CPU).
+            near: near plane.
+            camera_pose: optional (4, 4) world_T_camera replacing `scene.camera_pose(frame)`; it may
+                require grad, and then the vertices are differentiable in it. The objects stay where the
+                scene puts them at `frame`.
+        """
+        if dtype not in (torch.float32, torch.float64):
+            raise UserError(f"dtype must be torch.float32 or torch.float64, got {dtype!r}")
+        if not (near > 0 and near < float("inf")):
+            raise UserError(f"near must be a positive finite number, got {near!r}")
+        device = torch.device("cpu") if device is None else torch.device(device)
+        if camera_pose is None:
+            world_T_camera = scene.camera_pose(frame)  # noqa: N806
+        else:
+            _check_pose(camera_pose)
+            scene.time(frame)  # checks the frame
+            world_T_camera = camera_pose.to(torch.float64).cpu()  # noqa: N806
+        object_poses = scene.object_poses(frame)
+        if not bool(torch.isfinite(world_T_camera.detach()).all()) or not bool(
+            torch.isfinite(object_poses).all()
+        ):
+            raise UserError(
+                f"scene {scene.name!r}: a trajectory gives a NaN or Inf pose at frame {frame} "
+                "(the camera's or an object's)"
+            )
+        camera_T_objects = transforms.inverse(world_T_camera) @ object_poses  # noqa: N806
+        geometry = scene.geometry
+        return cls(
+            scene=scene,
+            frame=frame,
+            verts=geometry.to_camera(camera_T_objects).to(dtype=dtype, device=device),
+            faces=geometry.faces.to(device),
+            face_slot=geometry.face_slot.to(device),
+            face_solid=geometry.solids(camera_T_objects.detach()).to(device),
+            world_T_camera=world_T_camera,
+            camera_T_objects=camera_T_objects,
+            intrinsics=scene.intrinsics,
+            near=near,
+        )
+
+    @property
+    def geometry(self) -> SceneGeometry:
+        """The scene's packed meshes (uv, materials, object ids and slots of the faces and vertices)."""
+        return self.scene.geometry
+
+    @property
+    def dtype(self) -> torch.dtype:
+        return self.verts.dtype
+
+    @property
+    def device(self) -> torch.device:
+        return self.verts.device
+
+    @property
+    def camera_T_world(self) -> torch.Tensor:  # noqa: N802 - frame names follow dst_T_src
+        """(4, 4) float64, the inverse of `world_T_camera`."""
+        return transforms.inverse(self.world_T_camera)
+
+    def intrinsics_at(self, supersample: int = 1) -> Intrinsics:
+        """The camera scaled to `supersample` times the final resolution."""
+        if supersample == 1:
+            return self.intrinsics
+        cam = self.intrinsics
+        return cam.scaled(cam.height * supersample, cam.width * supersample)
+
+    def fragments(self, supersample: int = 1) -> Fragments:
+        """The view's Fragments at `supersample` times the final resolution, rasterised on first use.
+
+        Fragments of a view whose vertices require grad are not kept (each call builds its own graph).
+        """
+        held = self._fragments.get(supersample)
+        if held is not None:
+            return held
+        fragments = rasterize(
+            self.verts,
+            self.faces,
+            self.intrinsics_at(supersample),
+            near=self.near,
+            face_object=self.face_slot,
+            face_solid=self.face_solid,
+        )
+        if not self.verts.requires_grad:
+            self._fragments[supersample] = fragments
+        return fragments
+
+
+def _check_pose(pose) -> None:
+    if (
+        not isinstance(pose, torch.Tensor)
+        or pose.shape != (4, 4)
+        or not pose.is_floating_point()
+        or not bool(torch.isfinite(pose.detach()).all())
+    ):
+        found = tuple(pose.shape) if isinstance(pose, torch.Tensor) else pose
+        raise UserError(f"camera_pose must be a finite float (4, 4) world_T_camera, got {found!r}")
