@@ -1,10 +1,12 @@
-"""`torchflow export` (torchflow.data.export) and `FlowFolderDataset` (torchflow.data.flow_folder), at 64×48."""
+"""`torchflow export` (torchflow.data.export) and `FlowFolderDataset` (data.flow_folder), at 64×48."""
 
 from __future__ import annotations
 
 import json
 import shutil
 import sys
+import threading
+import time
 from pathlib import Path
 
 import numpy as np
@@ -13,6 +15,7 @@ import torch
 
 import torchflow.data.export as export_module
 from torchflow.data.flow_folder import FlowFolderDataset
+from torchflow.errors import UserError
 from torchflow.io import (
     read_exr_depth,
     read_exr_flow,
@@ -22,6 +25,7 @@ from torchflow.io import (
     write_flo,
     write_png,
 )
+from torchflow.io.atomic import atomic_path, temporary_target
 from torchflow.scene.presets import paper_sequence
 from torchflow.tools.cli import main
 from torchflow.truth import render_pair
@@ -78,6 +82,8 @@ class TestLayout:
     def test_files_and_manifest(self, clean):
         files = tree(clean)
         manifest = json.loads(files.pop("manifest.json"))
+        settings = json.loads(files.pop("settings.json"))
+        assert settings == {"preset": "paper", "width": WIDTH, "height": HEIGHT, "supersample": 1}
         assert sorted(e["path"] for e in manifest["files"]) == sorted(files)
         assert (manifest["width"], manifest["height"], manifest["supersample"]) == (WIDTH, HEIGHT, 1)
         assert manifest["sequences"] == {name: {"frames": 10} for name in SEQUENCES}
@@ -164,13 +170,15 @@ class TestResume:
 
         monkeypatch.setattr(export_module, "_write_file", dies_after_40)
         with pytest.raises(KeyboardInterrupt):
-            export(tmp_path)
+            export_module.export(tmp_path, SEQUENCES, size=(HEIGHT, WIDTH), supersample=1, progress=False)
         monkeypatch.setattr(export_module, "_write_file", write_file)
         partial, full = tree(tmp_path), tree(clean)
-        assert "manifest.json" not in partial and len(partial) == 40
+        assert "manifest.json" not in partial and len(partial) == 40 + 1  # settings.json came first
         assert all(partial[path] == full[path] for path in partial)  # what exists is complete
-        (tmp_path / "S4T1/image/.frame_0005.png.dead.tmp").write_bytes(b"half")  # a kill -9 leftover
+        stale = tmp_path / "S4T1/image/.frame_0005.png.torchflow-0badc0de.tmp"  # what kill -9 leaves
+        stale.write_bytes(b"half")
         (tmp_path / "S4T1/depth/frame_0001.exr").unlink()
+        (tmp_path / "S4T1/image/.frame_0005.png.swp").write_bytes(b"an editor's, not ours")
 
         renders = []
         monkeypatch.setattr(
@@ -180,6 +188,8 @@ class TestResume:
         )
         export(tmp_path, "--resume")
         assert tree(tmp_path) == full
+        assert not stale.exists() and (tmp_path / "S4T1/image/.frame_0005.png.swp").is_file()
+        assert sorted(p.name for p in tmp_path.rglob(".*")) == [".frame_0005.png.swp"]  # no lock either
         # complete pairs are not rendered again: S4T1's 0, 2, 3 (pair 4 was cut short, 1 lost its depth)
         assert renders == [("S4T1", k) for k in (1, *range(4, 9))] + [("complex-S4T1", k) for k in range(9)]
 
@@ -205,6 +215,155 @@ class TestResume:
         export(clean, "--resume")
         assert tree(clean) == before
         assert "rendered 0 pairs, wrote 0 files" in capsys.readouterr().out
+
+
+def interrupted(out: Path, monkeypatch, after: int = 5) -> None:
+    """An export of ARGS into `out` stopped (as by Ctrl-C) after `after` files, before its manifest."""
+    write_file = export_module._write_file
+    written = []
+
+    def dies(path, *args):
+        if len(written) == after:
+            raise KeyboardInterrupt
+        write_file(path, *args)
+        written.append(path)
+
+    with monkeypatch.context() as patch:
+        patch.setattr(export_module, "_write_file", dies)
+        with pytest.raises(KeyboardInterrupt):
+            export_module.export(out, SEQUENCES, size=(HEIGHT, WIDTH), supersample=1, progress=False)
+    assert not (out / "manifest.json").exists()
+
+
+class TestSettings:
+    def test_recorded_before_the_first_file(self, tmp_path, monkeypatch):
+        seen = []
+
+        def first_file(path, *args):
+            seen.append(json.loads((tmp_path / "settings.json").read_text()))
+            raise KeyboardInterrupt
+
+        monkeypatch.setattr(export_module, "_write_file", first_file)
+        with pytest.raises(KeyboardInterrupt):
+            export_module.export(tmp_path, SEQUENCES, size=(HEIGHT, WIDTH), supersample=1, progress=False)
+        assert seen == [{"preset": "paper", "width": WIDTH, "height": HEIGHT, "supersample": 1}]
+        assert sorted(p.name for p in tmp_path.iterdir()) == ["S4T1", "settings.json"]  # no lock, no manifest
+        assert not list(tmp_path.rglob("*.*.*"))  # nor any temporary file
+
+    @pytest.mark.parametrize(
+        ("extra", "message"),
+        [
+            (["--size", "32x24"], "has width=64, height=48, this export width=32, height=24"),
+            (["--supersample", "2"], "has supersample=1, this export supersample=2"),
+        ],
+    )
+    def test_resume_with_other_settings_refused(self, tmp_path, monkeypatch, capsys, extra, message):
+        interrupted(tmp_path, monkeypatch)
+        before = tree(tmp_path)
+        settings = {"--size": f"{WIDTH}x{HEIGHT}", "--supersample": "1", extra[0]: extra[1]}
+        args = ["--sequences", ",".join(SEQUENCES), *(x for item in settings.items() for x in item)]
+        assert main(["export", "--out", str(tmp_path), *args, "--no-progress", "--resume"]) == 2
+        err = capsys.readouterr().err
+        assert err.startswith(f"torchflow export: error: --out {tmp_path}: its settings.json {message}")
+        assert err.count("\n") == 1
+        assert tree(tmp_path) == before  # nothing written, nothing mixed in
+
+    def test_resume_with_the_same_settings_completes(self, clean, tmp_path, monkeypatch):
+        interrupted(tmp_path, monkeypatch)
+        export(tmp_path, "--resume")
+        assert tree(tmp_path) == tree(clean)
+
+    def test_folder_without_settings_checked_against_its_manifest(self, clean, tmp_path, capsys):
+        shutil.copytree(clean, tmp_path, dirs_exist_ok=True)
+        (tmp_path / "settings.json").unlink()  # as exports made before settings.json were
+        assert main(["export", "--out", str(tmp_path), *ARGS, "--size", "32x24", "--resume"]) == 2
+        assert "its manifest.json has width=64, height=48" in capsys.readouterr().err
+
+    def test_python_size_is_height_width(self, tmp_path):
+        export_module.export(
+            tmp_path, ["S4T1"], formats=["flo"], size=(12, 16), supersample=1, progress=False
+        )
+        assert read_png(tmp_path / "S4T1/image/frame_0000.png").shape == (12, 16, 3)
+        assert read_flo(tmp_path / "S4T1/flow/frame_0000.flo").shape == (2, 12, 16)
+        with pytest.raises(ValueError, match=r"size must be \(height, width\)"):
+            export_module.export(tmp_path, ["S4T1"], size=(12,), progress=False)
+
+
+CORRUPT = {
+    "not json": b'{"preset": "paper", "wid',
+    "not utf-8": b"\xff\xfe\x00",
+    "a list": b"[1, 2]",
+}
+
+
+class TestCorruptFiles:
+    @pytest.mark.parametrize("content", CORRUPT.values(), ids=CORRUPT.keys())
+    @pytest.mark.parametrize("name", ["settings.json", "manifest.json"])
+    def test_one_line_naming_the_file(self, clean, tmp_path, capsys, name, content):
+        shutil.copytree(clean, tmp_path, dirs_exist_ok=True)
+        (tmp_path / name).write_bytes(content)
+        assert main(["export", "--out", str(tmp_path), *ARGS, "--resume"]) == 2
+        err = capsys.readouterr().err
+        assert err.startswith(f"torchflow export: error: {tmp_path / name}: ") and err.count("\n") == 1
+
+    def test_manifest_without_files(self, clean, tmp_path):
+        shutil.copytree(clean, tmp_path, dirs_exist_ok=True)
+        (tmp_path / "manifest.json").write_text('{"width": 64, "files": [{"kind": "image"}]}')
+        with pytest.raises(UserError, match="manifest.json: not a torchflow export manifest"):
+            export_module.export(tmp_path, SEQUENCES, size=(HEIGHT, WIDTH), supersample=1, progress=False)
+
+    def test_deleting_the_corrupt_manifest_and_resuming_mends_it(self, clean, tmp_path):
+        shutil.copytree(clean, tmp_path, dirs_exist_ok=True)
+        (tmp_path / "manifest.json").unlink()
+        export(tmp_path, "--resume")
+        assert tree(tmp_path) == tree(clean)
+
+
+class TestTemporaries:
+    def test_names_are_recognisable(self, tmp_path):
+        with atomic_path(tmp_path / "frame_0001.flo") as tmp:
+            assert temporary_target(tmp) == tmp_path / "frame_0001.flo"
+        for foreign in (".frame_0001.flo.tmp", ".frame_0001.flo.0badc0de.tmp", "frame_0001.flo", ".x.swp"):
+            assert temporary_target(tmp_path / foreign) is None
+
+    def test_only_this_exports_own_leftovers_are_removed(self, clean, tmp_path, capsys):
+        shutil.copytree(clean, tmp_path, dirs_exist_ok=True)
+        (tmp_path / "S4T1/flow/frame_0003.flo").unlink()
+        ours = tmp_path / "S4T1/flow/.frame_0003.flo.torchflow-12345678.tmp"
+        other_shard = tmp_path / "S4T1/flow/.frame_0004.flo.torchflow-12345678.tmp"
+        foreign = tmp_path / "S4T1/flow/.frame_0003.flo.0badc0de.tmp"
+        for path in (ours, other_shard, foreign):
+            path.write_bytes(b"half")
+        # shard 1/2 holds S4T1's odd pairs: frame 3's files are its own, frame 4's another shard's
+        assert main(["export", "--out", str(tmp_path), *ARGS, "--shard", "1/2", "--resume"]) == 0
+        assert "removed 1 temporary files of a killed export" in capsys.readouterr().out
+        assert not ours.exists() and other_shard.exists() and foreign.exists()
+        frame = "S4T1/flow/frame_0003.flo"
+        assert (tmp_path / frame).read_bytes() == (clean / frame).read_bytes()
+
+
+class TestLock:
+    def test_exclusive_and_removed(self, tmp_path):
+        counter = tmp_path / "counter"
+        counter.write_text("0")
+
+        def work():
+            for _ in range(50):
+                with export_module._locked(tmp_path):
+                    value = int(counter.read_text())
+                    time.sleep(0.0005)
+                    counter.write_text(str(value + 1))
+
+        threads = [threading.Thread(target=work) for _ in range(4)]
+        for thread in threads:
+            thread.start()
+        for thread in threads:
+            thread.join()
+        assert counter.read_text() == "200"  # no two holders at once, across the lock file's removals
+        assert sorted(p.name for p in tmp_path.iterdir()) == ["counter"]
+
+    def test_finished_export_leaves_no_lock(self, clean):
+        assert not list(clean.rglob(".*"))
 
 
 class TestShards:
@@ -241,7 +400,10 @@ class TestUserMistakes:
     def test_other_size_into_the_same_folder(self, clean, capsys):
         before = tree(clean)
         assert main(["export", "--out", str(clean), *ARGS, "--size", "32x24"]) == 2
-        assert "manifest.json has width=64, height=48" in capsys.readouterr().err
+        assert (
+            "settings.json has width=64, height=48, this export width=32, height=24"
+            in capsys.readouterr().err
+        )
         assert tree(clean) == before
 
 
@@ -300,6 +462,17 @@ class TestFlowFolderDataset:
         assert main(["export", "--out", str(tmp_path), *args, "--formats", "flo", "--shard", "1/3"]) == 0
         data = FlowFolderDataset(tmp_path)
         assert [item["meta"]["frame"] for item in data] == [0, 3, 6]
+
+    def test_mixed_sizes_named(self, tmp_path):
+        args = ["--sequences", "S4T1", "--size", "16x12", "--supersample", "1", "--no-progress"]
+        assert main(["export", "--out", str(tmp_path), *args, "--formats", "flo"]) == 0
+        odd = tmp_path / "S4T1/image/frame_0004.png"  # as a mixed folder holds: pair 3's image2 at 32x24
+        write_png(odd, np.zeros((24, 32, 3), np.uint8))
+        data = FlowFolderDataset(tmp_path)
+        assert data[2]["image1"].shape == (3, 12, 16)
+        sizes = r".*frame_0003.png 16x12, .*frame_0004.png 32x24, .*frame_0003.flo 16x12"
+        with pytest.raises(UserError, match=r"pair 3 of S4T1 mixes image sizes \(WxH\): " + sizes):
+            data[3]
 
     def test_no_pairs_or_no_folder(self, tmp_path):
         with pytest.raises(ValueError, match="no image pairs with flow"):

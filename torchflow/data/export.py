@@ -11,13 +11,20 @@ Layout, with k the frame number from 0 and pair k the frames (k, k + 1):
     DIR/<sequence>/mask/frame_<k>.png        uint8 mask codes of pair k (`torchflow.truth.flow`, 0 = valid)
     DIR/<sequence>/object_id/frame_<k>.png   uint16 object id + 1 of frame k (0 = sky)
     DIR/<sequence>/camera.json               K, width, height, fps and world_T_camera (4×4) per frame
+    DIR/settings.json                        preset, width, height and supersample of every file in DIR
     DIR/manifest.json                        every file with its sequence, frame and kind
 
 Each frame is rendered once: the image of frame k is pair k's image1, the last frame's is the last
 pair's image2. Pairs are numbered globally over the chosen sequences (in `PAPER_SEQUENCES` order), and
-shard I/N exports the pairs whose global index % N == I. Every file is written atomically, so a file
-under its final name is complete and `resume` can skip it; the manifest is written last and merges with
-the one already in DIR.
+shard I/N exports the pairs whose global index % N == I.
+
+settings.json is written before any other file, and every later export into DIR (another shard, a
+resume, more sequences) must have the same settings or is refused, so that one folder never mixes
+sizes. Every file is written atomically (`torchflow.io.atomic`), so a file under its final name is
+complete and `resume` can skip it; a temporary file left by a killed export is removed by the next
+export that writes the same file. The manifest is written last and merges with the one already in DIR.
+Shards may run at once: settings.json, camera.json and the manifest are written under a lock
+(DIR/.export.lock, removed when released).
 """
 
 from __future__ import annotations
@@ -35,7 +42,7 @@ import torch
 
 from torchflow.errors import UserError
 from torchflow.io import write_exr_depth, write_exr_flow, write_flo, write_kitti_flow, write_png
-from torchflow.io.atomic import write_bytes_atomic
+from torchflow.io.atomic import TEMPORARY_MARK, temporary_target, write_bytes_atomic
 from torchflow.progress import progress
 from torchflow.scene.presets import PAPER_SEQUENCES, paper_sequence
 from torchflow.truth import render_pair
@@ -55,6 +62,10 @@ SUFFIX = {
 """Kind of a per-frame file -> its extension; the kind is also the folder name."""
 MANIFEST = "manifest.json"
 MANIFEST_VERSION = 1
+SETTINGS = "settings.json"
+SETTINGS_KEYS = ("preset", "width", "height", "supersample")
+"""What every file of one export folder shares; a later export into the folder must match them all."""
+LOCK = ".export.lock"
 
 
 @dataclass(frozen=True)
@@ -116,7 +127,7 @@ def export(
     sequences: Sequence[str] | None = None,
     *,
     formats: Sequence[str] = tuple(FLOW_FORMATS),
-    size: tuple[int, int] = (640, 480),
+    size: tuple[int, int] = (480, 640),
     shard: tuple[int, int] = (0, 1),
     resume: bool = False,
     supersample: int = 2,
@@ -129,7 +140,7 @@ def export(
         out: the folder (created).
         sequences: names from `PAPER_SEQUENCES` (default all 32).
         formats: flow formats from `FLOW_FORMATS` (images, depth, mask, ids and camera are always written).
-        size: (width, height) in pixels.
+        size: (height, width) in pixels.
         shard: (I, N): export only the pairs whose global index % N == I.
         resume: skip files that already exist (complete, thanks to atomic writes); render the pairs that
             miss any file and write only the missing ones.
@@ -139,47 +150,69 @@ def export(
 
     Returns:
         {"pairs": pairs in this shard, "rendered": pairs rendered, "written": files written,
-         "skipped": files skipped, "manifest": path of the manifest}.
+         "skipped": files skipped, "removed": stale temporary files removed, "manifest": its path}.
+
+    Raises:
+        UserError: an unknown sequence or format, a bad size, shard or supersample; `out` holds an export
+            with other settings (the message names each differing setting with both values); its
+            settings.json or manifest.json cannot be read.
 
     Example:
-        >>> export("out/paper", ["S4T1"], size=(64, 48), supersample=1)  # doctest: +SKIP
+        >>> export("out/paper", ["S4T1"], size=(48, 64), supersample=1)  # doctest: +SKIP
     """
     names = parse_sequences(sequences)
     formats = parse_formats(formats)
     index, count = shard
     if count < 1 or not 0 <= index < count:
         raise UserError(f"shard must be (I, N) with 0 <= I < N, got {shard!r}")
-    width, height = size
-    out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
-    header = {"preset": "paper", "width": width, "height": height, "supersample": supersample}
-    _check_manifest(out, header)
-
+    if supersample not in (1, 2, 4):
+        raise UserError(f"supersample must be 1, 2 or 4, got {supersample!r}")
+    height, width = _check_size(size)
+    settings = {"preset": "paper", "width": width, "height": height, "supersample": supersample}
     scenes = {name: paper_sequence(name, width=width, height=height) for name in names}
     jobs = [(name, k) for name in names for k in range(scenes[name].num_frames - 1)]
-    mine = [job for g, job in enumerate(jobs) if g % count == index]
-    planned: list[_File] = []
-    started: set[str] = set()
-    stats = {"pairs": len(mine), "rendered": 0, "written": 0, "skipped": 0}
-    bar = _progress(len(mine), progress)
-    for name, k in mine:
-        scene = scenes[name]
-        files = _pair_files(name, k, scene.num_frames, formats)
+    plan, started = [], set()
+    for name, k in (job for g, job in enumerate(jobs) if g % count == index):
+        files = _pair_files(name, k, scenes[name].num_frames, formats)
         if name not in started:  # camera.json comes with the sequence's first pair in this shard
             started.add(name)
             files.insert(0, _File(name, "camera", None))
-        planned += files
+        plan.append((name, k, files))
+    planned = [file for _, _, files in plan for file in files]
+
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    with _locked(out):  # before any other file: a resume with other settings is refused, not mixed in
+        _claim(out, settings)
+        # this shard's files are written by no other shard, the shared ones only under this lock: any
+        # temporary file of theirs found now was left by a killed export
+        removed = _remove_temporaries(out, {f.relpath for f in planned} | {SETTINGS, MANIFEST})
+
+    stats = {"pairs": len(plan), "rendered": 0, "written": 0, "skipped": 0, "removed": removed}
+    bar = _progress(len(plan), progress)
+    for name, k, files in plan:
         bar.set_postfix_str(f"{name} pair {k}")
         todo = [f for f in files if not (resume and (out / f.relpath).is_file())]
         stats["skipped"] += len(files) - len(todo)
         if todo:
-            _write_pair(out, scene, k, todo, supersample, device)
+            _write_pair(out, scenes[name], k, todo, supersample, device)
             stats["written"] += len(todo)
             stats["rendered"] += any(f.kind != "camera" for f in todo)
         bar.update(1)
     bar.close()
-    stats["manifest"] = str(_write_manifest(out, header, planned, scenes))
+    stats["manifest"] = str(_write_manifest(out, settings, planned, scenes))
     return stats
+
+
+def _check_size(size) -> tuple[int, int]:
+    """(height, width) as two ints >= 1, or a UserError naming `size`."""
+    try:
+        height, width = size
+    except (TypeError, ValueError):
+        raise UserError(f"size must be (height, width) in pixels, got {size!r}") from None
+    if not all(isinstance(n, int) and not isinstance(n, bool) and n >= 1 for n in (height, width)):
+        raise UserError(f"size must be (height, width), two ints >= 1, got {size!r}")
+    return height, width
 
 
 def _pair_files(name: str, k: int, num_frames: int, formats: Sequence[str]) -> list[_File]:
@@ -211,7 +244,9 @@ def _write_pair(out: Path, scene, k: int, todo: list[_File], supersample: int, d
     for file in todo:
         path = out / file.relpath
         path.parent.mkdir(parents=True, exist_ok=True)
-        _write_file(path, file, k, pair, scene)
+        # every shard with a pair of the sequence writes its camera.json: one at a time
+        with _locked(out) if file.kind == "camera" else contextlib.nullcontext():
+            _write_file(path, file, k, pair, scene)
 
 
 def _write_file(path: Path, file: _File, k: int, pair: dict, scene) -> None:
@@ -259,32 +294,92 @@ def _camera_json(scene) -> bytes:
     return (json.dumps(camera, indent=1) + "\n").encode()
 
 
-def _check_manifest(out: Path, header: dict) -> None:
-    """Refuse to mix exports of another size, supersampling or preset in one folder."""
+def _read_json(path: Path, fix: str) -> dict:
+    """The JSON object in `path`, or a UserError naming the file, what is wrong and `fix`."""
+    try:
+        data = json.loads(path.read_bytes())
+    except (UnicodeDecodeError, json.JSONDecodeError) as error:
+        raise UserError(f"{path}: not valid JSON ({error}); {fix}") from None
+    if not isinstance(data, dict):
+        raise UserError(f"{path}: expected a JSON object, found {type(data).__name__}; {fix}")
+    return data
+
+
+def _read_manifest(out: Path) -> dict | None:
+    """DIR/manifest.json (None if there is none), checked to hold "files" (each with a "path") and
+    "sequences"; a UserError naming the file otherwise."""
     path = out / MANIFEST
     if not path.is_file():
-        return
-    old = json.loads(path.read_text())
-    differ = [key for key in header if old.get(key) != header[key]]
+        return None
+    fix = "delete it and run the same export with --resume to write it again"
+    manifest = _read_json(path, fix)
+    files, sequences = manifest.get("files"), manifest.get("sequences")
+    if not (
+        isinstance(files, list)
+        and all(isinstance(entry, dict) and isinstance(entry.get("path"), str) for entry in files)
+        and isinstance(sequences, dict)
+    ):
+        raise UserError(f"{path}: not a torchflow export manifest (no list of files with paths); {fix}")
+    return manifest
+
+
+def _refuse_other_settings(out: Path, source: str, recorded: dict, settings: dict) -> None:
+    """A UserError naming every setting in which `recorded` (read from `source`) and `settings` differ."""
+    differ = [key for key in SETTINGS_KEYS if recorded.get(key) != settings[key]]
     if differ:
-        was = ", ".join(f"{key}={old.get(key)!r}" for key in differ)
-        now = ", ".join(f"{key}={header[key]!r}" for key in differ)
-        raise UserError(f"--out {out}: its {MANIFEST} has {was}, this export {now}; use another --out")
+        was = ", ".join(f"{key}={recorded.get(key)!r}" for key in differ)
+        now = ", ".join(f"{key}={settings[key]!r}" for key in differ)
+        raise UserError(
+            f"--out {out}: its {source} has {was}, this export {now}; "
+            "use another --out, or the recorded settings to add to this one"
+        )
 
 
-def _write_manifest(out: Path, header: dict, planned: list[_File], scenes: dict) -> Path:
+def _claim(out: Path, settings: dict) -> None:
+    """Check `settings` against DIR/settings.json and DIR/manifest.json; write settings.json if missing.
+
+    Called under the lock and before any other file is written, so that an export interrupted before
+    its manifest still records what its files were made with.
+    """
+    path = out / SETTINGS
+    if path.is_file():
+        fix = f"it records how the files in {out} were made: restore it, or use another --out"
+        recorded = _read_json(path, fix)
+        _refuse_other_settings(out, SETTINGS, recorded, settings)
+    manifest = _read_manifest(out)
+    if manifest is not None:  # also covers folders exported before settings.json was written
+        _refuse_other_settings(out, MANIFEST, manifest, settings)
+    if not path.is_file():
+        write_bytes_atomic(path, (json.dumps(settings, indent=1) + "\n").encode())
+
+
+def _remove_temporaries(out: Path, relpaths: set[str]) -> int:
+    """Remove torchflow's temporary files (`torchflow.io.atomic`) under `out` whose final path is in
+    `relpaths`; return how many were removed. Any other file, dot-file or not, stays."""
+    removed = 0
+    for path in out.rglob(f".*{TEMPORARY_MARK}*.tmp"):
+        target = temporary_target(path)
+        if target is not None and target.relative_to(out).as_posix() in relpaths and path.is_file():
+            path.unlink(missing_ok=True)
+            removed += 1
+    return removed
+
+
+def _write_manifest(out: Path, settings: dict, planned: list[_File], scenes: dict) -> Path:
     """Merge this run's files into DIR/manifest.json (by path, sorted) and write it atomically."""
     path = out / MANIFEST
-    with _locked(out / f".{MANIFEST}.lock"):
-        _check_manifest(out, header)
-        old = json.loads(path.read_text()) if path.is_file() else {"files": [], "sequences": {}}
+    with _locked(out):
+        old = _read_manifest(out)
+        if old is not None:
+            _refuse_other_settings(out, MANIFEST, old, settings)
+        old = old or {"files": [], "sequences": {}}
         files = {entry["path"]: entry for entry in old["files"]}
         files.update((f.relpath, f.entry()) for f in planned)
         sequences = dict(old["sequences"])
         sequences.update({f.sequence: {"frames": scenes[f.sequence].num_frames} for f in planned})
         manifest = {
             "version": MANIFEST_VERSION,
-            **header,
+            **settings,
             "sequences": {name: sequences[name] for name in PAPER_SEQUENCES if name in sequences},
             "files": [files[key] for key in sorted(files)],
         }
@@ -293,19 +388,33 @@ def _write_manifest(out: Path, header: dict, planned: list[_File], scenes: dict)
 
 
 @contextlib.contextmanager
-def _locked(path: Path) -> Iterator[None]:
-    """An exclusive advisory lock (POSIX flock) so that shards running at once merge the manifest in turn."""
+def _locked(out: Path) -> Iterator[None]:
+    """An exclusive advisory lock (POSIX flock) on DIR/.export.lock, so that shards running at once take
+    turns at the shared files; the lock file is removed on release, so a finished export leaves none.
+
+    A waiter may have opened the file that the holder then removes: after taking the lock it checks
+    that its file is still the one at that path, and starts again on a fresh one if not.
+    """
     try:
         import fcntl
-    except ImportError:  # no flock on Windows: shards there should not finish at the same moment
+    except ImportError:  # no flock on Windows: shards there should not start or finish at the same moment
         yield
         return
-    with open(path, "a") as handle:
+    path = out / LOCK
+    while True:
+        handle = open(path, "a")
         fcntl.flock(handle, fcntl.LOCK_EX)
         try:
-            yield
-        finally:
-            fcntl.flock(handle, fcntl.LOCK_UN)
+            if os.path.samestat(os.fstat(handle.fileno()), os.stat(path)):
+                break
+        except FileNotFoundError:
+            pass
+        handle.close()
+    try:
+        yield
+    finally:
+        path.unlink(missing_ok=True)  # still held: whoever opened this file now finds it gone
+        handle.close()
 
 
 _progress = functools.partial(progress, desc="export", unit="pair")

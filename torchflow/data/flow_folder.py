@@ -57,6 +57,9 @@ class FlowFolderDataset(Dataset):
             "object_id1": (H, W) int64 (-1 sky): only where the folder holds them.
         "meta": {"sequence": str, "frame": int (the number of image1's file)}.
 
+    A pair whose files are not all one size (a folder that mixes exports) raises a `UserError` naming the
+    files and their sizes when it is read.
+
     Example:
         >>> data = FlowFolderDataset("out/paper")  # doctest: +SKIP
         >>> data[0]["flow"].shape  # doctest: +SKIP
@@ -94,16 +97,35 @@ class FlowFolderDataset(Dataset):
             flow = flow.masked_fill(~valid, float("nan"))
         if pair.mask is not None:
             item["mask"] = torch.from_numpy(read_png(pair.mask).astype(np.uint8))
-            valid = item["mask"] == 0
-        valid = torch.isfinite(flow).all(0) if valid is None else valid & torch.isfinite(flow).all(0)
-        item["flow"] = torch.where(valid, flow, 0.0)  # as SyntheticDrivingDataset: 0 where not valid
-        item["valid"] = valid
         if pair.depth is not None:
             item["depth1"] = read_exr_depth(pair.depth)
         if pair.object_id is not None:
             item["object_id1"] = torch.from_numpy(read_png(pair.object_id).astype(np.int64)) - 1
+        _check_sizes(pair, {**item, "flow": flow})
+        if "mask" in item:
+            valid = item["mask"] == 0
+        valid = torch.isfinite(flow).all(0) if valid is None else valid & torch.isfinite(flow).all(0)
+        item["flow"] = torch.where(valid, flow, 0.0)  # as SyntheticDrivingDataset: 0 where not valid
+        item["valid"] = valid
         item["meta"] = {"sequence": pair.sequence, "frame": pair.frame}
         return item
+
+
+def _check_sizes(pair: _Pair, item: dict) -> None:
+    """A UserError naming the files of `pair` and their sizes when they are not all one size."""
+    sizes = {
+        path: tuple(item[key].shape[-2:])
+        for key, path in (
+            ("image1", pair.image1), ("image2", pair.image2), ("flow", pair.flow), ("mask", pair.mask),
+            ("depth1", pair.depth), ("object_id1", pair.object_id),
+        )
+        if key in item
+    }  # fmt: skip
+    if len(set(sizes.values())) > 1:
+        listing = ", ".join(f"{path} {w}x{h}" for path, (h, w) in sizes.items())
+        raise UserError(
+            f"FlowFolderDataset: pair {pair.frame} of {pair.sequence} mixes image sizes (WxH): {listing}"
+        )
 
 
 def _numbered(folder: Path, suffix: str) -> dict[int, Path]:

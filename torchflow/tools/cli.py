@@ -349,18 +349,19 @@ def cmd_export(args) -> int:
     sequences = export.parse_sequences(names(args.sequences, "--sequences"))
     formats = export.parse_formats(names(args.formats, "--formats"))
     shard = export.parse_shard(args.shard)
-    size = args.size[::-1]  # export takes (width, height)
+    height, width = args.size
     out = Path(args.out)
     if out.exists() and not out.is_dir():
         raise UserError(f"--out {out}: exists and is not a folder")
     stats = export.export(
-        out, sequences, formats=formats, size=size, shard=shard, resume=args.resume,
+        out, sequences, formats=formats, size=args.size, shard=shard, resume=args.resume,
         supersample=args.supersample, device=args.device, progress=not args.no_progress,
     )  # fmt: skip
+    removed = f", removed {stats['removed']} temporary files of a killed export" if stats["removed"] else ""
     print(
-        f"exported {stats['pairs']} pairs of {len(sequences)} sequences at {size[0]}x{size[1]} "
+        f"exported {stats['pairs']} pairs of {len(sequences)} sequences at {width}x{height} "
         f"(shard {shard[0]}/{shard[1]}): rendered {stats['rendered']} pairs, wrote {stats['written']} files, "
-        f"skipped {stats['skipped']} existing; manifest {stats['manifest']}"
+        f"skipped {stats['skipped']} existing{removed}; manifest {stats['manifest']}"
     )
     return 0
 
