@@ -4,15 +4,29 @@ and noise, applied to the images of a sample only (the ground truth does not dep
 from __future__ import annotations
 
 import math
-from typing import TYPE_CHECKING
+from typing import Protocol
 
 import torch
 
 from torchflow.errors import UserError
 from torchflow.render.blur import optical_blur
 
-if TYPE_CHECKING:
-    from torchflow.data.augment import AugmentParams
+
+class PhotometricDraws(Protocol):
+    """What the jitter reads of a sample's draws (`torchflow.data.augment.AugmentParams` has it all):
+    per frame (a pair of values) the (r, g, b) gains, brightness, contrast, saturation and hue in
+    degrees; for the sample the noise and blur standard deviations, and whether each frame has its own
+    colour transform."""
+
+    gain: tuple[tuple[float, float, float], tuple[float, float, float]]
+    brightness: tuple[float, float]
+    contrast: tuple[float, float]
+    saturation: tuple[float, float]
+    hue_deg: tuple[float, float]
+    noise_sigma: float
+    blur_sigma: float
+    colour_per_frame: bool
+
 
 # ITU-R BT.601 luma weights (the grey of torchvision's rgb_to_grayscale and ColorJitter).
 _LUMA = (0.299, 0.587, 0.114)
@@ -44,7 +58,9 @@ def gaussian_blur(image: torch.Tensor, sigma: float) -> torch.Tensor:
     return optical_blur(image, sigma, border="replicate")
 
 
-def colour_matrix(params: AugmentParams, frame: int, mean_grey: float) -> tuple[torch.Tensor, torch.Tensor]:
+def colour_matrix(
+    params: PhotometricDraws, frame: int, mean_grey: float
+) -> tuple[torch.Tensor, torch.Tensor]:
     """The colour steps of `jitter_images` for one frame as one affine map x -> A x + b of RGB.
 
     Gain and brightness D = diag(gain · brightness), contrast x -> m + c (x − m), saturation
@@ -66,7 +82,7 @@ def colour_matrix(params: AugmentParams, frame: int, mean_grey: float) -> tuple[
     return a, torch.full((3,), (1 - contrast) * mean_grey, dtype=torch.float64)
 
 
-def jitter_images(image1, image2, params: AugmentParams, generator: torch.Generator):
+def jitter_images(image1, image2, params: PhotometricDraws, generator: torch.Generator):
     """(image1, image2) with the photometric jitter of `params`; either may be None (left None).
 
     In order: gain · brightness, contrast about the mean grey (of the frames given, or of each frame
