@@ -1,29 +1,43 @@
 """Evaluating flow methods on the paper's sequences: the paper's Table 3 (AAE and EPE per method on S1T1,
-S4T4, complex-S1T1 and complex-S4T4), and every metric over speed × texture × plain/complex with run time.
+S4T4, complex-S1T1 and complex-S4T4) beside the paper's own values, and every metric over speed × texture
+× plain/complex with run time.
 
 `evaluate` renders the first pairs of each sequence with `torchflow.render_pair` (flow, mask, valid, both
 images, object ids), runs every method on each pair, times each call (after one untimed warm-up call per
 method on a small image, so that library loading and first-call set-up are not counted), and scores the
-flow over the valid mask with `torchflow.evaluation.metrics.flow_metrics` (moving objects = the scene objects whose
-trajectory moves). `write_report` writes table3.md, table3.csv, grid.csv, pairs.csv and, when matplotlib
-is importable, error_vs_speed.png, error_vs_texture.png and error_vs_runtime.png.
+flow over the valid mask with `torchflow.evaluation.metrics.flow_metrics` (moving objects = the scene
+objects whose trajectory moves). A method that raises (including a wrong signature, a None or a flow of
+the wrong shape) fails on that pair only: its row records the error and the run goes on. `write_report`
+writes table3.md, table3.csv, grid.csv, pairs.csv and, when matplotlib is importable,
+error_vs_speed.png, error_vs_texture.png and error_vs_runtime.png.
+
+The paper's values (`PAPER_TABLE3`) are from Onkarappa & Sappa, "Synthetic sequences and ground-truth
+flow field generation for algorithm validation", Multimedia Tools and Applications 2015,
+doi:10.1007/s11042-013-1771-7, Table 3: its methods' authors' code on its Maya renders at 640x480, for
+two pairs of each sequence that the paper does not name.
 """
 
 from __future__ import annotations
 
+import contextlib
 import csv
+import datetime
 import functools
 import io
 import math
+import os
+import platform
 import statistics
+import sys
 import time
+import traceback
 from pathlib import Path
 
 import torch
 import torch.nn.functional as F
 
 from torchflow.errors import UserError
-from torchflow.evaluation.metrics import DEFAULT_BOUNDARY_RADIUS, flow_metrics
+from torchflow.evaluation.metrics import DEFAULT_BOUNDARY_RADIUS, FLOW_METRIC_KEYS, flow_metrics
 from torchflow.io.atomic import write_bytes_atomic
 from torchflow.methods import Method, get_method
 from torchflow.progress import progress
@@ -32,10 +46,19 @@ from torchflow.truth import render_pair
 
 PRESETS = {"paper": PAPER_SEQUENCES}
 TABLE3_SEQUENCES = ("S1T1", "S4T4", "complex-S1T1", "complex-S4T4")
-PAPER_TABLE3_METHODS = ("TV-L1", "Classic+NL-Fast", "PolarOF", "MDP-Flow2")
-PAPER_NAMES = {"tvl1": "TV-L1"}  # our methods that the paper's Table 3 also evaluates
-PAPER_VALUES_NOTE = "paper values not available here"
-PAPER_DOI = "doi:10.1007/s11042-013-1771-7"
+PAPER_TABLE3 = {  # (AAE, EPE) on S1T1, S4T4, complex-S1T1, complex-S4T4 (TABLE3_SEQUENCES' order)
+    "TV-L1": ((3.3133, 0.2442), (1.4535, 0.2746), (3.8310, 0.1625), (2.0844, 0.5386)),
+    "Classic+NL-Fast": ((1.9884, 0.0841), (0.9879, 0.1261), (2.6277, 0.1185), (1.5853, 0.1352)),
+    "PolarOF": ((2.4817, 0.1014), (1.1579, 0.1402), (3.6925, 0.1544), (1.7304, 0.1374)),
+    "MDP-Flow2": ((1.9697, 0.0888), (0.7870, 0.1292), (2.5182, 0.1206), (1.3722, 0.1403)),
+}
+"""The paper's Table 3: method -> (AAE in degrees, EPE in pixels) per sequence, on its Maya renders."""
+PAPER_CITATION = (
+    "Onkarappa & Sappa, Synthetic sequences and ground-truth flow field generation for algorithm "
+    "validation, Multimedia Tools and Applications 2015, doi:10.1007/s11042-013-1771-7"
+)
+DEFAULT_SIZE = (480, 640)  # (H, W), the paper's
+DEFAULT_PAIRS = 2  # the paper's Table 3 is over two pairs per sequence
 OUTPUTS = ("flow", "mask", "valid", "image1", "image2", "object_id")
 WARMUP_SIZE = (48, 64)  # (H, W) of the untimed warm-up call
 
@@ -59,32 +82,69 @@ def _timed(method: Method, image1: torch.Tensor, image2: torch.Tensor) -> tuple[
     return flow, time.perf_counter() - start
 
 
+def _failure(method: Method, sequence: str, k: int, error: Exception) -> str:
+    """One line naming the method, the pair and the error, with the innermost line outside torchflow."""
+    package = str(Path(__file__).resolve().parents[1])
+    frames = [f for f in traceback.extract_tb(error.__traceback__) if not f.filename.startswith(package)]
+    where = f" (at {frames[-1].filename}:{frames[-1].lineno})" if frames else ""
+    message = " ".join(str(error).split())  # one line, whatever the exception holds
+    return f"method {method.name!r} failed on {sequence} pair {k}: {type(error).__name__}: {message}{where}"
+
+
+def _say(bar, line: str) -> None:
+    """A line on stderr that does not break a tqdm bar."""
+    if hasattr(bar, "write"):
+        bar.write(line, file=sys.stderr)
+    else:
+        print(line, file=sys.stderr, flush=True)
+
+
+def _check_size(size) -> tuple[int, int]:
+    """(height, width) as two ints >= 8, or a UserError naming `size`."""
+    try:
+        height, width = size
+    except (TypeError, ValueError):
+        raise UserError(f"size must be (height, width) in pixels, got {size!r}") from None
+    if not all(isinstance(n, int) and not isinstance(n, bool) and n >= 8 for n in (height, width)):
+        raise UserError(f"size must be (height, width), two ints >= 8, got {size!r}")
+    return height, width
+
+
 def evaluate(
     methods,
     sequences=TABLE3_SEQUENCES,
     *,
-    pairs_per_sequence: int = 1,
+    pairs_per_sequence: int = DEFAULT_PAIRS,
     limit: int | None = None,
-    size: tuple[int, int] = (640, 480),
+    size: tuple[int, int] = DEFAULT_SIZE,
     device=None,
     radius: int = DEFAULT_BOUNDARY_RADIUS,
     progress: bool = True,
 ) -> list[dict]:
     """Run `methods` on the first `pairs_per_sequence` pairs of each paper sequence and score them.
 
+    A method that raises on a pair (any `Exception`: an error of its own, a wrong signature, a None or
+    a flow of the wrong shape) fails on that pair only: the row gets NaN metrics and the error, the line
+    is shown with the progress, and every other (pair, method) still runs.
+
     Args:
         methods: names (see `torchflow.methods.get_method`) or `Method`s.
         sequences: paper sequence names (`torchflow.scene.presets.PAPER_SEQUENCES`).
         pairs_per_sequence: pairs 0 .. n - 1 of each sequence (fewer where a sequence is shorter).
         limit: at most this many pairs in all (None: no limit).
-        size: (width, height) of the rendered frames.
+        size: (height, width) of the rendered frames.
         device: where to render; torch methods run there too.
         radius: occlusion-boundary radius of the metrics, in pixels.
-        progress: show a progress bar (tqdm) or progress lines on stderr.
+        progress: show a progress bar (tqdm) or progress lines on stderr, and each failure as it happens.
 
     Returns:
         One dict per (pair, method): "sequence", "speed", "texture", "complex", "pair", "method",
-        "runtime_s" and every key of `flow_metrics` (NaN where a region is empty).
+        "runtime_s", every key of `flow_metrics` (NaN where a region is empty) and "error" ("" when the
+        method ran, else one line naming the method, the pair and the error; its metrics are then NaN).
+
+    Example:
+        >>> rows = evaluate(["dis"], ["S1T1"], pairs_per_sequence=1, size=(48, 64))  # doctest: +SKIP
+        >>> rows[0]["epe"]  # doctest: +SKIP
     """
     resolved = [m if isinstance(m, Method) else get_method(m) for m in methods]
     for method in resolved:
@@ -93,7 +153,7 @@ def evaluate(
             raise ImportError(f'method {method.name!r} needs {", ".join(missing)}: pip install -e ".[eval]"')
     if pairs_per_sequence < 1:
         raise UserError(f"pairs_per_sequence must be >= 1, got {pairs_per_sequence}")
-    width, height = size
+    height, width = _check_size(size)
     scenes = [paper_sequence(name, width=width, height=height) for name in sequences]
     jobs = [(scene, k) for scene in scenes for k in range(min(pairs_per_sequence, scene.num_frames - 1))]
     jobs = jobs if limit is None else jobs[:limit]
@@ -108,28 +168,36 @@ def evaluate(
             for method in resolved:
                 bar.set_postfix_str(f"{scene.name} pair {k} {method.name}")
                 if method.name not in warm:
+                    warm.add(method.name)
                     small = [
                         F.interpolate(pair[key][None], size=WARMUP_SIZE, mode="area")[0]
                         for key in OUTPUTS[3:5]
                     ]
-                    _timed(method, *small)
-                    warm.add(method.name)
-                flow, seconds = _timed(method, pair["image1"], pair["image2"])
-                metrics = flow_metrics(
-                    flow, pair["flow"], pair["valid"], pair["object_id"], moving, pair["mask"], radius
-                )
-                rows.append(
-                    {
-                        "sequence": scene.name,
-                        "speed": scene.meta["speed"],
-                        "texture": scene.meta["texture"],
-                        "complex": scene.meta["complex"],
-                        "pair": k,
-                        "method": method.name,
-                        "runtime_s": seconds,
-                        **metrics,
-                    }
-                )
+                    try:
+                        _timed(method, *small)
+                    except Exception:  # the timed call below reports it, naming the pair
+                        pass
+                row = {
+                    "sequence": scene.name,
+                    "speed": scene.meta["speed"],
+                    "texture": scene.meta["texture"],
+                    "complex": scene.meta["complex"],
+                    "pair": k,
+                    "method": method.name,
+                }
+                try:
+                    flow, seconds = _timed(method, pair["image1"], pair["image2"])
+                except Exception as error:
+                    line = _failure(method, scene.name, k, error)
+                    rows.append({**row, "runtime_s": math.nan, **dict.fromkeys(FLOW_METRIC_KEYS, math.nan)})
+                    rows[-1]["error"] = line
+                    if progress:
+                        _say(bar, line)
+                else:
+                    metrics = flow_metrics(
+                        flow, pair["flow"], pair["valid"], pair["object_id"], moving, pair["mask"], radius
+                    )
+                    rows.append({**row, "runtime_s": seconds, **metrics, "error": ""})
                 bar.update(1)
     finally:
         bar.close()
@@ -148,8 +216,9 @@ def _median(values) -> float:
 
 
 def summarise(rows: list[dict]) -> list[dict]:
-    """Per (sequence, method): the mean over pairs of every metric and of the run time (NaN-aware), with
-    "pairs" the number of pairs and "texture_contrast" the road texture's RMS contrast."""
+    """Per (sequence, method): the mean over the pairs that ran of every metric and of the run time
+    (NaN-aware), with "pairs" the number of pairs that ran, "failed_pairs" the number that failed and
+    "texture_contrast" the road texture's RMS contrast."""
     from torchflow.scene.textures import road_contrasts
 
     contrasts = road_contrasts()
@@ -159,11 +228,12 @@ def summarise(rows: list[dict]) -> list[dict]:
     summary = []
     for (_, method), group in groups.items():
         first = group[0]
+        ran = [r for r in group if not r.get("error")]
         entry = {key: first[key] for key in ("sequence", "speed", "texture", "complex")}
         entry["texture_contrast"] = contrasts[first["texture"] - 1]
-        entry.update(method=method, pairs=len(group))
-        numeric = [key for key in first if key not in entry and key != "pair"]
-        entry.update({key: _nanmean([r[key] for r in group]) for key in numeric})
+        entry.update(method=method, pairs=len(ran), failed_pairs=len(group) - len(ran))
+        numeric = [key for key in first if key not in entry and key not in ("pair", "error")]
+        entry.update({key: _nanmean([r[key] for r in ran]) for key in numeric})
         summary.append(entry)
     return summary
 
@@ -183,60 +253,100 @@ def _csv(rows: list[dict]) -> bytes:
     return buffer.getvalue().encode()
 
 
-def _paper_cell(method: str) -> str:
-    if method in PAPER_NAMES:
-        return f"{PAPER_NAMES[method]}: {PAPER_VALUES_NOTE}"
-    return "not in the paper's Table 3"
-
-
 def table3(summary: list[dict]) -> tuple[list[str], list[dict]]:
-    """(sequences, rows): the Table 3 sequences that were evaluated (else every evaluated sequence) and one
-    row per method with "<sequence>_aae", "<sequence>_epe", "runtime_s" (median over those sequences of
-    the per-sequence mean) and "paper_table3"."""
+    """(sequences, rows): the Table 3 sequences that were evaluated (else every evaluated sequence), and
+    rows of "method", "renders", "<sequence>_aae", "<sequence>_epe", "runtime_s" and "failed_pairs".
+
+    First one row per evaluated method ("renders": "torchflow"; AAE and EPE NaN where the sequence was
+    not evaluated or a pair of it failed; run time the median over the sequences of the per-pair mean),
+    then, when a Table 3 sequence was evaluated, one row per method of the paper's Table 3 ("renders":
+    "paper (Maya)", its printed values, no run time).
+    """
     evaluated = list(dict.fromkeys(entry["sequence"] for entry in summary))
     sequences = [s for s in TABLE3_SEQUENCES if s in evaluated] or evaluated
     by_key = {(entry["sequence"], entry["method"]): entry for entry in summary}
     rows = []
     for method in dict.fromkeys(entry["method"] for entry in summary):
-        row: dict = {"method": method}
+        entries = [by_key[(s, method)] for s in sequences if (s, method) in by_key]
+        row: dict = {"method": method, "renders": "torchflow"}
         for sequence in sequences:
-            entry = by_key.get((sequence, method), {})
-            row[f"{sequence}_aae"] = entry.get("aae", math.nan)
-            row[f"{sequence}_epe"] = entry.get("epe", math.nan)
-        row["runtime_s"] = _median(
-            [by_key[(s, method)]["runtime_s"] for s in sequences if (s, method) in by_key]
-        )
-        row["paper_table3"] = _paper_cell(method)
+            entry = by_key.get((sequence, method))
+            complete = entry is not None and entry["failed_pairs"] == 0
+            row[f"{sequence}_aae"] = entry["aae"] if complete else math.nan
+            row[f"{sequence}_epe"] = entry["epe"] if complete else math.nan
+        row["runtime_s"] = _median([entry["runtime_s"] for entry in entries])
+        row["failed_pairs"] = sum(entry["failed_pairs"] for entry in entries)
         rows.append(row)
+    if set(sequences) & set(TABLE3_SEQUENCES):
+        for method, values in PAPER_TABLE3.items():
+            row = {"method": method, "renders": "paper (Maya)"}
+            by_sequence = dict(zip(TABLE3_SEQUENCES, values, strict=True))
+            for sequence in sequences:
+                row[f"{sequence}_aae"], row[f"{sequence}_epe"] = by_sequence.get(sequence, (math.nan,) * 2)
+            rows.append({**row, "runtime_s": math.nan, "failed_pairs": 0})
     return sequences, rows
 
 
-def table3_markdown(summary: list[dict], size: tuple[int, int], pairs_per_sequence: int) -> str:
-    """The paper's Table 3 as Markdown: AAE (degrees) and EPE (px) per method and sequence."""
-    sequences, rows = table3(summary)
-    header = ["method"] + [f"{s} {m}" for s in sequences for m in ("AAE", "EPE")]
-    header += ["run time (s/pair, median)", "paper's Table 3"]
+def _pairs_text(rows: list[dict], sequences: list[str]) -> str:
+    """Which pairs ran, e.g. "pairs 0, 1 of each sequence (pair k: frames k and k + 1, from 0)"."""
+    pairs = {s: sorted({r["pair"] for r in rows if r["sequence"] == s}) for s in sequences}
+
+    def listed(ks: list[int]) -> str:
+        return f"pair{'s' if len(ks) > 1 else ''} {', '.join(str(k) for k in ks)}"
+
+    if len({tuple(ks) for ks in pairs.values()}) == 1:
+        listing = f"{listed(next(iter(pairs.values())))} of each sequence"
+    else:
+        listing = "; ".join(f"{s} {listed(ks)}" for s, ks in pairs.items())
+    return f"{listing} (pair k: frames k and k + 1, counted from 0)"
+
+
+def _machine() -> str:
+    """The CPU model, logical CPUs and torch version, for the run-time note."""
+    model = platform.processor() or platform.machine()
+    with contextlib.suppress(OSError, StopIteration):
+        lines = Path("/proc/cpuinfo").read_text().splitlines()
+        model = next(line.split(":", 1)[1].strip() for line in lines if line.startswith("model name"))
+    return f"{model}, {os.cpu_count()} logical CPUs, torch {torch.__version__}"
+
+
+def table3_markdown(rows: list[dict], size: tuple[int, int]) -> str:
+    """The paper's Table 3 as Markdown: AAE (degrees) and EPE (px) per method and sequence, ours on
+    torchflow's renders at `size` (H, W) beside the paper's on its Maya renders, and the failed runs."""
+    sequences, table = table3(summarise(rows))
+    height, width = size
+    header = ["method", "renders"] + [f"{s} {m}" for s in sequences for m in ("AAE", "EPE")]
+    header.append("run time (s/pair)")
     lines = [
-        f"# Table 3: AAE (degrees) and EPE (pixels) over valid pixels, at {size[0]}x{size[1]}, first "
-        f"{pairs_per_sequence} pair(s) per sequence",
+        "# Table 3: AAE (degrees) and EPE (pixels) over the valid pixels",
+        "",
+        f"torchflow rows: torchflow's renders at {width}x{height}, {_pairs_text(rows, sequences)}. "
+        f"Paper rows: the values printed in Table 3 of {PAPER_CITATION}, by each method's authors' code "
+        "on the paper's own Maya renders at 640x480, over two pairs per sequence that the paper does not "
+        "name. The two are different renders of the same scene description, so the rows compare methods "
+        "across renderers, not digit by digit.",
         "",
         "| " + " | ".join(header) + " |",
         "| " + " | ".join("---" for _ in header) + " |",
     ]
-    for row in rows:
-        cells = [row["method"]]
+    for row in table:
+        cells = [row["method"], row["renders"]]
         for sequence in sequences:
-            cells += [f"{row[f'{sequence}_aae']:.2f}", f"{row[f'{sequence}_epe']:.3f}"]
-        cells += [f"{row['runtime_s']:.3f}", row["paper_table3"]]
+            for metric in ("aae", "epe"):
+                value = row[f"{sequence}_{metric}"]
+                failed = row["renders"] == "torchflow" and row["failed_pairs"] and math.isnan(value)
+                cells.append("failed" if failed else "–" if math.isnan(value) else f"{value:.4f}")
+        cells.append("–" if math.isnan(row["runtime_s"]) else f"{row['runtime_s']:.3f}")
         lines.append("| " + " | ".join(cells) + " |")
     lines += [
         "",
-        f"The paper evaluates {', '.join(PAPER_TABLE3_METHODS)} on its Maya-rendered 640x480 sequences; "
-        f"{PAPER_VALUES_NOTE}: the paper's figures could not be looked up where this code was written, so "
-        f"none is quoted (Onkarappa & Sappa, Multimed Tools Appl 2013, {PAPER_DOI}, Table 3). Run time is "
-        "the median over the sequences of the wall-clock time of one call on this machine.",
+        "Run time (torchflow rows only): the median over the sequences of the mean wall-clock time of one "
+        f"call per pair, after one warm-up call, on {_machine()}, {datetime.date.today().isoformat()}.",
         "",
     ]
+    failures = [row["error"] for row in rows if row.get("error")]
+    if failures:
+        lines += ["Failed runs (every other result stands):", "", *(f"- {line}" for line in failures), ""]
     return "\n".join(lines)
 
 
@@ -299,13 +409,14 @@ def _plots(summary: list[dict], out: Path) -> list[str]:
     return written + ["error_vs_runtime.png"]
 
 
-def write_report(rows: list[dict], out, *, size: tuple[int, int], pairs_per_sequence: int) -> list[str]:
-    """Write table3.md, table3.csv, grid.csv (per sequence × method), pairs.csv (per pair) and the plots
-    to folder `out` (created); returns the names written."""
+def write_report(rows: list[dict], out, *, size: tuple[int, int] = DEFAULT_SIZE) -> list[str]:
+    """Write table3.md, table3.csv, grid.csv (per sequence × method), pairs.csv (per pair and method,
+    with the error of each failed run) and the plots to folder `out` (created); `size` is the (H, W) the
+    rows were rendered at. Returns the names written."""
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     summary = summarise(rows)
-    write_bytes_atomic(out / "table3.md", table3_markdown(summary, size, pairs_per_sequence).encode())
+    write_bytes_atomic(out / "table3.md", table3_markdown(rows, size).encode())
     write_bytes_atomic(out / "table3.csv", _csv(table3(summary)[1]))
     write_bytes_atomic(out / "grid.csv", _csv(summary))
     write_bytes_atomic(out / "pairs.csv", _csv(rows))

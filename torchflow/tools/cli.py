@@ -320,18 +320,28 @@ def cmd_evaluate(args) -> int:
         value = getattr(args, name)
         if value is not None and value < 1:
             raise UserError(f"--{name.replace('_', '-')} must be >= 1")
-    size = args.size[::-1]  # evaluate takes (width, height)
+    height, width = args.size
     rows = evaluate.evaluate(
-        methods, sequences, pairs_per_sequence=args.pairs_per_sequence, limit=args.limit, size=size,
+        methods, sequences, pairs_per_sequence=args.pairs_per_sequence, limit=args.limit, size=args.size,
         device=args.device, radius=args.boundary_radius, progress=not args.no_progress,
     )  # fmt: skip
-    written = evaluate.write_report(rows, args.out, size=size, pairs_per_sequence=args.pairs_per_sequence)
+    written = evaluate.write_report(rows, args.out, size=args.size)
     print((Path(args.out) / "table3.md").read_text(), end="")
     pairs = len({(r["sequence"], r["pair"]) for r in rows})
     print(
-        f"evaluated {len(methods)} methods on {pairs} pairs at {size[0]}x{size[1]}; "
+        f"evaluated {len(methods)} methods on {pairs} pairs at {width}x{height}; "
         f"wrote {', '.join(written)} to {args.out}"
     )
+    failures = [row["error"] for row in rows if row["error"]]
+    for line in failures:  # shown as they happened too, but a long run's progress scrolls them away
+        print(f"torchflow evaluate: {line}", file=sys.stderr)
+    if failures:
+        print(
+            f"torchflow evaluate: {len(failures)} of {len(rows)} runs failed; the report in {args.out} "
+            "holds every other result",
+            file=sys.stderr,
+        )
+        return 1
     return 0
 
 
