@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -246,6 +247,27 @@ class TestGeometry:
             load_scene(write(tmp_path, BASE))
 
 
+class TestTextMeshFiles:
+    TRIANGLE = [[0.0, 0.0, 0.0], [2.0, 0.0, 0.0], [0.0, 3.0, 0.0]]
+    FILES = {
+        "cafe.obj": b"# caf\xe9 au lait\nv 0 0 0\nv 2 0 0\nv 0 3 0\nf 1 2 3\n",
+        "cafe.off": b"OFF\n# caf\xe9 au lait\n3 1 0\n0 0 0\n2 0 0\n0 3 0\n3 0 1 2\n",
+    }
+
+    @pytest.mark.parametrize("name", FILES)
+    def test_latin_1_comment_without_charset_normalizer(self, tmp_path, monkeypatch, name):
+        # trimesh guesses the encoding of non-UTF-8 text with charset_normalizer, if that is installed
+        monkeypatch.setitem(sys.modules, "charset_normalizer", None)
+        (tmp_path / name).write_bytes(self.FILES[name])
+        mesh = load_scene(write(tmp_path, with_object(f'mesh = "{name}"\n'))).objects[2].mesh
+        assert mesh.verts.tolist() == self.TRIANGLE and mesh.faces.tolist() == [[0, 1, 2]]
+
+    def test_utf_8_with_byte_order_mark(self, tmp_path):
+        (tmp_path / "bom.obj").write_bytes("\ufeffv 0 0 0\nv 2 0 0\nv 0 3 0\n# café\nf 1 2 3\n".encode())
+        mesh = load_scene(write(tmp_path, with_object('mesh = "bom.obj"\n'))).objects[2].mesh
+        assert mesh.verts.tolist() == self.TRIANGLE
+
+
 GARBAGE_PLY = (
     b"ply\nformat binary_little_endian 1.0\nelement vertex 100\nproperty float x\nend_header\n\x00\x01"
 )
@@ -381,7 +403,7 @@ class TestTextureFiles:
     def test_lighting_table_and_road_texture(self, tmp_path):
         from torchflow.scene.textures import default_textures
 
-        lighting = '[lighting]\nsun = 0.5\nambient = 0.25\nsky_horizon = [1.0, 0.5, 0.0]\n'
+        lighting = "[lighting]\nsun = 0.5\nambient = 0.25\nsky_horizon = [1.0, 0.5, 0.0]\n"
         path = self.write_scene(tmp_path, lighting)
         text = path.read_text().replace("[scene]\n", "[scene]\nroad_texture = 3\n")
         path.write_text(text)

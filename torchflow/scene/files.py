@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import dataclasses
 import errno
+import io
 import os
 from pathlib import Path
 
@@ -45,6 +46,7 @@ except ModuleNotFoundError:  # Python 3.10: the same parser, packaged as tomli
 MATERIALS = {m.name.lower(): m for m in Material}
 TRAJECTORY_TYPES = ("static", "constant_velocity", "onboard", "keyframes")
 MESH_SUFFIXES = (".obj", ".ply", ".glb", ".gltf", ".stl", ".off")
+TEXT_MESH_SUFFIXES = (".obj", ".off")
 
 
 def load_scene(path: str | os.PathLike) -> Scene:
@@ -276,7 +278,7 @@ def _mesh_file(table: Table, folder: Path) -> Mesh:
     import trimesh  # only scenes with mesh files need it
 
     try:
-        loaded = trimesh.load_scene(str(file), process=False)
+        loaded = trimesh.load_scene(**_trimesh_source(file), process=False)
     except Exception as err:  # trimesh raises many kinds of errors on a broken file
         raise table.error(
             "mesh", f"a readable mesh file; {file} could not be read ({type(err).__name__}: {err})"
@@ -301,6 +303,28 @@ def _mesh_file(table: Table, folder: Path) -> Mesh:
         raise table.error("mesh", f"a mesh file with triangles; {file} has none")
     mesh = Mesh.concatenate(pieces)
     return Mesh(mesh.verts, mesh.faces, mesh.uv, _material(table), mesh.face_solid)
+
+
+def _trimesh_source(file: Path) -> dict:
+    """`trimesh.load_scene` arguments that read `file`.
+
+    OBJ and OFF files are text, decoded here: as UTF-8, else as Latin-1, which takes any byte and leaves
+    the ASCII numbers as they are. trimesh would decode anything but UTF-8 with charset_normalizer, a
+    package torchflow does not need otherwise. Other formats (binary or JSON) trimesh reads from the path.
+    """
+    import trimesh
+
+    suffix = file.suffix.lower()
+    if suffix not in TEXT_MESH_SUFFIXES:
+        return {"file_obj": str(file)}
+    data = file.read_bytes()
+    try:
+        text = data.decode("utf-8-sig")
+    except UnicodeDecodeError:
+        text = data.decode("latin-1")
+    # the resolver finds the files the text names (OBJ material libraries, their textures) next to it
+    resolver = trimesh.resolvers.FilePathResolver(str(file))
+    return {"file_obj": io.StringIO(text), "file_type": suffix[1:], "resolver": resolver}
 
 
 def _placement(table: Table) -> torch.Tensor | None:
