@@ -1,6 +1,34 @@
-"""Scene description: meshes, procedural builders, scene files and the demo view."""
+"""The scene model and its builders: meshes, rigid objects on trajectories, the camera rig, textures and
+light; procedural builders (primitives, the urban street, textures), the paper's sequences (`presets`),
+random scenes, and scene files (`load_scene`)."""
 
 from torchflow.scene.files import load_scene
+from torchflow.scene.lighting import Lighting
+from torchflow.scene.mesh import Mesh
+from torchflow.scene.scene import CameraRig, Scene, SceneGeometry, SceneObject
 from torchflow.scene.schema import SceneFileError
+from torchflow.scene.trajectory import (
+    CameraAxes,
+    ConstantVelocity,
+    Keyframes,
+    OnboardCamera,
+    Static,
+    Trajectory,
+)
 
-__all__ = ["SceneFileError", "load_scene"]
+__all__ = [
+    "CameraAxes",
+    "CameraRig",
+    "ConstantVelocity",
+    "Keyframes",
+    "Lighting",
+    "Mesh",
+    "OnboardCamera",
+    "Scene",
+    "SceneFileError",
+    "SceneGeometry",
+    "SceneObject",
+    "Static",
+    "Trajectory",
+    "load_scene",
+]
