@@ -10,7 +10,7 @@ from torchflow.truth.flow import (
     point_flow,
 )
 from torchflow.truth.occlusion import occluded, ray_triangle
-from torchflow.truth.pair import DEFAULT_OUTPUTS, OUTPUTS, render_pair
+from torchflow.truth.pair import DEFAULT_OUTPUTS, OUTPUTS, render_pair, render_sequence
 
 __all__ = [
     "DEFAULT_OUTPUTS",
@@ -25,4 +25,5 @@ __all__ = [
     "point_flow",
     "ray_triangle",
     "render_pair",
+    "render_sequence",
 ]

@@ -8,6 +8,8 @@ the second frame is never rasterised, without images nothing is textured.
 
 from __future__ import annotations
 
+from collections.abc import Iterator
+
 import torch
 
 from torchflow.errors import UserError
@@ -17,7 +19,7 @@ from torchflow.scene.scene import Scene
 from torchflow.truth.flow import object_motions, point_flow
 from torchflow.view import FrameView
 
-__all__ = ["DEFAULT_OUTPUTS", "OUTPUTS", "render_pair"]
+__all__ = ["DEFAULT_OUTPUTS", "OUTPUTS", "render_pair", "render_sequence"]
 
 OUTPUTS = frozenset(
     {
@@ -35,6 +37,17 @@ OUTPUTS = frozenset(
     }
 )
 DEFAULT_OUTPUTS = ("flow", "mask", "valid")
+_DEFAULTS = dict(
+    dtype=torch.float32,
+    device=None,
+    near=0.05,
+    occlusion_tolerance=1e-3,
+    supersample=DEFAULT_SUPERSAMPLE,
+    blur_sigma=None,
+    textures=None,
+    lighting=None,
+)
+_OPTIONS = frozenset(_DEFAULTS)
 _DIRECTIONS = (("flow", "mask", "valid", 0, 1), ("flow_backward", "mask_backward", "valid_backward", 1, 0))
 
 
@@ -87,42 +100,117 @@ def render_pair(
         and always "intrinsics" (3, 3) float64 K and "world_T_camera" (2, 4, 4) float64, the poses of
         `frame` and `frame + 1`.
     """
-    outputs = _check_request(scene, frame, outputs, dtype, occlusion_tolerance)
-    views = tuple(FrameView.of(scene, frame + k, dtype=dtype, device=device, near=near) for k in (0, 1))
-    result = {
-        "intrinsics": scene.intrinsics.K,
-        "world_T_camera": torch.stack([view.world_T_camera for view in views]),
-    }
-    result.update(_flows(views, outputs, scene.moving_objects, occlusion_tolerance))
-    result.update(_first_frame(views[0], outputs))
-    if outputs & {"image1", "image2"}:
-        if dtype != torch.float32:  # images are float32 whatever the ground truth's dtype
-            views = tuple(FrameView.of(scene, v.frame, device=device, near=near) for v in views)
-        blur = DEFAULT_BLUR_SIGMA if blur_sigma is None else blur_sigma
-        for key, view in (("image1", views[0]), ("image2", views[1])):
-            if key in outputs:
-                result[key] = render_image(
-                    view, textures, supersample=supersample, lighting=lighting, blur_sigma=blur
-                )
-    return result
+    frames = _Frames(scene, outputs, dtype, device, near, occlusion_tolerance, supersample, blur_sigma,
+                     textures, lighting)  # fmt: skip
+    return frames.pair(frame)
 
 
-def _check_request(scene: Scene, frame, outputs, dtype, occlusion_tolerance) -> set:
-    """The requested output names as a set, after checking every argument of a request."""
+def render_sequence(
+    scene: Scene, frames=None, *, outputs=DEFAULT_OUTPUTS, **options
+) -> Iterator[tuple[int, dict]]:
+    """The pairs of consecutive frames of a scene, each frame rendered once.
+
+    Args:
+        scene: the scene.
+        frames: first frames of the pairs, each in [0, num_frames - 2] (default every pair, in order).
+        outputs, options: as `render_pair` (dtype, device, near, occlusion_tolerance, supersample,
+            blur_sigma, textures, lighting).
+
+    Yields:
+        (frame, pair) with pair exactly `render_pair(scene, frame, outputs=outputs, **options)`, bit for
+        bit. A frame's view (its rasters) and its image are made once and shared by the pair that ends on
+        it and the pair that starts on it, so a run of consecutive pairs costs about one frame each.
+
+    Example:
+        >>> for frame, pair in render_sequence(scene, outputs=("flow", "valid", "image1", "image2")):
+        ...     pass
+    """
+    unknown = set(options) - _OPTIONS
+    if unknown:
+        raise TypeError(f"render_sequence got unknown options {sorted(unknown)}")
+    frames = range(scene.num_frames - 1) if frames is None else frames
+    cache = _Frames(scene, outputs, **{**_DEFAULTS, **options}, shared=True)
+    for frame in frames:
+        yield frame, cache.pair(frame)
+
+
+class _Frames:
+    """The frame views of one request and their images, made on first use; the last few are kept."""
+
+    KEEP = 3
+
+    def __init__(self, scene, outputs, dtype, device, near, occlusion_tolerance, supersample, blur_sigma,
+                 textures, lighting, shared=False):  # fmt: skip
+        self.scene = scene
+        self.shared = shared  # frames serve several pairs: hand out copies of what is kept
+        self.outputs = _check_request(scene, outputs, dtype, occlusion_tolerance)
+        self.dtype, self.device, self.near, self.tolerance = dtype, device, near, occlusion_tolerance
+        self.image_options = dict(
+            supersample=supersample,
+            lighting=lighting,
+            blur_sigma=DEFAULT_BLUR_SIGMA if blur_sigma is None else blur_sigma,
+        )
+        self.textures = textures
+        self.views: dict = {}
+        self.images: dict = {}
+
+    def view(self, frame: int, dtype=None) -> FrameView:
+        key = (frame, dtype or self.dtype)
+        if key not in self.views:
+            self.views[key] = FrameView.of(
+                self.scene, frame, dtype=key[1], device=self.device, near=self.near
+            )
+            _forget_oldest(self.views, self.KEEP * 2)
+        return self.views[key]
+
+    def image(self, frame: int) -> torch.Tensor:
+        if frame not in self.images:
+            view = self.view(frame, torch.float32)  # images are float32 whatever the ground truth's dtype
+            self.images[frame] = render_image(view, self.textures, **self.image_options)
+            _forget_oldest(self.images, self.KEEP)
+        return self.images[frame]
+
+    def pair(self, frame: int) -> dict:
+        _check_frame(self.scene, frame)
+        views = (self.view(frame), self.view(frame + 1))
+        result = {
+            "intrinsics": self.scene.intrinsics.K,
+            "world_T_camera": torch.stack([view.world_T_camera for view in views]),
+        }
+        result.update(_flows(views, self.outputs, self.scene.moving_objects, self.tolerance))
+        first = _first_frame(views[0], self.outputs)
+        result.update({key: value.clone() for key, value in first.items()} if self.shared else first)
+        for key, k in (("image1", 0), ("image2", 1)):
+            if key in self.outputs:
+                image = self.image(frame + k)
+                result[key] = image.clone() if self.shared else image
+        return result
+
+
+def _forget_oldest(held: dict, keep: int) -> None:
+    while len(held) > keep:
+        del held[next(iter(held))]
+
+
+def _check_request(scene: Scene, outputs, dtype, occlusion_tolerance) -> set:
+    """The requested output names as a set, after checking the arguments of a request."""
     outputs = set(outputs)
     unknown = outputs - OUTPUTS
     if unknown:
         raise UserError(f"outputs has unknown names {sorted(unknown)}; choose from {sorted(OUTPUTS)}")
     if dtype not in (torch.float32, torch.float64):
         raise UserError(f"dtype must be torch.float32 or torch.float64, got {dtype}")
+    if not (occlusion_tolerance >= 0 and occlusion_tolerance < 1):
+        raise UserError(f"occlusion_tolerance must be in [0, 1), got {occlusion_tolerance!r}")
+    return outputs
+
+
+def _check_frame(scene: Scene, frame) -> None:
     if not isinstance(frame, int) or isinstance(frame, bool) or not 0 <= frame < scene.num_frames - 1:
         raise UserError(
             f"frame must be an int in [0, {scene.num_frames - 2}] (the pair's first frame) for scene "
             f"{scene.name!r} with {scene.num_frames} frames, got {frame!r}"
         )
-    if not (occlusion_tolerance >= 0 and occlusion_tolerance < 1):
-        raise UserError(f"occlusion_tolerance must be in [0, 1), got {occlusion_tolerance!r}")
-    return outputs
 
 
 def _flows(views, outputs: set, moving: bool, tolerance: float) -> dict:

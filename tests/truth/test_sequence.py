@@ -1,0 +1,63 @@
+"""render_sequence: every frame rendered once, each pair bit-identical to render_pair."""
+
+from __future__ import annotations
+
+import pytest
+import torch
+
+import torchflow.view as view_module
+from torchflow.scene.presets import paper_sequence
+from torchflow.truth import OUTPUTS, render_pair, render_sequence
+
+ALL = tuple(sorted(OUTPUTS))
+
+
+def same(a: torch.Tensor, b: torch.Tensor) -> bool:
+    if a.is_floating_point():
+        return torch.equal(torch.nan_to_num(a, nan=-7.0), torch.nan_to_num(b, nan=-7.0))
+    return torch.equal(a, b)
+
+
+class TestRenderSequence:
+    @pytest.mark.parametrize(("name", "supersample"), [("complex-S4T2", 1), ("S4T1", 2)])
+    def test_pairs_equal_render_pair_bit_for_bit(self, name, supersample):
+        scene = paper_sequence(name, width=48, height=36)
+        frames = [0, 1, 2, 5]
+        got = dict(render_sequence(scene, frames, outputs=ALL, supersample=supersample))
+        assert list(got) == frames
+        for frame in frames:
+            expected = render_pair(scene, frame, outputs=ALL, supersample=supersample)
+            assert set(got[frame]) == set(expected)
+            for key in expected:
+                assert same(got[frame][key], expected[key]), (frame, key)
+
+    def test_each_frame_is_rasterised_once(self, monkeypatch):
+        calls = []
+        real = view_module.rasterize
+        monkeypatch.setattr(view_module, "rasterize", lambda *a, **k: calls.append(1) or real(*a, **k))
+        scene = paper_sequence("S4T1", width=32, height=24)
+        outputs = ("flow", "valid", "flow_backward", "image1", "image2")
+        pairs = list(render_sequence(scene, outputs=outputs, supersample=1))
+        assert len(pairs) == scene.num_frames - 1 and len(calls) == scene.num_frames
+        calls.clear()
+        for frame in range(scene.num_frames - 1):
+            render_pair(scene, frame, outputs=outputs, supersample=1)
+        assert len(calls) == 2 * (scene.num_frames - 1)
+
+    def test_changing_an_output_in_place_changes_no_other_pair(self):
+        scene = paper_sequence("S4T1", width=32, height=24)
+        outputs = ("flow", "depth", "image1", "image2")
+        expected = render_pair(scene, 1, outputs=outputs, supersample=1)
+        for frame, pair in render_sequence(scene, [0, 1], outputs=outputs, supersample=1):
+            if frame == 0:
+                pair["image2"].zero_()
+                pair["depth"].zero_()
+            else:
+                assert all(same(pair[key], expected[key]) for key in outputs)
+
+    def test_bad_options_and_frames(self):
+        scene = paper_sequence("S4T1", width=32, height=24)
+        with pytest.raises(TypeError, match="supersampel"):
+            next(render_sequence(scene, supersampel=2))
+        with pytest.raises(ValueError, match="frame must be"):
+            list(render_sequence(scene, [scene.num_frames - 1]))
