@@ -30,6 +30,43 @@ def _finite(value, name: str) -> float:
     return value
 
 
+RIGID_TOLERANCE = 1e-6
+"""How far a pose's rotation may be from orthonormal (each entry of R^T R - I) and from det R = +1."""
+
+
+def rigid_pose(value, name: str) -> torch.Tensor:
+    """`value` as a (4, 4) float64 CPU tensor, after checking that it is a finite rigid transform.
+
+    A rigid transform has an orthonormal rotation with determinant +1 (within `RIGID_TOLERANCE`) and the
+    last row exactly (0, 0, 0, 1): no scale, shear, mirror or projection, which flow, inverses and slerp
+    all assume.
+
+    Args:
+        value: a (4, 4) tensor or nested sequence.
+        name: how errors name it, e.g. "Keyframes poses[2]".
+    """
+    pose = torch.as_tensor(value, dtype=torch.float64, device="cpu")
+    if pose.shape != (4, 4):
+        raise UserError(f"{name} must be a (4, 4) transform, got shape {tuple(pose.shape)}")
+    if not bool(torch.isfinite(pose).all()):
+        raise UserError(f"{name} must be finite, got {pose.tolist()}")
+    if not torch.equal(pose[3], torch.tensor([0.0, 0.0, 0.0, 1.0], dtype=torch.float64)):
+        raise UserError(f"{name} must be rigid, with last row (0, 0, 0, 1), got {pose[3].tolist()}")
+    rotation = pose[:3, :3]
+    deviation = float((rotation.T @ rotation - torch.eye(3, dtype=torch.float64)).abs().max())
+    if deviation > RIGID_TOLERANCE:
+        raise UserError(
+            f"{name} must be rigid, with an orthonormal rotation (no scale or shear): R^T R differs from "
+            f"the identity by up to {deviation:.3g} (tolerance {RIGID_TOLERANCE:g}), R = {rotation.tolist()}"
+        )
+    determinant = float(torch.linalg.det(rotation))
+    if abs(determinant - 1.0) > RIGID_TOLERANCE:
+        raise UserError(
+            f"{name} must be rigid, with a rotation of determinant +1 (no mirror), got {determinant:.6g}"
+        )
+    return pose
+
+
 class Trajectory:
     """Base class: a rigid motion in the world frame."""
 
@@ -150,7 +187,7 @@ class Keyframes(Trajectory):
 
     Args:
         times: (N,) strictly increasing times in seconds.
-        poses: N world_T_object (4, 4) transforms.
+        poses: N world_T_object (4, 4) rigid transforms (see `rigid_pose`).
     """
 
     def __init__(self, times: Sequence[float], poses: Sequence[torch.Tensor]):
@@ -163,10 +200,7 @@ class Keyframes(Trajectory):
         if not all(math.isfinite(t) for t in times) or not increasing:
             raise UserError(f"Keyframes times must be finite and strictly increasing, got {times}")
         self.times = times
-        self.poses = [torch.as_tensor(p, dtype=torch.float64) for p in poses]
-        for p in self.poses:
-            if p.shape != (4, 4) or not bool(torch.isfinite(p).all()):
-                raise UserError("Keyframes poses must be finite (4, 4) transforms")
+        self.poses = [rigid_pose(p, f"Keyframes poses[{k}]") for k, p in enumerate(poses)]
         self.quats = [transforms.quaternion_from_matrix(p[:3, :3]) for p in self.poses]
 
     @property
