@@ -25,7 +25,7 @@ class TestIntrinsics:
         assert cam.fx == pytest.approx(622.2222222222222, rel=1e-15) and cam.fy == cam.fx
         assert (cam.cx, cam.cy, cam.width, cam.height) == (320.0, 240.0, 640, 480)
 
-    def test_K(self):  # noqa: N802 - the standard name of the calibration matrix
+    def test_calibration_matrix(self):
         expected = torch.tensor(
             [[500.0, 0.0, 320.5], [0.0, 480.0, 239.25], [0.0, 0.0, 1.0]], dtype=torch.float64
         )
@@ -36,7 +36,7 @@ class TestIntrinsics:
         expected = torch.tensor([[320.5, 239.25], [445.5, -0.75]], device=device, dtype=dtype)
         torch.testing.assert_close(CAM.project(points), expected)
 
-    def test_project_matches_K(self, device, dtype):
+    def test_project_matches_the_calibration_matrix(self, device, dtype):
         gen = torch.Generator().manual_seed(1)
         points = torch.rand(5, 7, 3, generator=gen, dtype=torch.float64) + torch.tensor([-0.5, -0.5, 0.5])
         homogeneous = points @ CAM.K.T

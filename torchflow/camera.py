@@ -56,7 +56,9 @@ class Intrinsics:
         _check_size(self.width, self.height)
 
     @classmethod
-    def from_focal_length(cls, focal_mm: float, sensor_width_mm: float, *, width: int, height: int) -> Intrinsics:
+    def from_focal_length(
+        cls, focal_mm: float, sensor_width_mm: float, *, width: int, height: int
+    ) -> Intrinsics:
         """Intrinsics of a lens of focal length `focal_mm` on a sensor `sensor_width_mm` wide.
 
         Pixels are square (fy = fx) and the principal point is the image centre.
@@ -79,7 +81,7 @@ class Intrinsics:
         return (self.height, self.width)
 
     @property
-    def K(self) -> torch.Tensor:  # noqa: N802 - the standard name of the calibration matrix
+    def K(self) -> torch.Tensor:
         """The 3×3 calibration matrix, float64."""
         return torch.tensor(
             [[self.fx, 0.0, self.cx], [0.0, self.fy, self.cy], [0.0, 0.0, 1.0]], dtype=torch.float64

@@ -48,8 +48,8 @@ class FrameView:
     faces: torch.Tensor
     face_slot: torch.Tensor
     face_solid: torch.Tensor
-    world_T_camera: torch.Tensor  # noqa: N815 - frame names follow dst_T_src
-    camera_T_objects: torch.Tensor  # noqa: N815
+    world_T_camera: torch.Tensor
+    camera_T_objects: torch.Tensor
     intrinsics: Intrinsics
     near: float = 0.05
     _fragments: dict = field(default_factory=dict, repr=False)
@@ -83,11 +83,11 @@ class FrameView:
             raise UserError(f"near must be a positive finite number, got {near!r}")
         device = torch.device("cpu") if device is None else torch.device(device)
         if camera_pose is None:
-            world_T_camera = scene.camera_pose(frame)  # noqa: N806
+            world_T_camera = scene.camera_pose(frame)
         else:
             _check_pose(camera_pose)
             scene.time(frame)  # checks the frame
-            world_T_camera = camera_pose.to(torch.float64).cpu()  # noqa: N806
+            world_T_camera = camera_pose.to(torch.float64).cpu()
         object_poses = scene.object_poses(frame)
         if not bool(torch.isfinite(world_T_camera.detach()).all()) or not bool(
             torch.isfinite(object_poses).all()
@@ -96,7 +96,7 @@ class FrameView:
                 f"scene {scene.name!r}: a trajectory gives a NaN or Inf pose at frame {frame} "
                 "(the camera's or an object's)"
             )
-        camera_T_objects = transforms.inverse(world_T_camera) @ object_poses  # noqa: N806
+        camera_T_objects = transforms.inverse(world_T_camera) @ object_poses
         geometry = scene.geometry
         return cls(
             scene=scene,
@@ -125,7 +125,7 @@ class FrameView:
         return self.verts.device
 
     @property
-    def camera_T_world(self) -> torch.Tensor:  # noqa: N802 - frame names follow dst_T_src
+    def camera_T_world(self) -> torch.Tensor:
         """(4, 4) float64, the inverse of `world_T_camera`."""
         return transforms.inverse(self.world_T_camera)
 

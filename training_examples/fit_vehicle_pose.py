@@ -58,7 +58,7 @@ class PoseRenderer:
         pitch = -math.degrees(math.atan2(4.5 - 0.7, math.hypot(9.0, 6.0)))
         world_T_camera = transforms.rigid(
             transforms.rotation_zyx(yaw, pitch) @ transforms.WORLD_R_CAMERA, position
-        )  # noqa: N806
+        )
         self.camera_T_world = transforms.inverse(world_T_camera).to(dtype)
         sun = torch.tensor(SUN, dtype=dtype)
         self.sun = sun / sun.norm()

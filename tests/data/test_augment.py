@@ -181,7 +181,7 @@ class TestFlip:
             assert sample["intrinsics"][0, 2] != size[1] / 2  # an off-centre crop: the mirror moves cx
             k, poses, depth, valid = sample["intrinsics"], sample["poses"], sample["depth1"], sample["valid"]
             assert torch.linalg.det(poses[:, :3, :3]).sub(1).abs().max() < 1e-12
-            camera1_T_camera0 = torch.linalg.solve(poses[1], poses[0])  # noqa: N806
+            camera1_T_camera0 = torch.linalg.solve(poses[1], poses[0])
             rows, cols = torch.meshgrid(torch.arange(size[0]), torch.arange(size[1]), indexing="ij")
             pixels = torch.stack((cols + 0.5, rows + 0.5, torch.ones(size))).to(torch.float64)[:, valid]
             points = torch.linalg.solve(k, pixels) * depth[valid].to(torch.float64)

@@ -265,7 +265,7 @@ class TestMakePair:
     def test_rotation_flow_is_the_homography(self):
         sample = make_pair(size=(32, 48), motion="rotation", outputs=("flow", "valid", "intrinsics", "poses"))
         k, poses = sample["intrinsics"], sample["poses"]
-        camera1_T_camera0 = torch.linalg.solve(poses[1], poses[0])  # noqa: N806
+        camera1_T_camera0 = torch.linalg.solve(poses[1], poses[0])
         assert camera1_T_camera0[:3, 3].abs().max() < 1e-12
         rows, cols = torch.meshgrid(torch.arange(32.0), torch.arange(48.0), indexing="ij")
         pixels = torch.stack((cols + 0.5, rows + 0.5, torch.ones_like(rows))).to(torch.float64).view(3, -1)

@@ -185,7 +185,9 @@ class TestCoincidentFaces:
             assert set(frags.face_id[0].unique().tolist()) == {-1, winner}
 
     def test_overlapping_coplanar_faces_go_to_the_lower_id_in_the_overlap(self):
-        plane = lambda uv: lift(uv, 5.0)  # noqa: E731
+        def plane(uv):
+            return lift(uv, 5.0)
+
         a = plane([(3.1, 3.3), (50.2, 5.7), (10.4, 44.1)])
         b = plane([(60.3, 2.2), (55.9, 46.5), (6.6, 30.8)])
         verts = torch.cat((a, b))

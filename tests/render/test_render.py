@@ -299,7 +299,7 @@ class TestShadingPaths:
         cam = paper_intrinsics(width=32, height=24)
         verts = torch.tensor([[0.0, 0.0, -1.0], [1.0, 0.0, -1.0], [0.0, 1.0, -1.0]])  # behind the camera
         faces = torch.tensor([[0, 1, 2]])
-        camera_T_world = torch.eye(4, dtype=torch.float64)  # noqa: N806
+        camera_T_world = torch.eye(4, dtype=torch.float64)
         image = shade(rasterize(verts, faces, cam), verts, faces, torch.zeros(3, 2), torch.tensor([99]), {},
                       camera_T_world, cam)  # fmt: skip
         assert torch.equal(image, sky_image(cam, camera_T_world, Lighting(), "cpu"))
@@ -312,7 +312,7 @@ class TestShadingPaths:
         verts = scene.camera_triangles(3)
         faces = scene.geometry.faces
         frags = rasterize(verts, faces, scene.intrinsics)
-        camera_T_world = transforms.inverse(scene.camera_pose(3))  # noqa: N806
+        camera_T_world = transforms.inverse(scene.camera_pose(3))
         material = scene.geometry.face_material
         holed = frags.face_id.clone()
         holed[0, 20:23, 10:40] = -1  # a band of uncovered pixels below covered rows
@@ -346,7 +346,7 @@ class TestShadingPaths:
             zero, one = torch.zeros_like(c), torch.ones_like(c)
             pitch = torch.stack((torch.stack((one, zero, zero)), torch.stack((zero, c, -s)),
                                  torch.stack((zero, s, c))))  # fmt: skip
-            camera_T_world = torch.cat((pitch @ base[:3], base[3:]))  # noqa: N806
+            camera_T_world = torch.cat((pitch @ base[:3], base[3:]))
             return sky_image(scene.intrinsics, camera_T_world, Lighting(), "cpu", torch.float64)
 
         angle = torch.tensor([0.05], dtype=torch.float64, requires_grad=True)
@@ -382,7 +382,7 @@ class TestGradients:
         )
         verts = base @ rotation.T + torch.cat((params[:2], zero[None]))
         fragments = rasterize(verts, g.faces, scene.intrinsics)
-        camera_T_world = transforms.inverse(scene.camera_pose(0))  # noqa: N806
+        camera_T_world = transforms.inverse(scene.camera_pose(0))
         mips = mip_textures(scene.textures, "cpu")
         return shade(fragments, verts, g.faces, g.uv, g.face_material, mips, camera_T_world, scene.intrinsics,
                      mip_bias=mip_bias)  # fmt: skip

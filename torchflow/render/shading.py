@@ -26,7 +26,7 @@ def shade(
     uv: torch.Tensor,
     face_material: torch.Tensor,
     textures: dict,
-    camera_T_world: torch.Tensor,  # noqa: N803
+    camera_T_world: torch.Tensor,
     intrinsics,
     lighting: Lighting | None = None,
     face_label: torch.Tensor | None = None,

@@ -285,7 +285,7 @@ def _mesh_file(table: Table, folder: Path) -> Mesh:
         ) from None
     pieces = []
     for node in loaded.graph.nodes_geometry:
-        world_T_node, geometry_name = loaded.graph[node]  # noqa: N806
+        world_T_node, geometry_name = loaded.graph[node]
         geometry = loaded.geometry[geometry_name]
         if not isinstance(geometry, trimesh.Trimesh) or len(geometry.faces) == 0:
             continue

@@ -123,9 +123,9 @@ class Scene:
         """All meshes packed into one array set (built once per scene)."""
         return SceneGeometry.pack(self.objects)
 
-    def camera_T_objects(self, frame: int) -> torch.Tensor:  # noqa: N802 - frame names follow dst_T_src
+    def camera_T_objects(self, frame: int) -> torch.Tensor:
         """(O, 4, 4) float64 camera_T_object of every object at a frame, composed in float64."""
-        camera_T_world = transforms.inverse(self.camera_pose(frame))  # noqa: N806
+        camera_T_world = transforms.inverse(self.camera_pose(frame))
         return camera_T_world @ self.object_poses(frame)
 
     def camera_triangles(self, frame: int, dtype=torch.float32, device=None) -> torch.Tensor:
@@ -215,7 +215,7 @@ class SceneGeometry:
             vert_bounds=torch.cat((torch.zeros(1, dtype=torch.int64), vert_counts.cumsum(0))),
         )
 
-    def solids(self, camera_T_objects: torch.Tensor) -> torch.Tensor:  # noqa: N803
+    def solids(self, camera_T_objects: torch.Tensor) -> torch.Tensor:
         """`face_solid` for a view with these (O, 4, 4) transforms: -1 for the faces of an object whose
         transform mirrors (det < 0 turns its front faces inward, so they no longer bound a solid)."""
         if self.face_solid.numel() == 0 or int(self.face_solid.max()) < 0:
@@ -225,7 +225,7 @@ class SceneGeometry:
             return self.face_solid
         return torch.where(mirrored.index_select(0, self.face_slot), -1, self.face_solid)
 
-    def to_camera(self, camera_T_objects: torch.Tensor) -> torch.Tensor:  # noqa: N803
+    def to_camera(self, camera_T_objects: torch.Tensor) -> torch.Tensor:
         """Vertices moved by their own object's transform ((O, 4, 4) float64), in float64."""
         out = torch.empty_like(self.verts)
         bounds = self.vert_bounds.tolist()

@@ -44,7 +44,7 @@ __all__ = [
 MASK_VALID, MASK_SKY, MASK_LEAVES, MASK_OCCLUDED, MASK_BEHIND = 0, 1, 2, 3, 4
 
 
-def object_motions(camera_T_objects_src, camera_T_objects_dst, moving: bool) -> torch.Tensor:  # noqa: N803
+def object_motions(camera_T_objects_src, camera_T_objects_dst, moving: bool) -> torch.Tensor:
     """(O, 4, 4) float64 camera_dst_T_camera_src per object (one shared transform when nothing moves)."""
     if camera_T_objects_src.shape[0] == 0:
         return torch.eye(4, dtype=torch.float64)[None]
