@@ -71,7 +71,7 @@ class TestEvaluateCommand:
         assert row.endswith(f"| {' | '.join(PAPER_COMPLEX_S4T4['TV-L1'])} | – |")
         assert "Maya renders" in markdown and "torchflow's renders at 64x48" in markdown
         assert "Multimedia Tools and Applications 2015, doi:10.1007/s11042-013-1771-7" in markdown
-        assert "not available" not in markdown and "could not" not in markdown
+        assert "not available" not in markdown and "unavailable" not in markdown
         paper = {r["method"]: r for r in read_csv(report[1] / "table3.csv") if r["renders"] == "paper (Maya)"}
         assert list(paper) == list(PAPER_S1T1)
         assert (paper["MDP-Flow2"]["complex-S4T4_aae"], paper["MDP-Flow2"]["complex-S4T4_epe"]) == (
