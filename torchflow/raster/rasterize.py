@@ -2,15 +2,13 @@
 
 from __future__ import annotations
 
-import weakref
 from collections.abc import Sequence
-from dataclasses import dataclass
 
 import torch
 
 from torchflow.camera import Intrinsics
 from torchflow.errors import UserError
-from torchflow.raster import coverage
+from torchflow.raster import coverage, resolve
 from torchflow.raster.fragments import Fragments
 
 # Clipped vertices project to ~ x / near pixels; below this the float64 screen set-up loses coverage.
@@ -71,7 +69,7 @@ def rasterize(
         >>> frags.face_id.shape, float(frags.depth[0, 24, 32])
         (torch.Size([1, 48, 64]), 2.0)
     """
-    verts, cams = _check_inputs(verts_cam, faces, intrinsics, near, face_object, face_solid)
+    verts, cams, corners = _check_inputs(verts_cam, faces, intrinsics, near, face_object, face_solid)
     for name, value in (("max_chunk_faces", max_chunk_faces), ("max_chunk_fragments", max_chunk_fragments)):
         if not isinstance(value, int) or value < 1:
             raise UserError(f"{name} must be a positive int, got {value!r}")
@@ -82,10 +80,11 @@ def rasterize(
     keys = torch.zeros(batch * cam.height * cam.width, dtype=torch.int64, device=verts.device)
     if num_faces > 0:
         with torch.no_grad():
-            _resolve_depth(
+            resolve.resolve_depth(
                 keys,
                 verts.detach(),
                 faces,
+                corners,
                 cam,
                 float(near),
                 cull_backfaces,
@@ -94,7 +93,7 @@ def rasterize(
                 max_chunk_faces,
                 max_chunk_fragments,
             )
-    return _fragments_from_keys(keys, verts, faces, cam, face_object, id_bits)
+    return _fragments_from_keys(keys, verts, faces, corners, cam, face_object, id_bits)
 
 
 def _check_inputs(verts_cam, faces, intrinsics, near, face_object, face_solid):
@@ -116,7 +115,7 @@ def _check_inputs(verts_cam, faces, intrinsics, near, face_object, face_solid):
         raise UserError(f"faces must have shape (F, 3), got {tuple(faces.shape)}")
     if faces.device != verts.device:
         raise UserError(f"faces is on {faces.device} but verts_cam is on {verts.device}")
-    corners = _face_corners(faces)
+    corners = _FaceCorners(faces)
     if faces.numel() and (corners.min_id < 0 or corners.max_id >= verts.shape[1]):
         raise UserError(
             f"faces must index vertices 0..{verts.shape[1] - 1}, found {corners.min_id}..{corners.max_id}"
@@ -152,237 +151,20 @@ def _check_inputs(verts_cam, faces, intrinsics, near, face_object, face_solid):
             )
         if face_solid.numel() and int(face_solid.min()) < -1:
             raise UserError(f"face_solid must be >= -1 (-1: open surface), got {int(face_solid.min())}")
-    return verts, cams
+    return verts, cams, corners
 
 
 class _FaceCorners:
-    """The three corner columns of a faces tensor as contiguous arrays, with its index range."""
+    """The three corner columns of a faces tensor as contiguous arrays, with its index range; made once
+    per call and read by every stage (a few microseconds for a street's faces, ~2 ms for a million)."""
 
     def __init__(self, faces: torch.Tensor):
         self.ids = [faces[:, k].contiguous() for k in range(3)]
         self.min_id = int(faces.min()) if faces.numel() else 0
         self.max_id = int(faces.max()) if faces.numel() else -1
-        self.faces = weakref.ref(faces)
-        self.version = faces._version
 
 
-_last_corners: list[_FaceCorners] = []
-
-
-def _face_corners(faces: torch.Tensor) -> _FaceCorners:
-    """Cached per faces tensor: a renderer passes the same faces every frame. The cache holds the last
-    tensor weakly and is checked against its identity and in-place version counter."""
-    if _last_corners:
-        entry = _last_corners[0]
-        if entry.faces() is faces and entry.version == faces._version:
-            return entry
-    entry = _FaceCorners(faces)
-    _last_corners[:] = [entry]
-    return entry
-
-
-def _resolve_depth(
-    keys, verts, faces, cam, near, cull_backfaces, face_solid, id_bits, max_faces, max_fragments
-):
-    """Fill `keys` with the nearest face per pixel (see torchflow.raster.coverage), a chunk of faces at a
-    time: cull, set up planes, clip to the near plane, then scatter the fragments of the trapezoids."""
-    points = _project_vertices(verts, faces, cam, near, cull_backfaces, face_solid)
-    total = verts.shape[0] * faces.shape[0]
-    for t0 in range(0, total, max_faces):
-        candidates = _cull_faces(points, t0, min(t0 + max_faces, total))
-        if candidates is None:
-            continue
-        planes = _face_planes(candidates, cam, cull_backfaces)
-        if planes is None:
-            continue
-        screen, source = _screen_triangles(planes.faces, points, cam, near)
-        _scatter_trapezoids(keys, screen, source, planes, cam, id_bits, max_fragments)
-
-
-@dataclass(frozen=True)
-class _ProjectedVertices:
-    """Every vertex of the batch, flattened to (B·V,) float64, with its projection and cull code."""
-
-    x: torch.Tensor
-    y: torch.Tensor
-    z: torch.Tensor
-    u: torch.Tensor
-    v: torch.Tensor
-    codes: coverage.VertexCodes
-    corner_ids: list[torch.Tensor]  # the faces' three corner columns, (F,) each
-    in_solid: torch.Tensor | None  # (B·F,) bool, see coverage.unclipped_solid_faces
-    batch: int
-    num_verts: int
-    num_faces: int
-
-
-@dataclass(frozen=True)
-class _FaceSet:
-    """Faces of one chunk still in the running, each a batch item and face of it, with its corners."""
-
-    face: torch.Tensor  # (N,) face id
-    item: torch.Tensor | None  # (N,) batch element, None for an unbatched call
-    crosses: torch.Tensor  # (N,) bool: a corner lies behind the near plane
-    vid: list[torch.Tensor]  # three (N,) flattened vertex ids
-    corners: tuple[list[torch.Tensor], ...]  # (px, py, pz): per coordinate, three (N,) corner values
-    solid: torch.Tensor | None  # (N,) bool: part of a solid wholly in front of the near plane
-
-    def select(self, index: torch.Tensor) -> _FaceSet:
-        """The faces at `index`."""
-        return _FaceSet(
-            face=self.face.index_select(0, index),
-            item=None if self.item is None else self.item.index_select(0, index),
-            crosses=self.crosses.index_select(0, index),
-            vid=[i.index_select(0, index) for i in self.vid],
-            corners=tuple([t.index_select(0, index) for t in p] for p in self.corners),
-            solid=None if self.solid is None else self.solid.index_select(0, index),
-        )
-
-
-@dataclass(frozen=True)
-class _FacePlanes:
-    """Faces that face the camera as required, with 1/z over the image: iz_u·u + iz_v·v + iz_0."""
-
-    faces: _FaceSet
-    inverse_depth: tuple[torch.Tensor, torch.Tensor, torch.Tensor]  # (iz_u, iz_v, iz_0), (N,) each
-
-
-def _project_vertices(verts, faces, cam, near, cull_backfaces, face_solid) -> _ProjectedVertices:
-    """Stage 1, per vertex: project every vertex and pack its cull code (coverage.VertexCodes)."""
-    batch, num_verts, _ = verts.shape
-    v64 = verts.to(torch.float64)
-    x, y, z = (v64[..., k].contiguous() for k in range(3))
-    codes = coverage.VertexCodes(x, y, z, cam, near)
-    x, y, z, u, v = (t.view(-1) for t in (x, y, z, codes.u, codes.v))
-    codes.code = codes.code.view(-1)
-    corner_ids = _face_corners(faces).ids
-    in_solid = (
-        None
-        if cull_backfaces
-        else coverage.unclipped_solid_faces(codes, corner_ids, face_solid, batch, num_verts)
-    )
-    return _ProjectedVertices(x, y, z, u, v, codes, corner_ids, in_solid, batch, num_verts, faces.shape[0])
-
-
-def _cull_faces(points: _ProjectedVertices, t0: int, t1: int) -> _FaceSet | None:
-    """Stage 1, per face: the faces t0..t1 (of all B·F) whose codes let them cover a pixel centre, or None."""
-    if points.batch == 1:
-        face = None
-        item = None
-        vid = [c[t0:t1] for c in points.corner_ids]
-    else:
-        tri = torch.arange(t0, t1, device=points.x.device)
-        item = tri // points.num_faces
-        face = tri - item * points.num_faces
-        vid = [c.index_select(0, face) + item * points.num_verts for c in points.corner_ids]
-    keep, crosses = points.codes.cull(vid)
-    keep = keep.nonzero().view(-1)
-    if keep.numel() == 0:
-        return None
-    vid = [i.index_select(0, keep) for i in vid]
-    return _FaceSet(
-        face=keep + t0 if face is None else face.index_select(0, keep),
-        item=None if item is None else item.index_select(0, keep),
-        crosses=crosses.index_select(0, keep),
-        vid=vid,
-        corners=tuple([t.index_select(0, i) for i in vid] for t in (points.x, points.y, points.z)),
-        solid=None if points.in_solid is None else points.in_solid[t0:t1].index_select(0, keep),
-    )
-
-
-def _face_planes(faces: _FaceSet, cam, cull_backfaces: bool) -> _FacePlanes | None:
-    """Stage 1, per plane, and the depth set-up: drop faces seen edge-on, culled back faces and back faces
-    of solids, and give the rest their 1/z as a linear function of the pixel position; None if none left."""
-    px, py, pz = faces.corners
-    # Plane of each face: N = (v1 - v0) × (v2 - v0), D = v0 · N; 1/z along the ray r is (r · N) / D.
-    e1 = (px[1] - px[0], py[1] - py[0], pz[1] - pz[0])
-    e2 = (px[2] - px[0], py[2] - py[0], pz[2] - pz[0])
-    nx = e1[1] * e2[2] - e1[2] * e2[1]
-    ny = e1[2] * e2[0] - e1[0] * e2[2]
-    nz = e1[0] * e2[1] - e1[1] * e2[0]
-    d = px[0] * nx + py[0] * ny + pz[0] * nz
-    good = (d < 0) if cull_backfaces else (d != 0)
-    if faces.solid is not None:
-        good &= ~(faces.solid & (d > 0))  # back faces of solids in front of the near plane
-    good &= torch.isfinite(d)
-    sel = good.nonzero().view(-1)
-    if sel.numel() == 0:
-        return None
-    if sel.numel() < good.numel():
-        faces = faces.select(sel)
-        nx, ny, nz, d = (t.index_select(0, sel) for t in (nx, ny, nz, d))
-    fx, fy, cx, cy = cam.per_item(faces.item)
-    iz_u = nx / (fx * d)
-    iz_v = ny / (fy * d)
-    iz_0 = (nz - nx * cx / fx - ny * cy / fy) / d
-    return _FacePlanes(faces, (iz_u, iz_v, iz_0))
-
-
-def _screen_triangles(faces: _FaceSet, points: _ProjectedVertices, cam, near: float):
-    """Stage 2: screen triangles, faces wholly in front as they are and faces crossing the near plane
-    clipped (coverage.clip_near).
-
-    Returns:
-        screen: (u0, v0, u1, v1, u2, v2), (T,) each, pixel coordinates of the triangles' corners.
-        source: (T,) the index in `faces` each triangle comes from.
-    """
-    clip = faces.crosses.nonzero().view(-1)
-    if clip.numel():
-        front = (~faces.crosses).nonzero().view(-1)
-        fv = [i.index_select(0, front) for i in faces.vid]
-    else:  # the common case: nothing crosses the near plane, so no compaction is needed
-        front, fv = torch.arange(faces.crosses.numel(), device=faces.crosses.device), faces.vid
-    screen = [t.index_select(0, i) for i in fv for t in (points.u, points.v)]
-    source = front
-    if clip.numel():
-        corners_xyz = [tuple(t[k].index_select(0, clip) for t in faces.corners) for k in range(3)]
-        clip_vid = [i.index_select(0, clip) for i in faces.vid]
-        corners_uv = [(points.u.index_select(0, i), points.v.index_select(0, i)) for i in clip_vid]
-        inside = torch.stack([c[2] >= near for c in corners_xyz], 1)
-        clip_item = None if faces.item is None else faces.item.index_select(0, clip)
-        *clipped, clip_source = coverage.clip_near(corners_xyz, corners_uv, inside, cam, clip_item, near)
-        screen = [torch.cat((a, b)) for a, b in zip(screen, clipped, strict=True)]
-        source = torch.cat((source, clip.index_select(0, clip_source)))
-    return screen, source
-
-
-def _scatter_trapezoids(keys, screen, source, planes: _FacePlanes, cam, id_bits: int, max_fragments: int):
-    """Stages 3-5: split the triangles into trapezoids, expand them to spans and fragments, and keep the
-    nearest key per pixel (coverage.trapezoids, spans, scatter_fragments), in slices of fragments."""
-    height, width = cam.height, cam.width
-    id_max = (1 << id_bits) - 1
-    item = planes.faces.item
-    row_start, rows, edge_a, edge_b, tri = coverage.trapezoids(*screen, height)
-    src = source.index_select(0, tri)
-    trap_iz = [t.index_select(0, src) for t in planes.inverse_depth]
-    trap_low = id_max - planes.faces.face.index_select(0, src)
-    trap_base = row_start * width
-    if item is not None:
-        trap_base = trap_base + item.index_select(0, src) * (height * width)
-
-    for a, b in coverage.budget_slices(rows, max(1, max_fragments // 8)):
-        row, centre, trap, col0, length = coverage.spans(
-            row_start[a:b], rows[a:b], [t[a:b] for t in edge_a], [t[a:b] for t in edge_b], width
-        )
-        trap = trap + a
-        span_iz_u, span_iz_v, span_iz_0 = (t.index_select(0, trap) for t in trap_iz)
-        iz0 = span_iz_u * (col0.to(torch.float64) + 0.5) + span_iz_v * centre + span_iz_0
-        pixel0 = trap_base.index_select(0, trap) + (row - row_start.index_select(0, trap)) * width + col0
-        low = trap_low.index_select(0, trap)
-        for s0, s1 in coverage.budget_slices(length, max_fragments):
-            coverage.scatter_fragments(
-                keys,
-                pixel0[s0:s1],
-                length[s0:s1],
-                iz0[s0:s1],
-                span_iz_u[s0:s1],
-                low[s0:s1],
-                id_bits,
-                width,
-            )
-
-
-def _fragments_from_keys(keys, verts, faces, cam, face_object, id_bits):
+def _fragments_from_keys(keys, verts, faces, face_corners, cam, face_object, id_bits):
     """Decode the key buffer and compute exact, differentiable depth and barycentrics per pixel.
 
     Dense over all pixels. Indices are shifted by one so that entry 0 of every per-face table stands
@@ -412,7 +194,7 @@ def _fragments_from_keys(keys, verts, faces, cam, face_object, id_bits):
     flat_verts = verts.reshape(batch * num_verts, 3)
     corners = []
     for k in range(3):
-        vid = _face_corners(faces).ids[k].index_select(0, vis_face)
+        vid = face_corners.ids[k].index_select(0, vis_face)
         if batch > 1:
             vid = vid + (vis_tri // num_faces) * num_verts
         corners.append(flat_verts.index_select(0, vid).to(torch.float64).unbind(1))
