@@ -124,6 +124,10 @@ class TestRegistry:
         wrong = methods.Method("wrong", lambda a, b: torch.zeros(2, 3, 3))
         with pytest.raises(ValueError, match="returned flow of shape"):
             wrong(torch.rand(3, 4, 4), torch.rand(3, 4, 4))
+        with pytest.raises(ValueError, match="'none' returned None"):
+            methods.Method("none", lambda a, b: None)(torch.rand(3, 4, 4), torch.rand(3, 4, 4))
+        with pytest.raises(ValueError, match="'text' returned str"):
+            methods.Method("text", lambda a, b: "flow")(torch.rand(3, 4, 4), torch.rand(3, 4, 4))
 
 
 class TestBuiltIns:

@@ -53,7 +53,15 @@ class Method:
                 f"method {self.name!r}: image1 and image2 must be (C, H, W) of one shape, got "
                 f"{tuple(image1.shape)} and {tuple(image2.shape)}"
             )
-        flow = torch.as_tensor(self.fn(image1, image2))
+        result = self.fn(image1, image2)
+        if result is None:
+            raise UserError(f"method {self.name!r} returned None, expected a (2, H, W) flow")
+        try:
+            flow = torch.as_tensor(result)
+        except (TypeError, ValueError, RuntimeError):
+            raise UserError(
+                f"method {self.name!r} returned {type(result).__name__}, expected a (2, H, W) flow tensor"
+            ) from None
         if flow.dim() == 4 and flow.shape[0] == 1:
             flow = flow[0]
         expected = (2, *image1.shape[1:])
