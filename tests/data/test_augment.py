@@ -203,6 +203,26 @@ class TestFlip:
         expected = expected @ torch.diag(torch.tensor([-1.0, 1.0, 1.0, 1.0], dtype=torch.float64))
         assert torch.equal(out["poses"][1], expected) and out["meta"] == {"frame": 3}
 
+    def test_flip_sample_of_a_clip_flips_each_frame_and_pair(self):
+        gen = torch.Generator().manual_seed(4)
+        clip = {
+            "images": torch.rand(4, 3, 5, 6, generator=gen),
+            "flow": torch.randn(3, 2, 5, 6, generator=gen),
+            "valid": torch.rand(3, 5, 6, generator=gen) > 0.5,
+            "poses": torch.linalg.matrix_exp(torch.randn(4, 4, 4, generator=gen, dtype=torch.float64)),
+        }
+        clip["flow"][:, :, 0] = 0.0
+        out = flip_sample(clip, 6)
+        for j in range(3):
+            pair = {"image1": clip["images"][j], "flow": clip["flow"][j], "valid": clip["valid"][j],
+                    "poses": clip["poses"][j : j + 2]}  # fmt: skip
+            expected = flip_sample(pair, 6)
+            assert torch.equal(out["images"][j], expected["image1"])
+            assert torch.equal(out["flow"][j], expected["flow"])
+            assert torch.equal(out["valid"][j], expected["valid"])
+            assert torch.equal(out["poses"][j : j + 2], expected["poses"])
+        assert not torch.signbit(out["flow"][:, 0, 0]).any()
+
     def test_flip_sample_exceptions(self):
         with pytest.raises(ValueError, match="normals"):
             flip_sample({"flow": torch.zeros(2, 4, 4), "normals": torch.zeros(3, 4, 4)}, 4)
@@ -316,6 +336,24 @@ class TestPhotometric:
         assert shared.gain[0] == shared.gain[1] and shared.hue_deg[0] == shared.hue_deg[1]
         assert own.gain[0] != own.gain[1] and own.hue_deg[0] != own.hue_deg[1]
         assert own.gain[0] == shared.gain[0]  # frame 1 draws the same numbers either way
+
+    def test_draws_for_more_frames_extend_the_pair_draws(self):
+        ranges = dict(
+            zoom=(1.0, 2.0), flip=0.5, gain=(0.5, 1.5), hue_deg=(-90.0, 90.0), noise_sigma=(0.0, 0.1)
+        )
+        for per_frame in (False, True):
+            augment = Augment(**ranges, colour_per_frame=per_frame)
+            pair = augment.draw(augment_generator(0, 9), SIZE)
+            assert augment.draw(augment_generator(0, 9), SIZE, frames=2) == pair
+            clip = augment.draw(augment_generator(0, 9), SIZE, frames=5)
+            assert len(clip.gain) == len(clip.brightness) == len(clip.hue_deg) == 5
+            assert clip.gain[:2] == pair.gain and clip.hue_deg[:2] == pair.hue_deg
+            assert (clip.zoom, clip.offset, clip.flip, clip.noise_sigma) == (
+                pair.zoom, pair.offset, pair.flip, pair.noise_sigma
+            )  # fmt: skip
+            assert len(set(clip.gain)) == (5 if per_frame else 1)
+        with pytest.raises(ValueError, match="frames"):
+            Augment().draw(augment_generator(0, 0), SIZE, frames=1)
 
 
 class TestReproducible:

@@ -17,21 +17,27 @@ motion boundaries and leaves the valid mask approximate. Here every geometric st
   s >= max(h / H, w / W) (checked when the dataset is built). With s = 1 the sample is a pixel-exact
   crop of the full render.
 - The horizontal flip (`flip_sample`) mirrors every image-shaped output along x and negates u of the
-  flows. Pixel column i becomes W − 1 − i, i.e. the centre u becomes W − u, so a point moving from u to
-  u + du moves from W − u to W − u − du in the mirror: the flipped flow is exact for the flipped images.
+  flows (a pair's (2, H, W) flow, each of a clip's (N − 1, 2, H, W) flows). Pixel column i becomes
+  W − 1 − i, i.e. the centre u becomes W − u, so a point moving from u to u + du moves from W − u to
+  W − u − du in the mirror: the flipped flow is exact for the flipped images.
   The flipped sample is the exact view of the mirrored world, and "intrinsics" and "poses" say so:
   cx' = W − cx, and world'_T_camera' = F_w · world_T_camera · F_c with F_c = diag(−1, 1, 1, 1) (camera x
   mirrored) and F_w = diag(1, −1, 1, 1) (the world mirrored in its y = 0 plane, so the car keeps driving
   along +x). Both poses stay proper rigid transforms, and depth1 + intrinsics + poses reproject to the
   flipped flow wherever the world is static.
-- Photometric jitter (`jitter_images`) changes image1 and image2 only, after the render: per-channel
-  gain, brightness, contrast, saturation and hue, then a Gaussian blur, then Gaussian noise, then a clamp
-  to [0, 1]. The colour transform and the blur are the same on both frames (a camera's response does not
-  change between frames) unless `colour_per_frame`; the noise is drawn independently per frame.
+- Photometric jitter (`jitter_frames`) changes the images only (image1 and image2 of a pair, the
+  frames of a clip's "images"), after the render: per-channel gain, brightness, contrast, saturation and
+  hue, then a Gaussian blur, then Gaussian noise, then a clamp to [0, 1]. The blur is the same on every
+  frame, and so is the colour transform (a camera's response does not change between frames) unless
+  `colour_per_frame`; the noise is drawn independently per frame.
+- A clip of N frames gets one zoom, crop and flip for all its frames and flows, so its frames stay
+  consecutive views of one camera.
 
 Every draw of a sample comes from one torch.Generator seeded by (Augment.seed, dataset seed, index)
 (`augment_generator`), as a fixed-length vector of uniforms followed by the noise, so the augmentation of
-sample i is the same whatever the worker, the order of access, the batch size or the process.
+sample i is the same whatever the worker, the order of access, the batch size or the process. The vector
+has 20 uniforms for a pair; a clip of N frames appends 7 colour uniforms for each frame after the second,
+so its first two frames draw what a pair draws and N = 2 is a pair's draw exactly.
 """
 
 from __future__ import annotations
@@ -42,13 +48,13 @@ from dataclasses import dataclass, fields
 import torch
 
 from torchflow.camera import Intrinsics
-from torchflow.data.photometric import colour_matrix, gaussian_blur, hue_matrix, jitter_images
+from torchflow.data.photometric import colour_matrix, gaussian_blur, hue_matrix, jitter_frames, jitter_images
 from torchflow.errors import UserError
 
-_DRAWS = 20  # uniforms per sample: zoom, ox, oy, flip, 7 colour numbers per frame, noise, blur
+_DRAWS = 20  # uniforms per pair: zoom, ox, oy, flip, 7 colour numbers per frame, noise, blur
 _COLOUR = 7  # gain r, g, b, brightness, contrast, saturation, hue
-# Keys a sample may hold, by how a horizontal flip treats them.
-_MIRRORED = ("image1", "image2", "valid", "valid_backward", "mask", "depth1", "object_id1")
+# Keys a sample may hold, by how a horizontal flip treats them ("images": a clip's frames).
+_MIRRORED = ("image1", "image2", "images", "valid", "valid_backward", "mask", "depth1", "object_id1")
 _FLOWS = ("flow", "flow_backward")
 _MIRROR_WORLD = (1.0, -1.0, 1.0, 1.0)  # F_w: world y -> -y
 _MIRROR_CAMERA = (-1.0, 1.0, 1.0, 1.0)  # F_c: camera x -> -x
@@ -62,7 +68,7 @@ class AugmentParams:
         zoom: focal-length scale s.
         offset: (ox, oy) integer crop offset in the zoomed image, pixels.
         flip: whether the sample is mirrored horizontally.
-        gain: per frame, the (r, g, b) channel gains.
+        gain: per frame (two for a pair, N for a clip of N frames), the (r, g, b) channel gains.
         brightness, contrast, saturation: per frame, the factors (1 leaves the image as it is).
         hue_deg: per frame, the hue rotation in degrees.
         noise_sigma: standard deviation of the Gaussian noise (image units, [0, 1] scale).
@@ -74,11 +80,11 @@ class AugmentParams:
     zoom: float
     offset: tuple[int, int]
     flip: bool
-    gain: tuple[tuple[float, float, float], tuple[float, float, float]]
-    brightness: tuple[float, float]
-    contrast: tuple[float, float]
-    saturation: tuple[float, float]
-    hue_deg: tuple[float, float]
+    gain: tuple[tuple[float, float, float], ...]
+    brightness: tuple[float, ...]
+    contrast: tuple[float, ...]
+    saturation: tuple[float, ...]
+    hue_deg: tuple[float, ...]
     noise_sigma: float
     blur_sigma: float
     size: tuple[int, int]
@@ -103,15 +109,15 @@ class Augment:
         flip: probability of a horizontal flip, in [0, 1].
         gain: per-channel (r, g, b) multiplier, each channel drawn on its own, >= 0 (colour balance).
         brightness: image multiplier, >= 0 (ColorJitter's brightness 0.4 is (0.6, 1.4)).
-        contrast: factor c of x -> m + c · (x − m), m the mean grey of the pair (of the frame with
-            `colour_per_frame`), >= 0.
+        contrast: factor c of x -> m + c · (x − m), m the mean grey of the pair or clip (of the frame
+            with `colour_per_frame`), >= 0.
         saturation: factor s of x -> grey + s · (x − grey), grey the BT.601 luma, >= 0 (0: grey image).
         hue_deg: rotation of the colours about the grey axis r = g = b, degrees in [-180, 180]
             (120 maps red to green, green to blue and blue to red).
         noise_sigma: standard deviation of additive Gaussian noise, in image units, >= 0.
         blur_sigma: standard deviation of a Gaussian blur, pixels, >= 0.
         colour_per_frame: draw the colour transform (gain to hue) for each frame on its own instead of
-            once for the pair (RAFT's "asymmetric" jitter).
+            once for the pair or clip (RAFT's "asymmetric" jitter).
         seed: an int in [0, 2**31); the draws of sample i depend only on (seed, dataset seed, i).
 
     Example:
@@ -179,11 +185,14 @@ class Augment:
             )
         return crop
 
-    def draw(self, generator: torch.Generator, size: tuple[int, int]) -> AugmentParams:
-        """The draws of one sample for a scene camera of size (H, W), from `generator` (it advances by
-        a fixed number of uniforms, whatever the ranges)."""
+    def draw(self, generator: torch.Generator, size: tuple[int, int], frames: int = 2) -> AugmentParams:
+        """The draws of one sample of `frames` frames (2: a pair; N: a clip) for a scene camera of size
+        (H, W), from `generator` (it advances by a fixed number of uniforms for a given number of frames,
+        whatever the ranges; module docstring)."""
+        if type(frames) is not int or frames < 2:
+            raise UserError(f"frames must be an int >= 2, got {frames!r}")
         h, w = self.output_size(size)
-        u = torch.rand(_DRAWS, generator=generator, dtype=torch.float64).tolist()
+        u = torch.rand(_DRAWS + _COLOUR * (frames - 2), generator=generator, dtype=torch.float64).tolist()
         low, high = self.zoom
         zoom = low if low == high else low * (high / low) ** u[0]
 
@@ -194,9 +203,13 @@ class Augment:
         def uniform(bounds, x: float) -> float:
             return bounds[0] + (bounds[1] - bounds[0]) * x
 
+        def colour_draws(k: int) -> list[float]:
+            start = 4 + _COLOUR * k if k < 2 else _DRAWS + _COLOUR * (k - 2)  # frames 2.. after the pair's
+            return u[start : start + _COLOUR]
+
         colours = []
-        for k in (0, 1):
-            c = u[4 + _COLOUR * (k if self.colour_per_frame else 0) :][:_COLOUR]
+        for k in range(frames):
+            c = colour_draws(k if self.colour_per_frame else 0)
             colours.append(
                 (
                     tuple(uniform(self.gain, x) for x in c[:3]),
@@ -228,10 +241,14 @@ class Augment:
         return crop_intrinsics(intrinsics, params.zoom, params.offset, size)
 
     def apply(self, sample: dict, params: AugmentParams, generator: torch.Generator) -> dict:
-        """Flip and jitter a sample rendered with `self.camera(...)`; `generator` draws the noise."""
+        """Flip and jitter a sample (a pair or a clip) rendered with `self.camera(...)`; `generator` draws
+        the noise."""
         if params.flip:
             sample = flip_sample(sample, params.size[1])
-        if "image1" in sample or "image2" in sample:
+        if "images" in sample:
+            sample = dict(sample)
+            sample["images"] = torch.stack(jitter_frames(sample["images"], params, generator))
+        elif "image1" in sample or "image2" in sample:
             sample = dict(sample)
             images = jitter_images(sample.get("image1"), sample.get("image2"), params, generator)
             for key, image in zip(("image1", "image2"), images, strict=True):
@@ -295,7 +312,8 @@ def flip_sample(sample: dict, width: int) -> dict:
     is copied unchanged.
 
     Args:
-        sample: a dict with keys of `SyntheticDrivingDataset` (unbatched: (C, H, W) or (H, W) entries).
+        sample: a dict with keys of `SyntheticDrivingDataset`, a pair's ((C, H, W) or (H, W) entries) or
+            a clip's (the same with a leading frame or pair dimension: flows (N − 1, 2, H, W)).
         width: the image width W (used for the intrinsics).
     """
     known = {*_MIRRORED, *_FLOWS, "intrinsics", "poses", "meta"}
@@ -309,7 +327,7 @@ def flip_sample(sample: dict, width: int) -> dict:
         elif key in _FLOWS:
             mirrored = value.flip(-1)
             # + 0.0 turns the -0.0 of negated zeros into 0.0, so invalid pixels stay exactly +0.
-            out[key] = torch.cat((-mirrored[:1] + 0.0, mirrored[1:]))
+            out[key] = torch.cat((-mirrored[..., :1, :, :] + 0.0, mirrored[..., 1:, :, :]), dim=-3)
         elif key == "intrinsics":
             k = value.clone()
             k[0, 2] = width - k[0, 2]
@@ -332,5 +350,6 @@ __all__ = [
     "flip_sample",
     "gaussian_blur",
     "hue_matrix",
+    "jitter_frames",
     "jitter_images",
 ]

@@ -10,6 +10,10 @@ pairs in frame order within each, so index 0 is (S1T1, frame 0) and the last ind
 amplitude, buildings and start along the road from `RandomRanges` (`torchflow.scene.random_scenes`), with a
 generator seeded by (seed, index) alone.
 
+`clip=N` serves clips of N consecutive frames instead of pairs: every clip that fits in each paper
+sequence (by sequence, then first frame), or `length` random scenes of N frames; each frame is rendered
+once (`torchflow.truth.render_sequence`), and every pair of a clip is bit-identical to the pair sample.
+
 `augment=torchflow.data.augment.Augment(...)` adds the exact training augmentations (zoom and crop through
 the camera, a mirrored flip with u negated, photometric jitter of the images only), drawn from a
 generator seeded by (augment seed, dataset seed, index) alone.
@@ -36,7 +40,7 @@ from torchflow.errors import UserError
 from torchflow.scene import presets
 from torchflow.scene.random_scenes import MOTIONS, RandomRanges, make_pair_scene, random_pair
 from torchflow.scene.scene import Scene
-from torchflow.truth import render_pair
+from torchflow.truth import render_pair, render_sequence
 
 PAPER_LENGTH = 460
 DEFAULT_OUTPUTS = ("image1", "image2", "flow", "valid")
@@ -112,6 +116,72 @@ def render_sample(
     return sample
 
 
+def render_clip(
+    scene: Scene,
+    frame: int,
+    clip: int,
+    outputs,
+    meta: dict,
+    *,
+    dtype: torch.dtype = torch.float32,
+    device=None,
+    supersample: int = 2,
+) -> dict:
+    """One clip sample (keys of `SyntheticDrivingDataset(clip=N)`) of frames frame .. frame + clip − 1.
+
+    The clip's pairs come from `render_sequence`, so each frame is rendered once and pair j of the clip
+    is bit-identical to `render_sample(scene, frame + j, ...)`. Any of "image1", "image2" gives
+    "images", every frame of the clip; `meta` is copied into the sample.
+    """
+    names = _check_outputs(outputs)
+    wanted = {_SOURCES[n] for n in names if _SOURCES[n] is not None}
+    wanted |= {_VALIDITY[n] for n in names if n in _VALIDITY}
+    if wanted & {"image1", "image2"}:
+        wanted |= {"image1", "image2"}
+    frames = range(frame, frame + clip - 1)
+    options = dict(outputs=tuple(sorted(wanted)), dtype=dtype, device=device, supersample=supersample)
+    pairs = [pair for _, pair in render_sequence(scene, frames, **options)]
+    sample = {}
+    for name in names:
+        if name in ("image1", "image2"):
+            sample["images"] = torch.stack([pair["image1"] for pair in pairs] + [pairs[-1]["image2"]])
+        elif name == "intrinsics":
+            sample[name] = pairs[0]["intrinsics"]
+        elif name == "poses":
+            poses = [pair["world_T_camera"][0] for pair in pairs] + [pairs[-1]["world_T_camera"][1]]
+            sample[name] = torch.stack(poses)
+        elif name in _VALIDITY:
+            sample[name] = torch.stack([pair[name].nan_to_num(nan=0.0) for pair in pairs])
+        else:
+            sample[name] = torch.stack([pair[_SOURCES[name]] for pair in pairs])
+    sample["meta"] = dict(meta)
+    return sample
+
+
+def _clip_outputs(outputs):
+    """A clip's outputs in the pair names: "images" stands for "image1" and "image2"."""
+    if isinstance(outputs, str):
+        return outputs  # refused by _check_outputs
+    names = []
+    for name in outputs:
+        names.extend(("image1", "image2") if name == "images" else (name,))
+    return tuple(dict.fromkeys(names))
+
+
+def _check_clip(clip, sequences) -> int:
+    """`clip` checked: an int >= 2 no longer than any of the paper `sequences` (None for random)."""
+    if type(clip) is not int or clip < 2:
+        raise UserError(f"clip must be None (pairs) or an int >= 2, the frames of a sample, got {clip!r}")
+    short = [name for name in sequences or () if _paper_frames(name) < clip]
+    if short:
+        shortest = min(_paper_frames(name) for name in short)
+        raise UserError(
+            f"clip {clip} is longer than sequences {short} (the shortest has {shortest} frames); choose "
+            f"clip <= {shortest} or sequences of at least {clip} frames"
+        )
+    return clip
+
+
 def _paper_frames(name: str) -> int:
     return presets.COMPLEX_FRAMES if name.startswith("complex-") else presets.FRAMES[int(name[1])]
 
@@ -153,6 +223,10 @@ class SyntheticDrivingDataset(torch.utils.data.Dataset):
             the camera, horizontal flip, photometric jitter of the images), or None for none (the
             default). Its draws for index i depend only on (augment.seed, seed, i); the samples are then
             augment.crop in size (`size` stays the size of the scene camera that is zoomed and cropped).
+        clip: None for pairs (the default), or N >= 2: each sample is a clip of N consecutive frames
+            (see Clips); "paper" then indexes every clip that fits, by sequence and then first frame
+            (each sequence of F frames gives F − N + 1; N may not exceed any chosen sequence's F), and
+            "random" gives `length` clips, clip i of scene i (its first pair is pair sample i).
 
     Returns (per index, a dict with the requested entries and always "meta"):
         "image1", "image2": (3, H, W) float32 RGB in [0, 1] of frames t and t + 1.
@@ -167,6 +241,17 @@ class SyntheticDrivingDataset(torch.utils.data.Dataset):
             "complex": bool}; for "random": sequence "random-{seed}-{i}", speed a float in units of
             S1 (1.8 m/s), complex whether any vehicle moves, frame the perturbation phase in frames;
             with `augment`, also "augment": {"zoom": float, "crop_x": int, "crop_y": int, "flip": bool}.
+
+    Clips (`clip=N`; the same dict, pair entries stacked along a new first dimension, pair j being
+    frames t + j and t + j + 1; "image1", "image2" or "images" in `outputs` asks for "images"):
+        "images": (N, 3, H, W) float32 RGB in [0, 1] of frames t .. t + N − 1.
+        "flow", "flow_backward": (N − 1, 2, H, W) dtype; "valid", "valid_backward": (N − 1, H, W) bool;
+            "mask": (N − 1, H, W) uint8; "depth1", "object_id1": (N − 1, H, W), of frames t .. t + N − 2.
+        "intrinsics": (3, 3) float64, one camera for the clip; "poses": (N, 4, 4) float64 world_T_camera
+            of each frame.
+        "meta": as for pairs, frame being t, the clip's first frame. With `augment`, every frame and
+            flow of a clip has the same zoom, crop and flip, and the photometric jitter is drawn once
+            per clip (each frame its own colour transform with `colour_per_frame`, its own noise).
 
     Example:
         >>> dataset = SyntheticDrivingDataset(size=(48, 64), supersample=1)
@@ -188,6 +273,7 @@ class SyntheticDrivingDataset(torch.utils.data.Dataset):
         seed: int = 0,
         ranges: RandomRanges | None = None,
         augment: Augment | None = None,
+        clip: int | None = None,
     ):
         if preset not in ("paper", "random"):
             raise UserError(f"preset must be 'paper' or 'random', got {preset!r}")
@@ -217,6 +303,10 @@ class SyntheticDrivingDataset(torch.utils.data.Dataset):
             if not isinstance(augment, Augment):
                 raise UserError(f"augment must be a torchflow.data.augment.Augment or None, got {augment!r}")
             augment.output_size((480, 640) if size is None else size)
+        if clip is not None:
+            clip = _check_clip(clip, sequences if preset == "paper" else None)
+            outputs = _clip_outputs(outputs)
+        self.clip = clip
         self.augment = augment
         self.preset = preset
         self.sequences = sequences
@@ -228,10 +318,10 @@ class SyntheticDrivingDataset(torch.utils.data.Dataset):
         self.dtype = dtype
         self.device = None if device is None else str(torch.device(device))
         self.supersample = supersample
-        # starts[k]: index of sequence k's first pair (paper preset).
+        # starts[k]: index of sequence k's first pair or clip (paper preset).
         self._starts = [0]
         for name in sequences or ():
-            self._starts.append(self._starts[-1] + _paper_frames(name) - 1)
+            self._starts.append(self._starts[-1] + _paper_frames(name) - self._frames() + 1)
         self._scenes: dict[str, Scene] = {}
 
     def __len__(self) -> int:
@@ -243,11 +333,11 @@ class SyntheticDrivingDataset(torch.utils.data.Dataset):
         if isinstance(index, bool) or not isinstance(index, int):
             raise TypeError(f"index must be an int, got {index!r}")
         if not -len(self) <= index < len(self):
-            raise IndexError(f"index {index} out of range for a dataset of {len(self)} pairs")
+            raise IndexError(f"index {index} out of range for a dataset of {len(self)} samples")
         return index % len(self)
 
     def locate(self, index: int) -> tuple[str, int]:
-        """(sequence name, first frame of the pair) of an index of the paper preset."""
+        """(sequence name, first frame of the pair or clip) of an index of the paper preset."""
         if self.preset != "paper":
             raise UserError("locate applies only to preset='paper'; use pair_scene")
         index = self._check_index(index)
@@ -262,9 +352,11 @@ class SyntheticDrivingDataset(torch.utils.data.Dataset):
         return self._scenes[name]
 
     def pair_scene(self, index: int) -> tuple[Scene, int, dict]:
-        """(scene, first frame, meta) of the pair at an index: what `dataset[index]` renders."""
+        """(scene, first frame, meta) of the pair or clip at an index: what `dataset[index]` renders."""
         if self.preset == "random":
-            return random_pair(self.seed, self._check_index(index), self.ranges, self._size())
+            return random_pair(
+                self.seed, self._check_index(index), self.ranges, self._size(), frames=self._frames()
+            )
         name, frame = self.locate(index)
         scene = self.scene(name)
         meta = {"sequence": name, "frame": frame}
@@ -273,6 +365,10 @@ class SyntheticDrivingDataset(torch.utils.data.Dataset):
 
     def _size(self) -> tuple[int, int]:
         return (480, 640) if self.size is None else self.size
+
+    def _frames(self) -> int:
+        """Frames of a sample: 2 for a pair, N for a clip."""
+        return 2 if self.clip is None else self.clip
 
     def augment_params(self, index: int) -> AugmentParams | None:
         """The augmentation draws of an index (None without `augment`), without rendering anything."""
@@ -283,9 +379,11 @@ class SyntheticDrivingDataset(torch.utils.data.Dataset):
     def _augment_draw(self, index: int) -> tuple[AugmentParams, torch.Generator]:
         dataset_seed = self.seed if self.preset == "random" else 0
         generator = augment_generator(self.augment.seed, index, dataset_seed)
-        return self.augment.draw(generator, self._size()), generator
+        return self.augment.draw(generator, self._size(), self._frames()), generator
 
     def __getitem__(self, index: int) -> dict:
+        if self.clip is not None:
+            return self._clip(index)
         scene, frame, meta = self.pair_scene(index)
         if self.augment is not None:
             params, generator = self._augment_draw(self._check_index(index))
@@ -294,6 +392,27 @@ class SyntheticDrivingDataset(torch.utils.data.Dataset):
         sample = render_sample(
             scene,
             frame,
+            self.outputs,
+            meta,
+            dtype=self.dtype,
+            device=self.device,
+            supersample=self.supersample,
+        )
+        if self.augment is not None:
+            sample = self.augment.apply(sample, params, generator)
+        return sample
+
+    def _clip(self, index: int) -> dict:
+        """The clip sample at an index: one camera, zoom, crop and flip for all its frames."""
+        scene, frame, meta = self.pair_scene(index)
+        if self.augment is not None:
+            params, generator = self._augment_draw(self._check_index(index))
+            scene = scene.with_intrinsics(self.augment.camera(scene.intrinsics, params))
+            meta = {**meta, "augment": params.meta()}
+        sample = render_clip(
+            scene,
+            frame,
+            self.clip,
             self.outputs,
             meta,
             dtype=self.dtype,
@@ -345,6 +464,7 @@ __all__ = [
     "SyntheticDrivingDataset",
     "make_pair",
     "make_pair_scene",
+    "render_clip",
     "render_sample",
     "worker_init",
 ]

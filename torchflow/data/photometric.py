@@ -14,15 +14,15 @@ from torchflow.render.blur import optical_blur
 
 class PhotometricDraws(Protocol):
     """What the jitter reads of a sample's draws (`torchflow.data.augment.AugmentParams` has it all):
-    per frame (a pair of values) the (r, g, b) gains, brightness, contrast, saturation and hue in
-    degrees; for the sample the noise and blur standard deviations, and whether each frame has its own
-    colour transform."""
+    per frame (one value per frame of the pair or clip, frame 0 first) the (r, g, b) gains, brightness,
+    contrast, saturation and hue in degrees; for the sample the noise and blur standard deviations, and
+    whether each frame has its own colour transform."""
 
-    gain: tuple[tuple[float, float, float], tuple[float, float, float]]
-    brightness: tuple[float, float]
-    contrast: tuple[float, float]
-    saturation: tuple[float, float]
-    hue_deg: tuple[float, float]
+    gain: tuple[tuple[float, float, float], ...]
+    brightness: tuple[float, ...]
+    contrast: tuple[float, ...]
+    saturation: tuple[float, ...]
+    hue_deg: tuple[float, ...]
     noise_sigma: float
     blur_sigma: float
     colour_per_frame: bool
@@ -68,7 +68,8 @@ def colour_matrix(
     R keep grey colours (S 1 = R 1 = 1), b = (1 − c) m 1.
 
     Args:
-        params: the draws; frame: 0 or 1; mean_grey: m, the mean grey after gain and brightness.
+        params: the draws; frame: the frame's index in them; mean_grey: m, the mean grey after gain
+            and brightness.
 
     Returns:
         A (3, 3) and b (3,), float64.
@@ -85,18 +86,41 @@ def colour_matrix(
 def jitter_images(image1, image2, params: PhotometricDraws, generator: torch.Generator):
     """(image1, image2) with the photometric jitter of `params`; either may be None (left None).
 
+    The two frames of a pair through `jitter_frames` (the steps are described there).
+    """
+    return tuple(jitter_frames([image1, image2], params, generator))
+
+
+def jitter_frames(images, params: PhotometricDraws, generator: torch.Generator) -> list:
+    """The frames of a pair or clip with the photometric jitter of `params`; any may be None (left None).
+
     In order: gain · brightness, contrast about the mean grey (of the frames given, or of each frame
     with `colour_per_frame`), saturation about the BT.601 grey, hue rotation (`hue_matrix`) — together
     one affine map of RGB (`colour_matrix`) — then a clamp to [0, 1], a Gaussian blur (`gaussian_blur`),
-    additive Gaussian noise drawn from `generator` (independent per frame, image1's first, always both
-    drawn when noise_sigma > 0 so the stream does not depend on which images were requested) and a clamp
-    to [0, 1]. Steps at their identity (all factors 1 and hue 0; sigma 0) are skipped, so the identity
-    leaves the images bit-identical.
+    additive Gaussian noise drawn from `generator` (independent per frame, frame 0's first, always drawn
+    for every frame when noise_sigma > 0 so the stream does not depend on which images were requested)
+    and a clamp to [0, 1]. Steps at their identity (all factors 1 and hue 0; sigma 0) are skipped, so the
+    identity leaves the images bit-identical. Two frames are exactly `jitter_images`.
+
+    Args:
+        images: N (3, H, W) float images (or None), one per frame of `params` (a (N, 3, H, W) tensor
+            iterates as its frames).
+        params: the draws, with N values per frame field.
+        generator: draws the noise.
+
+    Returns:
+        A list of N new (3, H, W) images (None where the input was None).
+
+    Example:
+        >>> params = Augment(brightness=(0.5, 1.5)).draw(augment_generator(0, 3), (48, 64), frames=3)
+        >>> frames = torch.stack(jitter_frames(clip["images"], params, augment_generator(0, 3)))
     """
-    images = [image1, image2]
+    images = list(images)
+    if len(images) != len(params.gain):
+        raise UserError(f"images has {len(images)} frames but the draws are for {len(params.gain)}")
     present = [k for k, im in enumerate(images) if im is not None]
     if not present:
-        return image1, image2
+        return images
     luma = torch.tensor(_LUMA, dtype=torch.float64)
     # m_k = mean grey of frame k after gain and brightness = luma · D_k · (channel means of frame k).
     greys = {}
@@ -119,10 +143,11 @@ def jitter_images(image1, image2, params: PhotometricDraws, generator: torch.Gen
         images[k] = flat.view_as(image).clamp_(0.0, 1.0)
     images = [None if im is None else gaussian_blur(im, params.blur_sigma) for im in images]
     if params.noise_sigma > 0:
-        noise = torch.randn((2, *images[present[0]].shape), generator=generator, dtype=torch.float32)
+        shape = images[present[0]].shape
+        noise = torch.randn((len(images), *shape), generator=generator, dtype=torch.float32)
         for k in present:
             images[k] = (images[k] + params.noise_sigma * noise[k].to(images[k])).clamp_(0.0, 1.0)
-    return images[0], images[1]
+    return images
 
 
-__all__ = ["colour_matrix", "gaussian_blur", "hue_matrix", "jitter_images"]
+__all__ = ["colour_matrix", "gaussian_blur", "hue_matrix", "jitter_frames", "jitter_images"]

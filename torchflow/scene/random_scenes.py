@@ -78,8 +78,12 @@ def _vehicle(paint: int):
     return vehicle(paint=paint)
 
 
-def random_pair(seed: int, index: int, ranges: RandomRanges, size: tuple[int, int]):
+def random_pair(seed: int, index: int, ranges: RandomRanges, size: tuple[int, int], frames: int = 2):
     """(scene, frame, meta) of pair `index` of the random preset: a function of (seed, index) alone.
+
+    The scene holds `frames` frames from `frame` on (num_frames = frame + frames): 2 for a pair, N for
+    a clip of N frames; the draws do not depend on it, so sample `index` of every clip length starts
+    with the same pair.
 
     Every draw comes from one fixed-length vector of uniforms from a torch.Generator seeded by
     (seed, index), so no parameter's draw depends on another's value. torch's CPU generator keeps only
@@ -87,6 +91,8 @@ def random_pair(seed: int, index: int, ranges: RandomRanges, size: tuple[int, in
     seed every index < 2**32 has its own stream; seeds s and s' share streams only at indices offset by
     (s' - s) · 0x9E3779B1 mod 2**32 (for s' = s + 1, ~2.65e9).
     """
+    if type(frames) is not int or frames < 2:
+        raise UserError(f"frames must be an int >= 2, got {frames!r}")
     gen = torch.Generator().manual_seed((index + seed * 0x9E3779B1) % 2**32)
     u = torch.rand(12, generator=gen, dtype=torch.float64).tolist()
 
@@ -137,7 +143,7 @@ def random_pair(seed: int, index: int, ranges: RandomRanges, size: tuple[int, in
     scene = Scene(
         objects=tuple(objects),
         camera=CameraRig(presets.paper_intrinsics(width=width, height=height), camera),
-        num_frames=frame + 2,
+        num_frames=frame + frames,
         fps=presets.FPS,
         name=meta["sequence"],
         meta={"speed": meta["speed"], "texture": texture, "complex": vehicles > 0, "speed_mps": speed},

@@ -6,6 +6,10 @@ time), and the pairs per second of the same dataset rendered in this process on 
 DataLoader. Their ratio is what the workers actually gain; on a machine whose cores slow each other
 down (shared caches, memory bandwidth, a host's scheduling of virtual CPUs) it is well below the
 number of workers even when the DataLoader itself costs nothing.
+
+The same run then measures the other modes through the same DataLoader settings: supersample 1, full
+supersample 2, and clips (`SyntheticDrivingDataset(clip=N)`, each frame rendered once), whose pairs per
+second are clips per second × (N − 1).
 """
 
 from __future__ import annotations
@@ -16,6 +20,8 @@ import time
 import torch
 
 from torchflow.tools.bench import _peak_rss_mb
+
+CLIP = 5  # frames of a sample in the clip mode (video flow methods train on 3-5)
 
 
 class _Measured(torch.utils.data.Dataset):
@@ -53,15 +59,11 @@ def _one_thread(dataset, pairs: int, warmup: int) -> float:
         torch.set_num_threads(threads)
 
 
-def bench_dataset(
-    preset: str, supersample: int, batches: int, batch_size: int, workers: int, size=(480, 640)
-) -> dict:
-    """Pairs per second and peak resident memory per worker of SyntheticDrivingDataset in a DataLoader,
-    for image1 + image2 + flow + valid at `size` (H, W); then the same dataset on one thread alone."""
-    from torchflow.data.dataset import SyntheticDrivingDataset, worker_init
+def _through_loader(dataset, batches: int, batch_size: int, workers: int) -> dict:
+    """Samples per second of `dataset` through a DataLoader over shuffled indices, after a warm-up batch
+    from every worker, with the thread time a sample takes inside a worker and the workers' peak RSS."""
+    from torchflow.data.dataset import worker_init
 
-    kwargs = {"length": batches * batch_size * 4, "seed": 0} if preset == "random" else {}
-    dataset = SyntheticDrivingDataset(preset=preset, supersample=supersample, size=tuple(size), **kwargs)
     loader = torch.utils.data.DataLoader(
         _Measured(dataset),
         batch_size=batch_size,
@@ -81,9 +83,43 @@ def bench_dataset(
         peak = max(peak, float(batch["peak_rss_mb"].max()))
         render_ms += float(batch["render_ms"].sum())
     seconds = time.perf_counter() - start
-    del iterator, loader  # the workers stop before the one-thread run, so it has the machine to itself
+    del iterator, loader  # the workers stop here, so the next measurement has the machine to itself
+    samples = batches * batch_size
+    return {"samples": samples, "seconds": seconds, "peak_rss_mb": peak, "render_ms": render_ms / samples}
+
+
+def bench_dataset(
+    preset: str,
+    supersample: int,
+    batches: int,
+    batch_size: int,
+    workers: int,
+    size=(480, 640),
+    clip: int = CLIP,
+) -> dict:
+    """Pairs per second and peak resident memory per worker of SyntheticDrivingDataset in a DataLoader,
+    for image1 + image2 + flow + valid at `size` (H, W), and the same dataset on one thread alone (run
+    first); then, in the same run, the other modes through the DataLoader: supersample 1, full
+    supersample 2, and clips of `clip` frames at `supersample` (their pairs per second: clips per
+    second × (clip − 1)).
+
+    Returns the row of the first figures, with "modes": one dict per mode (the first is the default's):
+    mode, supersample, clip (None for pairs), samples, pairs, pairs_per_second, samples_per_second,
+    render_ms_in_worker (a sample's), peak_rss_mb_per_worker.
+    """
+    from torchflow.data.dataset import SyntheticDrivingDataset
+
+    def dataset(k: int, frames: int | None = None):
+        kwargs = {"length": batches * batch_size * 4, "seed": 0} if preset == "random" else {}
+        return SyntheticDrivingDataset(preset=preset, supersample=k, size=tuple(size), clip=frames, **kwargs)
+
+    default = dataset(supersample)
     pairs = batches * batch_size
-    alone = _one_thread(dataset, pairs, warmup=min(8, pairs))
+    # First, with no worker running: it also builds the textures and streets that every loader's
+    # workers then inherit, so no mode pays for them inside its timing and the order of modes is fair.
+    alone = _one_thread(default, pairs, warmup=min(8, pairs))
+    measured = _through_loader(default, batches, batch_size, workers)
+    seconds, peak = measured["seconds"], measured["peak_rss_mb"]
     row = {
         "preset": preset,
         "supersample": supersample,
@@ -92,7 +128,7 @@ def bench_dataset(
         "pairs": pairs,
         "pairs_per_second": pairs / seconds,
         "peak_rss_mb_per_worker": peak,
-        "render_ms_in_worker": render_ms / pairs,
+        "render_ms_in_worker": measured["render_ms"],
         "one_thread_pairs_per_second": alone,
         "one_thread_ms": 1e3 / alone,
         "size": list(size),
@@ -106,5 +142,33 @@ def bench_dataset(
         f"pair), so the workers give {row['pairs_per_second'] / alone:.2f}x one thread",
         flush=True,
     )
+    modes = [_mode_row("default", supersample, None, measured)]
+    for name, k, frames in (("k=1", 1, None), ("full k=2", 2, None), (f"clip {clip}", supersample, clip)):
+        mode = _mode_row(name, k, frames, _through_loader(dataset(k, frames), batches, batch_size, workers))
+        modes.append(mode)
+        clips = "" if frames is None else f" ({mode['samples_per_second']:.2f} clips/s of {frames} frames)"
+        print(
+            f"dataset preset={preset} {name}: {mode['pairs_per_second']:.2f} pairs/s{clips} through the "
+            f"same DataLoader, {mode['pairs_per_second'] / row['pairs_per_second']:.2f}x the default's; "
+            f"a {'pair' if frames is None else 'clip'} renders in {mode['render_ms_in_worker']:.0f} ms "
+            f"inside a worker, peak RSS {mode['peak_rss_mb_per_worker']:.0f} MB per worker",
+            flush=True,
+        )
+    row["modes"] = modes
     print(json.dumps({"bench": "dataset", "results": [row]}))
     return row
+
+
+def _mode_row(name: str, supersample: int, clip: int | None, measured: dict) -> dict:
+    pairs = measured["samples"] * (1 if clip is None else clip - 1)
+    return {
+        "mode": name,
+        "supersample": supersample,
+        "clip": clip,
+        "samples": measured["samples"],
+        "pairs": pairs,
+        "pairs_per_second": pairs / measured["seconds"],
+        "samples_per_second": measured["samples"] / measured["seconds"],
+        "render_ms_in_worker": measured["render_ms"],
+        "peak_rss_mb_per_worker": measured["peak_rss_mb"],
+    }

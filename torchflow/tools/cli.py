@@ -482,9 +482,11 @@ def _add_bench_images(sub) -> None:
 
 def _add_bench_dataset(sub) -> None:
     from torchflow.data.dataset import SyntheticDrivingDataset
+    from torchflow.tools.bench_loader import CLIP
 
     dataset = _command(
-        sub, "dataset", "pairs/s of SyntheticDrivingDataset through a DataLoader, and on one thread alone",
+        sub, "dataset", "pairs/s of SyntheticDrivingDataset through a DataLoader and on one thread alone; "
+        f"in the same run at supersample 1, full supersample 2 and in clips of {CLIP} frames",
         cmd_bench_dataset,
     )  # fmt: skip
     dataset.add_argument(
@@ -493,10 +495,11 @@ def _add_bench_dataset(sub) -> None:
     )  # fmt: skip
     dataset.add_argument(
         "--supersample", type=int, default=library_default(SyntheticDrivingDataset, "supersample"),
-        choices=[1, 2, 4], help="image supersampling factor (SyntheticDrivingDataset's own default)",
+        choices=[1, 2, 4],
+        help="image supersampling of the default figures and of the clips (SyntheticDrivingDataset's own)",
     )  # fmt: skip
     _add_repeats(dataset, 20, "timed batches")
-    dataset.add_argument("--batch-size", type=int, default=4, metavar="N", help="pairs per batch")
+    dataset.add_argument("--batch-size", type=int, default=4, metavar="N", help="pairs (or clips) per batch")
     dataset.add_argument("--workers", type=int, default=2, metavar="N", help="DataLoader worker processes")
     _add_size(dataset)
 
