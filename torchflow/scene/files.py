@@ -19,6 +19,7 @@ import torch
 from torchflow.camera import Intrinsics
 from torchflow.errors import MissingFileError
 from torchflow.scene import primitives, transforms
+from torchflow.scene.classes import CLASS_NAMES
 from torchflow.scene.lighting import Lighting
 from torchflow.scene.materials import Material
 from torchflow.scene.mesh import Mesh
@@ -177,9 +178,10 @@ def _camera(table: Table, fps: float) -> CameraRig:
         )
         sensor_mm = table.number("sensor_width_mm", positive=True)
         intrinsics = Intrinsics.from_focal_length(focal_mm, sensor_mm, width=width, height=height)
+    baseline = table.number("baseline", positive=True) if table.has("baseline") else None
     trajectory = _trajectory(table.table("trajectory"), fps, camera=True)
     table.finish()
-    return CameraRig(intrinsics, trajectory)
+    return CameraRig(intrinsics, trajectory, baseline)
 
 
 def _object(table: Table, fps: float, folder: Path) -> SceneObject:
@@ -212,10 +214,13 @@ def _part(table: Table, folder: Path) -> Mesh:
     if table.has("mesh"):
         if table.has("kind"):
             raise table.error("kind", "either kind or mesh, not both")
-        mesh = _mesh_file(table, folder)
+        mesh, kind = _mesh_file(table, folder), None
     else:
         kind = table.choice("kind", tuple(_KINDS))
         mesh = table.build("kind", _KINDS[kind], table)
+    # the street and the vehicle label their own faces; other parts take their material's class
+    if kind not in _LABELLED_KINDS and table.has("class"):
+        mesh = mesh.labelled(CLASS_NAMES[table.choice("class", tuple(CLASS_NAMES))])
     place = _placement(table)
     return mesh if place is None else mesh.transformed(place)
 
@@ -261,6 +266,7 @@ def _prism(table: Table) -> Mesh:
 
 
 _KINDS = {"street": _street, "vehicle": _vehicle, "box": _box, "grid": _grid, "prism": _prism}
+_LABELLED_KINDS = ("street", "vehicle")
 
 
 def _material(table: Table) -> int:

@@ -7,6 +7,7 @@ from dataclasses import dataclass, field
 import torch
 
 from torchflow.errors import UserError
+from torchflow.scene.classes import check_classes, material_classes
 
 
 @dataclass(frozen=True)
@@ -23,6 +24,8 @@ class Mesh:
             ground grid, a box without its bottom). The rasteriser skips the back faces of a solid that
             lies in front of the near plane, since its own front faces hide them (see `rasterize`).
             Default: all -1.
+        face_class: (F,) int64 semantic class per face (`torchflow.scene.classes.SemanticClass`), for the
+            class map. Default: each face's material's class (`classes.MATERIAL_CLASSES`).
     """
 
     verts: torch.Tensor
@@ -30,6 +33,7 @@ class Mesh:
     uv: torch.Tensor = field(default=None)  # type: ignore[assignment]
     face_material: torch.Tensor = field(default=None)  # type: ignore[assignment]
     face_solid: torch.Tensor = field(default=None)  # type: ignore[assignment]
+    face_class: torch.Tensor = field(default=None)  # type: ignore[assignment]
 
     def __post_init__(self):
         verts = torch.as_tensor(self.verts, dtype=torch.float64)
@@ -65,8 +69,10 @@ class Mesh:
         solid = solid.to(torch.int64)
         if solid.numel() and int(solid.min()) < -1:
             raise UserError(f"Mesh.face_solid must be >= -1 (-1: open surface), got {int(solid.min())}")
+        face_class = material_classes(material) if self.face_class is None else self.face_class
+        face_class = check_classes(face_class, faces.shape[0])
         fields = (("verts", verts), ("faces", faces), ("uv", uv), ("face_material", material))
-        for name, value in (*fields, ("face_solid", solid)):
+        for name, value in (*fields, ("face_solid", solid), ("face_class", face_class)):
             object.__setattr__(self, name, value)
 
     @property
@@ -92,6 +98,7 @@ class Mesh:
             uv=torch.cat([m.uv for m in meshes]),
             face_material=torch.cat([m.face_material for m in meshes]),
             face_solid=torch.cat(solids) if solids else None,
+            face_class=torch.cat([m.face_class for m in meshes]) if meshes else None,
         )
 
     def transformed(self, pose: torch.Tensor) -> Mesh:
@@ -102,4 +109,9 @@ class Mesh:
         rotation = pose[:3, :3].to(torch.float64)
         verts = self.verts @ rotation.T + pose[:3, 3].to(torch.float64)
         solid = self.face_solid if float(torch.linalg.det(rotation)) > 0 else None
-        return Mesh(verts, self.faces, self.uv, self.face_material, solid)
+        return Mesh(verts, self.faces, self.uv, self.face_material, solid, self.face_class)
+
+    def labelled(self, semantic_class: int) -> Mesh:
+        """The mesh with every face of class `semantic_class` (a `torchflow.scene.classes.SemanticClass`)."""
+        face_class = torch.full((self.num_faces,), int(semantic_class), dtype=torch.int64)
+        return Mesh(self.verts, self.faces, self.uv, self.face_material, self.face_solid, face_class)

@@ -8,6 +8,8 @@
   one coming out of the cross road) and a camera yaw and pitch perturbation of ±0.25°.
 - Camera: 640×480, 35 mm lens on a 36 mm wide film back (fx = fy ≈ 622.2 px; the paper does not state the
   sensor size), 24 fps, 1.5 m above the right-hand lane, looking down the road.
+- Stereo (not in the paper): `baseline=` adds a rectified right camera that many metres to the right of
+  the paper's camera (KITTI's rig is 0.54 m, `KITTI_BASELINE`); by default the camera is mono.
 """
 
 from __future__ import annotations
@@ -29,6 +31,7 @@ COMPLEX_FRAMES = 10
 PERTURBATION_DEG = 0.25
 PERTURBATION_PERIOD_FRAMES = 10
 CAMERA_HEIGHT = 1.5
+KITTI_BASELINE = 0.54  # m, the KITTI stereo rig's baseline
 
 # The paper's Table 2: NRMSE of the back-warped first pair of four sequences.
 PAPER_NRMSE = {"S1T1": 0.0079, "S4T4": 0.0089, "complex-S1T1": 0.0100, "complex-S4T4": 0.0115}
@@ -46,8 +49,17 @@ def paper_intrinsics(*, width: int = 640, height: int = 480) -> Intrinsics:
     return Intrinsics.from_focal_length(35.0, 36.0, width=width, height=height)
 
 
-def paper_sequence(name: str, *, width: int = 640, height: int = 480, seed: int = 0) -> Scene:
-    """The scene of one of the paper's sequences, e.g. "S1T1" or "complex-S4T4" (see PAPER_SEQUENCES)."""
+def paper_sequence(
+    name: str, *, width: int = 640, height: int = 480, seed: int = 0, baseline: float | None = None
+) -> Scene:
+    """The scene of one of the paper's sequences, e.g. "S1T1" or "complex-S4T4" (see PAPER_SEQUENCES).
+
+    Args:
+        name: the sequence.
+        width, height: the image size (the paper's lens and film back at that size).
+        seed: draws the buildings.
+        baseline: None for the paper's mono camera, else a stereo rig of this baseline in metres (> 0).
+    """
     match = _NAME.match(name) if isinstance(name, str) else None
     if match is None:
         raise UserError(
@@ -81,7 +93,7 @@ def paper_sequence(name: str, *, width: int = 640, height: int = 480, seed: int 
         ]
     return Scene(
         objects=tuple(objects),
-        camera=CameraRig(paper_intrinsics(width=width, height=height), camera),
+        camera=CameraRig(paper_intrinsics(width=width, height=height), camera, baseline),
         num_frames=COMPLEX_FRAMES if complex_ else FRAMES[speed],
         fps=FPS,
         name=name,

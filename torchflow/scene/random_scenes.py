@@ -36,6 +36,7 @@ class RandomRanges:
         yaw_amplitude_deg, pitch_amplitude_deg: camera perturbation amplitudes (the paper's is 0.25).
         building_seed: seed of the buildings along the street, an int >= 0.
         start_x: camera start along the road, metres.
+        baseline: None (a mono camera), or the range of the stereo baseline in metres (0 < min).
     """
 
     speed_mps: tuple[float, float] = (presets.S1_SPEED, 4 * presets.S1_SPEED)
@@ -45,11 +46,19 @@ class RandomRanges:
     pitch_amplitude_deg: tuple[float, float] = (0.0, 2 * presets.PERTURBATION_DEG)
     building_seed: tuple[int, int] = (0, 999)
     start_x: tuple[float, float] = (0.0, 20.0)
+    baseline: tuple[float, float] | None = None
 
     def __post_init__(self):
         limits = {"texture": (1, 4), "vehicles": (0, 2), "building_seed": (0, 2**31 - 1)}
         for f in fields(self):
             value = getattr(self, f.name)
+            if f.name == "baseline":
+                if value is not None and not _is_baseline_range(value):
+                    raise UserError(
+                        "RandomRanges.baseline must be None (mono) or a tuple (min, max) of metres with "
+                        f"0 < min <= max, got {value!r}"
+                    )
+                continue
             low, high = limits.get(f.name, (-math.inf, math.inf))
             if f.name in ("speed_mps", "yaw_amplitude_deg", "pitch_amplitude_deg"):
                 low = 0.0
@@ -68,6 +77,15 @@ class RandomRanges:
                 )
 
 
+def _is_baseline_range(value) -> bool:
+    return (
+        isinstance(value, tuple)
+        and len(value) == 2
+        and all(isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) for v in value)
+        and 0 < value[0] <= value[1]
+    )
+
+
 @lru_cache(maxsize=32)
 def _street(seed: int):
     return street(seed=seed)
@@ -78,8 +96,18 @@ def _vehicle(paint: int):
     return vehicle(paint=paint)
 
 
-def random_pair(seed: int, index: int, ranges: RandomRanges, size: tuple[int, int], frames: int = 2):
+def random_pair(
+    seed: int,
+    index: int,
+    ranges: RandomRanges,
+    size: tuple[int, int],
+    frames: int = 2,
+    baseline: float | None = None,
+):
     """(scene, frame, meta) of pair `index` of the random preset: a function of (seed, index) alone.
+
+    The camera is mono unless `baseline` (metres) is given or `ranges.baseline` draws one (not both); a
+    drawn baseline is the next uniform after the vector of the other draws, which it leaves as they were.
 
     The scene holds `frames` frames from `frame` on (num_frames = frame + frames): 2 for a pair, N for
     a clip of N frames; the draws do not depend on it, so sample `index` of every clip length starts
@@ -95,6 +123,13 @@ def random_pair(seed: int, index: int, ranges: RandomRanges, size: tuple[int, in
         raise UserError(f"frames must be an int >= 2, got {frames!r}")
     gen = torch.Generator().manual_seed((index + seed * 0x9E3779B1) % 2**32)
     u = torch.rand(12, generator=gen, dtype=torch.float64).tolist()
+    if ranges.baseline is not None:
+        if baseline is not None:
+            raise UserError(
+                "give either baseline or RandomRanges.baseline (a range to draw it from), not both"
+            )
+        low, high = ranges.baseline
+        baseline = low + (high - low) * float(torch.rand(1, generator=gen, dtype=torch.float64))
 
     def uniform(bounds, x):
         return bounds[0] + (bounds[1] - bounds[0]) * x
@@ -140,9 +175,11 @@ def random_pair(seed: int, index: int, ranges: RandomRanges, size: tuple[int, in
         "texture": texture,
         "complex": vehicles > 0,
     }
+    if baseline is not None:
+        meta["baseline"] = float(baseline)
     scene = Scene(
         objects=tuple(objects),
-        camera=CameraRig(presets.paper_intrinsics(width=width, height=height), camera),
+        camera=CameraRig(presets.paper_intrinsics(width=width, height=height), camera, baseline),
         num_frames=frame + frames,
         fps=presets.FPS,
         name=meta["sequence"],

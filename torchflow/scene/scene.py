@@ -8,6 +8,7 @@ as one at the origin.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field, replace
 from functools import cached_property
 
@@ -44,12 +45,52 @@ class SceneObject:
             )
 
 
+CAMERAS = ("left", "right")
+
+
 @dataclass(frozen=True)
 class CameraRig:
-    """The camera: intrinsics and its trajectory world_T_camera(t) (OpenCV camera axes)."""
+    """The camera: intrinsics and its trajectory world_T_camera(t) (OpenCV camera axes), mono or stereo.
+
+    Attributes:
+        intrinsics: the camera (of both cameras of a stereo rig).
+        trajectory: world_T_camera(t) of the (left) camera.
+        baseline: None for a mono rig, else the distance in metres (> 0) of a rectified right camera at
+            +baseline along the left camera's x axis, with the same intrinsics and orientation.
+    """
 
     intrinsics: Intrinsics
     trajectory: Trajectory
+    baseline: float | None = None
+
+    def __post_init__(self):
+        value = self.baseline
+        if value is None:
+            return
+        if isinstance(value, bool) or not isinstance(value, (int, float)) or not 0 < value < math.inf:
+            raise UserError(
+                f"CameraRig.baseline must be None (mono) or a positive finite number of metres, got {value!r}"
+            )
+        object.__setattr__(self, "baseline", float(value))
+
+    @property
+    def stereo(self) -> bool:
+        return self.baseline is not None
+
+    def left_T_camera(self, camera: str = "left") -> torch.Tensor:
+        """(4, 4) float64 left_T_camera of `camera` ("left": the identity; "right": a shift by +baseline
+        along x)."""
+        if camera not in CAMERAS:
+            raise UserError(f"camera must be one of {CAMERAS}, got {camera!r}")
+        pose = torch.eye(4, dtype=torch.float64)
+        if camera == "right":
+            if self.baseline is None:
+                raise UserError(
+                    "camera='right' needs a stereo rig, but CameraRig.baseline is None (give the rig a "
+                    "baseline in metres)"
+                )
+            pose[0, 3] = self.baseline
+        return pose
 
 
 @dataclass(frozen=True)
@@ -101,9 +142,16 @@ class Scene:
     def intrinsics(self) -> Intrinsics:
         return self.camera.intrinsics
 
-    def camera_pose(self, frame: int) -> torch.Tensor:
-        """world_T_camera (4, 4) float64 at a frame."""
-        return self.camera.trajectory.pose(self.time(frame))
+    @property
+    def baseline(self) -> float | None:
+        """The stereo baseline in metres, None for a mono camera (`CameraRig.baseline`)."""
+        return self.camera.baseline
+
+    def camera_pose(self, frame: int, camera: str = "left") -> torch.Tensor:
+        """world_T_camera (4, 4) float64 at a frame, of the "left" camera (a mono rig's one) or "right"."""
+        left_T_camera = self.camera.left_T_camera(camera)
+        world_T_left = self.camera.trajectory.pose(self.time(frame))
+        return world_T_left if camera == "left" else world_T_left @ left_T_camera
 
     def object_poses(self, frame: int) -> torch.Tensor:
         """(O, 4, 4) float64 world_T_object of every object at a frame."""
@@ -143,12 +191,16 @@ class Scene:
 
     def with_intrinsics(self, intrinsics: Intrinsics) -> Scene:
         """The same scene seen through other intrinsics (e.g. rescaled to another image size)."""
-        return replace(self, camera=CameraRig(intrinsics, self.camera.trajectory))
+        return replace(self, camera=replace(self.camera, intrinsics=intrinsics))
+
+    def with_baseline(self, baseline: float | None) -> Scene:
+        """The same scene seen by a stereo rig of this baseline in metres (None: mono)."""
+        return replace(self, camera=replace(self.camera, baseline=baseline))
 
     def translated(self, offset) -> Scene:
         """The whole scene and camera path shifted by a world offset (3,): the images must not change."""
         objects = tuple(replace(o, trajectory=o.trajectory.translated(offset)) for o in self.objects)
-        camera = CameraRig(self.camera.intrinsics, self.camera.trajectory.translated(offset))
+        camera = replace(self.camera, trajectory=self.camera.trajectory.translated(offset))
         return replace(self, objects=objects, camera=camera)
 
 
@@ -161,6 +213,7 @@ class SceneGeometry:
         faces: (F, 3) int64 into verts.
         uv: (V, 2) float64.
         face_material: (F,) int64.
+        face_class: (F,) int64 semantic class of each face (`Mesh.face_class`).
         face_solid: (F,) int64 solid id of each face (`Mesh.face_solid`), distinct across objects; -1 open.
         face_object: (F,) int64 object id of each face.
         face_slot: (F,) int64 index of each face's object in `Scene.objects`.
@@ -173,6 +226,7 @@ class SceneGeometry:
     faces: torch.Tensor
     uv: torch.Tensor
     face_material: torch.Tensor
+    face_class: torch.Tensor
     face_solid: torch.Tensor
     face_object: torch.Tensor
     face_slot: torch.Tensor
@@ -194,6 +248,7 @@ class SceneGeometry:
                 empty,
                 empty,
                 empty,
+                empty,
                 torch.zeros(1, dtype=torch.int64),
             )
         mesh = Mesh.concatenate([o.mesh for o in objects])
@@ -207,6 +262,7 @@ class SceneGeometry:
             faces=mesh.faces,
             uv=mesh.uv,
             face_material=mesh.face_material,
+            face_class=mesh.face_class,
             face_solid=mesh.face_solid,
             face_object=slot_ids[face_slot],
             face_slot=face_slot,

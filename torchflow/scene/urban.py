@@ -15,6 +15,7 @@ import torch
 
 from torchflow.errors import UserError
 from torchflow.scene import primitives
+from torchflow.scene.classes import SemanticClass
 from torchflow.scene.materials import FACADES, Material
 from torchflow.scene.mesh import Mesh
 
@@ -67,7 +68,8 @@ class StreetLayout:
 
 
 def street(layout: StreetLayout = StreetLayout(), seed: int = 0) -> Mesh:
-    """The static street as one mesh with materials; buildings are drawn deterministically from `seed`."""
+    """The static street as one mesh with materials and classes (road, sidewalk, building; the kerbs are
+    sidewalk); buildings are drawn deterministically from `seed`."""
     gen = torch.Generator().manual_seed(seed)
     # Uniforms come from the generator in blocks; a block of n gives the same n values, in order, as n
     # single draws, so the buildings depend only on the seed, not on the block size.
@@ -99,7 +101,8 @@ def street(layout: StreetLayout = StreetLayout(), seed: int = 0) -> Mesh:
     ground = _ground(lay)
     if not centres:
         return Mesh.concatenate([ground])
-    return Mesh.concatenate([ground, primitives.boxes(centres, sizes, facades)])
+    buildings = primitives.boxes(centres, sizes, facades).labelled(SemanticClass.BUILDING)
+    return Mesh.concatenate([ground, buildings])
 
 
 _GROUND_PARTS = 11  # road, 2 × 2 × (sidewalk, kerb), 2 cross-road halves
@@ -115,7 +118,7 @@ def _ground(lay: StreetLayout) -> Mesh:
     parts = [
         primitives.grid(
             (x_start, -lay.half_road, 0.0), (lay.length, 0, 0), (0, road, 0), 100, 6, Material.ROAD
-        )
+        ).labelled(SemanticClass.ROAD)
     ]
     for side in (1.0, -1.0):
         y_low = lay.half_road if side > 0 else -(lay.half_road + lay.sidewalk)
@@ -133,13 +136,13 @@ def _ground(lay: StreetLayout) -> Mesh:
                 kerb = primitives.grid(
                     (x0, -lay.half_road, lay.kerb_height), dx, (0, 0, -lay.kerb_height), n, 1, Material.KERB
                 )
-            parts += [top, kerb]
+            parts += [top.labelled(SemanticClass.SIDEWALK), kerb.labelled(SemanticClass.SIDEWALK)]
         y_start = lay.half_road if side > 0 else -lay.cross_length
         cross = (0, lay.cross_length - lay.half_road, 0)
         parts.append(
             primitives.grid(
                 (cross_lo, y_start, 0.0), (lay.cross_width, 0, 0), cross, 4, 38, Material.ROAD_PLAIN
-            )
+            ).labelled(SemanticClass.ROAD)
         )
     return Mesh.concatenate(parts)
 
@@ -148,7 +151,7 @@ def vehicle(
     length: float = 4.2, width: float = 1.8, height: float = 1.5, paint: int = Material.PAINT
 ) -> Mesh:
     """A low-poly car in its own frame: body, cabin and four wheels; x forward, z up, origin on the ground
-    below the centre of the body. 118 triangles."""
+    below the centre of the body, every face of class VEHICLE. 118 triangles."""
     wheel_r, wheel_w = 0.33, 0.22
     if not (length > 0 and width > 2 * wheel_w and height > wheel_r):
         raise UserError(
@@ -176,4 +179,4 @@ def vehicle(
         for sy in (1.0, -1.0)
     ]
     # Wheels stand slightly outside the body so that no wheel face is coplanar with a body face.
-    return Mesh.concatenate([body, cabin, *wheels])
+    return Mesh.concatenate([body, cabin, *wheels]).labelled(SemanticClass.VEHICLE)
