@@ -4,6 +4,7 @@
 camera-space vertices once; ground truth, images, the benchmarks and the demo all take the view, and its
 Fragments are rasterised on first use and kept, so a frame is rasterised once however many stages read
 it. A supersampled image asks for `fragments(k)`, the same triangles through the camera scaled k times.
+The right camera of a stereo rig is a view of its own, `FrameView.of(scene, frame, camera="right")`.
 """
 
 from __future__ import annotations
@@ -40,6 +41,7 @@ class FrameView:
         camera_T_objects: (O, 4, 4) float64 camera_T_object of every object, composed in float64.
         intrinsics: the camera at the final image size.
         near: near plane of the camera.
+        camera: "left" (the camera of a mono rig) or "right" (a stereo rig's right camera).
     """
 
     scene: Scene
@@ -52,6 +54,7 @@ class FrameView:
     camera_T_objects: torch.Tensor
     intrinsics: Intrinsics
     near: float = 0.05
+    camera: str = "left"
     _fragments: dict = field(default_factory=dict, repr=False)
 
     @classmethod
@@ -64,8 +67,9 @@ class FrameView:
         device=None,
         near: float = 0.05,
         camera_pose: torch.Tensor | None = None,
+        camera: str = "left",
     ) -> FrameView:
-        """The view of `frame` of `scene`.
+        """The view of `frame` of `scene` from its left (a mono rig's only) or right camera.
 
         Args:
             scene: the scene.
@@ -75,19 +79,24 @@ class FrameView:
             near: near plane.
             camera_pose: optional (4, 4) world_T_camera replacing `scene.camera_pose(frame)`; it may
                 require grad, and then the vertices are differentiable in it. The objects stay where the
-                scene puts them at `frame`.
+                scene puts them at `frame`. It is the left camera's pose whichever `camera` is viewed.
+            camera: "left" or "right"; the right camera (a stereo rig only) is world_T_camera ·
+                left_T_right, left_T_right the shift by +baseline along x, composed in float64.
         """
         if dtype not in (torch.float32, torch.float64):
             raise UserError(f"dtype must be torch.float32 or torch.float64, got {dtype!r}")
         if not (near > 0 and near < float("inf")):
             raise UserError(f"near must be a positive finite number, got {near!r}")
         device = torch.device("cpu") if device is None else torch.device(device)
+        left_T_camera = scene.camera.left_T_camera(camera)  # checks the camera
         if camera_pose is None:
-            world_T_camera = scene.camera_pose(frame)
+            world_T_camera = scene.camera_pose(frame, camera)
         else:
             _check_pose(camera_pose)
             scene.time(frame)  # checks the frame
             world_T_camera = camera_pose.to(torch.float64).cpu()
+            if camera != "left":
+                world_T_camera = world_T_camera @ left_T_camera
         object_poses = scene.object_poses(frame)
         if not bool(torch.isfinite(world_T_camera.detach()).all()) or not bool(
             torch.isfinite(object_poses).all()
@@ -109,6 +118,7 @@ class FrameView:
             camera_T_objects=camera_T_objects,
             intrinsics=scene.intrinsics,
             near=near,
+            camera=camera,
         )
 
     @property

@@ -12,7 +12,11 @@ from torchflow.truth import OUTPUTS, render_pair, render_sequence
 ALL = tuple(sorted(OUTPUTS))
 
 
-def same(a: torch.Tensor, b: torch.Tensor) -> bool:
+def same(a, b) -> bool:
+    if isinstance(a, dict):  # the objects' metadata
+        return a.keys() == b.keys() and all(same(a[key], b[key]) for key in a)
+    if isinstance(a, list):
+        return a == b
     if a.is_floating_point():
         return torch.equal(torch.nan_to_num(a, nan=-7.0), torch.nan_to_num(b, nan=-7.0))
     return torch.equal(a, b)
@@ -21,7 +25,7 @@ def same(a: torch.Tensor, b: torch.Tensor) -> bool:
 class TestRenderSequence:
     @pytest.mark.parametrize(("name", "supersample"), [("complex-S4T2", 1), ("S4T1", 2)])
     def test_pairs_equal_render_pair_bit_for_bit(self, name, supersample):
-        scene = paper_sequence(name, width=48, height=36)
+        scene = paper_sequence(name, width=48, height=36, baseline=0.54)  # every output, stereo ones too
         frames = [0, 1, 2, 5]
         got = dict(render_sequence(scene, frames, outputs=ALL, supersample=supersample))
         assert list(got) == frames
@@ -44,14 +48,24 @@ class TestRenderSequence:
             render_pair(scene, frame, outputs=outputs, supersample=1)
         assert len(calls) == 2 * (scene.num_frames - 1)
 
+    def test_each_right_frame_is_rasterised_once(self, monkeypatch):
+        calls = []
+        real = view_module.rasterize
+        monkeypatch.setattr(view_module, "rasterize", lambda *a, **k: calls.append(1) or real(*a, **k))
+        scene = paper_sequence("S4T1", width=32, height=24, baseline=0.54)
+        outputs = ("flow", "valid", "disparity_valid", "image1", "image2", "image_right1", "image_right2")
+        pairs = list(render_sequence(scene, outputs=outputs, supersample=1))
+        assert len(pairs) == scene.num_frames - 1 and len(calls) == 2 * scene.num_frames
+
     def test_changing_an_output_in_place_changes_no_other_pair(self):
         scene = paper_sequence("S4T1", width=32, height=24)
-        outputs = ("flow", "depth", "image1", "image2")
+        outputs = ("flow", "depth", "image1", "image2", "depth_next")
         expected = render_pair(scene, 1, outputs=outputs, supersample=1)
         for frame, pair in render_sequence(scene, [0, 1], outputs=outputs, supersample=1):
             if frame == 0:
                 pair["image2"].zero_()
                 pair["depth"].zero_()
+                pair["depth_next"].zero_()  # frame 1's depth: the next pair's "depth"
             else:
                 assert all(same(pair[key], expected[key]) for key in outputs)
 

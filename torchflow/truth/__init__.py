@@ -1,4 +1,5 @@
-"""Ground truth between frames of a scene: flow under ego and object motion, and occlusion masks."""
+"""Ground truth between frames of a scene: flow under ego and object motion, occlusion masks, and with a
+stereo rig disparity; 3D points and scene flow; the class map and object metadata."""
 
 from torchflow.truth.flow import (
     MASK_BEHIND,
@@ -10,7 +11,7 @@ from torchflow.truth.flow import (
     point_flow,
 )
 from torchflow.truth.occlusion import occluded, ray_triangle
-from torchflow.truth.pair import DEFAULT_OUTPUTS, OUTPUTS, render_pair, render_sequence
+from torchflow.truth.pair import DEFAULT_OUTPUTS, OUTPUTS, STEREO_OUTPUTS, render_pair, render_sequence
 
 __all__ = [
     "DEFAULT_OUTPUTS",
@@ -20,6 +21,7 @@ __all__ = [
     "MASK_SKY",
     "MASK_VALID",
     "OUTPUTS",
+    "STEREO_OUTPUTS",
     "object_motions",
     "occluded",
     "point_flow",

@@ -68,6 +68,8 @@ def point_flow(
     verts_dst: torch.Tensor | None = None,
     faces: torch.Tensor | None = None,
     occlusion_tolerance: float = 1e-3,
+    *,
+    moved: bool = False,
 ):
     """Flow of the visible points of one view under rigid motions, with the occlusion mask.
 
@@ -79,9 +81,11 @@ def point_flow(
         fragments_dst, verts_dst, faces: the destination view's Fragments and camera-space vertices, for
             the occlusion test; without them no mask is computed.
         occlusion_tolerance: relative depth margin.
+        moved: also return the moved points X' (for scene flow and disparity at the destination).
 
     Returns:
-        (flow (2, H, W), mask (H, W) uint8 or None).
+        (flow (2, H, W), mask (H, W) uint8 or None), and with `moved` a third entry (x', y', z'), the
+        moved points' destination-camera coordinates, each (H, W) (meaningless where no surface).
     """
     depth = fragments.depth[0]
     dtype, device = depth.dtype, depth.device
@@ -119,8 +123,9 @@ def point_flow(
     torch.sub(v1, v0, out=flow[1])
 
     inside = (u1 >= 0) & (u1 < width) & (v1 >= 0) & (v1 < height)
+    extra = ((x1, y1, z1),) if moved else ()
     if fragments_dst is None:
-        return flow.masked_fill_(~surface | behind | ~inside, float("nan")), None
+        return flow.masked_fill_(~surface | behind | ~inside, float("nan")), None, *extra
 
     candidates = surface & ~behind & inside
     hidden = occluded(
@@ -143,7 +148,7 @@ def point_flow(
     mask.add_(leaves.view(torch.uint8), alpha=MASK_LEAVES)
     mask.add_(hidden.view(torch.uint8), alpha=MASK_OCCLUDED)
     mask.add_(behind.view(torch.uint8), alpha=MASK_BEHIND)
-    return flow.masked_fill_(mask != MASK_VALID, float("nan")), mask
+    return flow.masked_fill_(mask != MASK_VALID, float("nan")), mask, *extra
 
 
 def _apply_rigid(pose: torch.Tensor, points) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:

@@ -3,7 +3,8 @@
 Both frames are read as `torchflow.view.FrameView`s, made once each; every output is computed from them
 (the flow from the first view's Fragments, the occlusion test against the second's, images from the same
 Fragments where the image resolution allows), and only what is asked for is computed: without a mask
-the second frame is never rasterised, without images nothing is textured.
+the second frame is never rasterised, without images nothing is textured, and a stereo rig's right
+camera is viewed only for the outputs that need it (its mask and its images), one raster per frame.
 """
 
 from __future__ import annotations
@@ -16,10 +17,12 @@ from torchflow.errors import UserError
 from torchflow.render import DEFAULT_BLUR_SIGMA, DEFAULT_SUPERSAMPLE, render_image
 from torchflow.scene.lighting import Lighting
 from torchflow.scene.scene import Scene
+from torchflow.truth import stereo
 from torchflow.truth.flow import object_motions, point_flow
+from torchflow.truth.semantics import class_map, object_metadata
 from torchflow.view import FrameView
 
-__all__ = ["DEFAULT_OUTPUTS", "OUTPUTS", "render_pair", "render_sequence"]
+__all__ = ["DEFAULT_OUTPUTS", "OUTPUTS", "STEREO_OUTPUTS", "render_pair", "render_sequence"]
 
 OUTPUTS = frozenset(
     {
@@ -34,7 +37,22 @@ OUTPUTS = frozenset(
         "face_id",
         "image1",
         "image2",
+        "depth_next",
+        "points",
+        "scene_flow",
+        "scene_flow_backward",
+        "disparity",
+        "disparity_next",
+        "disparity_mask",
+        "disparity_valid",
+        "image_right1",
+        "image_right2",
+        "class_id",
+        "objects",
     }
+)
+STEREO_OUTPUTS = frozenset(
+    {"disparity", "disparity_next", "disparity_mask", "disparity_valid", "image_right1", "image_right2"}
 )
 DEFAULT_OUTPUTS = ("flow", "mask", "valid")
 _DEFAULTS = dict(
@@ -48,7 +66,11 @@ _DEFAULTS = dict(
     lighting=None,
 )
 _OPTIONS = frozenset(_DEFAULTS)
-_DIRECTIONS = (("flow", "mask", "valid", 0, 1), ("flow_backward", "mask_backward", "valid_backward", 1, 0))
+# flow, mask, valid, scene flow, disparity of the moved point; source and destination frame (0: t, 1: t + 1)
+_DIRECTIONS = (
+    ("flow", "mask", "valid", "scene_flow", "disparity_next", 0, 1),
+    ("flow_backward", "mask_backward", "valid_backward", "scene_flow_backward", None, 1, 0),
+)
 
 
 def render_pair(
@@ -83,9 +105,13 @@ def render_pair(
         textures: images only: {material id: Texture or MipTexture}; default the scene's own textures.
         lighting: images only: a `torchflow.scene.lighting.Lighting`; default the scene's.
 
-    Without "mask" or "valid" (or their backward twins) no second raster is made and occlusion is not
-    tested: "flow" is then NaN on sky, behind the camera and leaving the image, and carries the true
-    motion of points that are hidden at the other frame.
+    Without "mask", "valid" or "scene_flow" (or their backward twins) no second raster is made and
+    occlusion is not tested: "flow" is then NaN on sky, behind the camera and leaving the image, and
+    carries the true motion of points that are hidden at the other frame. The outputs of
+    `torchflow.truth.STEREO_OUTPUTS` need a stereo rig (`scene.baseline`, metres); of them only
+    "disparity_mask", "disparity_valid" and the right images view the right camera (one raster of each
+    frame they need). Every frame below is a left-camera frame (the camera of a mono rig) unless it says
+    right; B is the baseline, fx the focal length in pixels.
 
     Returns:
         A dict with the requested entries:
@@ -96,9 +122,33 @@ def render_pair(
                 2 leaves the image, 3 occluded, 4 behind the camera).
             "valid", "valid_backward": (H, W) bool, mask == 0.
             "depth": (H, W) camera z of `frame` (+inf on sky); "object_id", "face_id": (H, W) int64 (-1 sky).
-            "image1", "image2": (3, H, W) float32 RGB in [0, 1] of `frame` and `frame + 1`.
-        and always "intrinsics" (3, 3) float64 K and "world_T_camera" (2, 4, 4) float64, the poses of
-        `frame` and `frame + 1`.
+            "depth_next": (H, W) dtype camera z of `frame + 1` on its own pixel grid (+inf on sky).
+            "points": (3, H, W) dtype the point X (x, y, z) seen at each pixel in the camera of `frame`
+                (metres; NaN on sky).
+            "scene_flow": (3, H, W) dtype X' - X, X' the same physical point at `frame + 1` in the camera
+                of `frame + 1` (projecting X' gives the pixel plus "flow"); NaN where "mask" is not 0.
+            "scene_flow_backward": (3, H, W) dtype the same from `frame + 1` (its pixel grid and camera) to
+                `frame`; NaN where "mask_backward" is not 0.
+            "disparity": (H, W) dtype fx · B / z at `frame` on the left pixel grid, pixels; NaN on sky
+                (defined also where the right camera does not see the point: see "disparity_mask").
+            "disparity_next": (H, W) dtype fx · B / z' of the same point at `frame + 1` (z' of X'), on
+                the grid of `frame` (KITTI 2015's disp_1); NaN on sky and where X' is behind the camera.
+            "disparity_mask": (H, W) uint8 codes of X in the right camera of `frame`: 0 valid, 1 sky,
+                2 leaves the right image, 3 occluded in the right view (the ray from the right camera to
+                X meets a nearer surface, the rule of "mask"), 4 behind; "disparity_valid": (H, W) bool,
+                disparity_mask == 0.
+            "image1", "image2": (3, H, W) float32 RGB in [0, 1] of `frame` and `frame + 1`;
+                "image_right1", "image_right2": the same of the right camera.
+            "class_id": (H, W) int64 `torchflow.scene.classes.SemanticClass` at each pixel of `frame`
+                (0 sky, 1 road, 2 lane marking, 3 sidewalk, 4 building, 5 vehicle, 6 other).
+            "objects": per object of `scene.objects` (O of them), `torchflow.truth.semantics.
+                object_metadata`: {"id": (O,) int64, "name": list of str, "class_id": (O,) int64,
+                "world_T_object": (O, 2, 4, 4) float64 at `frame` and `frame + 1`, "camera_T_box":
+                (O, 4, 4), "box_size": (O, 3), "box_corners": (O, 8, 3) float64, the object's bounding
+                box in the camera of `frame`}.
+        and always "intrinsics" (3, 3) float64 K (of both cameras of a stereo rig) and "world_T_camera"
+        (2, 4, 4) float64, the poses of `frame` and `frame + 1` (of the left camera; the right one's is
+        `scene.camera_pose(frame, "right")`).
     """
     frames = _Frames(scene, outputs, dtype, device, near, occlusion_tolerance, supersample, blur_sigma,
                      textures, lighting)  # fmt: skip
@@ -135,7 +185,8 @@ def render_sequence(
 
 
 class _Frames:
-    """The frame views of one request and their images, made on first use; the last few are kept."""
+    """The frame views of one request and their images, made on first use; those of the last few frames
+    are kept."""
 
     KEEP = 3
 
@@ -151,24 +202,27 @@ class _Frames:
             blur_sigma=DEFAULT_BLUR_SIGMA if blur_sigma is None else blur_sigma,
         )
         self.textures = textures
+        self.cameras = 2 if self.outputs & STEREO_OUTPUTS else 1
         self.views: dict = {}
         self.images: dict = {}
 
-    def view(self, frame: int, dtype=None) -> FrameView:
-        key = (frame, dtype or self.dtype)
+    def view(self, frame: int, dtype=None, camera: str = "left") -> FrameView:
+        key = (frame, dtype or self.dtype, camera)
         if key not in self.views:
             self.views[key] = FrameView.of(
-                self.scene, frame, dtype=key[1], device=self.device, near=self.near
+                self.scene, frame, dtype=key[1], device=self.device, near=self.near, camera=camera
             )
-            _forget_oldest(self.views, self.KEEP * 2)
+            _forget_oldest(self.views, self.KEEP * 2 * self.cameras)
         return self.views[key]
 
-    def image(self, frame: int) -> torch.Tensor:
-        if frame not in self.images:
-            view = self.view(frame, torch.float32)  # images are float32 whatever the ground truth's dtype
-            self.images[frame] = render_image(view, self.textures, **self.image_options)
-            _forget_oldest(self.images, self.KEEP)
-        return self.images[frame]
+    def image(self, frame: int, camera: str = "left") -> torch.Tensor:
+        key = (frame, camera)
+        if key not in self.images:
+            # images are float32 whatever the ground truth's dtype
+            view = self.view(frame, torch.float32, camera)
+            self.images[key] = render_image(view, self.textures, **self.image_options)
+            _forget_oldest(self.images, self.KEEP * self.cameras)
+        return self.images[key]
 
     def pair(self, frame: int) -> dict:
         _check_frame(self.scene, frame)
@@ -178,11 +232,22 @@ class _Frames:
             "world_T_camera": torch.stack([view.world_T_camera for view in views]),
         }
         result.update(_flows(views, self.outputs, self.scene.moving_objects, self.tolerance))
-        first = _first_frame(views[0], self.outputs)
-        result.update({key: value.clone() for key, value in first.items()} if self.shared else first)
-        for key, k in (("image1", 0), ("image2", 1)):
+        kept = _first_frame(views[0], self.outputs)
+        if "depth_next" in self.outputs:
+            kept["depth_next"] = views[1].fragments().depth[0]
+        result.update({key: value.clone() for key, value in kept.items()} if self.shared else kept)
+        result.update(_computed(views[0], self.outputs))
+        if self.outputs & {"disparity_mask", "disparity_valid"}:
+            mask = stereo.right_mask(views[0], self.view(frame, camera="right"), self.tolerance)
+            values = {"disparity_mask": mask, "disparity_valid": mask == 0}
+            result.update({key: values[key] for key in self.outputs & set(values)})
+        if "objects" in self.outputs:
+            result["objects"] = object_metadata(self.scene, frame, views[0].camera_T_objects)
+        images = (("image1", 0, "left"), ("image2", 1, "left"), ("image_right1", 0, "right"),
+                  ("image_right2", 1, "right"))  # fmt: skip
+        for key, k, camera in images:
             if key in self.outputs:
-                image = self.image(frame + k)
+                image = self.image(frame + k, camera)
                 result[key] = image.clone() if self.shared else image
         return result
 
@@ -202,6 +267,11 @@ def _check_request(scene: Scene, outputs, dtype, occlusion_tolerance) -> set:
         raise UserError(f"dtype must be torch.float32 or torch.float64, got {dtype}")
     if not (occlusion_tolerance >= 0 and occlusion_tolerance < 1):
         raise UserError(f"occlusion_tolerance must be in [0, 1), got {occlusion_tolerance!r}")
+    if outputs & STEREO_OUTPUTS and scene.baseline is None:
+        raise UserError(
+            f"outputs {sorted(outputs & STEREO_OUTPUTS)} need a stereo camera, but scene {scene.name!r} is "
+            "mono (its CameraRig.baseline is None; e.g. presets.paper_sequence(name, baseline=0.54))"
+        )
     return outputs
 
 
@@ -214,26 +284,50 @@ def _check_frame(scene: Scene, frame) -> None:
 
 
 def _flows(views, outputs: set, moving: bool, tolerance: float) -> dict:
-    """The requested flows, masks and valid maps of both directions."""
+    """The requested flows, masks, valid maps, scene flows and moved disparities of both directions."""
     result = {}
-    for flow_key, mask_key, valid_key, src, dst in _DIRECTIONS:
-        wanted = outputs & {flow_key, mask_key, valid_key}
+    for flow_key, mask_key, valid_key, scene_key, disparity_key, src, dst in _DIRECTIONS:
+        wanted = outputs & {flow_key, mask_key, valid_key, scene_key, disparity_key}
         if not wanted:
             continue
         source, target = views[src], views[dst]
         motion = object_motions(source.camera_T_objects, target.camera_T_objects, moving)
         # the destination is rasterised only for the occlusion test of a mask
-        occlusion = (target.fragments(), target.verts, target.faces) if wanted - {flow_key} else (None,) * 3
-        flow, mask = point_flow(
-            source.fragments(), motion, source.intrinsics, source.near, *occlusion, tolerance
+        masked = wanted & {mask_key, valid_key, scene_key}
+        occlusion = (target.fragments(), target.verts, target.faces) if masked else (None,) * 3
+        fragments = source.fragments()
+        flow, mask, moved = point_flow(
+            fragments, motion, source.intrinsics, source.near, *occlusion, tolerance, moved=True
         )
         values = {flow_key: flow, mask_key: mask, valid_key: None if mask is None else mask == 0}
+        if scene_key in wanted:
+            values[scene_key] = stereo.scene_flow(
+                stereo.camera_points(fragments, source.intrinsics), moved, mask
+            )
+        if disparity_key in wanted:
+            surface = fragments.object_id[0] >= 0
+            fx, baseline = source.intrinsics.fx, source.scene.baseline
+            values[disparity_key] = stereo.moved_disparity(moved, surface, source.near, fx, baseline)
         result.update({key: values[key] for key in wanted})
     return result
 
 
+def _computed(view: FrameView, outputs: set) -> dict:
+    """Points, disparity and the class map of the first frame, where asked for (new tensors each)."""
+    result = {}
+    if "points" in outputs:
+        result["points"] = stereo.camera_points(view.fragments(), view.intrinsics)
+    if "disparity" in outputs:
+        result["disparity"] = stereo.disparity(
+            view.fragments().depth[0], view.intrinsics.fx, view.scene.baseline
+        )
+    if "class_id" in outputs:
+        result["class_id"] = class_map(view)
+    return result
+
+
 def _first_frame(view: FrameView, outputs: set) -> dict:
-    """Depth, face ids and object ids of the first frame, where asked for."""
+    """Depth, face ids and object ids of the first frame (views of its Fragments), where asked for."""
     result = {}
     fragments = view.fragments() if outputs & {"depth", "face_id", "object_id"} else None
     if "depth" in outputs:

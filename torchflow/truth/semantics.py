@@ -1,0 +1,93 @@
+"""The class map of a view and the per-object metadata of a pair.
+
+The class map reads the visible face's class (`SceneGeometry.face_class`, `torchflow.scene.classes`) at
+every pixel centre, SKY where no surface is seen, and LANE_MARKING where a road face of the marked road
+material shows a lane marking at the pixel's texture coordinates (`torchflow.scene.classes.lane_marking`).
+"""
+
+from __future__ import annotations
+
+import torch
+
+from torchflow.scene.classes import SemanticClass, lane_marking
+from torchflow.scene.materials import Material
+
+__all__ = ["BOX_CORNER_SIGNS", "class_map", "object_metadata"]
+
+# Corner k of a box is centre + signs[k] · size / 2 along the box's axes.
+BOX_CORNER_SIGNS = (
+    (-1, -1, -1),
+    (1, -1, -1),
+    (1, 1, -1),
+    (-1, 1, -1),
+    (-1, -1, 1),
+    (1, -1, 1),
+    (1, 1, 1),
+    (-1, 1, 1),
+)
+
+
+def class_map(view) -> torch.Tensor:
+    """(H, W) int64 `SemanticClass` id at every pixel centre of a `torchflow.view.FrameView`."""
+    fragments = view.fragments()
+    geometry = view.geometry
+    face = fragments.face_id[0].reshape(-1)
+    face_class = geometry.face_class.to(view.device)
+    table = torch.cat((face_class.new_full((1,), int(SemanticClass.SKY)), face_class))
+    classes = table.index_select(0, face + 1)
+    material = geometry.face_material.to(view.device)
+    material = torch.cat((material.new_full((1,), -1), material)).index_select(0, face + 1)
+    road = ((material == int(Material.ROAD)) & (classes == int(SemanticClass.ROAD))).nonzero().view(-1)
+    if road.numel():
+        corners = view.faces.index_select(0, face.index_select(0, road))  # N×3 vertex ids
+        bary = fragments.bary[0].reshape(-1, 3).index_select(0, road).to(torch.float64)
+        uv = geometry.uv.to(view.device)
+        point_uv = sum(uv.index_select(0, corners[:, k]) * bary[:, k : k + 1] for k in range(3))
+        marked = road[lane_marking(point_uv)]
+        classes.index_fill_(0, marked, int(SemanticClass.LANE_MARKING))
+    return classes.view(fragments.face_id.shape[1:])
+
+
+def object_metadata(scene, frame: int, camera_T_objects: torch.Tensor) -> dict:
+    """Each object's id, name, class, poses at `frame` and `frame + 1` and 3D box in the camera of `frame`.
+
+    Args:
+        scene: the scene.
+        frame: the pair's first frame.
+        camera_T_objects: (O, 4, 4) float64 camera_T_object of every object at `frame` (the view's).
+
+    Returns:
+        {"id": (O,) int64, "name": list of O str, "class_id": (O,) int64 (the class most of the object's
+        faces carry), "world_T_object": (O, 2, 4, 4) float64 at `frame` and `frame + 1`, "camera_T_box":
+        (O, 4, 4) float64 the box frame (the object's axes, origin at the centre of its mesh's bounding box
+        in its own frame) in the camera of `frame`, "box_size": (O, 3) float64 the box's extent along those
+        axes, "box_corners": (O, 8, 3) float64 its corners in the camera of `frame`, in the order of
+        `BOX_CORNER_SIGNS`}.
+    """
+    objects = scene.objects
+    count = len(objects)
+    centre = torch.zeros(count, 3, dtype=torch.float64)
+    size = torch.zeros(count, 3, dtype=torch.float64)
+    classes = torch.zeros(count, dtype=torch.int64)
+    for k, obj in enumerate(objects):
+        verts = obj.mesh.verts
+        if verts.shape[0]:
+            low, high = verts.amin(0), verts.amax(0)
+            centre[k], size[k] = (low + high) / 2, high - low
+        if obj.mesh.num_faces:
+            classes[k] = int(torch.bincount(obj.mesh.face_class).argmax())
+    camera_T_box = camera_T_objects.clone()
+    camera_T_box[:, :3, 3] = torch.einsum("oij,oj->oi", camera_T_objects[:, :3, :3], centre)
+    camera_T_box[:, :3, 3] += camera_T_objects[:, :3, 3]
+    signs = torch.tensor(BOX_CORNER_SIGNS, dtype=torch.float64)
+    offsets = signs[None] * size[:, None, :] / 2  # O×8×3 in the box frame
+    corners = torch.einsum("oij,okj->oki", camera_T_box[:, :3, :3], offsets) + camera_T_box[:, None, :3, 3]
+    return {
+        "id": torch.tensor([o.object_id for o in objects], dtype=torch.int64),
+        "name": [o.name for o in objects],
+        "class_id": classes,
+        "world_T_object": torch.stack((scene.object_poses(frame), scene.object_poses(frame + 1)), 1),
+        "camera_T_box": camera_T_box,
+        "box_size": size,
+        "box_corners": corners,
+    }
