@@ -295,3 +295,51 @@ class TestMakePair:
             make_pair(motion="sideways")
         with pytest.raises(ValueError, match="outputs"):
             make_pair(outputs=("flow", "normals"))
+
+
+class TestStereo:
+    def test_samples_are_render_pair_with_zeros_for_nan(self):
+        outputs = (
+            "disparity",
+            "disparity_next",
+            "disparity_valid",
+            "scene_flow",
+            "points",
+            "class_id",
+            "objects",
+        )
+        data = SyntheticDrivingDataset(sequences=["complex-S2T2"], outputs=outputs, size=SIZE, baseline=0.54)
+        sample = data[2]
+        assert set(sample) == {*outputs, "meta"} and sample["meta"]["baseline"] == 0.54
+        scene = presets.paper_sequence("complex-S2T2", width=SIZE[1], height=SIZE[0], baseline=0.54)
+        pair = render_pair(scene, 2, outputs=(*outputs, "valid"))
+        for name in ("disparity", "disparity_next", "points", "scene_flow"):
+            assert torch.equal(sample[name], pair[name].nan_to_num(nan=0.0)), name
+        assert bool((sample["scene_flow"][:, ~pair["valid"]] == 0).all())
+        assert torch.equal(sample["disparity_valid"], pair["disparity_valid"])
+        assert torch.equal(sample["class_id"], pair["class_id"])
+        assert sample["objects"]["name"] == ["street", "oncoming", "crossing"]
+
+    def test_random_preset_draws_or_fixes_the_baseline(self):
+        drawn = SyntheticDrivingDataset(
+            "random", length=4, size=SIZE, ranges=RandomRanges(baseline=(0.4, 0.6)), outputs=("disparity",)
+        )
+        scene, _, meta = drawn.pair_scene(1)
+        assert 0.4 <= scene.baseline <= 0.6 and meta["baseline"] == scene.baseline
+        fixed = SyntheticDrivingDataset("random", length=4, size=SIZE, baseline=0.3, outputs=("disparity",))
+        assert fixed.pair_scene(1)[0].baseline == 0.3
+        assert SyntheticDrivingDataset("random", length=4, size=SIZE).pair_scene(1)[0].baseline is None
+
+    def test_exceptions(self):
+        with pytest.raises(ValueError, match="stereo camera"):
+            SyntheticDrivingDataset(outputs=("flow", "disparity"))
+        with pytest.raises(ValueError, match="baseline must be"):
+            SyntheticDrivingDataset(baseline=-0.5)
+        with pytest.raises(ValueError, match="not both"):
+            SyntheticDrivingDataset(
+                "random", length=2, baseline=0.5, ranges=RandomRanges(baseline=(0.3, 0.4))
+            )
+        with pytest.raises(ValueError, match="augment=None"):
+            SyntheticDrivingDataset(outputs=("flow", "class_id"), augment=Augment(crop=(32, 32)))
+        with pytest.raises(ValueError, match="clip"):
+            SyntheticDrivingDataset(outputs=("flow", "objects"), clip=3)

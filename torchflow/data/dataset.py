@@ -14,6 +14,9 @@ generator seeded by (seed, index) alone.
 sequence (by sequence, then first frame), or `length` random scenes of N frames; each frame is rendered
 once (`torchflow.truth.render_sequence`), and every pair of a clip is bit-identical to the pair sample.
 
+`baseline=` (metres) gives every scene a stereo rig, for the disparities and right images among the
+stereo and 3D-motion outputs of `torchflow.truth.render_pair`, which samples name as render_pair does.
+
 `augment=torchflow.data.augment.Augment(...)` adds the exact training augmentations (zoom and crop through
 the camera, a mirrored flip with u negated, photometric jitter of the images only), drawn from a
 generator seeded by (augment seed, dataset seed, index) alone.
@@ -40,7 +43,7 @@ from torchflow.errors import UserError
 from torchflow.scene import presets
 from torchflow.scene.random_scenes import MOTIONS, RandomRanges, make_pair_scene, random_pair
 from torchflow.scene.scene import Scene
-from torchflow.truth import render_pair, render_sequence
+from torchflow.truth import STEREO_OUTPUTS, render_pair, render_sequence
 
 PAPER_LENGTH = 460
 DEFAULT_OUTPUTS = ("image1", "image2", "flow", "valid")
@@ -59,10 +62,33 @@ _SOURCES = {
     "intrinsics": None,
     "poses": None,
 }
+# Stereo and 3D-motion entries keep render_pair's names (torchflow.truth.render_pair documents them).
+_STEREO_AND_3D = (
+    "depth_next",
+    "points",
+    "scene_flow",
+    "scene_flow_backward",
+    "disparity",
+    "disparity_next",
+    "disparity_mask",
+    "disparity_valid",
+    "image_right1",
+    "image_right2",
+    "class_id",
+    "objects",
+)
+_SOURCES.update({name: name for name in _STEREO_AND_3D})
 # render_pair's names accepted as aliases of the sample keys they fill.
 _ALIASES = {"depth": "depth1", "object_id": "object_id1", "world_T_camera": "poses"}
 # Flow is zeroed where its validity is False, so the validity is always rendered with it.
-_VALIDITY = {"flow": "valid", "flow_backward": "valid_backward"}
+_VALIDITY = {
+    "flow": "valid",
+    "flow_backward": "valid_backward",
+    "scene_flow": "valid",
+    "scene_flow_backward": "valid_backward",
+}
+# NaN (no surface, or no point at t + 1) becomes 0, which no true disparity or point is.
+_ZEROED = frozenset({"points", "disparity", "disparity_next"})
 
 
 def worker_init(worker_id: int) -> None:
@@ -106,7 +132,7 @@ def render_sample(
             sample[name] = pair["intrinsics"]
         elif name == "poses":
             sample[name] = pair["world_T_camera"]
-        elif name in _VALIDITY:
+        elif name in _VALIDITY or name in _ZEROED:
             # render_pair's flow is NaN exactly where its validity (always rendered with it) is False,
             # so this is masked_fill(~valid, 0) in one cheap pass.
             sample[name] = pair[name].nan_to_num(nan=0.0)
@@ -150,7 +176,7 @@ def render_clip(
         elif name == "poses":
             poses = [pair["world_T_camera"][0] for pair in pairs] + [pairs[-1]["world_T_camera"][1]]
             sample[name] = torch.stack(poses)
-        elif name in _VALIDITY:
+        elif name in _VALIDITY or name in _ZEROED:
             sample[name] = torch.stack([pair[name].nan_to_num(nan=0.0) for pair in pairs])
         else:
             sample[name] = torch.stack([pair[_SOURCES[name]] for pair in pairs])
@@ -180,6 +206,25 @@ def _check_clip(clip, sequences) -> int:
             f"clip <= {shortest} or sequences of at least {clip} frames"
         )
     return clip
+
+
+def _check_stereo(outputs, baseline, ranges, augment, clip) -> None:
+    """The stereo settings and outputs of a dataset checked (a UserError naming what is wrong)."""
+    if baseline is not None and not (
+        isinstance(baseline, (int, float)) and not isinstance(baseline, bool) and 0 < baseline < float("inf")
+    ):
+        raise UserError(f"baseline must be None (mono) or a positive number of metres, got {baseline!r}")
+    if baseline is not None and ranges is not None and ranges.baseline is not None:
+        raise UserError("give either baseline or ranges.baseline (a range to draw it from), not both")
+    stereo = sorted(set(outputs) & STEREO_OUTPUTS)
+    if stereo and baseline is None and (ranges is None or ranges.baseline is None):
+        raise UserError(f"outputs {stereo} need a stereo camera: give baseline (metres) or ranges.baseline")
+    if augment is not None and set(outputs) & set(_STEREO_AND_3D):
+        raise UserError(
+            f"outputs {sorted(set(outputs) & set(_STEREO_AND_3D))} are not augmented: give augment=None"
+        )
+    if clip is not None and "objects" in outputs:
+        raise UserError("outputs 'objects' is given for pairs only, not with clip")
 
 
 def _paper_frames(name: str) -> int:
@@ -227,6 +272,8 @@ class SyntheticDrivingDataset(torch.utils.data.Dataset):
             (see Clips); "paper" then indexes every clip that fits, by sequence and then first frame
             (each sequence of F frames gives F − N + 1; N may not exceed any chosen sequence's F), and
             "random" gives `length` clips, clip i of scene i (its first pair is pair sample i).
+        baseline: None (a mono camera, the default) or the stereo baseline in metres of every scene's
+            rig; for "random", `ranges.baseline` may draw it per sample instead.
 
     Returns (per index, a dict with the requested entries and always "meta"):
         "image1", "image2": (3, H, W) float32 RGB in [0, 1] of frames t and t + 1.
@@ -237,10 +284,18 @@ class SyntheticDrivingDataset(torch.utils.data.Dataset):
         "depth1": (H, W) dtype camera z at t, +inf on sky; "object_id1": (H, W) int64, -1 on sky.
         "intrinsics": (3, 3) float64 K of the rescaled (and zoomed and cropped) camera; "poses":
             (2, 4, 4) float64 world_T_camera of frames t and t + 1 (of the mirrored world when flipped).
+        "depth_next", "points", "scene_flow", "scene_flow_backward", "disparity", "disparity_next",
+            "disparity_mask", "disparity_valid", "image_right1", "image_right2", "class_id", "objects":
+            as `torchflow.truth.render_pair` gives them, except that "scene_flow" and
+            "scene_flow_backward" are 0 where "valid" ("valid_backward") is False and "points",
+            "disparity" and "disparity_next" 0 where render_pair's are NaN. The disparities and the
+            right images need a stereo rig (`baseline`, or `ranges.baseline`); "objects" is not
+            available for clips; none of these is augmented (give augment=None).
         "meta": {"sequence": str, "frame": int (t), "speed": int (1-4), "texture": int (1-4),
             "complex": bool}; for "random": sequence "random-{seed}-{i}", speed a float in units of
             S1 (1.8 m/s), complex whether any vehicle moves, frame the perturbation phase in frames;
-            with `augment`, also "augment": {"zoom": float, "crop_x": int, "crop_y": int, "flip": bool}.
+            with `augment`, also "augment": {"zoom": float, "crop_x": int, "crop_y": int, "flip": bool};
+            with a stereo rig, also "baseline": float, metres.
 
     Clips (`clip=N`; the same dict, pair entries stacked along a new first dimension, pair j being
     frames t + j and t + j + 1; "image1", "image2" or "images" in `outputs` asks for "images"):
@@ -274,6 +329,7 @@ class SyntheticDrivingDataset(torch.utils.data.Dataset):
         ranges: RandomRanges | None = None,
         augment: Augment | None = None,
         clip: int | None = None,
+        baseline: float | None = None,
     ):
         if preset not in ("paper", "random"):
             raise UserError(f"preset must be 'paper' or 'random', got {preset!r}")
@@ -306,6 +362,8 @@ class SyntheticDrivingDataset(torch.utils.data.Dataset):
         if clip is not None:
             clip = _check_clip(clip, sequences if preset == "paper" else None)
             outputs = _clip_outputs(outputs)
+        _check_stereo(_check_outputs(outputs), baseline, ranges, augment, clip)
+        self.baseline = None if baseline is None else float(baseline)
         self.clip = clip
         self.augment = augment
         self.preset = preset
@@ -348,19 +406,24 @@ class SyntheticDrivingDataset(torch.utils.data.Dataset):
         """The scene of a paper sequence at the dataset's size, built on first use in this process."""
         if name not in self._scenes:
             height, width = self._size()
-            self._scenes[name] = presets.paper_sequence(name, width=width, height=height)
+            self._scenes[name] = presets.paper_sequence(
+                name, width=width, height=height, baseline=self.baseline
+            )
         return self._scenes[name]
 
     def pair_scene(self, index: int) -> tuple[Scene, int, dict]:
         """(scene, first frame, meta) of the pair or clip at an index: what `dataset[index]` renders."""
         if self.preset == "random":
+            index, size = self._check_index(index), self._size()
             return random_pair(
-                self.seed, self._check_index(index), self.ranges, self._size(), frames=self._frames()
+                self.seed, index, self.ranges, size, frames=self._frames(), baseline=self.baseline
             )
         name, frame = self.locate(index)
         scene = self.scene(name)
         meta = {"sequence": name, "frame": frame}
         meta.update({key: scene.meta[key] for key in ("speed", "texture", "complex")})
+        if scene.baseline is not None:
+            meta["baseline"] = scene.baseline
         return scene, frame, meta
 
     def _size(self) -> tuple[int, int]:
