@@ -132,16 +132,42 @@ def bench_raster(
 
 
 FLOW_CASES = ("S1T1", "complex-S4T4")
+STEREO_PAIR_OUTPUTS = ("flow", "mask", "valid", "scene_flow", "disparity", "disparity_next", "disparity_mask",
+                       "disparity_valid")  # fmt: skip
 
 
-def flow_case(name: str, repeats: int, device: str, size: tuple[int, int] = (480, 640)) -> dict:
+def _interleaved_medians_ms(fns, repeats: int, warmup: int = 10) -> list[float]:
+    """Median ms of each function, run in turn (one call of each per round), so that a slow spell of the
+    machine slows them all alike."""
+    for _ in range(warmup):
+        for fn in fns:
+            fn()
+    times = [[] for _ in fns]
+    for _ in range(repeats):
+        for fn, held in zip(fns, times, strict=True):
+            start = time.perf_counter()
+            fn()
+            held.append((time.perf_counter() - start) * 1e3)
+    return [statistics.median(held) for held in times]
+
+
+def flow_case(
+    name: str,
+    repeats: int,
+    device: str,
+    size: tuple[int, int] = (480, 640),
+    baseline: float = presets.KITTI_BASELINE,
+) -> dict:
     """Time `render_pair` (flow + mask) and its two rasters for the first pair of a paper sequence at
-    `size` (H, W)."""
+    `size` (H, W), and the stereo pair: the same with scene flow, disparity at t and t + 1 and the right
+    view's mask (`STEREO_PAIR_OUTPUTS`), which adds the right camera's raster of frame t, on a rig of
+    `baseline` metres. The three are timed in turn, one run of each per round."""
     from torchflow.scene.presets import paper_sequence
     from torchflow.truth import render_pair
     from torchflow.view import FrameView
 
     scene = paper_sequence(name, width=size[1], height=size[0])
+    stereo_scene = scene.with_baseline(baseline)
     faces = scene.geometry.faces
 
     def sync():
@@ -153,6 +179,11 @@ def flow_case(name: str, repeats: int, device: str, size: tuple[int, int] = (480
         sync()
         return out
 
+    def stereo_pair():
+        out = render_pair(stereo_scene, 0, outputs=STEREO_PAIR_OUTPUTS, device=device)
+        sync()
+        return out
+
     def rasters():  # the two frame views render_pair makes, each rasterised once
         for frame in (0, 1):
             FrameView.of(scene, frame, device=device).fragments()
@@ -160,31 +191,44 @@ def flow_case(name: str, repeats: int, device: str, size: tuple[int, int] = (480
 
     out = pair()
     magnitude = out["flow"].norm(dim=0)[out["valid"]]
+    stereo_out = stereo_pair()
+    pair_ms, stereo_ms, rasters_ms = _interleaved_medians_ms((pair, stereo_pair, rasters), repeats)
     return {
         "sequence": name,
         "triangles": int(faces.shape[0]),
         "size": list(size),
         "device": device,
         "threads": torch.get_num_threads(),
-        "render_pair_ms": _median_ms(pair, repeats),
-        "two_rasters_ms": _median_ms(rasters, repeats),
+        "render_pair_ms": pair_ms,
+        "stereo_pair_ms": stereo_ms,
+        "baseline_m": baseline,
+        "two_rasters_ms": rasters_ms,
         "valid_fraction": float(out["valid"].float().mean()),
+        "disparity_valid_fraction": float(stereo_out["disparity_valid"].float().mean()),
         "max_displacement_px": float(magnitude.max()),
         "peak_rss_mb": _peak_rss_mb(),
     }
 
 
-def bench_flow(cases: list[str], repeats: int, device: str, size: tuple[int, int] = (480, 640)) -> list[dict]:
-    """Time render_pair for each case at `size` (H, W) and print a line each plus one JSON line."""
+def bench_flow(
+    cases: list[str],
+    repeats: int,
+    device: str,
+    size: tuple[int, int] = (480, 640),
+    baseline: float = presets.KITTI_BASELINE,
+) -> list[dict]:
+    """Time render_pair, mono and stereo, for each case at `size` (H, W) and print a line each plus one
+    JSON line."""
     results = []
     for name in cases:
-        row = flow_case(name, repeats, device, size)
+        row = flow_case(name, repeats, device, size, baseline)
         results.append(row)
         print(
             f"flow {name:>13} ({row['triangles']} triangles, {size[1]}x{size[0]}, {device}, "
             f"{row['threads']} threads): "
             f"render_pair {row['render_pair_ms']:6.1f} ms per pair (of which two rasters "
-            f"{row['two_rasters_ms']:.1f} ms), max displacement {row['max_displacement_px']:.2f} px",
+            f"{row['two_rasters_ms']:.1f} ms), stereo pair {row['stereo_pair_ms']:6.1f} ms (+ scene flow, "
+            f"disparities, right view at {baseline} m), max displacement {row['max_displacement_px']:.2f} px",
             flush=True,
         )
     print(json.dumps({"bench": "flow", "results": results}))

@@ -127,8 +127,10 @@ def cmd_bench_flow(args) -> int:
     from torchflow.scene.presets import PAPER_SEQUENCES
     from torchflow.tools import bench
 
+    if not 0 < args.baseline < float("inf"):
+        raise UserError(f"--baseline {args.baseline}: must be a positive number of metres")
     bench.bench_flow(_names(args.cases, PAPER_SEQUENCES, "--cases", PAPER_HINT), args.repeats, args.device,
-                     size=args.size)  # fmt: skip
+                     size=args.size, baseline=args.baseline)  # fmt: skip
     return 0
 
 
@@ -438,14 +440,17 @@ def _add_bench_raster(sub) -> None:
 
 
 def _add_bench_flow(sub) -> None:
+    from torchflow.scene.presets import KITTI_BASELINE
     from torchflow.tools.bench import FLOW_CASES
 
-    flow = _command(sub, "flow", "time render_pair (flow, mask) on the first pair of paper sequences",
-                    cmd_bench_flow)  # fmt: skip
+    what = "time render_pair (flow, mask) on the first pair of paper sequences, mono and stereo"
+    flow = _command(sub, "flow", what, cmd_bench_flow)
     _add_cases(flow, FLOW_CASES, "paper sequences")
     _add_repeats(flow, 20)
     _add_size(flow)
     _add_device(flow)
+    flow.add_argument("--baseline", type=float, default=KITTI_BASELINE, metavar="M",
+                      help="stereo baseline of the stereo pair, metres")  # fmt: skip
 
 
 def _add_bench_silhouettes(sub) -> None:

@@ -1,5 +1,6 @@
 """The README's main job (`torchflow demo`): the demo view's depth and object ids, then the first pair of
-the paper's complex-S4T4 with its flow, mask, back-warped frame and NRMSE, as PNG files in one folder."""
+the paper's complex-S4T4 with its flow, mask, back-warped frame and NRMSE, and its frame t seen by a
+stereo rig (the right camera's image, the disparity, the class map), as PNG files in one folder."""
 
 from __future__ import annotations
 
@@ -42,7 +43,8 @@ def write_demo(out: Path, size: tuple[int, int] = (480, 640), device: str = "cpu
     z in centimetres, 0 on sky, 65535 past 655.34 m), material.png and material_raw.png (the surface
     material per pixel, colour-coded and as uint16 material id + 1, 0 on sky) of the demo street, then
     image1.png, image2.png, warped.png, flow_color.png, mask.png and flow_legend.png of complex-S4T4's
-    first pair.
+    first pair, and image_right1.png, disparity.png and class.png of its first frame seen by a stereo rig
+    of KITTI's 0.54 m baseline (image1.png is the left camera's image).
     """
     height, width = size
     from torchflow.io.png import write_png
@@ -71,6 +73,7 @@ def write_demo(out: Path, size: tuple[int, int] = (480, 640), device: str = "cpu
         f"material_raw.png to {out}"
     )
     _demo_flow(out, width, height, device)
+    _demo_stereo(out, width, height, device)
 
 
 MASK_COLOURS = np.array(
@@ -110,4 +113,57 @@ def _demo_flow(out: Path, width: int, height: int, device: str) -> None:
         f"{float(magnitude.max()):.2f} px, {float(pair['valid'].float().mean()) * 100:.1f}% valid, back-warp "
         f"NRMSE {score:.4f} (paper 0.0115); wrote image1.png, image2.png, warped.png, flow_color.png, "
         "mask.png (green valid, black sky, yellow leaves, red occluded, violet behind), flow_legend.png"
+    )
+
+
+# The colour map of the KITTI stereo devkit's disp_to_color: (r, g, b, weight) of each segment's start.
+_KITTI_DISPARITY_MAP = np.array(
+    [[0, 0, 0, 114], [0, 0, 1, 185], [1, 0, 0, 114], [1, 0, 1, 174], [0, 1, 0, 114], [0, 1, 1, 185],
+     [1, 1, 0, 114], [1, 1, 1, 0]], dtype=np.float64
+)  # fmt: skip
+
+
+def disparity_colours(disparity: np.ndarray, max_disparity: float | None = None) -> np.ndarray:
+    """(H, W) disparity -> (H, W, 3) uint8 colours of the KITTI stereo devkit's disp_to_color (Geiger et
+    al., KITTI 2012/2015 devkit): black at 0, through blue, red, magenta, green, cyan and yellow to white at
+    `max_disparity` (default the largest finite value); NaN is black."""
+    finite = np.isfinite(disparity)
+    top = max_disparity if max_disparity else (float(disparity[finite].max()) if finite.any() else 1.0)
+    value = np.clip(np.where(finite, disparity, 0.0) / top, 0.0, 1.0)
+    weights = _KITTI_DISPARITY_MAP[:-1, 3]
+    starts = np.cumsum(weights)[:-1] / weights.sum()
+    segment = np.minimum((value[..., None] > starts).sum(-1), len(weights) - 1)
+    lower = np.concatenate(([0.0], starts))[segment]
+    t = ((value - lower) * (weights.sum() / weights)[segment])[..., None]
+    rgb = _KITTI_DISPARITY_MAP[segment, :3] * (1 - t) + _KITTI_DISPARITY_MAP[segment + 1, :3] * t
+    return np.round(rgb * 255).astype(np.uint8)
+
+
+def _demo_stereo(out: Path, width: int, height: int, device: str) -> None:
+    """Frame t of complex-S4T4's first pair seen by a stereo rig: the right image, disparity, class map."""
+    from torchflow.io.png import write_png
+    from torchflow.scene.classes import CLASS_COLOURS, SemanticClass
+    from torchflow.scene.presets import KITTI_BASELINE, paper_sequence
+    from torchflow.truth import render_pair
+
+    scene = paper_sequence("complex-S4T4", width=width, height=height, baseline=KITTI_BASELINE)
+    outputs = ("image_right1", "disparity", "disparity_mask", "class_id")
+    start = time.perf_counter()
+    pair = render_pair(scene, 0, outputs=outputs, device=device)
+    elapsed = (time.perf_counter() - start) * 1e3
+    image = (pair["image_right1"].clamp(0, 1) * 255).round().to(torch.uint8).permute(1, 2, 0).cpu().numpy()
+    write_png(out / "image_right1.png", image)
+    colours = disparity_colours(pair["disparity"].cpu().numpy())
+    hidden = (pair["disparity_mask"] != 0).cpu().numpy()  # occluded in or outside the right view
+    colours[hidden] //= 2
+    write_png(out / "disparity.png", colours)
+    palette = np.array([CLASS_COLOURS[c] for c in SemanticClass], np.uint8)
+    write_png(out / "class.png", palette[pair["class_id"].cpu().numpy()])
+    disparity = pair["disparity"][pair["disparity_mask"] == 0]
+    low, high = float(disparity.min()), float(disparity.max())
+    print(
+        f"rendered complex-S4T4 frame 0 seen by a {KITTI_BASELINE} m stereo rig (right image, disparity, "
+        f"class map) in {elapsed:.0f} ms: disparity {low:.2f}-{high:.2f} px where the right camera sees the "
+        "point; wrote image_right1.png, disparity.png (KITTI colours, halved where the right camera does not "
+        "see the point), class.png"
     )
