@@ -28,7 +28,8 @@ from torchflow.io import (
 from torchflow.io.atomic import atomic_path, temporary_target
 from torchflow.scene.presets import paper_sequence
 from torchflow.tools.cli import main
-from torchflow.truth import render_pair
+from torchflow.truth import render_pair, render_sequence
+from torchflow.view import FrameView
 
 SEQUENCES = ("S4T1", "complex-S4T1")  # 10 frames each: 18 pairs, a plain and a moving-object scene
 WIDTH, HEIGHT = 64, 48
@@ -66,6 +67,21 @@ def truth() -> dict:
         for k in range(scene.num_frames - 1):
             result[name, k] = render_pair(scene, k, outputs=OUTPUTS, supersample=1)
     return result
+
+
+def recording(monkeypatch) -> tuple[list, list]:
+    """Patch the export's render_sequence to record its calls, as (sequence, frames, outputs), and every
+    pair it renders, as (sequence, frame)."""
+    calls, renders = [], []
+
+    def recorded(scene, frames, *, outputs, **options):
+        calls.append((scene.name, list(frames), set(outputs)))
+        for k, pair in render_sequence(scene, frames, outputs=outputs, **options):
+            renders.append((scene.name, k))
+            yield k, pair
+
+    monkeypatch.setattr(export_module, "render_sequence", recorded)
+    return calls, renders
 
 
 def zeroed(flow, valid):
@@ -108,18 +124,28 @@ class TestLayout:
         assert torch.equal(poses, torch.stack([scene.camera_pose(k) for k in range(10)]))
 
     def test_each_frame_rendered_once(self, tmp_path, monkeypatch):
-        calls = []
-
-        def counting(scene, frame, **kwargs):
-            calls.append((scene.name, frame, frozenset(kwargs["outputs"])))
-            return render_pair(scene, frame, **kwargs)
-
-        monkeypatch.setattr(export_module, "render_pair", counting)
+        calls, renders = recording(monkeypatch)
+        views = []
+        real = FrameView.of
+        monkeypatch.setattr(
+            FrameView,
+            "of",
+            lambda scene, frame, **kw: views.append((scene.name, frame)) or real(scene, frame, **kw),
+        )
         export(tmp_path, "--formats", "flo")
-        assert [(n, k) for n, k, _ in calls] == [(n, k) for n in SEQUENCES for k in range(9)]
-        assert all("image1" in outputs for _, _, outputs in calls)
-        assert [k for _, k, outputs in calls if "image2" in outputs] == [8, 8]  # the last pair only
+        assert [(n, frames) for n, frames, _ in calls] == [(n, list(range(9))) for n in SEQUENCES]
+        assert all(outputs == set(OUTPUTS) for _, _, outputs in calls)
+        assert renders == [(n, k) for n in SEQUENCES for k in range(9)]
+        assert views == [(n, k) for n in SEQUENCES for k in range(10)]  # one view (and raster) a frame
         assert not list(tmp_path.glob("*/flow_exr"))
+
+    def test_same_bytes_as_pairs_rendered_one_by_one(self, clean, tmp_path, monkeypatch):
+        def one_by_one(scene, frames, *, outputs, **options):
+            return ((k, render_pair(scene, k, outputs=outputs, **options)) for k in frames)
+
+        monkeypatch.setattr(export_module, "render_sequence", one_by_one)
+        export(tmp_path)
+        assert tree(tmp_path) == tree(clean)
 
 
 class TestRoundTrip:
@@ -180,34 +206,28 @@ class TestResume:
         (tmp_path / "S4T1/depth/frame_0001.exr").unlink()
         (tmp_path / "S4T1/image/.frame_0005.png.swp").write_bytes(b"an editor's, not ours")
 
-        renders = []
-        monkeypatch.setattr(
-            export_module,
-            "render_pair",
-            lambda scene, k, **kw: renders.append((scene.name, k)) or render_pair(scene, k, **kw),
-        )
+        calls, renders = recording(monkeypatch)
         export(tmp_path, "--resume")
         assert tree(tmp_path) == full
         assert not stale.exists() and (tmp_path / "S4T1/image/.frame_0005.png.swp").is_file()
         assert sorted(p.name for p in tmp_path.rglob(".*")) == [".frame_0005.png.swp"]  # no lock either
         # complete pairs are not rendered again: S4T1's 0, 2, 3 (pair 4 was cut short, 1 lost its depth)
         assert renders == [("S4T1", k) for k in (1, *range(4, 9))] + [("complex-S4T1", k) for k in range(9)]
+        # each run of consecutive pairs to render is one render_sequence
+        assert [(n, frames) for n, frames, _ in calls] == [
+            ("S4T1", [1]), ("S4T1", [4, 5, 6, 7, 8]), ("complex-S4T1", list(range(9)))
+        ]  # fmt: skip
+        assert calls[0][2] == {"depth"}
 
     def test_resume_renders_only_what_is_missing(self, clean, tmp_path, monkeypatch):
         shutil.copytree(clean, tmp_path, dirs_exist_ok=True)
         (tmp_path / "S4T1/image/frame_0009.png").unlink()  # the last pair's image2
         (tmp_path / "complex-S4T1/flow_kitti/frame_0002.png").unlink()
         (tmp_path / "manifest.json").unlink()
-        renders = []
-
-        def counting(scene, k, **kwargs):
-            renders.append((scene.name, k, set(kwargs["outputs"])))
-            return render_pair(scene, k, **kwargs)
-
-        monkeypatch.setattr(export_module, "render_pair", counting)
+        calls, _ = recording(monkeypatch)
         export(tmp_path, "--resume")
         assert tree(tmp_path) == tree(clean)
-        assert renders == [("S4T1", 8, {"image2"}), ("complex-S4T1", 2, {"flow", "mask", "valid"})]
+        assert calls == [("S4T1", [8], {"image2"}), ("complex-S4T1", [2], {"flow", "mask", "valid"})]
 
     def test_resume_of_complete_export_writes_nothing(self, clean, monkeypatch, capsys):
         monkeypatch.setattr(export_module, "_write_file", None)  # any write would fail

@@ -14,9 +14,11 @@ Layout, with k the frame number from 0 and pair k the frames (k, k + 1):
     DIR/settings.json                        preset, width, height and supersample of every file in DIR
     DIR/manifest.json                        every file with its sequence, frame and kind
 
-Each frame is rendered once: the image of frame k is pair k's image1, the last frame's is the last
-pair's image2. Pairs are numbered globally over the chosen sequences (in `PAPER_SEQUENCES` order), and
-shard I/N exports the pairs whose global index % N == I.
+Each frame is rendered once: the pairs to write are walked in frame order, and each run of consecutive
+pairs goes through one `torchflow.truth.render_sequence`, so a frame's rasters and image serve both
+pairs that touch it; the image of frame k is pair k's image1, the last frame's the last pair's image2.
+Pairs are numbered globally over the chosen sequences (in `PAPER_SEQUENCES` order), and shard I/N
+exports the pairs whose global index % N == I.
 
 settings.json is written before any other file, and every later export into DIR (another shard, a
 resume, more sequences) must have the same settings or is refused, so that one folder never mixes
@@ -45,7 +47,7 @@ from torchflow.io import write_exr_depth, write_exr_flow, write_flo, write_kitti
 from torchflow.io.atomic import TEMPORARY_MARK, temporary_target, write_bytes_atomic
 from torchflow.progress import progress
 from torchflow.scene.presets import PAPER_SEQUENCES, paper_sequence
-from torchflow.truth import render_pair
+from torchflow.truth import render_sequence
 
 FLOW_FORMATS = {"png": "flow_viz", "flo": "flow", "kitti": "flow_kitti", "exr": "flow_exr"}
 """--formats name -> the kind (and folder) of the flow file it writes."""
@@ -144,7 +146,7 @@ def export(
         shard: (I, N): export only the pairs whose global index % N == I.
         resume: skip files that already exist (complete, thanks to atomic writes); render the pairs that
             miss any file and write only the missing ones.
-        supersample: image supersampling factor passed to `render_pair` (1, 2 or 4).
+        supersample: image supersampling factor passed to `render_sequence` (1, 2 or 4).
         device: where to render.
         progress: a progress bar (tqdm) or progress lines on stderr.
 
@@ -189,16 +191,28 @@ def export(
         removed = _remove_temporaries(out, {f.relpath for f in planned} | {SETTINGS, MANIFEST})
 
     stats = {"pairs": len(plan), "rendered": 0, "written": 0, "skipped": 0, "removed": removed}
-    bar = _progress(len(plan), progress)
+    work = []  # (sequence, k, files, the files still to write, the outputs they need) per planned pair
     for name, k, files in plan:
-        bar.set_postfix_str(f"{name} pair {k}")
         todo = [f for f in files if not (resume and (out / f.relpath).is_file())]
-        stats["skipped"] += len(files) - len(todo)
-        if todo:
-            _write_pair(out, scenes[name], k, todo, supersample, device)
-            stats["written"] += len(todo)
-            stats["rendered"] += any(f.kind != "camera" for f in todo)
-        bar.update(1)
+        work.append((name, k, files, todo, _outputs(k, todo)))
+    bar = _progress(len(plan), progress)
+    for run in _runs(work):
+        name = run[0][0]
+        # a run asks for what any of its pairs needs: each output is what render_pair gives for it alone
+        # (the flow always comes with its mask), and a frame's image is made once for both its pairs
+        wanted = sorted(set().union(*(outputs for *_, outputs in run)))
+        frames = [k for _, k, *_, outputs in run if outputs]
+        options = dict(outputs=wanted, supersample=supersample, device=device)
+        pairs = render_sequence(scenes[name], frames, **options) if frames else iter(())
+        for _, k, files, todo, outputs in run:
+            bar.set_postfix_str(f"{name} pair {k}")
+            stats["skipped"] += len(files) - len(todo)
+            if todo:
+                pair = next(pairs)[1] if outputs else {}
+                _write_pair(out, scenes[name], k, todo, pair)
+                stats["written"] += len(todo)
+                stats["rendered"] += any(f.kind != "camera" for f in todo)
+            bar.update(1)
     bar.close()
     stats["manifest"] = str(_write_manifest(out, settings, planned, scenes))
     return stats
@@ -225,8 +239,23 @@ def _pair_files(name: str, k: int, num_frames: int, formats: Sequence[str]) -> l
     return files
 
 
-def _write_pair(out: Path, scene, k: int, todo: list[_File], supersample: int, device) -> None:
-    """Render what the files `todo` of pair k need, once, and write them."""
+def _runs(work: list) -> Iterator[list]:
+    """The planned pairs in runs that one `render_sequence` serves: consecutive pairs of one sequence
+    that both render something; a pair that renders nothing (only camera.json, or skipped) is a run of
+    its own."""
+    run: list = []
+    for item in work:
+        name, k, *_, outputs = item
+        if run and not (outputs and run[-1][-1] and run[-1][:2] == (name, k - 1)):
+            yield run
+            run = []
+        run.append(item)
+    if run:
+        yield run
+
+
+def _outputs(k: int, todo: list[_File]) -> set[str]:
+    """The `render_pair` outputs that the files `todo` of pair k need (empty: nothing to render)."""
     kinds = {f.kind for f in todo}
     outputs = set()
     if kinds & {"flow", "flow_kitti", "flow_exr", "flow_viz", "mask"}:
@@ -240,7 +269,11 @@ def _write_pair(out: Path, scene, k: int, todo: list[_File], supersample: int, d
         outputs.add("image1")
     if k + 1 in frames:
         outputs.add("image2")
-    pair = render_pair(scene, k, outputs=outputs, supersample=supersample, device=device) if outputs else {}
+    return outputs
+
+
+def _write_pair(out: Path, scene, k: int, todo: list[_File], pair: dict) -> None:
+    """Write the files `todo` of pair k from its rendered `pair`."""
     for file in todo:
         path = out / file.relpath
         path.parent.mkdir(parents=True, exist_ok=True)
