@@ -13,10 +13,12 @@ import pytest
 import torch
 
 from torchflow.evaluation import evaluate
+from torchflow.evaluation.metrics import DEFAULT_BOUNDARY_RADIUS, FLOW_METRIC_KEYS, flow_metrics
 from torchflow.methods import register_method, unregister_method
 from torchflow.scene.presets import paper_sequence
 from torchflow.tools.cli import main
 from torchflow.truth import render_pair
+from torchflow.view import FrameView
 
 SIZE = (48, 64)  # (H, W)
 SEQUENCES = ("S1T1", "complex-S4T4")
@@ -28,6 +30,11 @@ PAPER_COMPLEX_S4T4 = {"TV-L1": ("2.0844", "0.5386"), "MDP-Flow2": ("1.3722", "0.
 
 def zero_flow(image1, image2):
     return torch.zeros(2, *image1.shape[1:])
+
+
+def image_difference(image1, image2):
+    """A "flow" that changes with every bit of both images."""
+    return (image1 - image2)[:2] * 10
 
 
 @pytest.fixture(scope="module")
@@ -197,7 +204,7 @@ class TestFailingMethods:
         by_method = {name: next(line for line in failures if f"'{name}'" in line) for name in FAILING}
         assert "RuntimeError: no flow today second line (at " in by_method["test-raises"]
         assert "test_evaluate.py:" in by_method["test-raises"]  # where in the method it raised
-        assert "NoneType" in by_method["test-none"]
+        assert "returned None, expected a (2, H, W) flow" in by_method["test-none"]
         assert "shape (3, 48, 64), expected (2, 48, 64)" in by_method["test-shape"]
         assert "TypeError" in by_method["test-args"] and "positional argument" in by_method["test-args"]
         assert "Traceback" not in failing_report[2]
@@ -262,6 +269,40 @@ class TestEvaluateApi:
         finally:
             unregister_method("test-zero")
         assert [r["pair"] for r in read_csv(tmp_path / "pairs.csv")] == ["0", "1"]
+
+    def test_rows_equal_pairs_rendered_one_by_one(self):
+        method = register_method("test-difference", image_difference)
+        try:
+            rows = evaluate.evaluate(
+                [method], ("S1T1", "complex-S4T4"), pairs_per_sequence=3, size=SIZE, progress=False
+            )
+        finally:
+            unregister_method("test-difference")
+        assert [(r["sequence"], r["pair"]) for r in rows] == [
+            (s, k) for s in ("S1T1", "complex-S4T4") for k in range(3)
+        ]
+        for row in rows:
+            scene = paper_sequence(row["sequence"], width=SIZE[1], height=SIZE[0])
+            pair = render_pair(scene, row["pair"], outputs=evaluate.OUTPUTS)
+            moving = tuple(obj.object_id for obj in scene.objects if obj.trajectory.moving)
+            truth = (pair["flow"], pair["valid"], pair["object_id"], moving, pair["mask"])
+            flow = image_difference(pair["image1"], pair["image2"])
+            expected = flow_metrics(flow, *truth, DEFAULT_BOUNDARY_RADIUS)
+            for key in FLOW_METRIC_KEYS:  # equal as floats, NaN where the region is empty
+                assert row[key] == expected[key] or math.isnan(row[key]) and math.isnan(expected[key]), key
+
+    def test_each_frame_viewed_once(self, monkeypatch):
+        views, real = [], FrameView.of
+        viewed = lambda scene, frame, **kw: views.append((scene.name, frame)) or real(scene, frame, **kw)  # noqa: E731
+        monkeypatch.setattr(FrameView, "of", viewed)
+        try:
+            evaluate.evaluate(
+                [register_method("test-zero", zero_flow)], ("S1T1", "S4T4"), pairs_per_sequence=3, size=SIZE,
+                progress=False,
+            )  # fmt: skip
+        finally:
+            unregister_method("test-zero")
+        assert views == [(name, k) for name in ("S1T1", "S4T4") for k in range(4)]
 
     def test_bad_size(self):
         with pytest.raises(ValueError, match=r"size must be \(height, width\).*got \(48,\)"):

@@ -2,12 +2,13 @@
 S4T4, complex-S1T1 and complex-S4T4) beside the paper's own values, and every metric over speed × texture
 × plain/complex with run time.
 
-`evaluate` renders the first pairs of each sequence with `torchflow.render_pair` (flow, mask, valid, both
-images, object ids), runs every method on each pair, times each call (after one untimed warm-up call per
-method on a small image, so that library loading and first-call set-up are not counted), and scores the
-flow over the valid mask with `torchflow.evaluation.metrics.flow_metrics` (moving objects = the scene
-objects whose trajectory moves). A method that raises (including a wrong signature, a None or a flow of
-the wrong shape) fails on that pair only: its row records the error and the run goes on. `write_report`
+`evaluate` renders the first pairs of each sequence in frame order with `torchflow.render_sequence`
+(flow, mask, valid, both images, object ids; each frame once, every pair bit-identical to `render_pair`),
+runs every method on each pair, times each call (after one untimed warm-up call per method on a small
+image, so that library loading and first-call set-up are not counted), and scores the flow over the valid
+mask with `torchflow.evaluation.metrics.flow_metrics` (moving objects = the scene objects whose
+trajectory moves). A method that raises (including a wrong signature, a None or a flow of the wrong
+shape) fails on that pair only: its row records the error and the run goes on. `write_report`
 writes table3.md, table3.csv, grid.csv, pairs.csv and, when matplotlib is importable,
 error_vs_speed.png, error_vs_texture.png and error_vs_runtime.png.
 
@@ -42,7 +43,7 @@ from torchflow.io.atomic import write_bytes_atomic
 from torchflow.methods import Method, get_method
 from torchflow.progress import progress
 from torchflow.scene.presets import PAPER_SEQUENCES, paper_sequence
-from torchflow.truth import render_pair
+from torchflow.truth import render_sequence
 
 PRESETS = {"paper": PAPER_SEQUENCES}
 TABLE3_SEQUENCES = ("S1T1", "S4T4", "complex-S1T1", "complex-S4T4")
@@ -161,47 +162,53 @@ def evaluate(
     warm: set[str] = set()
     rows = []
     try:
-        for scene, k in jobs:
-            bar.set_postfix_str(f"{scene.name} pair {k} rendering")
-            pair = render_pair(scene, k, outputs=OUTPUTS, device=device)
-            moving = _moving_ids(scene)
-            for method in resolved:
-                bar.set_postfix_str(f"{scene.name} pair {k} {method.name}")
-                if method.name not in warm:
-                    warm.add(method.name)
-                    small = [
-                        F.interpolate(pair[key][None], size=WARMUP_SIZE, mode="area")[0]
-                        for key in OUTPUTS[3:5]
-                    ]
-                    try:
-                        _timed(method, *small)
-                    except Exception:  # the timed call below reports it, naming the pair
-                        pass
-                row = {
-                    "sequence": scene.name,
-                    "speed": scene.meta["speed"],
-                    "texture": scene.meta["texture"],
-                    "complex": scene.meta["complex"],
-                    "pair": k,
-                    "method": method.name,
-                }
-                try:
-                    flow, seconds = _timed(method, pair["image1"], pair["image2"])
-                except Exception as error:
-                    line = _failure(method, scene.name, k, error)
-                    rows.append({**row, "runtime_s": math.nan, **dict.fromkeys(FLOW_METRIC_KEYS, math.nan)})
-                    rows[-1]["error"] = line
-                    if progress:
-                        _say(bar, line)
-                else:
-                    metrics = flow_metrics(
-                        flow, pair["flow"], pair["valid"], pair["object_id"], moving, pair["mask"], radius
-                    )
-                    rows.append({**row, "runtime_s": seconds, **metrics, "error": ""})
-                bar.update(1)
+        for scene in scenes:
+            frames = [k for s, k in jobs if s is scene]
+            pairs = render_sequence(scene, frames, outputs=OUTPUTS, device=device)
+            for k in frames:
+                bar.set_postfix_str(f"{scene.name} pair {k} rendering")
+                _, pair = next(pairs)
+                for method in resolved:
+                    bar.set_postfix_str(f"{scene.name} pair {k} {method.name}")
+                    if method.name not in warm:
+                        warm.add(method.name)
+                        _warm_up(method, pair)
+                    rows.append(_run(method, scene, k, pair, radius))
+                    if progress and rows[-1]["error"]:
+                        _say(bar, rows[-1]["error"])
+                    bar.update(1)
     finally:
         bar.close()
     return rows
+
+
+def _warm_up(method: Method, pair: dict) -> None:
+    """One untimed call on the pair's images shrunk to WARMUP_SIZE; an error is left to the timed call,
+    which reports it naming the pair."""
+    small = [F.interpolate(pair[key][None], size=WARMUP_SIZE, mode="area")[0] for key in ("image1", "image2")]
+    try:
+        _timed(method, *small)
+    except Exception:
+        pass
+
+
+def _run(method: Method, scene, k: int, pair: dict, radius: int) -> dict:
+    """The row of `method` on pair k of `scene` (module docstring of `evaluate`'s rows)."""
+    row = {
+        "sequence": scene.name,
+        "speed": scene.meta["speed"],
+        "texture": scene.meta["texture"],
+        "complex": scene.meta["complex"],
+        "pair": k,
+        "method": method.name,
+    }
+    try:
+        flow, seconds = _timed(method, pair["image1"], pair["image2"])
+    except Exception as error:
+        nan = dict.fromkeys(FLOW_METRIC_KEYS, math.nan)
+        return {**row, "runtime_s": math.nan, **nan, "error": _failure(method, scene.name, k, error)}
+    truth = (pair["flow"], pair["valid"], pair["object_id"], _moving_ids(scene), pair["mask"])
+    return {**row, "runtime_s": seconds, **flow_metrics(flow, *truth, radius), "error": ""}
 
 
 def _nanmean(values) -> float:
