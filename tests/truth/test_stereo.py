@@ -190,6 +190,26 @@ class TestSceneFlow:
             out["disparity_next"][valid].to(torch.float64), cam.fx * 0.54 / moved[2], rtol=rtol, atol=0
         )
 
+    def test_world_frame_motion_from_the_camera_poses(self):
+        # the recipe of docs/ground-truth.md: zero on the static street, each car's velocity / fps on it
+        scene = street_scene(80, 60, "complex-S2T3")
+        out = render_pair(
+            scene, 1, outputs=("points", "scene_flow", "valid", "object_id"), dtype=torch.float64
+        )
+        world_T_t, world_T_t1 = scene.camera_pose(1), scene.camera_pose(2)
+        points = out["points"].reshape(3, -1)
+        moved = points + out["scene_flow"].reshape(3, -1)
+        world = (world_T_t1[:3, :3] @ moved + world_T_t1[:3, 3:]) - (
+            world_T_t[:3, :3] @ points + world_T_t[:3, 3:]
+        )
+        valid, ids = out["valid"].reshape(-1), out["object_id"].reshape(-1)
+        velocities = {0: (0.0, 0.0, 0.0), 1: (-8.0, 0.0, 0.0), 2: (0.0, -5.0, 0.0)}  # presets' vehicles, m/s
+        for object_id, velocity in velocities.items():
+            here = valid & (ids == object_id)
+            assert int(here.sum()) > 5
+            expected = torch.tensor(velocity, dtype=torch.float64)[:, None] / scene.fps
+            torch.testing.assert_close(world[:, here], expected.expand(3, int(here.sum())), rtol=0, atol=1e-9)
+
     def test_backward_scene_flow_lives_on_the_grid_of_the_second_frame(self):
         scene = street_scene(64, 48, "complex-S2T1")
         out = render_pair(
