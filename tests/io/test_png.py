@@ -1,8 +1,10 @@
 from __future__ import annotations
 
+import errno
 import os
 import struct
 import zlib
+from pathlib import Path
 
 import cv2
 import kornia_rs.io
@@ -92,13 +94,29 @@ class TestWritePng:
         assert not (tmp_path / "a.png").exists()
 
     def test_failed_write_names_the_file_and_leaves_nothing(self, tmp_path, monkeypatch):
-        def fail(path, image, mode):
-            raise Exception("No space left on device (os error 28)")
+        def fail(path, data):
+            raise OSError(errno.ENOSPC, "No space left on device", str(path))
 
-        monkeypatch.setattr(kornia_rs.io, "write_image_png_u8", fail)
-        with pytest.raises(OSError, match=r"a\.png: cannot write PNG: No space left"):
+        monkeypatch.setattr(Path, "write_bytes", fail)
+        with pytest.raises(OSError, match=r"a\.png: cannot write PNG: No space left") as raised:
             write_png(tmp_path / "a.png", np.zeros((2, 2), np.uint8))
+        assert raised.value.errno == errno.ENOSPC
         assert os.listdir(tmp_path) == []
+
+    @pytest.mark.parametrize(
+        ("dtype", "shape"), [(np.uint8, (48, 64, 3)), (np.uint16, (48, 64, 3)), (np.uint16, (48, 64))]
+    )
+    def test_rows_that_differ_from_the_row_above(self, tmp_path, dtype, shape):
+        # the Up filter wraps modulo 256: random rows, a ramp, a constant run
+        image = _random_image(dtype, shape)
+        ramp = (np.arange(shape[1]) * (np.iinfo(dtype).max // shape[1])).astype(dtype)
+        image[10:20] = ramp[:, None] if image.ndim == 3 else ramp
+        image[30:] = np.iinfo(dtype).max
+        write_png(tmp_path / "a.png", image)
+        read = _read_independently(tmp_path / "a.png")
+        assert read.dtype == dtype and read.shape == shape
+        np.testing.assert_array_equal(read, image)
+        assert zlib.decompress((tmp_path / "a.png").read_bytes()[41:-16])[0] == 2  # filter type Up
 
 
 class TestReadPng:

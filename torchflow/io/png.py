@@ -1,6 +1,10 @@
 """PNG writer and reader for 8- and 16-bit grey, RGB and RGBA, after the PNG specification (ISO/IEC 15948).
 
-Both directions go through kornia_rs (Rust `png` crate). Its decoder needs the colour type and size up
+The writer filters every row with the specification's Up filter (type 2: each byte minus the byte above)
+in numpy and deflates the rows with the standard library's zlib at `COMPRESSION_LEVEL`; both release
+Python's global lock, so a thread that writes PNGs leaves the other threads running.
+
+The reader goes through kornia_rs (Rust `png` crate). Its decoder needs the colour type and size up
 front, so the reader parses the IHDR chunk itself first, and refuses a header that claims more pixels than
 `MAX_DECODED_BYTES` or than the file's compressed data can hold: kornia_rs would otherwise try to allocate
 the claimed size and, failing, panic.
@@ -10,6 +14,7 @@ from __future__ import annotations
 
 import os
 import struct
+import zlib
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -19,6 +24,11 @@ import numpy as np
 from torchflow.errors import UserError
 from torchflow.io.atomic import atomic_path
 
+COMPRESSION_LEVEL = 2
+"""zlib level of the writer. On complex-S4T4 at 640×480 an image takes ~11 ms for 293 kB, a flow colour
+image ~5 ms for 93 kB, a KITTI flow ~7 ms for 139 kB; level 6 takes 51, 21 and 25 ms for 251, 60 and
+87 kB. In an export the PNGs are ~13 % of the bytes, the .flo and .exr flows most of the rest."""
+
 MAX_DECODED_BYTES = 1 << 30
 """Largest decoded image the reader accepts: 1 GiB, e.g. a 16-bit RGBA image of 16384×8192 pixels."""
 
@@ -27,6 +37,7 @@ DEFLATE_MAX_RATIO = 1032
 
 _SIGNATURE = b"\x89PNG\r\n\x1a\n"
 _CHANNELS = {0: 1, 2: 3, 6: 4}  # PNG colour type (grey, RGB, RGBA) -> channels
+_COLOUR_TYPES = {channels: colour_type for colour_type, channels in _CHANNELS.items()}
 _KORNIA_MODES = {1: "mono", 3: "rgb", 4: "rgba"}
 _COLOUR_NAMES = {0: "grey", 2: "RGB", 3: "palette", 4: "grey+alpha", 6: "RGBA"}
 
@@ -133,6 +144,32 @@ def read_png(path: str | os.PathLike) -> np.ndarray:
     return decode_png(path.read_bytes(), path)
 
 
+def _chunk(tag: bytes, data: bytes) -> bytes:
+    return struct.pack(">I", len(data)) + tag + data + struct.pack(">I", zlib.crc32(tag + data) & 0xFFFFFFFF)
+
+
+def encode_png(image: np.ndarray) -> bytes:
+    """PNG bytes of an image (see `write_png`), every row Up-filtered, deflated at `COMPRESSION_LEVEL`."""
+    array = np.asarray(image)
+    if array.dtype not in (np.uint8, np.uint16):
+        raise UserError(f"image must be uint8 or uint16, got {array.dtype}")
+    if array.ndim == 2:
+        array = array[:, :, None]
+    if array.ndim != 3 or array.shape[2] not in _COLOUR_TYPES or array.shape[0] == 0 or array.shape[1] == 0:
+        raise UserError(f"image must have shape (H, W) or (H, W, C) with C in 1, 3, 4, got {image.shape}")
+    height, width, channels = array.shape
+    bit_depth = 8 * array.itemsize
+    samples = array.astype(">u2") if bit_depth == 16 else np.ascontiguousarray(array)  # 16-bit: big-endian
+    rows = samples.reshape(height, -1).view(np.uint8)
+    scanlines = np.empty((height, 1 + rows.shape[1]), np.uint8)  # H × (filter type, the row's bytes)
+    scanlines[:, 0] = 2  # Up
+    scanlines[0, 1:] = rows[0]  # the row above the first is zeros
+    np.subtract(rows[1:], rows[:-1], out=scanlines[1:, 1:])  # modulo 256, as the filter is defined
+    header = struct.pack(">IIBBBBB", width, height, bit_depth, _COLOUR_TYPES[channels], 0, 0, 0)
+    data = zlib.compress(scanlines, COMPRESSION_LEVEL)
+    return _SIGNATURE + _chunk(b"IHDR", header) + _chunk(b"IDAT", data) + _chunk(b"IEND", b"")
+
+
 def write_png(path: str | os.PathLike, image: np.ndarray) -> None:
     """Write an image as PNG, atomically (see `torchflow.io.atomic`).
 
@@ -144,16 +181,9 @@ def write_png(path: str | os.PathLike, image: np.ndarray) -> None:
     Example:
         >>> write_png("mask.png", np.zeros((480, 640), np.uint8))  # doctest: +SKIP
     """
-    array = np.asarray(image)
-    if array.dtype not in (np.uint8, np.uint16):
-        raise UserError(f"image must be uint8 or uint16, got {array.dtype}")
-    if array.ndim == 2:
-        array = array[:, :, None]
-    if array.ndim != 3 or array.shape[2] not in _KORNIA_MODES or array.shape[0] == 0 or array.shape[1] == 0:
-        raise UserError(f"image must have shape (H, W) or (H, W, C) with C in 1, 3, 4, got {image.shape}")
-    write = kornia_rs.io.write_image_png_u16 if array.dtype == np.uint16 else kornia_rs.io.write_image_png_u8
+    data = encode_png(image)
     with atomic_path(path) as tmp:
         try:
-            write(str(tmp), np.ascontiguousarray(array), _KORNIA_MODES[array.shape[2]])
-        except Exception as error:  # kornia_rs raises a bare Exception when the file cannot be written
-            raise OSError(f"{path}: cannot write PNG: {error}") from error
+            tmp.write_bytes(data)
+        except OSError as error:  # named after the temporary file: name the one being written instead
+            raise OSError(error.errno, f"{path}: cannot write PNG: {error.strerror or error}") from error
