@@ -183,6 +183,64 @@ class TestRoundTrip:
         assert batch["meta"]["sequence"] == ["S4T1", "S4T1"] and batch["meta"]["frame"].tolist() == [0, 1]
 
 
+class TestWriterThread:
+    def test_pair_k_is_written_while_pair_k_plus_1_renders(self, tmp_path, monkeypatch):
+        rendered_1 = threading.Event()
+        write_file = export_module._write_file
+        writers, overlapped = set(), []
+
+        def rendering(scene, frames, *, outputs, **options):
+            for k, pair in render_sequence(scene, frames, outputs=outputs, **options):
+                if k == 1:
+                    rendered_1.set()
+                yield k, pair
+
+        def writing(path, file, k, *args):
+            writers.add(threading.current_thread().name)
+            if k == 0 and file.kind == "image":  # pair 1 renders while pair 0's first file waits for it
+                overlapped.append(rendered_1.wait(timeout=30))
+            write_file(path, file, k, *args)
+
+        monkeypatch.setattr(export_module, "render_sequence", rendering)
+        monkeypatch.setattr(export_module, "_write_file", writing)
+        export_module.export(
+            tmp_path, ["S4T1"], formats=["flo"], size=(12, 16), supersample=1, progress=False
+        )
+        assert overlapped == [True]
+        assert len(writers) == 1 and threading.current_thread().name not in writers
+
+    def test_a_failed_write_ends_the_export_with_its_error(self, clean, tmp_path, monkeypatch):
+        write_file = export_module._write_file
+        written = []
+
+        def full_after_30(path, *args):
+            if len(written) == 30:
+                raise OSError(28, "No space left on device", str(path))
+            write_file(path, *args)
+            written.append(path)
+
+        monkeypatch.setattr(export_module, "_write_file", full_after_30)
+        with pytest.raises(OSError, match="No space left"):
+            export_module.export(tmp_path, SEQUENCES, size=(HEIGHT, WIDTH), supersample=1, progress=False)
+        partial, full = tree(tmp_path), tree(clean)
+        assert len(partial) == 30 + 1 and all(partial[path] == full[path] for path in partial)  # + settings
+
+    def test_ctrl_c_while_rendering_leaves_complete_files_only(self, clean, tmp_path, monkeypatch):
+        def interrupted_at_pair_3(scene, frames, *, outputs, **options):
+            for k, pair in render_sequence(scene, frames, outputs=outputs, **options):
+                if k == 3:
+                    raise KeyboardInterrupt
+                yield k, pair
+
+        monkeypatch.setattr(export_module, "render_sequence", interrupted_at_pair_3)
+        with pytest.raises(KeyboardInterrupt):
+            export_module.export(tmp_path, SEQUENCES, size=(HEIGHT, WIDTH), supersample=1, progress=False)
+        partial, full = tree(tmp_path), tree(clean)
+        assert "manifest.json" not in partial and all(partial[path] == full[path] for path in partial)
+        assert "S4T1/depth/frame_0000.exr" in partial and "S4T1/depth/frame_0003.exr" not in partial
+        assert not list(tmp_path.rglob(".*"))  # no temporary file, no lock
+
+
 class TestResume:
     def test_kill_and_resume_equals_clean(self, clean, tmp_path, monkeypatch):
         write_file = export_module._write_file

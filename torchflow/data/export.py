@@ -17,8 +17,9 @@ Layout, with k the frame number from 0 and pair k the frames (k, k + 1):
 Each frame is rendered once: the pairs to write are walked in frame order, and each run of consecutive
 pairs goes through one `torchflow.truth.render_sequence`, so a frame's rasters and image serve both
 pairs that touch it; the image of frame k is pair k's image1, the last frame's the last pair's image2.
-Pairs are numbered globally over the chosen sequences (in `PAPER_SEQUENCES` order), and shard I/N
-exports the pairs whose global index % N == I.
+The files of pair k are written by a background thread while pair k + 1 renders. Pairs are numbered
+globally over the chosen sequences (in `PAPER_SEQUENCES` order), and shard I/N exports the pairs whose
+global index % N == I.
 
 settings.json is written before any other file, and every later export into DIR (another shard, a
 resume, more sequences) must have the same settings or is refused, so that one folder never mixes
@@ -35,7 +36,9 @@ import contextlib
 import functools
 import json
 import os
-from collections.abc import Iterator, Sequence
+import threading
+from collections.abc import Callable, Iterator, Sequence
+from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -196,23 +199,24 @@ def export(
         todo = [f for f in files if not (resume and (out / f.relpath).is_file())]
         work.append((name, k, files, todo, _outputs(k, todo)))
     bar = _progress(len(plan), progress)
-    for run in _runs(work):
-        name = run[0][0]
-        # a run asks for what any of its pairs needs: each output is what render_pair gives for it alone
-        # (the flow always comes with its mask), and a frame's image is made once for both its pairs
-        wanted = sorted(set().union(*(outputs for *_, outputs in run)))
-        frames = [k for _, k, *_, outputs in run if outputs]
-        options = dict(outputs=wanted, supersample=supersample, device=device)
-        pairs = render_sequence(scenes[name], frames, **options) if frames else iter(())
-        for _, k, files, todo, outputs in run:
-            bar.set_postfix_str(f"{name} pair {k}")
-            stats["skipped"] += len(files) - len(todo)
-            if todo:
-                pair = next(pairs)[1] if outputs else {}
-                _write_pair(out, scenes[name], k, todo, pair)
-                stats["written"] += len(todo)
-                stats["rendered"] += any(f.kind != "camera" for f in todo)
-            bar.update(1)
+    with _writing() as write:
+        for run in _runs(work):
+            name = run[0][0]
+            # a run asks for what any of its pairs needs: each output is what render_pair gives for it
+            # alone (the flow always comes with its mask), and a frame's image is made once for both pairs
+            wanted = sorted(set().union(*(outputs for *_, outputs in run)))
+            frames = [k for _, k, *_, outputs in run if outputs]
+            options = dict(outputs=wanted, supersample=supersample, device=device)
+            pairs = render_sequence(scenes[name], frames, **options) if frames else iter(())
+            for _, k, files, todo, outputs in run:
+                bar.set_postfix_str(f"{name} pair {k}")
+                stats["skipped"] += len(files) - len(todo)
+                if todo:
+                    pair = next(pairs)[1] if outputs else {}
+                    write(functools.partial(_write_pair, out, scenes[name], k, todo, pair))
+                    stats["written"] += len(todo)
+                    stats["rendered"] += any(f.kind != "camera" for f in todo)
+                bar.update(1)
     bar.close()
     stats["manifest"] = str(_write_manifest(out, settings, planned, scenes))
     return stats
@@ -272,9 +276,40 @@ def _outputs(k: int, todo: list[_File]) -> set[str]:
     return outputs
 
 
-def _write_pair(out: Path, scene, k: int, todo: list[_File], pair: dict) -> None:
-    """Write the files `todo` of pair k from its rendered `pair`."""
+@contextlib.contextmanager
+def _writing() -> Iterator[Callable]:
+    """A function that hands the writing of a pair (a job given a stop event) to one background thread,
+    so that the files of pair k are encoded and written while pair k + 1 renders.
+
+    One job at a time: handing over the next first waits for the one before and raises its error, so
+    files are written in plan order and the first failure ends the export. Leaving waits for the last
+    job; leaving on an error (Ctrl-C included) sets the stop event, and the job in flight stops after
+    the file it is writing (complete, the writes being atomic).
+    """
+    stop = threading.Event()
+    pending: Future | None = None
+
+    def write(job: Callable) -> None:
+        nonlocal pending
+        if pending is not None:
+            pending.result()
+        pending = pool.submit(job, stop)
+
+    with ThreadPoolExecutor(1, thread_name_prefix="torchflow-export") as pool:
+        try:
+            yield write
+            if pending is not None:
+                pending.result()
+        except BaseException:
+            stop.set()
+            raise
+
+
+def _write_pair(out: Path, scene, k: int, todo: list[_File], pair: dict, stop: threading.Event) -> None:
+    """Write the files `todo` of pair k from its rendered `pair`, in order, until `stop` is set."""
     for file in todo:
+        if stop.is_set():
+            return
         path = out / file.relpath
         path.parent.mkdir(parents=True, exist_ok=True)
         # every shard with a pair of the sequence writes its camera.json: one at a time
