@@ -1,4 +1,5 @@
-"""`torchflow export` (torchflow.data.export) and `FlowFolderDataset` (data.flow_folder), at 64×48."""
+"""`torchflow export` (torchflow.data.export), `FlowFolderDataset` (data.flow_folder) and `torchflow bench
+export`, at 64×48."""
 
 from __future__ import annotations
 
@@ -492,6 +493,24 @@ class TestProgress:
         assert main(["export", "--out", str(tmp_path), *args, "--shard", "0/5"]) == 0
         lines = capsys.readouterr().err.splitlines()
         assert lines == ["export: 1/2 S4T1 pair 0", "export: 2/2 S4T1 pair 5"]
+
+
+class TestBenchExport:
+    def test_prints_both_times_and_their_ratio(self, capsys):
+        args = ["--cases", "S4T1", "--formats", "flo,png", "--size", "16x12", "--supersample", "1"]
+        assert main(["bench", "export", *args, "--repeats", "1"]) == 0
+        lines = capsys.readouterr().out.splitlines()
+        assert len(lines) == 3 and lines[0].startswith("export          S4T1 (9 pairs, 16x12, supersample 1")
+        (row,) = json.loads(lines[-1])["results"]
+        assert f"ratio {row['ratio']:.2f}" in lines[0]
+        assert row["ratio"] == pytest.approx(row["export_s"] / row["one_by_one_s"])
+        assert row["writing_s"] == pytest.approx(row["export_s"] - row["sequence_s"])
+        assert list(row["file_ms"]) == ["image", "flow_viz", "flow", "depth", "mask", "object_id"]
+        assert all(ms > 0 for ms in row["file_ms"].values())
+
+    def test_unknown_format(self, capsys):
+        assert main(["bench", "export", "--formats", "flo,jpg", "--size", "16x12"]) == 2
+        assert "unknown --formats jpg" in capsys.readouterr().err
 
 
 class TestFlowFolderDataset:

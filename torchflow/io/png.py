@@ -27,7 +27,7 @@ from torchflow.io.atomic import atomic_path
 COMPRESSION_LEVEL = 2
 """zlib level of the writer. On complex-S4T4 at 640×480 an image takes ~11 ms for 293 kB, a flow colour
 image ~5 ms for 93 kB, a KITTI flow ~7 ms for 139 kB; level 6 takes 51, 21 and 25 ms for 251, 60 and
-87 kB. In an export the PNGs are ~13 % of the bytes, the .flo and .exr flows most of the rest."""
+87 kB. In an export the PNGs are ~12 % of the bytes, the .flo and .exr flows most of the rest."""
 
 MAX_DECODED_BYTES = 1 << 30
 """Largest decoded image the reader accepts: 1 GiB, e.g. a 16-bit RGBA image of 16384×8192 pixels."""

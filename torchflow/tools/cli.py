@@ -170,6 +170,17 @@ def cmd_bench_dataset(args) -> int:
     return 0
 
 
+def cmd_bench_export(args) -> int:
+    from torchflow.data.export import parse_formats
+    from torchflow.scene.presets import PAPER_SEQUENCES
+    from torchflow.tools.bench_export import bench_export
+
+    cases = _names(args.cases, PAPER_SEQUENCES, "--cases", PAPER_HINT)
+    formats = parse_formats([name.strip() for name in args.formats.split(",") if name.strip()])
+    bench_export(cases, formats, args.supersample, args.repeats, args.device, size=args.size)
+    return 0
+
+
 def cmd_bench_accuracy(args) -> int:
     from torchflow.scene.presets import PAPER_SEQUENCES
     from torchflow.tools.accuracy import accuracy_report
@@ -509,6 +520,27 @@ def _add_bench_dataset(sub) -> None:
     _add_size(dataset)
 
 
+def _add_bench_export(sub) -> None:
+    from torchflow.data.export import FLOW_FORMATS
+    from torchflow.data.export import export as run_export
+    from torchflow.tools.bench_export import CASES
+
+    export = _command(
+        sub, "export", "time the export of whole paper sequences against rendering their pairs one by one",
+        cmd_bench_export,
+    )  # fmt: skip
+    _add_cases(export, CASES, "paper sequences")
+    formats = ",".join(FLOW_FORMATS)
+    export.add_argument("--formats", default=formats, help=f"comma-separated flow formats, from {formats}")
+    export.add_argument(
+        "--supersample", type=int, default=library_default(run_export, "supersample"), choices=[1, 2, 4],
+        help="image supersampling factor (the export's own default)",
+    )  # fmt: skip
+    _add_repeats(export, 3, "rounds, each timing the three ways once")
+    _add_size(export)
+    _add_device(export)
+
+
 def _add_bench_accuracy(sub) -> None:
     from torchflow.tools.accuracy import accuracy_report
 
@@ -526,10 +558,10 @@ def _add_bench_accuracy(sub) -> None:
 
 
 def _add_bench(sub) -> None:
-    bench = _command(sub, "bench", "benchmarks: raster, flow, silhouettes, images, dataset, accuracy")
+    bench = _command(sub, "bench", "benchmarks: raster, flow, silhouettes, images, dataset, export, accuracy")
     kinds = bench.add_subparsers(dest="what", required=True, metavar="BENCHMARK")
     for add in (_add_bench_raster, _add_bench_flow, _add_bench_silhouettes, _add_bench_images,
-                _add_bench_dataset, _add_bench_accuracy):  # fmt: skip
+                _add_bench_dataset, _add_bench_export, _add_bench_accuracy):  # fmt: skip
         add(kinds)
 
 
