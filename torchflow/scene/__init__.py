@@ -2,6 +2,7 @@
 light; procedural builders (primitives, the urban street, textures), the paper's sequences (`presets`),
 random scenes, and scene files (`load_scene`)."""
 
+from torchflow.scene.factors import Factors, Fog, LightChange, Materials, MotionBlur, Sensor, Shadows
 from torchflow.scene.files import load_scene
 from torchflow.scene.lighting import Lighting
 from torchflow.scene.mesh import Mesh
@@ -20,14 +21,21 @@ __all__ = [
     "CameraAxes",
     "CameraRig",
     "ConstantVelocity",
+    "Factors",
+    "Fog",
     "Keyframes",
+    "LightChange",
     "Lighting",
+    "Materials",
     "Mesh",
+    "MotionBlur",
     "OnboardCamera",
     "Scene",
     "SceneFileError",
     "SceneGeometry",
     "SceneObject",
+    "Sensor",
+    "Shadows",
     "Static",
     "Trajectory",
     "load_scene",

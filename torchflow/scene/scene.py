@@ -17,6 +17,7 @@ import torch
 from torchflow.camera import Intrinsics
 from torchflow.errors import UserError
 from torchflow.scene import transforms
+from torchflow.scene.factors import Factors
 from torchflow.scene.lighting import Lighting
 from torchflow.scene.mesh import Mesh
 from torchflow.scene.trajectory import Static, Trajectory
@@ -108,6 +109,9 @@ class Scene:
             images show (presets put the procedural textures of `torchflow.scene.textures` here, scene
             files their own images over those).
         lighting: the sun, ambient light and sky gradient of the images.
+        factors: image-formation factors beyond the paper's world (`torchflow.scene.factors`: motion
+            blur, fog, materials, shadows, a light change, the sensor); all off by default, and none
+            changes the ground truth.
     """
 
     objects: tuple[SceneObject, ...]
@@ -118,6 +122,7 @@ class Scene:
     meta: dict = field(default_factory=dict)
     textures: dict = field(default_factory=dict)
     lighting: Lighting = field(default_factory=Lighting)
+    factors: Factors = field(default_factory=Factors)
 
     def __post_init__(self):
         object.__setattr__(self, "objects", tuple(self.objects))
@@ -188,6 +193,10 @@ class Scene:
         """
         g = self.geometry
         return g.to_camera(self.object_poses(frame)), g.faces, g.face_object
+
+    def with_factors(self, **changes) -> Scene:
+        """The same scene with some factors replaced by name (`Factors.replaced`), e.g. fog=Fog(0.02)."""
+        return replace(self, factors=self.factors.replaced(**changes))
 
     def with_intrinsics(self, intrinsics: Intrinsics) -> Scene:
         """The same scene seen through other intrinsics (e.g. rescaled to another image size)."""
