@@ -252,11 +252,13 @@ class TestRenderedImages:
 class TestAgainstTheReferenceSampler:
     @pytest.mark.parametrize("supersample", [1, 2])
     def test_paper_frame_matches(self, supersample, monkeypatch):
+        # full supersampling: the stand-in samples `mips`, not the box-filtered pyramid adaptive mode adds
         scene = paper_sequence("complex-S4T4")
         mips = mip_textures(scene.textures, "cpu")
-        image = render_image(FrameView.of(scene, 0), mips, supersample=supersample)
+        options = dict(supersample=supersample, supersample_mode="full")
+        image = render_image(FrameView.of(scene, 0), mips, **options)
         monkeypatch.setattr(TextureAtlas, "sample_planar", reference_sample_planar(mips))
-        expected = render_image(FrameView.of(scene, 0), mips, supersample=supersample)
+        expected = render_image(FrameView.of(scene, 0), mips, **options)
         # float32 atlas coordinates place a lookup within ~2e-4 texel (TextureAtlas): a few 1e-5 of colour
         # for these textures, 1/40 of an 8-bit step
         assert float((image - expected).abs().max()) < 1e-4

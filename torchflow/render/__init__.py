@@ -1,7 +1,8 @@
 """Image formation: textured, Lambertian-shaded surfaces under a sun, a sky, supersampling and blur.
 
 `render_image(view)` renders one `torchflow.view.FrameView`; `shade` colours Fragments from plain tensors;
-`torchflow.render.texturing` holds mip pyramids, the texture atlas and trilinear sampling.
+`torchflow.render.texturing` holds mip pyramids, the texture atlas and trilinear sampling;
+`torchflow.render.supersample` supersamples only the pixels that hold a change of surface.
 """
 
 from torchflow.render.blur import optical_blur
@@ -9,6 +10,8 @@ from torchflow.render.image import (
     DEFAULT_BLUR_SIGMA,
     DEFAULT_MIP_BIAS,
     DEFAULT_SUPERSAMPLE,
+    DEFAULT_SUPERSAMPLE_MODE,
+    SUPERSAMPLE_MODES,
     render_image,
 )
 from torchflow.render.shading import shade, sky_image
@@ -18,7 +21,9 @@ __all__ = [
     "DEFAULT_BLUR_SIGMA",
     "DEFAULT_MIP_BIAS",
     "DEFAULT_SUPERSAMPLE",
+    "DEFAULT_SUPERSAMPLE_MODE",
     "MipTexture",
+    "SUPERSAMPLE_MODES",
     "TextureAtlas",
     "mip_textures",
     "optical_blur",

@@ -1,9 +1,13 @@
 """`render_image`: the image of one frame view, supersampled, shaded, optionally silhouette-antialiased and
 optically blurred.
 
-Images can be supersampled k × k (k in 1, 2, 4): the view is rasterised at k times the resolution with the
-camera scaled accordingly and every k × k block is averaged; the block's average is centred on the final
-pixel centre, so the flow (computed at the final resolution) stays defined at the same pixel centres.
+Images can be supersampled k × k (k in 1, 2, 4). In the default "adaptive" mode only the pixels whose
+footprint meets a change of surface get their k × k samples, from a k× raster of those subsamples alone,
+and every other pixel is shaded once from the 1× raster with textures filtered as its k × k samples would
+be (`torchflow.render.supersample`); in "full" mode the whole view is rasterised at k times the
+resolution with the camera scaled accordingly and every k × k block is averaged. Either way a block's
+average is centred on the final pixel centre, so the flow (computed at the final resolution) stays
+defined at the same pixel centres.
 
 Images are differentiable in the camera-space vertices (so in a camera pose given to
 `FrameView.of(..., camera_pose=...)`): through the rasteriser's barycentrics, the interpolated uv and the
@@ -22,13 +26,23 @@ from torchflow.raster import edge_topology
 from torchflow.render.blur import optical_blur
 from torchflow.render.cache import IdentityCache
 from torchflow.render.shading import shade
+from torchflow.render.supersample import adaptive_image
 from torchflow.render.texturing import mip_textures
 from torchflow.scene.lighting import Lighting
 from torchflow.view import FrameView
 
-__all__ = ["DEFAULT_BLUR_SIGMA", "DEFAULT_MIP_BIAS", "DEFAULT_SUPERSAMPLE", "render_image"]
+__all__ = [
+    "DEFAULT_BLUR_SIGMA",
+    "DEFAULT_MIP_BIAS",
+    "DEFAULT_SUPERSAMPLE",
+    "DEFAULT_SUPERSAMPLE_MODE",
+    "SUPERSAMPLE_MODES",
+    "render_image",
+]
 
 DEFAULT_SUPERSAMPLE = 2
+DEFAULT_SUPERSAMPLE_MODE = "adaptive"
+SUPERSAMPLE_MODES = ("adaptive", "full")
 DEFAULT_BLUR_SIGMA = 1.0
 DEFAULT_MIP_BIAS = 0.0
 SUPERSAMPLES = (1, 2, 4)
@@ -41,6 +55,7 @@ def render_image(
     textures: dict | None = None,
     *,
     supersample: int = DEFAULT_SUPERSAMPLE,
+    supersample_mode: str = DEFAULT_SUPERSAMPLE_MODE,
     lighting: Lighting | None = None,
     blur_sigma: float = DEFAULT_BLUR_SIGMA,
     mip_bias: float = DEFAULT_MIP_BIAS,
@@ -53,7 +68,14 @@ def render_image(
             supersampled resolution are rasterised once and kept on the view.
         textures: {material id: Texture or MipTexture}; default the scene's own `scene.textures`. Every
             visible material needs one.
-        supersample: k in (1, 2, 4); the image is rendered at k× resolution and box-filtered.
+        supersample: k in (1, 2, 4): k × k samples a pixel, box-filtered.
+        supersample_mode: "adaptive" (default): k × k samples only in the pixels whose 3 × 3
+            neighbourhood in the 1× raster holds more than one surface (a silhouette, another object, a
+            depth step, another material, normal or texture mapping; not a seam between coplanar faces of
+            one surface), the others shaded once with textures filtered as their k × k samples would be;
+            ~1.3× the cost of k = 1 at k = 2 against ~4× for "full", at the same back-warp NRMSE
+            (docs/images.md). "full": the whole view rasterised and shaded at k× resolution. Either is
+            the same at k = 1.
         lighting: the light; default the scene's `scene.lighting`.
         blur_sigma: standard deviation in final pixels of a Gaussian applied after the k × k box
             average (0 for none), like a camera's optical blur; it band-limits the image so that
@@ -63,6 +85,7 @@ def render_image(
             (`torchflow.raster.antialias`, at the k× resolution, before the box filter), so the image is
             also differentiable where visibility changes: outlines against the sky and objects passing
             in front of others (~10 ms at 640×480; off by default, and nothing is computed when off).
+            It needs the dense k× raster, so an image with silhouettes is supersampled in "full" mode.
 
     Returns:
         (3, H, W) in the view's dtype, in [0, 1].
@@ -74,15 +97,20 @@ def render_image(
     """
     if supersample not in SUPERSAMPLES:
         raise UserError(f"supersample must be 1, 2 or 4, got {supersample!r}")
+    if supersample_mode not in SUPERSAMPLE_MODES:
+        raise UserError(f"supersample_mode must be 'adaptive' or 'full', got {supersample_mode!r}")
     scene, device = view.scene, view.device
     mips = mip_textures(scene.textures if textures is None else textures, device)
     light = scene.lighting if lighting is None else lighting
     geometry = view.geometry
-    fragments = view.fragments(supersample)
-    intrinsics = view.intrinsics_at(supersample)
     # Surfaces are told apart for the uv differences by material and object together.
     label = geometry.face_material * (int(geometry.face_slot.max()) + 1 if geometry.face_slot.numel() else 1)
     label = label + geometry.face_slot
+    if supersample > 1 and supersample_mode == "adaptive" and not silhouettes:
+        image, _ = adaptive_image(view, mips, supersample, light, mip_bias, label)
+        return optical_blur(image, blur_sigma)
+    fragments = view.fragments(supersample)
+    intrinsics = view.intrinsics_at(supersample)
     image = shade(fragments, view.verts, view.faces, geometry.uv, geometry.face_material, mips,
                   view.camera_T_world, intrinsics, light, face_label=label, mip_bias=mip_bias)  # fmt: skip
     if silhouettes:

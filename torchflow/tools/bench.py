@@ -9,6 +9,8 @@ the same rays in the same subprocess.
 
 from __future__ import annotations
 
+import contextlib
+import functools
 import json
 import resource
 import statistics
@@ -312,96 +314,161 @@ def bench_silhouettes(
 
 
 IMAGE_CASES = ("S1T1", "S4T4", "complex-S1T1", "complex-S4T4")
+IMAGE_OUTPUTS = ("flow", "mask", "valid", "image1", "image2")
+
+
+@contextlib.contextmanager
+def _images_in_mode(mode: str):
+    """`render_pair` and `render_sequence` with their images supersampled in `mode` ("adaptive" or
+    "full"). They take no mode of their own (they render the default, adaptive), so for the length of
+    the block their image function is given the mode."""
+    from torchflow.render import render_image
+    from torchflow.truth import pair
+
+    held = pair.render_image
+    pair.render_image = functools.partial(render_image, supersample_mode=mode)
+    try:
+        yield
+    finally:
+        pair.render_image = held
+
+
+def _image_settings(supersamples, modes) -> list[tuple[int, str]]:
+    """(k, mode) of each row: k = 1 once (both modes are the same there), every mode for k > 1."""
+    return [(k, mode) for k in supersamples for mode in (modes if k > 1 else modes[:1])]
+
+
+def _refined_share(scene, frames, k: int, mode: str, device: str) -> float | None:
+    """Mean share of the pixels that adaptive supersampling refines over `frames` (None for k = 1 or
+    full supersampling)."""
+    if k == 1 or mode != "adaptive":
+        return None
+    from torchflow.render.supersample import refined_pixels
+    from torchflow.view import FrameView
+
+    shares = [float(refined_pixels(FrameView.of(scene, f, device=device), k).float().mean()) for f in frames]
+    return statistics.mean(shares)
 
 
 def bench_images(
-    cases, supersamples, sigmas, repeats: int, device: str, size: tuple[int, int] = (480, 640)
+    cases,
+    supersamples,
+    sigmas,
+    repeats: int,
+    device: str,
+    size: tuple[int, int] = (480, 640),
+    modes=("adaptive", "full"),
 ) -> list[dict]:
-    """NRMSE of the back-warped first pair and ms per pair for each supersampling factor and blur, at
-    `size` (H, W)."""
+    """NRMSE of the back-warped first pair, ms per pair (flow, mask and both images) and the share of
+    pixels refined for each supersampling factor k, mode (k > 1: "adaptive", "full") and blur, at
+    `size` (H, W). The settings of one sequence are timed in turn within every repeat, so that they
+    share the machine's state; the median over the repeats is reported, with its ratio to k = 1 (the
+    first setting) when there is one."""
     from torchflow.evaluation.validate import backward_warp, nrmse
     from torchflow.scene.presets import paper_sequence
     from torchflow.truth import render_pair
 
+    settings = [(k, mode, sigma) for k, mode in _image_settings(supersamples, modes) for sigma in sigmas]
     results = []
-    outputs = ("flow", "valid", "image1", "image2")
     for name in cases:
         scene = paper_sequence(name, width=size[1], height=size[0])
-        render_pair(scene, 0, outputs=outputs, device=device)  # textures and caches
-        for k in supersamples:
-            for sigma in sigmas:
 
-                def pair(k=k, sigma=sigma, scene=scene):
-                    return render_pair(
-                        scene, 0, outputs=outputs, supersample=k, blur_sigma=sigma, device=device
-                    )
+        def pair(k, mode, sigma, scene=scene):
+            with _images_in_mode(mode):
+                return render_pair(scene, 0, outputs=IMAGE_OUTPUTS, supersample=k, blur_sigma=sigma,
+                                   device=device)  # fmt: skip
 
-                out = pair()
-                warped, mask = backward_warp(out["image2"], out["flow"], out["valid"])
-                row = {
-                    "sequence": name,
-                    "size": list(size),
-                    "supersample": k,
-                    "blur_sigma": sigma,
-                    "nrmse": nrmse(out["image1"], warped, mask),
-                    "paper_nrmse": presets.PAPER_NRMSE.get(name),
-                    "warp_fraction": float(mask.float().mean()),
-                    "ms_per_pair": _median_ms(pair, repeats, warmup=1),
-                    "threads": torch.get_num_threads(),
-                }
-                results.append(row)
-                print(
-                    f"images {name:>13} {size[1]}x{size[0]} k={k} blur={sigma:.1f}: NRMSE {row['nrmse']:.4f} "
-                    f"(paper {row['paper_nrmse']}), {row['ms_per_pair']:.0f} ms per pair "
-                    f"(flow + mask + two images, {row['threads']} threads)",
-                    flush=True,
-                )
+        rows = []
+        for k, mode, sigma in settings:
+            out = pair(k, mode, sigma)  # also the warm-up: textures, atlases and caches
+            warped, mask = backward_warp(out["image2"], out["flow"], out["valid"])
+            rows.append({
+                "sequence": name,
+                "size": list(size),
+                "supersample": k,
+                "mode": mode if k > 1 else "1x",
+                "blur_sigma": sigma,
+                "nrmse": nrmse(out["image1"], warped, mask),
+                "paper_nrmse": presets.PAPER_NRMSE.get(name),
+                "warp_fraction": float(mask.float().mean()),
+                "refined_share": _refined_share(scene, (0, 1), k, mode, device),
+                "threads": torch.get_num_threads(),
+            })  # fmt: skip
+        times = [[] for _ in settings]
+        for _ in range(repeats):
+            for i, setting in enumerate(settings):
+                start = time.perf_counter()
+                pair(*setting)
+                times[i].append((time.perf_counter() - start) * 1e3)
+        for row, ms in zip(rows, times, strict=True):
+            row["ms_per_pair"] = statistics.median(ms)
+        base = next((row["ms_per_pair"] for row in rows if row["supersample"] == 1), None)
+        for row in rows:
+            row["ratio_to_k1"] = None if base is None else row["ms_per_pair"] / base
+            refined = "" if row["refined_share"] is None else f", {100 * row['refined_share']:.2f} % refined"
+            ratio = "" if base is None else f" ({row['ratio_to_k1']:.2f}x k=1)"
+            print(
+                f"images {name:>13} {size[1]}x{size[0]} k={row['supersample']} {row['mode']:>8} "
+                f"blur={row['blur_sigma']:.1f}: NRMSE {row['nrmse']:.4f} (paper {row['paper_nrmse']}), "
+                f"{row['ms_per_pair']:.0f} ms per pair{ratio} (flow + mask + two images, "
+                f"{row['threads']} threads){refined}",
+                flush=True,
+            )
+        results.extend(rows)
     print(json.dumps({"bench": "images", "results": results}))
     return results
 
 
 def bench_images_all_pairs(
-    cases, supersample: int, sigma: float, device: str, size: tuple[int, int] = (480, 640)
+    cases,
+    supersample: int,
+    sigma: float,
+    device: str,
+    size: tuple[int, int] = (480, 640),
+    modes=("adaptive",),
 ) -> list[dict]:
-    """Mean (and worst) NRMSE over every consecutive pair of each sequence at `size` (H, W), with a progress
-    line."""
+    """Mean (and worst) NRMSE over every consecutive pair of each sequence at `size` (H, W), for each mode
+    (when k > 1), with the mean share of pixels refined and a progress line."""
     from torchflow.evaluation.validate import backward_warp, nrmse
     from torchflow.scene.presets import paper_sequence
-    from torchflow.truth import render_pair
+    from torchflow.truth import render_sequence
 
     results = []
     for name in cases:
         scene = paper_sequence(name, width=size[1], height=size[0])
-        scores = []
-        start = time.perf_counter()
-        for frame in range(scene.num_frames - 1):
-            out = render_pair(
-                scene, frame, outputs=("flow", "valid", "image1", "image2"), supersample=supersample,
-                blur_sigma=sigma, device=device,
-            )  # fmt: skip
-            warped, mask = backward_warp(out["image2"], out["flow"], out["valid"])
-            scores.append(nrmse(out["image1"], warped, mask))
-            print(f"\r  {name}: pair {frame + 1}/{scene.num_frames - 1}", end="", file=sys.stderr, flush=True)
-        print(file=sys.stderr)
-        row = {
-            "sequence": name,
-            "pairs": len(scores),
-            "size": list(size),
-            "supersample": supersample,
-            "blur_sigma": sigma,
-            "mean_nrmse": statistics.mean(scores),
-            "max_nrmse": max(scores),
-            "first_nrmse": scores[0],
-            "paper_nrmse": presets.PAPER_NRMSE.get(name),
-            "seconds": time.perf_counter() - start,
-        }
-        results.append(row)
-        print(
-            f"images {name:>13} {size[1]}x{size[0]} all {row['pairs']} pairs, k={supersample} "
-            f"blur={sigma:.1f}: mean NRMSE "
-            f"{row['mean_nrmse']:.4f}, worst {row['max_nrmse']:.4f}, first {row['first_nrmse']:.4f} "
-            f"(paper, first pair: {row['paper_nrmse']})",
-            flush=True,
-        )
+        for k, mode in _image_settings([supersample], list(modes)):
+            scores = []
+            start = time.perf_counter()
+            with _images_in_mode(mode):
+                pairs = render_sequence(scene, outputs=("flow", "valid", "image1", "image2"), supersample=k,
+                                        blur_sigma=sigma, device=device)  # fmt: skip
+                for frame, out in pairs:
+                    warped, mask = backward_warp(out["image2"], out["flow"], out["valid"])
+                    scores.append(nrmse(out["image1"], warped, mask))
+                    progress = f"\r  {name} {mode}: pair {frame + 1}/{scene.num_frames - 1}"
+                    print(progress, end="", file=sys.stderr, flush=True)
+            print(file=sys.stderr)
+            row = {
+                "sequence": name,
+                "pairs": len(scores),
+                "size": list(size),
+                "supersample": k,
+                "mode": mode if k > 1 else "1x",
+                "blur_sigma": sigma,
+                "mean_nrmse": statistics.mean(scores),
+                "max_nrmse": max(scores),
+                "first_nrmse": scores[0],
+                "paper_nrmse": presets.PAPER_NRMSE.get(name),
+                "refined_share": _refined_share(scene, range(scene.num_frames), k, mode, device),
+                "seconds": time.perf_counter() - start,
+            }
+            results.append(row)
+            refined = "" if row["refined_share"] is None else f", {100 * row['refined_share']:.2f} % refined"
+            print(
+                f"images {name:>13} {size[1]}x{size[0]} all {row['pairs']} pairs, k={k} {row['mode']} "
+                f"blur={sigma:.1f}: mean NRMSE {row['mean_nrmse']:.4f}, worst {row['max_nrmse']:.4f}, first "
+                f"{row['first_nrmse']:.4f} (paper, first pair: {row['paper_nrmse']}){refined}",
+                flush=True,
+            )
     print(json.dumps({"bench": "images-all-pairs", "results": results}))
     return results

@@ -144,21 +144,25 @@ def cmd_bench_silhouettes(args) -> int:
 
 
 def cmd_bench_images(args) -> int:
+    from torchflow.render.image import SUPERSAMPLE_MODES
     from torchflow.scene.presets import PAPER_SEQUENCES
     from torchflow.tools import bench
 
     cases = _names(args.cases, PAPER_SEQUENCES, "--cases", PAPER_HINT)
     supersamples = _numbers(args.supersample, "--supersample", int)
     sigmas = _numbers(args.blur, "--blur", float)
+    modes = _names(args.mode, SUPERSAMPLE_MODES, "--mode", "adaptive,full")
     if args.all_pairs:
         if len(supersamples) != 1 or len(sigmas) != 1:
             raise UserError(
                 f"--all-pairs takes one --supersample and one --blur value, got --supersample "
                 f"{args.supersample} and --blur {args.blur}"
             )
-        bench.bench_images_all_pairs(cases, supersamples[0], sigmas[0], args.device, size=args.size)
+        bench.bench_images_all_pairs(cases, supersamples[0], sigmas[0], args.device, size=args.size,
+                                     modes=modes)  # fmt: skip
     else:
-        bench.bench_images(cases, supersamples, sigmas, args.repeats, args.device, size=args.size)
+        bench.bench_images(cases, supersamples, sigmas, args.repeats, args.device, size=args.size,
+                           modes=modes)  # fmt: skip
     return 0
 
 
@@ -178,6 +182,16 @@ def cmd_bench_export(args) -> int:
     cases = _names(args.cases, PAPER_SEQUENCES, "--cases", PAPER_HINT)
     formats = parse_formats([name.strip() for name in args.formats.split(",") if name.strip()])
     bench_export(cases, formats, args.supersample, args.repeats, args.device, size=args.size)
+    return 0
+
+
+def cmd_bench_factors(args) -> int:
+    from torchflow.scene.presets import PAPER_SEQUENCES
+    from torchflow.tools.bench_factors import FACTORS, bench_factors
+
+    cases = _names(args.cases, PAPER_SEQUENCES, "--cases", PAPER_HINT)
+    factors = _names(args.factors, FACTORS, "--factors", ",".join(FACTORS))
+    bench_factors(cases, factors, args.repeats, args.device, size=args.size, supersample=args.supersample)
     return 0
 
 
@@ -378,11 +392,12 @@ def cmd_export(args) -> int:
         raise UserError(f"--out {out}: exists and is not a folder")
     stats = export.export(
         out, sequences, formats=formats, size=args.size, shard=shard, resume=args.resume,
-        supersample=args.supersample, device=args.device, progress=not args.no_progress,
+        supersample=args.supersample, step=args.step, device=args.device, progress=not args.no_progress,
     )  # fmt: skip
     removed = f", removed {stats['removed']} temporary files of a killed export" if stats["removed"] else ""
+    step = f" (frames k, k + {args.step})" if args.step != 1 else ""
     print(
-        f"exported {stats['pairs']} pairs of {len(sequences)} sequences at {width}x{height} "
+        f"exported {stats['pairs']} pairs{step} of {len(sequences)} sequences at {width}x{height} "
         f"(shard {shard[0]}/{shard[1]}): rendered {stats['rendered']} pairs, wrote {stats['written']} files, "
         f"skipped {stats['skipped']} existing{removed}; manifest {stats['manifest']}"
     )
@@ -488,6 +503,10 @@ def _add_bench_images(sub) -> None:
     images.add_argument("--supersample", default="1,2,4", metavar="K,...", help="supersampling factors")
     images.add_argument("--blur", default="0,0.8", metavar="SIGMA,...", help="Gaussian blur sigmas in pixels")
     images.add_argument(
+        "--mode", default="adaptive,full", metavar="MODE,...",
+        help="supersampling modes for k > 1: adaptive (only where a pixel holds a change of surface), full",
+    )  # fmt: skip
+    images.add_argument(
         "--all-pairs", action="store_true",
         help="mean NRMSE over every pair of each sequence (one --supersample, one --blur; --repeats unused)",
     )  # fmt: skip
@@ -541,6 +560,27 @@ def _add_bench_export(sub) -> None:
     _add_device(export)
 
 
+def _add_bench_factors(sub) -> None:
+    from torchflow.tools.bench_factors import CASES, FACTORS, bench_factors
+
+    factors = _command(
+        sub, "factors", "time a pair with image-formation factors on (motion blur) beside the plain pair",
+        cmd_bench_factors,
+    )  # fmt: skip
+    _add_cases(factors, CASES, "paper sequences")
+    factors.add_argument(
+        "--factors", default=",".join(FACTORS), metavar="NAME,...",
+        help=f"factors at their default strength, from {','.join(FACTORS)}",
+    )  # fmt: skip
+    factors.add_argument(
+        "--supersample", type=int, default=library_default(bench_factors, "supersample"), choices=[1, 2, 4],
+        help="image supersampling factor",
+    )  # fmt: skip
+    _add_repeats(factors, 3, "rounds, each timing the plain pair and every factor once")
+    _add_size(factors)
+    _add_device(factors)
+
+
 def _add_bench_accuracy(sub) -> None:
     from torchflow.tools.accuracy import accuracy_report
 
@@ -558,10 +598,12 @@ def _add_bench_accuracy(sub) -> None:
 
 
 def _add_bench(sub) -> None:
-    bench = _command(sub, "bench", "benchmarks: raster, flow, silhouettes, images, dataset, export, accuracy")
+    bench = _command(
+        sub, "bench", "benchmarks: raster, flow, silhouettes, images, dataset, export, factors, accuracy"
+    )
     kinds = bench.add_subparsers(dest="what", required=True, metavar="BENCHMARK")
     for add in (_add_bench_raster, _add_bench_flow, _add_bench_silhouettes, _add_bench_images,
-                _add_bench_dataset, _add_bench_export, _add_bench_accuracy):  # fmt: skip
+                _add_bench_dataset, _add_bench_export, _add_bench_factors, _add_bench_accuracy):  # fmt: skip
         add(kinds)
 
 
@@ -643,6 +685,10 @@ def _add_export(sub) -> None:
     export.add_argument(
         "--supersample", type=int, default=library_default(run_export, "supersample"), choices=[1, 2, 4],
         help="image supersampling factor",
+    )  # fmt: skip
+    export.add_argument(
+        "--step", type=int, default=library_default(run_export, "step"), metavar="K",
+        help="pair k is frames k and k + K: flow and masks from one to the other directly",
     )  # fmt: skip
     _add_device(export)
     _add_progress(export)

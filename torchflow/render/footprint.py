@@ -1,0 +1,197 @@
+"""Which candidate pixels need no refining: those whose k × k subsamples all see their centre's surface.
+
+`torchflow.render.refine.refine_mask` marks both pixels of every pair of neighbours that see different
+surfaces, but the boundary between them crosses the footprint of one of the two only, so most marked
+pixels (~3 in 4 of a street view at k = 2) hold a single surface. `uniform_footprints` proves it from
+the faces that the 1× raster shows in the pixel's 3 × 3 neighbourhood, in screen space, without a
+raster: a marked pixel is uniform when
+
+1. the face f at its centre covers the square through its corner subsamples (so every subsample, the
+   square being convex), each corner inside every edge by a margin, with no corner of f behind the near
+   plane, and
+2. every face g of another surface seen in the neighbourhood is either behind f's plane at the corner
+   subsamples (1/z is linear on the screen, so then at every subsample; and every face of g's surface
+   lies in that plane) or, with its neighbours across an edge inside its surface, lies wholly outside
+   one of its edges as seen from the square.
+
+Surfaces that no centre of the neighbourhood sees, and faces of a seen surface that are neither seen nor
+an edge neighbour of one that is, are not considered: detail that slips between the 1× centres (~10
+pixels of a 640×480 street view) is missed as the 1× raster misses it. A pixel whose centre sees the
+sky is never proven uniform: beside a building's outline a side face seen edge-on often slips between
+the centres there.
+"""
+
+from __future__ import annotations
+
+import torch
+
+from torchflow.render.cache import IdentityCache
+
+__all__ = ["surface_siblings", "uniform_footprints"]
+
+EDGE_MARGIN = 1e-6  # pixels: a corner this close to an edge counts as on it
+DEPTH_MARGIN = 1e-7  # relative 1/z: nearer than the rasteriser's ties (~1e-9) by a wide margin
+
+_SIBLINGS = IdentityCache(8)
+
+
+def surface_siblings(faces: torch.Tensor, face_surface: torch.Tensor) -> torch.Tensor:
+    """(F, 3) int64: the face across each edge (v0v1, v1v2, v2v0) of every face that shares that edge's
+    two vertices and its surface, -1 where none; built once per faces tensor and surface table."""
+    return _SIBLINGS.get([faces, face_surface], None, lambda: _siblings(faces, face_surface))
+
+
+def _siblings(faces: torch.Tensor, face_surface: torch.Tensor) -> torch.Tensor:
+    num_faces = faces.shape[0]
+    siblings = torch.full((num_faces, 3), -1, dtype=torch.int64)
+    if num_faces == 0:
+        return siblings
+    ends = torch.stack((faces, faces.roll(-1, 1)), 2)  # F × 3 edges × 2 vertices
+    low, high = ends.min(2).values, ends.max(2).values
+    key = (face_surface[:, None] * (int(faces.max()) + 1) + low) * (int(faces.max()) + 1) + high
+    order = torch.argsort(key.view(-1), stable=True)
+    sorted_key = key.view(-1).index_select(0, order)
+    pair = (sorted_key[1:] == sorted_key[:-1]).nonzero().view(-1)
+    a, b = order.index_select(0, pair), order.index_select(0, pair + 1)  # flat (face · 3 + edge) entries
+    siblings.view(-1).index_copy_(0, a, b // 3)
+    siblings.view(-1).index_copy_(0, b, a // 3)
+    return siblings
+
+
+def uniform_footprints(
+    candidates: torch.Tensor,
+    face_id: torch.Tensor,
+    verts_cam: torch.Tensor,
+    faces: torch.Tensor,
+    intrinsics,
+    near: float,
+    face_surface: torch.Tensor,
+    siblings: torch.Tensor,
+    supersample: int,
+) -> torch.Tensor:
+    """(C,) bool for C candidate pixels: True where every k × k subsample provably sees the surface of the
+    pixel's centre (see the module docstring).
+
+    Args:
+        candidates: (C,) int64 flat pixel indices.
+        face_id: (H, W) int64 face at every 1× pixel centre, -1 for the sky.
+        verts_cam: (V, 3) camera-space vertices; faces: (F, 3) int64.
+        intrinsics: the 1× camera; near: its near plane.
+        face_surface: (F,) int64 surface of every face; siblings: (F, 3) from `surface_siblings`.
+        supersample: k.
+    """
+    height, width = face_id.shape
+    device = face_id.device
+    table, valid = _face_table(verts_cam, faces, intrinsics, near)
+    # A linear function's extremes over the square through the corner subsamples are its value at the
+    # centre ± reach · (|d/du| + |d/dv|).
+    reach = 0.5 - 0.5 / supersample
+    face = face_id.view(-1).index_select(0, candidates)
+    centre = face.clamp(min=0)
+    x = (candidates % width).to(torch.float64) + 0.5
+    y = (candidates // width).to(torch.float64) + 0.5
+    rows = _rows(table, centre)
+    inside = torch.stack([_edge(rows[3:], e, x, y) - reach * rows[6 + 4 * e] for e in range(3)]).amin(0)
+    uniform = (face >= 0) & valid.index_select(0, centre) & (inside > EDGE_MARGIN)
+    keep = uniform.nonzero().view(-1)
+    if keep.numel() == 0:
+        return uniform
+    x, y, face = x.index_select(0, keep), y.index_select(0, keep), face.index_select(0, keep)
+    centre_iz = _rows(rows[:3], keep)
+
+    # The faces of other surfaces seen in the 3 × 3 neighbourhood, each once per pixel.
+    padded = torch.nn.functional.pad(face_id, (1, 1, 1, 1), value=-1).view(-1)
+    at = candidates.index_select(0, keep)
+    at = (at // width + 1) * (width + 2) + at % width + 1
+    steps = torch.tensor([dy * (width + 2) + dx for dy in (-1, 0, 1) for dx in (-1, 0, 1) if dy or dx],
+                         device=device)  # fmt: skip
+    seen = padded.index_select(0, (at[:, None] + steps).view(-1)).view(-1, 8)
+    surface1 = torch.cat((face_surface.new_full((1,), -1), face_surface))
+    seen_surface = surface1.index_select(0, (seen + 1).view(-1)).view(-1, 8)
+    other = (seen >= 0) & (seen_surface != surface1.index_select(0, face + 1)[:, None])
+    seen = torch.where(other, seen, -1).sort(1).values
+    once = seen[:, 1:] != seen[:, :-1]
+    once = (seen >= 0) & torch.cat((torch.ones_like(once[:, :1]), once), 1)
+    pixel, slot = once.nonzero().unbind(1)
+    neighbour = seen[pixel, slot]
+    x, y, centre_iz = x.index_select(0, pixel), y.index_select(0, pixel), _rows(centre_iz, pixel)
+
+    # Behind f's plane over the square: 1/z_g - (1 - margin)·1/z_f < 0 at its largest.
+    g_iz = _rows(table[:3], neighbour)
+    s = 1 - DEPTH_MARGIN
+    du, dv = g_iz[0] - s * centre_iz[0], g_iz[1] - s * centre_iz[1]
+    clear = (du * x + dv * y + (g_iz[2] - s * centre_iz[2]) + reach * (du.abs() + dv.abs())) < 0
+    clear &= valid.index_select(0, neighbour)
+    # Else outside one of its edges, and so its siblings across edges (tested where it is).
+    test = (~clear).nonzero().view(-1)
+    if test.numel():
+        near_face = neighbour.index_select(0, test)
+        u, v = x.index_select(0, test), y.index_select(0, test)
+        apart = _outside(_rows(table[3:], near_face), u, v, reach) & valid.index_select(0, near_face)
+        go = apart.nonzero().view(-1)
+        member = siblings.to(device).index_select(0, near_face.index_select(0, go)).T.reshape(-1)  # 3 × G
+        known = member.clamp(min=0)
+        u, v = u.index_select(0, go).repeat(3), v.index_select(0, go).repeat(3)
+        away = (_outside(_rows(table[3:], known), u, v, reach) & valid.index_select(0, known)) | (member < 0)
+        apart.index_copy_(0, go, away.view(3, -1).all(0))
+        clear.index_copy_(0, test, apart)
+    blocked = torch.zeros(keep.numel(), dtype=torch.int64, device=device)
+    blocked.index_add_(0, pixel, (~clear).to(torch.int64))
+    uniform.index_copy_(0, keep, blocked == 0)
+    return uniform
+
+
+def _face_table(verts_cam, faces, intrinsics, near):
+    """Per face, float64 (15, F): 1/z = iz_u·u + iz_v·v + iz_0 at pixel (u, v), then (a, b, c, |a| + |b|)
+    of each edge, a·u + b·v + c the signed distance in pixels from the edge, positive inside; and (F,) valid
+    (every corner in front of the near plane, a plane and an area that are not zero)."""
+    v = verts_cam.detach().to(torch.float64)
+    x, y, z = v.unbind(1)
+    in_front = z > near
+    safe = torch.where(in_front, z, torch.ones_like(z))
+    u = intrinsics.fx * x / safe + intrinsics.cx
+    w = intrinsics.fy * y / safe + intrinsics.cy
+    corner = faces.unbind(1)
+    pu, pw = [u.index_select(0, c) for c in corner], [w.index_select(0, c) for c in corner]
+    p = [v.index_select(0, c) for c in corner]
+    normal = torch.linalg.cross(p[1] - p[0], p[2] - p[0])
+    d = (p[0] * normal).sum(1)
+    area = (pu[1] - pu[0]) * (pw[2] - pw[0]) - (pu[2] - pu[0]) * (pw[1] - pw[0])
+    valid = (
+        in_front.index_select(0, corner[0])
+        & in_front.index_select(0, corner[1])
+        & in_front.index_select(0, corner[2])
+    )
+    valid &= (d != 0) & (area != 0)
+    d = torch.where(d != 0, d, torch.ones_like(d))
+    fx, fy, cx, cy = intrinsics.fx, intrinsics.fy, intrinsics.cx, intrinsics.cy
+    columns = [normal[:, 0] / (fx * d), normal[:, 1] / (fy * d),
+               (normal[:, 2] - normal[:, 0] * cx / fx - normal[:, 1] * cy / fy) / d]  # fmt: skip
+    for i, j in ((0, 1), (1, 2), (2, 0)):
+        a, b = pw[i] - pw[j], pu[j] - pu[i]
+        scale = torch.sign(area) / torch.sqrt(a * a + b * b).clamp(min=1e-300)
+        a, b = a * scale, b * scale
+        columns += [a, b, -(a * pu[i] + b * pw[i]), a.abs() + b.abs()]
+    table = torch.stack(columns)
+    return torch.where(valid, table, 0.0), valid
+
+
+def _rows(table, index):
+    """(15, N): the table's columns of N faces, gathered row by row (one 1-D gather each is several
+    times faster than a gather along the second axis)."""
+    return torch.stack([row.index_select(0, index) for row in table])
+
+
+def _edge(edges, edge: int, u, v):
+    """(N,): the signed distance of the points (u, v) from edge `edge` of N faces (`edges`: (12, N), the
+    table's edge rows)."""
+    return edges[4 * edge] * u + edges[1 + 4 * edge] * v + edges[2 + 4 * edge]
+
+
+def _outside(edges, u, v, reach):
+    """(N,) bool: the square of half-side `reach` around (u, v) lies outside one of the faces' edges."""
+    apart = None
+    for e in range(3):
+        out = _edge(edges, e, u, v) + reach * edges[3 + 4 * e] < -EDGE_MARGIN
+        apart = out if apart is None else apart | out
+    return apart

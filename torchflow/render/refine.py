@@ -1,0 +1,88 @@
+"""Which pixels adaptive supersampling refines: those whose footprint may hold a visible change of surface.
+
+A face belongs to a *surface*: the faces of one object with one material that lie in one plane with one
+texture mapping (`surface_ids`). Across a seam between two faces of one surface nothing changes in the
+image (same colour function, same normal, continuous depth), so a pixel needs more than its centre's
+sample only where its footprint meets another surface: a silhouette against the sky, another object,
+a depth step, another material, another normal or a texture seam. `refine_mask` marks every pixel whose
+3 × 3 neighbourhood in the 1× raster holds more than one surface (or the sky beside a surface): the
+boundary between two neighbouring pixel centres that see different surfaces crosses the footprint of one
+of the two, and both are marked.
+
+Detail smaller than the pixel spacing that no 1× pixel centre sees (a pole thinner than a pixel between
+two centres) is not found: it is missed as the 1× raster misses it.
+"""
+
+from __future__ import annotations
+
+import torch
+
+from torchflow.raster.fragments import Fragments
+from torchflow.render.cache import IdentityCache
+
+__all__ = ["refine_mask", "surface_ids"]
+
+# Planes and texture mappings are compared on this grid (metres, and metres of uv per metre): the
+# object-frame geometry is float64, so the faces of one surface agree to ~1e-13 and only a value within
+# that of a grid line can split a surface (which then costs a refined seam, never a missed edge).
+SURFACE_QUANTUM = 2.0**-20
+
+_SURFACES = IdentityCache(8)
+
+
+def surface_ids(geometry) -> torch.Tensor:
+    """(F,) int64 surface of every face of a scene's packed meshes (`Scene.geometry`), built once per
+    geometry: faces share an id when they have the same object and material, lie in the same plane and
+    have the same affine uv mapping, all in the object's own frame (so an id holds in every frame)."""
+    return _SURFACES.get([geometry], None, lambda: _surface_ids(geometry))
+
+
+def _surface_ids(geometry) -> torch.Tensor:
+    faces = geometry.faces
+    if faces.numel() == 0:
+        return torch.zeros(0, dtype=torch.int64)
+    p0, p1, p2 = (geometry.verts.index_select(0, faces[:, k]) for k in range(3))
+    normal = torch.linalg.cross(p1 - p0, p2 - p0)
+    normal = normal / normal.norm(dim=1, keepdim=True).clamp(min=1e-300)
+    # One orientation per plane: the first component that is not ~0 is positive.
+    second = torch.where(normal[:, 1].abs() > 1e-9, normal[:, 1], normal[:, 2])
+    lead = torch.where(normal[:, 0].abs() > 1e-9, normal[:, 0], second)
+    normal = normal * torch.where(lead < 0, -1.0, 1.0)[:, None]
+    offset = (normal * p0).sum(1)
+    # The affine uv mapping of the face's plane: uv(p) = G p + c for p in the plane.
+    uv = geometry.uv
+    t0, t1, t2 = (uv.index_select(0, faces[:, k]) for k in range(3))
+    edges = torch.stack((p1 - p0, p2 - p0), 2)  # F × 3 × 2
+    gradient = torch.stack((t1 - t0, t2 - t0), 2) @ torch.linalg.pinv(edges)  # F × 2 × 3
+    constant = t0 - (gradient @ p0[:, :, None])[:, :, 0]
+    key = torch.cat(
+        (
+            torch.stack((geometry.face_slot, geometry.face_material), 1).to(torch.float64),
+            torch.round(
+                torch.cat((normal, offset[:, None], gradient.flatten(1), constant), 1) / SURFACE_QUANTUM
+            ),
+        ),
+        1,
+    )
+    return torch.unique(key, dim=0, return_inverse=True)[1]
+
+
+def refine_mask(fragments: Fragments, face_surface: torch.Tensor) -> torch.Tensor:
+    """(H, W) bool: pixels of a 1× raster (B = 1) whose 3 × 3 neighbourhood shows more than one surface.
+
+    Args:
+        fragments: the 1× Fragments of a view.
+        face_surface: (F,) int64 surface per face (`surface_ids`), on the fragments' device.
+    """
+    height, width = fragments.size
+    table = torch.cat((face_surface.new_full((1,), -1), face_surface)).to(torch.int32)  # -1: the sky
+    surface = table.index_select(0, (fragments.face_id[0] + 1).view(-1)).view(height, width)
+    mask = torch.zeros(height, width, dtype=torch.bool, device=surface.device)
+    # Each pair of neighbours along x, y and both diagonals that differ marks both of its pixels.
+    for dy, dx in ((0, 1), (1, 0), (1, 1), (1, -1)):
+        a = surface[: height - dy, max(0, -dx) : width - max(0, dx)]
+        b = surface[dy:, max(0, dx) : width - max(0, -dx)]
+        differ = a != b
+        mask[: height - dy, max(0, -dx) : width - max(0, dx)] |= differ
+        mask[dy:, max(0, dx) : width - max(0, -dx)] |= differ
+    return mask

@@ -1,0 +1,367 @@
+"""`rasterize_subsamples`: the k× raster of a view at the subsamples of a few pixels, and nowhere else.
+
+Adaptive supersampling needs the k× raster only at the k × k subsamples of the pixels it refines, a few
+per cent of a street view. `torchflow.raster.rasterize` resolves every pixel; this resolves the wanted
+subsamples with the same stages and the same arithmetic (`torchflow.raster.coverage`):
+
+1. The faces are culled, set up (plane, 1/z as a linear function of the pixel position, back faces of
+   solids skipped) and clipped to the near plane, and split into trapezoids, as `rasterize` does.
+2. Trapezoids expand to one span per covered row of the k× image; each span is cut to the runs of
+   wanted pixels of its row (found from dense per-pixel run counts of the 1× mask, no search), and only
+   those pieces expand to fragments.
+3. A fragment's 1/z is formed as `coverage.scatter_fragments` forms it (stepping from the start of the
+   binary run of its span that holds it), so its key, and the nearest face per subsample, are the ones
+   `rasterize` keeps there, bit for bit; depth and barycentrics are then computed from the winning face's
+   plane with `rasterize`'s per-pixel arithmetic, so they are as differentiable in the vertices.
+
+Work is proportional to the faces, the spans of the k× image and the fragments inside the wanted
+pixels: the fragments and per-pixel work elsewhere, most of a k× raster, are never made.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+
+import torch
+
+from torchflow.camera import Intrinsics
+from torchflow.errors import UserError
+from torchflow.raster import coverage
+from torchflow.raster.rasterize import _ray_plane_coefficients
+
+__all__ = ["SubsampleFragments", "rasterize_subsamples"]
+
+
+@dataclass(frozen=True)
+class SubsampleFragments:
+    """Visibility at the k × k subsamples of P pixels in block order: pixel by pixel (row-major over the
+    image), each pixel's k × k subsamples row-major; N = P·k² entries.
+
+    Attributes:
+        face_id: (N,) int64 visible face, -1 where no surface covers the subsample's centre.
+        depth: (N,) camera-space z in the vertices' dtype, +inf where no surface; differentiable.
+        bary: (3, N) perspective-correct barycentrics in the vertices' dtype, zeros where no surface;
+            differentiable.
+        row, col: (N,) int64 subsample row and column in the k× image.
+    """
+
+    face_id: torch.Tensor
+    depth: torch.Tensor
+    bary: torch.Tensor
+    row: torch.Tensor
+    col: torch.Tensor
+
+
+def rasterize_subsamples(
+    verts_cam: torch.Tensor,
+    faces: torch.Tensor,
+    intrinsics: Intrinsics,
+    mask: torch.Tensor,
+    supersample: int,
+    *,
+    near: float = 0.05,
+    face_solid: torch.Tensor | None = None,
+    max_chunk_spans: int = 1 << 16,
+    max_chunk_fragments: int = 1 << 17,
+) -> SubsampleFragments:
+    """`rasterize(verts_cam, faces, intrinsics.scaled(k·H, k·W), near=near, face_solid=face_solid)` at the
+    k × k subsamples of the pixels of `mask` only: the same face ids, depth and barycentrics.
+
+    Args:
+        verts_cam: (V, 3) camera-space vertices, float32 or float64 (one view).
+        faces: (F, 3) int64.
+        intrinsics: the camera at the final (1×) image size H × W.
+        mask: (H, W) bool, the pixels whose subsamples are wanted.
+        supersample: k in (2, 4).
+        near: near plane, as `rasterize`'s.
+        face_solid: (F,) int64 closed-surface ids, as `rasterize`'s (the result is `rasterize`'s with it).
+        max_chunk_spans, max_chunk_fragments: spans and fragments handled at once (bound the working memory).
+
+    Returns:
+        `SubsampleFragments` of the P = mask.sum() pixels' P·k² subsamples in block order.
+    """
+    k = supersample
+    height, width = intrinsics.height, intrinsics.width
+    if k not in (2, 4):
+        raise UserError(f"supersample must be 2 or 4, got {k!r}")
+    if not isinstance(mask, torch.Tensor) or mask.dtype != torch.bool or mask.shape != (height, width):
+        raise UserError(
+            f"mask must be a ({height}, {width}) bool tensor, got {getattr(mask, 'shape', mask)!r}"
+        )
+    device = verts_cam.device
+    fine = intrinsics.scaled(height * k, width * k)
+    pixels = _Pixels(mask)
+    total = pixels.count * k * k
+    num_faces = faces.shape[0]
+    id_bits = max(1, (num_faces - 1).bit_length())
+    keys = torch.zeros(total, dtype=torch.int64, device=device)
+    if num_faces > 0 and total > 0:
+        with torch.no_grad():
+            trapezoids = _trapezoids(verts_cam.detach(), faces, fine, float(near), face_solid, id_bits)
+            if trapezoids is not None:
+                for a, b in coverage.budget_slices(trapezoids.rows, max_chunk_spans):
+                    _scatter_subsamples(keys, trapezoids.slice(a, b), pixels, k, id_bits, width,
+                                        max_chunk_fragments)  # fmt: skip
+    # The keys are held run by run (each run k rows of k times its length): reorder them to blocks.
+    sample = torch.arange(total, device=device)
+    rank = sample // (k * k)
+    sub_row, sub_col = (sample // k) % k, sample % k
+    pixel = pixels.index.index_select(0, rank)
+    run = pixels.runs_upto.index_select(0, pixel).long() - 1
+    first_rank = pixels.run_rank.index_select(0, run)
+    run_length = (pixels.run_end - pixels.run_start).index_select(0, run)
+    held = first_rank * (k * k) + sub_row * (k * run_length) + (rank - first_rank) * k + sub_col
+    keys = keys.index_select(0, held)
+    row = (pixel // width) * k + sub_row
+    col = (pixel % width) * k + sub_col
+    face_id, depth, bary = _decode(keys, verts_cam, faces, fine, row, col, id_bits)
+    return SubsampleFragments(face_id=face_id, depth=depth, bary=bary, row=row, col=col)
+
+
+class _Pixels:
+    """The wanted pixels of a mask as flat tables: their runs along rows, and how many runs start at or
+    before every pixel (so the runs a span meets are two lookups away)."""
+
+    def __init__(self, mask: torch.Tensor):
+        flat = mask.reshape(-1)
+        self.index = flat.nonzero().view(-1)  # flat index of every wanted pixel, row-major
+        self.count = self.index.numel()
+        self.mask = flat.to(torch.int32)
+        starts = mask.clone()
+        starts[:, 1:] &= ~mask[:, :-1]
+        ends = mask.clone()
+        ends[:, :-1] &= ~mask[:, 1:]
+        self.run_start = starts.view(-1).nonzero().view(-1)  # flat 1× index of each run's first pixel
+        self.run_end = ends.view(-1).nonzero().view(-1) + 1  # one past each run's last pixel
+        self.runs_upto = torch.cumsum(starts.view(-1), 0, dtype=torch.int32)  # runs starting up to a pixel
+        lengths = self.run_end - self.run_start
+        self.run_rank = torch.cumsum(lengths, 0) - lengths  # rank of each run's first pixel among all
+
+
+@dataclass(frozen=True)
+class _Trapezoids:
+    """Screen trapezoids of the faces that can cover a pixel centre, with their depth set-up."""
+
+    row_start: torch.Tensor
+    rows: torch.Tensor
+    edge_a: tuple
+    edge_b: tuple
+    inverse_depth: tuple  # (iz_u, iz_v, iz_0) per trapezoid
+    low: torch.Tensor  # tie-break value per trapezoid (larger wins: the lower face id)
+
+    def slice(self, a: int, b: int) -> _Trapezoids:
+        def cut(values):
+            return tuple(t[a:b] for t in values)
+
+        return _Trapezoids(self.row_start[a:b], self.rows[a:b], cut(self.edge_a), cut(self.edge_b),
+                           cut(self.inverse_depth), self.low[a:b])  # fmt: skip
+
+
+def _trapezoids(verts, faces, intrinsics, near, face_solid, id_bits) -> _Trapezoids | None:
+    """Cull, set up, clip and split the faces into trapezoids, as `rasterize`'s depth resolve does."""
+    cam = coverage.CameraBatch([intrinsics], verts.device)
+    v64 = verts.to(torch.float64)
+    x, y, z = (v64[:, k].contiguous() for k in range(3))
+    codes = coverage.VertexCodes(x, y, z, cam, near)
+    u, v = codes.u, codes.v
+    corner_ids = [faces[:, k].contiguous() for k in range(3)]
+    in_solid = coverage.unclipped_solid_faces(codes, corner_ids, face_solid, 1, verts.shape[0])
+    keep, crosses = codes.cull(corner_ids)
+    face = keep.nonzero().view(-1)
+    if face.numel() == 0:
+        return None
+    crosses = crosses.index_select(0, face)
+    vid = [i.index_select(0, face) for i in corner_ids]
+    px, py, pz = ([t.index_select(0, i) for i in vid] for t in (x, y, z))
+
+    # Plane of each face: N = (v1 - v0) × (v2 - v0), D = v0 · N; 1/z along the ray r is (r · N) / D.
+    e1 = (px[1] - px[0], py[1] - py[0], pz[1] - pz[0])
+    e2 = (px[2] - px[0], py[2] - py[0], pz[2] - pz[0])
+    nx = e1[1] * e2[2] - e1[2] * e2[1]
+    ny = e1[2] * e2[0] - e1[0] * e2[2]
+    nz = e1[0] * e2[1] - e1[1] * e2[0]
+    d = px[0] * nx + py[0] * ny + pz[0] * nz
+    good = d != 0
+    if in_solid is not None:
+        good &= ~(in_solid.index_select(0, face) & (d > 0))  # back faces of solids in front of the near plane
+    good &= torch.isfinite(d)
+    sel = good.nonzero().view(-1)
+    if sel.numel() == 0:
+        return None
+    face, crosses, nx, ny, nz, d = (t.index_select(0, sel) for t in (face, crosses, nx, ny, nz, d))
+    vid = [i.index_select(0, sel) for i in vid]
+    px, py, pz = ([t.index_select(0, sel) for t in p] for p in (px, py, pz))
+    fx, fy, cx, cy = cam.per_item(None)
+    iz = (nx / (fx * d), ny / (fy * d), (nz - nx * cx / fx - ny * cy / fy) / d)
+
+    # Screen triangles: faces wholly in front as they are, faces crossing the near plane clipped.
+    front = (~crosses).nonzero().view(-1)
+    screen = [t.index_select(0, i.index_select(0, front)) for i in vid for t in (u, v)]
+    source = front
+    clip = crosses.nonzero().view(-1)
+    if clip.numel():
+        corners_xyz = [tuple(t[k].index_select(0, clip) for t in (px, py, pz)) for k in range(3)]
+        corners_uv = [
+            (u.index_select(0, i), v.index_select(0, i)) for i in (j.index_select(0, clip) for j in vid)
+        ]
+        inside = torch.stack([c[2] >= near for c in corners_xyz], 1)
+        *clipped, clip_source = coverage.clip_near(corners_xyz, corners_uv, inside, cam, None, near)
+        screen = [torch.cat((a, b)) for a, b in zip(screen, clipped, strict=True)]
+        source = torch.cat((source, clip.index_select(0, clip_source)))
+    row_start, rows, edge_a, edge_b, tri = coverage.trapezoids(*screen, cam.height)
+    src = source.index_select(0, tri)
+    low = ((1 << id_bits) - 1) - face.index_select(0, src)
+    return _Trapezoids(row_start, rows, edge_a, edge_b, tuple(t.index_select(0, src) for t in iz), low)
+
+
+def _scatter_subsamples(keys, traps: _Trapezoids, pixels: _Pixels, k: int, id_bits: int, width: int,
+                        max_fragments: int) -> None:  # fmt: skip
+    """Keep the nearest key of every wanted subsample that the trapezoids' spans cover (amax into `keys`,
+    held run by run: run r's k × k·L subsamples row-major from k² times the rank of its first pixel);
+    `width` is the 1× width, spans are in the k× image."""
+    row, centre, trap, col0, length = coverage.spans(traps.row_start, traps.rows, traps.edge_a, traps.edge_b,
+                                                     width * k)  # fmt: skip
+    # The runs each span meets, from the 1× pixels under its first and last subsample.
+    row_base = (row // k) * width
+    first_pixel = row_base + col0.clamp(max=width * k - 1) // k
+    last_pixel = row_base + (col0 + length - 1).clamp_(0, width * k - 1) // k
+    first = (pixels.runs_upto.index_select(0, first_pixel) - pixels.mask.index_select(0, first_pixel)).long()
+    count = (pixels.runs_upto.index_select(0, last_pixel).long() - first) * (length > 0)
+    spans = count.nonzero().view(-1)
+    if spans.numel() == 0:
+        return
+    count = count.index_select(0, spans)
+    num_pieces = int(count.sum())
+    span = spans.repeat_interleave(count, output_size=num_pieces)
+    run = torch.arange(num_pieces, device=keys.device)
+    run += (first.index_select(0, spans) - torch.cumsum(count, 0) + count).repeat_interleave(
+        count, output_size=num_pieces
+    )
+    # A piece: the span cut to one run, in subsample columns.
+    row_base = row_base.index_select(0, span)
+    run_start = pixels.run_start.index_select(0, run)
+    run_end = pixels.run_end.index_select(0, run)
+    run_col = (run_start - row_base) * k
+    col_start = col0.index_select(0, span)
+    start = torch.maximum(col_start, run_col)
+    end = torch.minimum(col_start + length.index_select(0, span), (run_end - row_base) * k)
+    trap = trap.index_select(0, span)
+    step = traps.inverse_depth[0].index_select(0, trap)
+    iz0 = (
+        step * (col_start.to(torch.float64) + 0.5)
+        + traps.inverse_depth[1].index_select(0, trap) * centre.index_select(0, span)
+        + traps.inverse_depth[2].index_select(0, trap)
+    )
+    target = (
+        pixels.run_rank.index_select(0, run) * (k * k)
+        + (row.index_select(0, span) % k) * (k * (run_end - run_start))
+        + (start - run_col)
+    )
+    pieces = _Pieces(end - start, start - col_start, length.index_select(0, span), target, iz0, step,
+                     traps.low.index_select(0, trap))  # fmt: skip
+    for a, b in coverage.budget_slices(pieces.count, max_fragments):
+        _scatter_pieces(keys, pieces.slice(a, b), id_bits)
+
+
+@dataclass(frozen=True)
+class _Pieces:
+    """Pieces of spans: consecutive subsamples of one span in one run of wanted pixels."""
+
+    count: torch.Tensor  # subsamples in the piece
+    position: torch.Tensor  # of its first subsample in its span
+    span_length: torch.Tensor
+    target: torch.Tensor  # where its first subsample's key is held
+    iz0: torch.Tensor  # 1/z at the span's first pixel
+    step: torch.Tensor  # and its change along the row
+    low: torch.Tensor  # tie-break value (larger wins: the lower face id)
+
+    def slice(self, a: int, b: int) -> _Pieces:
+        return _Pieces(*(getattr(self, name)[a:b] for name in self.__dataclass_fields__))
+
+    def select(self, index: torch.Tensor) -> _Pieces:
+        return _Pieces(*(getattr(self, name).index_select(0, index) for name in self.__dataclass_fields__))
+
+
+def _scatter_pieces(keys, pieces: _Pieces, id_bits: int) -> None:
+    """Expand pieces to fragments and keep the nearest key of every subsample (amax into `keys`).
+
+    1/z is formed as `coverage.scatter_fragments` forms it: a span is cut into binary runs (its length's
+    set bits, highest first) and a pixel's 1/z steps from the start of the binary run that holds it. So
+    pieces are first cut where they cross from one binary run of their span into the next (each part
+    then has one start), and parts expand as that function expands spans, by the binary digits of their
+    length into dense (2^j, parts) blocks.
+    """
+    parts = []
+    while pieces.count.numel():
+        position, length = pieces.position, pieces.span_length
+        top = torch.frexp((length ^ position).to(torch.float32)).exponent.to(torch.int64)  # differing bit + 1
+        offset = (length >> top) << top  # the start of the binary run that holds `position`
+        taken = torch.minimum(pieces.count, offset + (1 << (top - 1)) - position)
+        start_iz = pieces.iz0 + pieces.step * offset.to(torch.float64)
+        parts.append((taken, position - offset, pieces.target, start_iz, pieces.step, pieces.low))
+        rest = (taken < pieces.count).nonzero().view(-1)
+        pieces = pieces.select(rest)
+        taken = taken.index_select(0, rest)
+        pieces = dataclasses.replace(pieces, count=pieces.count - taken, position=pieces.position + taken,
+                                     target=pieces.target + taken)  # fmt: skip
+    count, first, target, start_iz, step, low = (torch.cat(values) for values in zip(*parts, strict=True))
+    cut = max(id_bits, 52 - coverage.TIE_MANTISSA_BITS)
+    high_mask, half_step = -(1 << cut), 1 << (cut - 1)
+    for j in range(int(count.max()).bit_length()):
+        bit = 1 << j
+        sel = (count & bit).nonzero().view(-1)
+        if sel.numel() == 0:
+            continue
+        offset = count.index_select(0, sel) & -(bit << 1)
+        ar = torch.arange(bit, device=keys.device)[:, None]
+        # Runs laid out (2^j, parts), multiply and add kept apart as in coverage.scatter_fragments.
+        iz = start_iz.index_select(0, sel) + step.index_select(0, sel) * (
+            first.index_select(0, sel) + offset + ar
+        ).to(torch.float64)
+        key = iz.view(torch.int64)
+        key += half_step
+        key &= high_mask
+        key |= low.index_select(0, sel)
+        held = (target.index_select(0, sel) + offset) + ar
+        keys.scatter_reduce_(0, held.view(-1), key.view(-1), "amax")
+
+
+def _decode(keys, verts, faces, intrinsics, row, col, id_bits):
+    """Face, depth and barycentrics of every run pixel from its key, with `rasterize`'s per-pixel arithmetic
+    (its `_fragments_from_keys`), differentiable in the vertices."""
+    device, dtype = verts.device, verts.dtype
+    num_faces = faces.shape[0]
+    id_mask = (1 << id_bits) - 1
+    covered = keys > 0
+    face1 = torch.where(covered, (id_mask + 1) - (keys & id_mask), 0)  # face id + 1, 0 where empty
+    visible = torch.zeros(num_faces + 1, dtype=torch.bool, device=device)
+    visible.index_fill_(0, face1, True)
+    vis_face = visible[1:].nonzero().view(-1)
+    slot = torch.zeros(num_faces + 1, dtype=torch.int64, device=device)
+    slot.index_copy_(0, vis_face + 1, torch.arange(1, vis_face.numel() + 1, device=device))
+    corners = [
+        verts.index_select(0, faces[:, k].index_select(0, vis_face)).to(torch.float64).unbind(1)
+        for k in range(3)
+    ]
+    n0, n1, n2, normal, d = _ray_plane_coefficients(*corners)
+    one = torch.ones(1, dtype=torch.float64, device=device)
+    zero = torch.zeros(1, dtype=torch.float64, device=device)
+    pix_slot = slot.index_select(0, face1).to(torch.int32)
+
+    def per_pixel(values, empty):
+        return torch.cat((empty, values)).to(dtype).index_select(0, pix_slot)
+
+    rx = ((col.to(torch.float64) + 0.5 - intrinsics.cx) / intrinsics.fx).to(dtype)
+    ry = ((row.to(torch.float64) + 0.5 - intrinsics.cy) / intrinsics.fy).to(dtype)
+    e = []
+    for k, n in enumerate((n0, n1, n2)):
+        ek = per_pixel(n[0], zero) * rx
+        ek.add_(per_pixel(n[2], one if k == 2 else zero)).addcmul_(per_pixel(n[1], zero), ry)
+        e.append(ek)
+    along_normal = per_pixel(normal[0], zero) * rx
+    along_normal.add_(per_pixel(normal[2], one)).addcmul_(per_pixel(normal[1], zero), ry)
+    depth = per_pixel(d, one * float("inf")) / along_normal
+    inv = covered / (e[0] + e[1] + e[2])
+    bary = torch.stack([ek * inv for ek in e], 0)
+    return face1 - 1, depth, bary

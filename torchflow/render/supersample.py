@@ -1,0 +1,219 @@
+"""Adaptive supersampling: k × k samples only where a pixel's footprint holds a change of surface.
+
+`adaptive_image` forms an image from the view's 1× raster (the one its ground truth reads):
+
+- `torchflow.render.refine.refine_mask` marks the pixels whose 3 × 3 neighbourhood shows more than one
+  surface (~7 % of a 640×480 street view); `torchflow.render.footprint.uniform_footprints` proves most
+  of those to hold one surface at every subsample all the same (the boundary crosses the footprint of
+  one of the two neighbours only). The rest are refined (~2.7 %).
+- A refined pixel is the mean of its k × k subsamples, shaded from the k× raster at those subsamples
+  alone (`torchflow.render.run_raster.rasterize_subsamples`: the face, depth and barycentrics of the
+  full k× raster there, bit for bit). A subsample's mip level is formed from the uv steps to the next
+  subsample along x and y on its own face (`shade` takes them from the neighbouring subsamples).
+- Every other pixel shows one surface over its footprint, whose k × k samples would differ only in the
+  texture they read. One texture lookup stands for them: at the mip level the k× image reads there
+  (log2 k below the 1× level) in a pyramid whose every level is pre-filtered by the k × k box seen in
+  texels (`box_prefiltered`; k subsamples of a level-(λ - log2 k) pixel are one texel apart, and the box
+  of k bilinear lookups one texel apart equals, at texel centres, the kernel [1, 2, ..., 2, 1] / 2k).
+  Without it the 1× texture both aliases more and changes mip level between frames nearer the camera,
+  which costs ~4 % of back-warp NRMSE on the high-contrast T4 road. A marked pixel proven uniform takes
+  that lookup with the level of its own face too: `shade`'s 1× level there reads the uv step across the
+  change of surface when the other side has the same material and object.
+
+Then the image is blurred as every image is. Cost: one 1× shading pass, the refine mask and its proof,
+the subsample raster, and k² × (refined pixels) + (marked pixels proven uniform) shaded samples.
+"""
+
+from __future__ import annotations
+
+import copy
+import math
+
+import torch
+
+from torchflow.render.cache import IdentityCache
+from torchflow.render.footprint import surface_siblings, uniform_footprints
+from torchflow.render.refine import refine_mask, surface_ids
+from torchflow.render.run_raster import rasterize_subsamples
+from torchflow.render.shading import shade
+from torchflow.render.texturing import MipTexture, check_slots, texture_atlas
+from torchflow.scene.lighting import Lighting
+
+__all__ = ["adaptive_image", "box_prefiltered", "refined_pixels", "shade_samples"]
+
+_PREFILTERED = IdentityCache(64)
+
+
+def box_prefiltered(textures: dict, supersample: int) -> dict:
+    """{material: MipTexture} whose every level is the source level filtered by [1, 2, ..., 2, 1] / 2k
+    (k = `supersample`, k - 1 twos) along both axes, wrapping around; built once per MipTexture and k."""
+    return {
+        m: _PREFILTERED.get([t], supersample, lambda t=t: _prefilter(t, supersample))
+        for m, t in textures.items()
+    }
+
+
+def _prefilter(texture: MipTexture, k: int) -> MipTexture:
+    half = k // 2
+    weights = {offset: (1.0 if abs(offset) == half else 2.0) / (2 * k) for offset in range(-half, half + 1)}
+    levels = []
+    for level in texture.levels:
+        texels = level[:, :, 1:-1, 1:-1]  # the padding is one texel of wrap-around
+        for dim in (3, 2):
+            texels = sum(w * torch.roll(texels, offset, dim) for offset, w in weights.items())
+        levels.append(torch.nn.functional.pad(texels, (1, 1, 1, 1), mode="circular"))
+    filtered = copy.copy(texture)
+    filtered.levels = levels
+    return filtered
+
+
+def refined_pixels(view, supersample: int) -> torch.Tensor:
+    """(H, W) bool: the pixels of `view` that adaptive supersampling at k = `supersample` refines, those of
+    `refine_mask` (a change of surface in the 3 × 3 neighbourhood of the 1× raster) that
+    `uniform_footprints` does not prove to hold one surface at all k × k subsamples."""
+    return _refinement(view, supersample)[0]
+
+
+def _refinement(view, k: int):
+    """(refined (H, W) bool, flat indices of the marked pixels proven uniform)."""
+    geometry = view.geometry
+    fragments = view.fragments(1)
+    surfaces = surface_ids(geometry).to(view.device)
+    mask = refine_mask(fragments, surfaces)
+    candidates = mask.view(-1).nonzero().view(-1)
+    siblings = surface_siblings(geometry.faces, surface_ids(geometry))
+    uniform = uniform_footprints(candidates, fragments.face_id[0], view.verts, view.faces, view.intrinsics,
+                                 view.near, surfaces, siblings, k)  # fmt: skip
+    uniform = candidates.index_select(0, uniform.nonzero().view(-1))
+    mask.view(-1).index_fill_(0, uniform, False)
+    return mask, uniform
+
+
+def adaptive_image(view, mips: dict, supersample: int, lighting: Lighting, mip_bias: float, label):
+    """The (3, H, W) image of `view` before blur, adaptively supersampled k = `supersample` (2 or 4),
+    and the (H, W) bool mask of the refined pixels.
+
+    Args:
+        view: a `torchflow.view.FrameView`.
+        mips: {material: MipTexture}.
+        supersample: k.
+        lighting: the light.
+        mip_bias: added to every mip level.
+        label: (F,) int64 per-face label that separates surfaces for the uv differences (as `shade`'s).
+    """
+    k = supersample
+    geometry = view.geometry
+    fragments = view.fragments(1)
+    filtered = box_prefiltered(mips, k)
+    image = shade(fragments, view.verts, view.faces, geometry.uv, geometry.face_material,
+                  filtered, view.camera_T_world, view.intrinsics, lighting, face_label=label,
+                  mip_bias=mip_bias - math.log2(k))  # fmt: skip
+    mask, uniform = _refinement(view, k)
+    height, width = fragments.size
+    image = image.reshape(3, -1)
+    if uniform.numel():
+        # Beside a change of surface the 1× mip level reads the uv step across it, to another face of the
+        # same material and object; these pixels take their level from their own face, as the subsamples.
+        face_id = fragments.face_id.view(-1).index_select(0, uniform)
+        bary = fragments.bary[0].permute(2, 0, 1).reshape(3, -1).index_select(1, uniform)
+        colours = shade_samples(face_id, bary, uniform // width, uniform % width, view, filtered,
+                                view.intrinsics, lighting, mip_bias - math.log2(k))  # fmt: skip
+        image = image.index_copy(1, uniform, colours)
+    refined = mask.view(-1).nonzero().view(-1)
+    if refined.numel() == 0:
+        return image.view(3, height, width), mask
+    intrinsics = view.intrinsics_at(k)
+    samples = rasterize_subsamples(view.verts, view.faces, view.intrinsics, mask, k, near=view.near,
+                                   face_solid=view.face_solid)  # fmt: skip
+    colours = shade_samples(samples.face_id, samples.bary, samples.row, samples.col, view, mips, intrinsics,
+                            lighting, mip_bias)  # fmt: skip
+    means = colours.view(3, -1, k * k).mean(2)
+    return image.index_copy(1, refined, means).view(3, height, width), mask
+
+
+def shade_samples(face_id, bary, row, col, view, mips: dict, intrinsics, lighting: Lighting, mip_bias):
+    """(3, N) colours of N = P·k² subsamples in block order (P pixels, each k × k row-major), as `shade`
+    colours the pixels of a k× raster, with each mip level from the uv steps of its own face to the next
+    subsample along x and along y (`shade` takes them from the neighbouring subsamples, the same where
+    those show the same face or surface).
+
+    Args:
+        face_id: (N,) int64 visible face (-1: the sky); bary: (3, N) its barycentrics.
+        row, col: (N,) int64 pixel of each subsample in the k× image of `intrinsics`.
+        view, mips, lighting, mip_bias: as `adaptive_image`'s.
+    """
+    device, dtype = view.device, bary.dtype
+    geometry = view.geometry
+    materials = geometry.face_material.to(device)
+    atlas = texture_atlas(mips, device)
+    face_slot = atlas.slots_of(materials, strict=False)
+    face1 = (face_id + 1).to(torch.int32)
+    if face_slot.numel() and int(face_slot.min()) < 0:  # only the visible faces need a texture
+        seen = torch.zeros(face_slot.shape[0] + 1, dtype=torch.bool, device=device)
+        seen.index_fill_(0, face1.long(), True)
+        visible = seen[1:].nonzero().view(-1)
+        check_slots(face_slot.index_select(0, visible), materials.index_select(0, visible))
+
+    def per_sample(table: torch.Tensor, empty) -> torch.Tensor:
+        return torch.cat((table.new_full((1,), empty), table)).index_select(0, face1)
+
+    face_uv = geometry.uv.to(device=device, dtype=dtype)[view.faces]  # F × 3 corners × 2
+    u = v = None
+    for corner in range(3):
+        du, dv = (per_sample(face_uv[:, corner, c], 0.0) * bary[corner] for c in range(2))
+        u, v = (du, dv) if u is None else (u + du, v + dv)
+    slots = per_sample(torch.where(face_slot >= 0, face_slot, 0), 0)
+    level = _mip_levels(face_id, row, col, view, atlas, slots, intrinsics, mip_bias)
+
+    # Flat Lambertian shading per face, with the normal turned towards the camera (as `shade`).
+    p0, p1, p2 = (view.verts.to(torch.float64)[view.faces[:, c]] for c in range(3))
+    normal = torch.linalg.cross(p1 - p0, p2 - p0)
+    normal = normal / normal.norm(dim=1, keepdim=True).clamp(min=1e-30)
+    normal = torch.where(((normal * p0).sum(1, keepdim=True) > 0), -normal, normal)
+    sun = torch.as_tensor(lighting.sun_direction, dtype=torch.float64, device=device)
+    camera_T_world = view.camera_T_world
+    sun_cam = camera_T_world[:3, :3].to(device) @ (sun / sun.norm())
+    face_light = (lighting.ambient + lighting.sun * (normal @ sun_cam).clamp(min=0)).to(dtype)
+    colour = atlas.sample_planar(slots, u, v, level.view(-1)) * per_sample(face_light, 0.0)
+    colour = colour.clamp(0, 1)
+
+    # The sky of `torchflow.render.sky_image`, at the rays of the subsamples that see it.
+    open_sky = (face_id < 0).nonzero().view(-1)
+    if open_sky.numel() == 0:
+        return colour
+    rx = ((col.index_select(0, open_sky).to(torch.float64) + 0.5 - intrinsics.cx) / intrinsics.fx).to(dtype)
+    ry = ((row.index_select(0, open_sky).to(torch.float64) + 0.5 - intrinsics.cy) / intrinsics.fy).to(dtype)
+    up = camera_T_world[:3, :3].to(dtype).to(device)[:, 2]
+    rise = (up[0] * rx + up[1] * ry).add_(up[2])
+    length = (rx**2 + ry**2).add_(1).sqrt_()
+    s = rise.div_(length).clamp_(-1, 1).asin_().div_(math.radians(30)).clamp_(0, 1)
+    horizon = torch.tensor(lighting.sky_horizon, dtype=dtype, device=device)[:, None]
+    zenith = torch.tensor(lighting.sky_zenith, dtype=dtype, device=device)[:, None]
+    return colour.index_copy(1, open_sky, ((zenith - horizon) * s).add_(horizon))
+
+
+def _mip_levels(face_id, row, col, view, atlas, slots, intrinsics, mip_bias: float) -> torch.Tensor:
+    """(N,) mip level of each subsample as `torchflow.render.texturing.mip_level` forms it (log2 of the
+    longer uv step in texels, + `mip_bias`, >= 0), with the steps to the next subsample along x and y
+    taken on the subsample's own face: its plane and uv continued past its edges. No gradient."""
+    with torch.no_grad():
+        visible = face_id.clamp(min=0)
+        p = [view.verts.detach().to(torch.float64).index_select(0, view.faces[:, c].index_select(0, visible))
+             for c in range(3)]  # fmt: skip
+        n = [torch.linalg.cross(p[(c + 1) % 3], p[(c + 2) % 3]) for c in range(3)]  # barycentric_c ∝ r · n_c
+        uv = view.geometry.uv.to(device=view.device, dtype=torch.float64)
+        corner_uv = [uv.index_select(0, view.faces[:, c].index_select(0, visible)) for c in range(3)]
+        cols, rows = col.to(torch.float64) + 0.5, row.to(torch.float64) + 0.5
+
+        def uv_at(du: float, dv: float) -> torch.Tensor:
+            rx = ((cols + du - intrinsics.cx) / intrinsics.fx)[:, None]
+            ry = ((rows + dv - intrinsics.cy) / intrinsics.fy)[:, None]
+            e = [nc[:, :1] * rx + nc[:, 1:2] * ry + nc[:, 2:] for nc in n]
+            total = e[0] + e[1] + e[2]
+            return sum(ec * uvc for ec, uvc in zip(e, corner_uv, strict=True)) / total  # N × 2
+
+        here = uv_at(0.0, 0.0)
+        texels = atlas.texels_per_metre.index_select(0, slots)  # N × 2
+        steps = [((uv_at(du, dv) - here) * texels).square().sum(1) for du, dv in ((1.0, 0.0), (0.0, 1.0))]
+        longest = torch.maximum(*steps).to(view.dtype)
+        return longest.clamp_(min=1e-12).log2_().mul_(0.5).add_(mip_bias).clamp_(min=0)
