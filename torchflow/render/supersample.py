@@ -17,8 +17,9 @@
   of k bilinear lookups one texel apart equals, at texel centres, the kernel [1, 2, ..., 2, 1] / 2k).
   Without it the 1× texture both aliases more and changes mip level between frames nearer the camera,
   which costs ~4 % of back-warp NRMSE on the high-contrast T4 road. A marked pixel proven uniform takes
-  that lookup with the level of its own face too: `shade`'s 1× level there reads the uv step across the
-  change of surface when the other side has the same material and object.
+  that lookup with the level of its own face: `shade`'s 1× level there reads the uv step across the
+  change of surface when the other side has the same material and object, or none along an axis
+  (~2 % of NRMSE on the complex pairs).
 
 Then the image is blurred as every image is. Cost: one 1× shading pass, the refine mask and its proof,
 the subsample raster, and k² × (refined pixels) + (marked pixels proven uniform) shaded samples.
@@ -105,15 +106,15 @@ def adaptive_image(view, mips: dict, supersample: int, lighting: Lighting, mip_b
     geometry = view.geometry
     fragments = view.fragments(1)
     filtered = box_prefiltered(mips, k)
-    image = shade(fragments, view.verts, view.faces, geometry.uv, geometry.face_material,
-                  filtered, view.camera_T_world, view.intrinsics, lighting, face_label=label,
+    image = shade(fragments, view.verts, view.faces, geometry.uv, geometry.face_material, filtered,
+                  view.camera_T_world, view.intrinsics, lighting, face_label=label,
                   mip_bias=mip_bias - math.log2(k))  # fmt: skip
     mask, uniform = _refinement(view, k)
     height, width = fragments.size
     image = image.reshape(3, -1)
     if uniform.numel():
-        # Beside a change of surface the 1× mip level reads the uv step across it, to another face of the
-        # same material and object; these pixels take their level from their own face, as the subsamples.
+        # Beside a change of surface the 1× mip level reads a uv step across it (to another face of the
+        # same material and object) or none along an axis: these pixels take their face's own.
         face_id = fragments.face_id.view(-1).index_select(0, uniform)
         bary = fragments.bary[0].permute(2, 0, 1).reshape(3, -1).index_select(1, uniform)
         colours = shade_samples(face_id, bary, uniform // width, uniform % width, view, filtered,
@@ -195,25 +196,32 @@ def shade_samples(face_id, bary, row, col, view, mips: dict, intrinsics, lightin
 def _mip_levels(face_id, row, col, view, atlas, slots, intrinsics, mip_bias: float) -> torch.Tensor:
     """(N,) mip level of each subsample as `torchflow.render.texturing.mip_level` forms it (log2 of the
     longer uv step in texels, + `mip_bias`, >= 0), with the steps to the next subsample along x and y
-    taken on the subsample's own face: its plane and uv continued past its edges. No gradient."""
+    taken on the subsample's own face: its plane and uv continued past its edges. No gradient.
+
+    On a face's plane the barycentrics along the ray r = (rx, ry, 1) are (r · n_c) / (r · Σ n_c), so
+    uv(r) = (r · a) / (r · n) with a = Σ uv_c n_c and n = Σ n_c: three dot products per position.
+    """
     with torch.no_grad():
-        visible = face_id.clamp(min=0)
-        p = [view.verts.detach().to(torch.float64).index_select(0, view.faces[:, c].index_select(0, visible))
-             for c in range(3)]  # fmt: skip
+        p = [view.verts.detach().to(torch.float64).index_select(0, view.faces[:, c]) for c in range(3)]
         n = [torch.linalg.cross(p[(c + 1) % 3], p[(c + 2) % 3]) for c in range(3)]  # barycentric_c ∝ r · n_c
         uv = view.geometry.uv.to(device=view.device, dtype=torch.float64)
-        corner_uv = [uv.index_select(0, view.faces[:, c].index_select(0, visible)) for c in range(3)]
-        cols, rows = col.to(torch.float64) + 0.5, row.to(torch.float64) + 0.5
-
-        def uv_at(du: float, dv: float) -> torch.Tensor:
-            rx = ((cols + du - intrinsics.cx) / intrinsics.fx)[:, None]
-            ry = ((rows + dv - intrinsics.cy) / intrinsics.fy)[:, None]
-            e = [nc[:, :1] * rx + nc[:, 1:2] * ry + nc[:, 2:] for nc in n]
-            total = e[0] + e[1] + e[2]
-            return sum(ec * uvc for ec, uvc in zip(e, corner_uv, strict=True)) / total  # N × 2
-
-        here = uv_at(0.0, 0.0)
-        texels = atlas.texels_per_metre.index_select(0, slots)  # N × 2
-        steps = [((uv_at(du, dv) - here) * texels).square().sum(1) for du, dv in ((1.0, 0.0), (0.0, 1.0))]
-        longest = torch.maximum(*steps).to(view.dtype)
-        return longest.clamp_(min=1e-12).log2_().mul_(0.5).add_(mip_bias).clamp_(min=0)
+        corner_uv = [uv.index_select(0, view.faces[:, c]) for c in range(3)]
+        total = n[0] + n[1] + n[2]
+        tables = [sum(n[c] * corner_uv[c][:, j : j + 1] for c in range(3)) for j in range(2)] + [total]
+        visible = face_id.clamp(min=0)
+        # per subsample: the x, y and constant coefficient of a_u, a_v and n, one 1-D gather each
+        a_u, a_v, normal = ([t[:, i].contiguous().index_select(0, visible) for i in range(3)] for t in tables)
+        rx = (col.to(torch.float64) + 0.5 - intrinsics.cx) / intrinsics.fx
+        ry = (row.to(torch.float64) + 0.5 - intrinsics.cy) / intrinsics.fy
+        dot_u, dot_v, dot_n = (c[0] * rx + c[1] * ry + c[2] for c in (a_u, a_v, normal))
+        here_u, here_v = dot_u / dot_n, dot_v / dot_n
+        texels = atlas.texels_per_metre.index_select(0, slots)
+        per_u, per_v = texels[:, 0], texels[:, 1]
+        longest = None
+        for axis, step in ((0, 1.0 / intrinsics.fx), (1, 1.0 / intrinsics.fy)):  # one subsample along x, y
+            on_n = dot_n + normal[axis] * step
+            du = ((dot_u + a_u[axis] * step) / on_n - here_u) * per_u
+            dv = ((dot_v + a_v[axis] * step) / on_n - here_v) * per_v
+            squared = du * du + dv * dv
+            longest = squared if longest is None else torch.maximum(longest, squared)
+        return longest.to(view.dtype).clamp_(min=1e-12).log2_().mul_(0.5).add_(mip_bias).clamp_(min=0)
