@@ -8,18 +8,22 @@ down (shared caches, memory bandwidth, a host's scheduling of virtual CPUs) it i
 number of workers even when the DataLoader itself costs nothing.
 
 The same run then measures the other modes through the same DataLoader settings: supersample 1, full
-supersample 2, and clips (`SyntheticDrivingDataset(clip=N)`, each frame rendered once), whose pairs per
-second are clips per second × (N − 1).
+supersample 2 (every pixel k × k, where the default supersamples adaptively, only the pixels whose
+footprint holds a change of surface), and clips (`SyntheticDrivingDataset(clip=N)`, each frame rendered
+once), whose pairs per second are clips per second × (N − 1); and the share of pixels the default's
+adaptive supersampling refines, over the first frames of the pairs timed alone.
 """
 
 from __future__ import annotations
 
 import json
+import statistics
 import time
 
 import torch
 
-from torchflow.tools.bench import _peak_rss_mb
+from torchflow.render.image import DEFAULT_SUPERSAMPLE_MODE
+from torchflow.tools.bench import _images_in_mode, _peak_rss_mb, _refined_share
 
 CLIP = 5  # frames of a sample in the clip mode (video flow methods train on 3-5)
 
@@ -42,10 +46,15 @@ class _Measured(torch.utils.data.Dataset):
         return sample
 
 
+def _shuffled(dataset, count: int) -> list[int]:
+    """`count` indices of `dataset` in a fixed shuffled order (repeated when the dataset is shorter)."""
+    order = torch.randperm(len(dataset), generator=torch.Generator().manual_seed(1)).tolist()
+    return (order * (1 + count // len(order)))[:count]
+
+
 def _one_thread(dataset, pairs: int, warmup: int) -> float:
     """Pairs per second of `dataset` rendered here on one torch thread, over shuffled indices."""
-    order = torch.randperm(len(dataset), generator=torch.Generator().manual_seed(1)).tolist()
-    order = (order * (1 + (warmup + pairs) // len(order)))[: warmup + pairs]
+    order = _shuffled(dataset, warmup + pairs)
     threads = torch.get_num_threads()
     torch.set_num_threads(1)
     try:
@@ -104,8 +113,10 @@ def bench_dataset(
     second × (clip − 1)).
 
     Returns the row of the first figures, with "modes": one dict per mode (the first is the default's):
-    mode, supersample, clip (None for pairs), samples, pairs, pairs_per_second, samples_per_second,
-    render_ms_in_worker (a sample's), peak_rss_mb_per_worker.
+    mode, supersample, supersample_mode ("adaptive" or "full"; the same at k = 1), clip (None for
+    pairs), samples, pairs, pairs_per_second, samples_per_second, render_ms_in_worker (a sample's),
+    peak_rss_mb_per_worker; and "refined_share", the mean share of pixels the default refines (None
+    when it refines none: k = 1).
     """
     from torchflow.data.dataset import SyntheticDrivingDataset
 
@@ -142,9 +153,17 @@ def bench_dataset(
         f"pair), so the workers give {row['pairs_per_second'] / alone:.2f}x one thread",
         flush=True,
     )
-    modes = [_mode_row("default", supersample, None, measured)]
-    for name, k, frames in (("k=1", 1, None), ("full k=2", 2, None), (f"clip {clip}", supersample, clip)):
-        mode = _mode_row(name, k, frames, _through_loader(dataset(k, frames), batches, batch_size, workers))
+    modes = [_mode_row("default", supersample, DEFAULT_SUPERSAMPLE_MODE, None, measured)]
+    others = (
+        ("k=1", 1, DEFAULT_SUPERSAMPLE_MODE, None),
+        ("full k=2", 2, "full", None),
+        (f"clip {clip}", supersample, DEFAULT_SUPERSAMPLE_MODE, clip),
+    )
+    for name, k, image_mode, frames in others:
+        # render_pair takes no mode of its own; the workers fork inside the block and keep its mode.
+        with _images_in_mode(image_mode):
+            measured = _through_loader(dataset(k, frames), batches, batch_size, workers)
+        mode = _mode_row(name, k, image_mode, frames, measured)
         modes.append(mode)
         clips = "" if frames is None else f" ({mode['samples_per_second']:.2f} clips/s of {frames} frames)"
         print(
@@ -155,15 +174,36 @@ def bench_dataset(
             flush=True,
         )
     row["modes"] = modes
+    row["refined_share"] = _refined(default, pairs, supersample)
+    if row["refined_share"] is not None:
+        print(
+            f"dataset preset={preset} k={supersample} ({DEFAULT_SUPERSAMPLE_MODE}): "
+            f"{100 * row['refined_share']:.2f} % of the pixels refined (mean over the first frames of "
+            f"{pairs} shuffled pairs)",
+            flush=True,
+        )
     print(json.dumps({"bench": "dataset", "results": [row]}))
     return row
 
 
-def _mode_row(name: str, supersample: int, clip: int | None, measured: dict) -> dict:
+def _refined(dataset, pairs: int, supersample: int) -> float | None:
+    """Mean share of the pixels the dataset's images refine, over the first frames of `pairs` shuffled
+    samples (None where they refine none)."""
+    if supersample == 1 or DEFAULT_SUPERSAMPLE_MODE != "adaptive":
+        return None
+    shares = []
+    for index in _shuffled(dataset, pairs):
+        scene, frame, _ = dataset.pair_scene(index)
+        shares.append(_refined_share(scene, (frame,), supersample, DEFAULT_SUPERSAMPLE_MODE, "cpu"))
+    return statistics.mean(shares)
+
+
+def _mode_row(name: str, supersample: int, image_mode: str, clip: int | None, measured: dict) -> dict:
     pairs = measured["samples"] * (1 if clip is None else clip - 1)
     return {
         "mode": name,
         "supersample": supersample,
+        "supersample_mode": image_mode,
         "clip": clip,
         "samples": measured["samples"],
         "pairs": pairs,
