@@ -5,6 +5,8 @@ camera-space vertices once; ground truth, images, the benchmarks and the demo al
 Fragments are rasterised on first use and kept, so a frame is rasterised once however many stages read
 it. A supersampled image asks for `fragments(k)`, the same triangles through the camera scaled k times.
 The right camera of a stereo rig is a view of its own, `FrameView.of(scene, frame, camera="right")`.
+A frame may be real-valued: `FrameView.of(scene, 2.5)` sees every object and the camera where their
+trajectories put them at time 2.5 / fps, between frames 2 and 3 (a sub-frame sample of a blurred image).
 """
 
 from __future__ import annotations
@@ -29,7 +31,7 @@ class FrameView:
 
     Attributes:
         scene: the scene the view was made from (its textures and lighting are the images' defaults).
-        frame: the frame (a real-valued frame for a pose given explicitly is still labelled by it).
+        frame: the frame the view shows, an int or a real-valued time in frames (`Scene.time`).
         verts: (V, 3) camera-space vertices in the view's dtype and device, composed in float64 and then
             cast; differentiable in `world_T_camera` when that requires grad.
         faces: (F, 3) int64 on the view's device.
@@ -45,7 +47,7 @@ class FrameView:
     """
 
     scene: Scene
-    frame: int
+    frame: float
     verts: torch.Tensor
     faces: torch.Tensor
     face_slot: torch.Tensor
@@ -61,7 +63,7 @@ class FrameView:
     def of(
         cls,
         scene: Scene,
-        frame: int,
+        frame: float,
         *,
         dtype: torch.dtype = torch.float32,
         device=None,
@@ -73,7 +75,8 @@ class FrameView:
 
         Args:
             scene: the scene.
-            frame: a frame in [0, scene.num_frames - 1].
+            frame: a frame in [0, scene.num_frames - 1], or a real-valued time in frames in
+                [-0.5, scene.num_frames - 0.5] (`Scene.time`; frame k is at k / scene.fps seconds).
             dtype: float32 or float64, of the camera-space vertices (and so of everything rendered).
             device: where to render (default CPU).
             near: near plane.

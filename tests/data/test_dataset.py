@@ -343,3 +343,65 @@ class TestStereo:
             SyntheticDrivingDataset(outputs=("flow", "class_id"), augment=Augment(crop=(32, 32)))
         with pytest.raises(ValueError, match="clip"):
             SyntheticDrivingDataset(outputs=("flow", "objects"), clip=3)
+
+
+class TestStep:
+    """`step=k`: pairs (t, t + k) rendered directly, clips of frames k apart."""
+
+    def test_paper_pairs_of_the_step(self):
+        data = SyntheticDrivingDataset(sequences=["S4T1", "S2T3"], size=SIZE, supersample=1, step=3)
+        assert len(data) == (10 - 3) + (20 - 3)
+        assert data.locate(6) == ("S4T1", 6) and data.locate(7) == ("S2T3", 0)
+        sample = data[6]
+        assert sample["meta"]["step"] == 3 and sample["meta"]["frame"] == 6
+        scene = data.scene("S4T1")
+        pair = render_pair(scene, 6, step=3, outputs=("image1", "image2", "flow", "valid"), supersample=1)
+        assert torch.equal(sample["flow"], pair["flow"].nan_to_num(nan=0.0))
+        assert torch.equal(sample["valid"], pair["valid"])
+        assert torch.equal(sample["image2"], pair["image2"])
+        assert "step" not in SyntheticDrivingDataset(sequences="S4T1", size=SIZE, supersample=1)[0]["meta"]
+
+    def test_step_one_is_the_default(self):
+        default = SyntheticDrivingDataset(sequences="S4T1", size=SIZE, supersample=1)
+        one = SyntheticDrivingDataset(sequences="S4T1", size=SIZE, supersample=1, step=1)
+        assert len(default) == len(one)
+        assert_samples_equal(default[4], one[4])
+
+    def test_random_scenes_span_the_step(self):
+        data = SyntheticDrivingDataset("random", length=4, seed=2, size=SIZE, supersample=1, step=4)
+        scene, frame, meta = data.pair_scene(1)
+        assert scene.num_frames == frame + 5 and meta["step"] == 4
+        pair = render_pair(scene, frame, step=4, outputs=("flow", "valid"), supersample=1)
+        assert torch.equal(data[1]["flow"], pair["flow"].nan_to_num(nan=0.0))
+        # the draws are those of step 1: the same scene, two more frames
+        plain = SyntheticDrivingDataset("random", length=4, seed=2, size=SIZE, supersample=1)
+        assert plain.pair_scene(1)[0].camera == scene.camera
+
+    def test_clips_of_frames_step_apart(self):
+        data = SyntheticDrivingDataset(sequences="S4T1", size=SIZE, supersample=1, clip=3, step=2,
+                                       outputs=("images", "flow", "valid", "poses"))  # fmt: skip
+        assert len(data) == 10 - 5 + 1
+        clip = data[1]
+        scene = data.scene("S4T1")
+        assert clip["images"].shape == (3, 3, *SIZE)
+        assert torch.equal(clip["poses"], torch.stack([scene.camera_pose(f) for f in (1, 3, 5)]))
+        for j, first in enumerate((1, 3)):
+            pair = render_pair(scene, first, step=2, outputs=("image1", "flow", "valid"), supersample=1)
+            assert torch.equal(clip["flow"][j], pair["flow"].nan_to_num(nan=0.0))
+            assert torch.equal(clip["images"][j], pair["image1"])
+
+    @pytest.mark.parametrize(
+        ("options", "message"),
+        [
+            (dict(step=0), "step must be an int >= 1"),
+            (dict(step=2.0), "step must be an int >= 1"),
+            (dict(step=10), r"step 10 passes the last frame of sequences \['S4T1'\] .* choose step <= 9"),
+            (
+                dict(step=5, clip=3),
+                r"a sample spans 11 frames, the shortest sequence has 10\); choose step <= 4",
+            ),
+        ],
+    )
+    def test_exceptions(self, options, message):
+        with pytest.raises(ValueError, match=message):
+            SyntheticDrivingDataset(sequences=["S4T1", "S1T2"], size=SIZE, **options)

@@ -100,7 +100,7 @@ class TestLayout:
         files = tree(clean)
         manifest = json.loads(files.pop("manifest.json"))
         settings = json.loads(files.pop("settings.json"))
-        assert settings == {"preset": "paper", "width": WIDTH, "height": HEIGHT, "supersample": 1}
+        assert settings == {"preset": "paper", "width": WIDTH, "height": HEIGHT, "supersample": 1, "step": 1}
         assert sorted(e["path"] for e in manifest["files"]) == sorted(files)
         assert (manifest["width"], manifest["height"], manifest["supersample"]) == (WIDTH, HEIGHT, 1)
         assert manifest["sequences"] == {name: {"frames": 10} for name in SEQUENCES}
@@ -325,7 +325,7 @@ class TestSettings:
         monkeypatch.setattr(export_module, "_write_file", first_file)
         with pytest.raises(KeyboardInterrupt):
             export_module.export(tmp_path, SEQUENCES, size=(HEIGHT, WIDTH), supersample=1, progress=False)
-        assert seen == [{"preset": "paper", "width": WIDTH, "height": HEIGHT, "supersample": 1}]
+        assert seen == [{"preset": "paper", "width": WIDTH, "height": HEIGHT, "supersample": 1, "step": 1}]
         assert sorted(p.name for p in tmp_path.iterdir()) == ["S4T1", "settings.json"]  # no lock, no manifest
         assert not list(tmp_path.rglob("*.*.*"))  # nor any temporary file
 
@@ -334,6 +334,7 @@ class TestSettings:
         [
             (["--size", "32x24"], "has width=64, height=48, this export width=32, height=24"),
             (["--supersample", "2"], "has supersample=1, this export supersample=2"),
+            (["--step", "2"], "has step=1, this export step=2"),
         ],
     )
     def test_resume_with_other_settings_refused(self, tmp_path, monkeypatch, capsys, extra, message):
@@ -456,6 +457,54 @@ class TestShards:
         assert tree(tmp_path) == tree(clean)  # manifest.json too
 
 
+class TestStep:
+    """`--step K`: pair k is frames (k, k + K), its flow and mask from one to the other directly."""
+
+    @pytest.fixture(scope="class")
+    def stepped(self, tmp_path_factory) -> Path:
+        out = tmp_path_factory.mktemp("step3")
+        assert main(["export", "--out", str(out), *ARGS[:1], "S4T1", *ARGS[2:], "--step", "3"]) == 0
+        return out
+
+    def test_files_are_the_pairs_of_the_step(self, stepped):
+        scene = paper_sequence("S4T1", width=WIDTH, height=HEIGHT)
+        files = tree(stepped)
+        assert json.loads(files["settings.json"])["step"] == 3
+        manifest = json.loads(files["manifest.json"])
+        assert manifest["step"] == 3
+        kinds = {}
+        for entry in manifest["files"]:
+            kinds.setdefault(entry["kind"], []).append(entry["frame"])
+        assert kinds["image"] == list(range(10))  # pairs 0..6 start on 0..6 and end on 3..9
+        assert kinds["flow"] == kinds["mask"] == list(range(7))
+        for k in (0, 6):
+            pair = render_pair(scene, k, step=3, outputs=OUTPUTS, supersample=1)
+            flow = read_flo(stepped / f"S4T1/flow/frame_{k:04d}.flo", unknown_to_nan=True)
+            assert exact(flow, pair["flow"])
+            assert exact(read_exr_flow(stepped / f"S4T1/flow_exr/frame_{k:04d}.exr"), pair["flow"])
+            mask = torch.from_numpy(read_png(stepped / f"S4T1/mask/frame_{k:04d}.png").astype(np.int64))
+            assert torch.equal(mask, pair["mask"].long())
+        last = render_pair(scene, 6, step=3, outputs=("image2",), supersample=1)["image2"]
+        assert np.array_equal(read_png(stepped / "S4T1/image/frame_0009.png"), export_module._to_uint8(last))
+        one = render_pair(scene, 2, step=1, outputs=("flow",), supersample=1)["flow"]
+        assert not exact(read_flo(stepped / "S4T1/flow/frame_0002.flo", unknown_to_nan=True), one)
+
+    def test_a_step_past_half_the_frames_writes_the_frames_its_pairs_hold(self, tmp_path):
+        export_module.export(tmp_path, ["S4T1"], size=(HEIGHT, WIDTH), supersample=1, step=7, progress=False)
+        manifest = json.loads((tmp_path / "manifest.json").read_text())
+        images = sorted(e["frame"] for e in manifest["files"] if e["kind"] == "image")
+        assert images == [0, 1, 2, 7, 8, 9]
+
+    def test_a_folder_exported_before_step_was_recorded_resumes_with_step_1(self, clean, tmp_path):
+        shutil.copytree(clean, tmp_path, dirs_exist_ok=True)
+        for name in ("settings.json", "manifest.json"):
+            recorded = json.loads((tmp_path / name).read_text())
+            del recorded["step"]
+            (tmp_path / name).write_text(json.dumps(recorded, indent=1) + "\n")
+        export(tmp_path, "--resume")
+        assert main(["export", "--out", str(tmp_path), *ARGS, "--step", "2", "--resume"]) == 2
+
+
 class TestUserMistakes:
     @pytest.mark.parametrize(
         ("extra", "message"),
@@ -468,6 +517,8 @@ class TestUserMistakes:
             (["--sequences", ","], "--sequences is empty"),
             (["--formats", "flo,jpg"], "unknown --formats jpg"),
             (["--size", "64"], "--size 64: expected WIDTHxHEIGHT"),
+            (["--step", "0"], "step must be an int >= 1"),
+            (["--step", "10"], r"step 10 passes the last frame of sequences ['S4T1', 'complex-S4T1']"),
         ],
     )
     def test_exit_2_with_one_line(self, tmp_path, capsys, extra, message):

@@ -4,11 +4,23 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
 import pytest
 import torch
 
-from torchflow.scene import transforms
-from torchflow.scene.trajectory import RIGID_TOLERANCE, Keyframes, rigid_pose
+from torchflow import Intrinsics
+from torchflow.errors import UserError
+from torchflow.scene import primitives, transforms
+from torchflow.scene.scene import CameraRig, Scene, SceneObject
+from torchflow.scene.trajectory import (
+    RIGID_TOLERANCE,
+    CameraAxes,
+    ConstantVelocity,
+    Keyframes,
+    OnboardCamera,
+    Static,
+    rigid_pose,
+)
 
 
 def pose(
@@ -102,3 +114,72 @@ class TestKeyframes:
     def test_times_and_poses_counts(self):
         with pytest.raises(ValueError, match="as many times as poses"):
             Keyframes([0.0, 1.0], [pose()])
+
+
+class TestContinuousTime:
+    """A real-valued time between two frames lies on the trajectory; the scene reads its frames there."""
+
+    def test_constant_velocity_between_frames_is_the_straight_line(self):
+        path = ConstantVelocity(start=(1.0, 2.0, 0.5), velocity=(3.0, -1.0, 0.25), yaw_deg=20.0)
+        before, after, between = path.pose(0.2), path.pose(0.3), path.pose(0.25)
+        torch.testing.assert_close(between[:3, 3], (before[:3, 3] + after[:3, 3]) / 2)
+        assert torch.equal(between[:3, :3], before[:3, :3])
+        torch.testing.assert_close(between[:3, 3], torch.tensor([1.75, 1.75, 0.5625], dtype=torch.float64))
+
+    def test_onboard_camera_between_frames_follows_its_formula(self):
+        path = OnboardCamera(start=(0.0, 0.0, 1.5), speed=4.0, yaw_amplitude_deg=0.25,
+                             pitch_amplitude_deg=0.25, period_s=0.5)  # fmt: skip
+        t = 0.1375
+        phase = 2 * math.pi * t / 0.5
+        yaw, pitch = 0.25 * math.sin(phase), 0.25 * math.sin(phase + math.pi / 2)
+        expected = transforms.rigid(transforms.rotation_zyx(yaw, pitch) @ transforms.WORLD_R_CAMERA,
+                                    (4.0 * t, 0.0, 1.5))  # fmt: skip
+        torch.testing.assert_close(path.pose(t), expected, atol=1e-12, rtol=0)
+
+    def test_keyframes_between_keys_interpolate(self):
+        keys = Keyframes([0.0, 0.1], [pose(0.0), pose(10.0, at=(1.0, 0.0, 0.0))])
+        torch.testing.assert_close(keys.pose(0.025), pose(2.5, at=(0.25, 0.0, 0.0)))
+
+    def test_scene_reads_real_valued_frames_on_the_trajectories(self):
+        camera = OnboardCamera(start=(0.0, 0.0, 1.5), speed=5.0, yaw_amplitude_deg=1.0, period_s=0.4)
+        car = ConstantVelocity(start=(10.0, 1.0, 0.0), velocity=(-6.0, 0.0, 0.0))
+        objects = (
+            SceneObject("box", primitives.box((0.0, 0.0, 0.5), (4.0, 1.8, 1.0)), 0),
+            SceneObject("car", primitives.box((0.0, 0.0, 0.5), (4.0, 1.8, 1.0)), 1, car),
+        )
+        intrinsics = Intrinsics(fx=100.0, fy=100.0, cx=32.0, cy=24.0, width=64, height=48)
+        scene = Scene(objects, CameraRig(intrinsics, camera, baseline=0.5), num_frames=5, fps=20.0)
+        assert scene.time(2.5) == 2.5 / 20.0
+        assert torch.equal(scene.camera_pose(2.5), camera.pose(2.5 / 20.0))
+        right = scene.camera_pose(2.5, "right")
+        torch.testing.assert_close(right[:3, 3] - scene.camera_pose(2.5)[:3, 3], right[:3, 0] * 0.5)
+        torch.testing.assert_close(scene.object_poses(2.5)[1], car.pose(0.125))
+        verts, faces, face_object = scene.world_triangles(2.5)
+        before, after = scene.world_triangles(2)[0], scene.world_triangles(3)[0]
+        torch.testing.assert_close(verts, (before + after) / 2)  # every object moves linearly here
+        assert torch.equal(faces, scene.world_triangles(2)[1])
+        # an int frame and the same real-valued frame are one instant
+        assert torch.equal(scene.camera_pose(3.0), scene.camera_pose(3))
+        assert torch.equal(scene.camera_T_objects(np.float32(1.5)), scene.camera_T_objects(1.5))
+
+    @pytest.mark.parametrize("bad", [-0.51, 4.6, math.nan, math.inf, "2", True, None])
+    def test_frames_outside_the_shutter_span_are_refused(self, bad):
+        scene = Scene((), CameraRig(Intrinsics(10.0, 10.0, 4.0, 4.0, 8, 8), OnboardCamera()), num_frames=5)
+        with pytest.raises(UserError, match=r"frame must be a frame in \[0, 4\] or a real-valued time"):
+            scene.camera_pose(bad)
+        assert scene.time(-0.5) == -0.5 / 24.0 and scene.time(4.5) == 4.5 / 24.0
+
+    @pytest.mark.parametrize(
+        "path",
+        [
+            Static(),
+            ConstantVelocity((0, 0, 0), (1, 0, 0)),
+            OnboardCamera(speed=1.0),
+            Keyframes([0.0, 1.0], [pose(), pose(at=(1.0, 0.0, 0.0))]),
+            CameraAxes(Static()),
+        ],  # fmt: skip
+    )
+    @pytest.mark.parametrize("bad", [math.nan, -math.inf, "0.5", True])
+    def test_non_finite_times_are_refused(self, path, bad):
+        with pytest.raises(UserError, match="t must be a finite real number of seconds"):
+            path.pose(bad)

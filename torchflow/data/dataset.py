@@ -14,6 +14,11 @@ generator seeded by (seed, index) alone.
 sequence (by sequence, then first frame), or `length` random scenes of N frames; each frame is rendered
 once (`torchflow.truth.render_sequence`), and every pair of a clip is bit-identical to the pair sample.
 
+`step=k` pairs frame t with frame t + k instead of t + 1 (`torchflow.truth.render_pair`'s step: each
+point moved along its own trajectory, no chaining): "paper" then serves every pair (t, t + k) of each
+sequence (F − k of a sequence of F frames), "random" scenes of k + 1 frames, and a clip of N frames holds
+frames t, t + k, .., t + (N − 1) k.
+
 `baseline=` (metres) gives every scene a stereo rig, for the disparities and right images among the
 stereo and 3D-motion outputs of `torchflow.truth.render_pair`, which samples name as render_pair does.
 
@@ -115,17 +120,17 @@ def render_sample(
     dtype: torch.dtype = torch.float32,
     device=None,
     supersample: int = 2,
+    step: int = 1,
 ) -> dict:
-    """One sample dict (keys of `SyntheticDrivingDataset`) of the pair (frame, frame + 1) of a scene.
+    """One sample dict (keys of `SyntheticDrivingDataset`) of the pair (frame, frame + step) of a scene.
 
     Only the render_pair outputs behind `outputs` are computed; `meta` is copied into the sample.
     """
     names = _check_outputs(outputs)
     wanted = {_SOURCES[n] for n in names if _SOURCES[n] is not None}
     wanted |= {_VALIDITY[n] for n in names if n in _VALIDITY}
-    pair = render_pair(
-        scene, frame, outputs=tuple(sorted(wanted)), dtype=dtype, device=device, supersample=supersample
-    )
+    pair = render_pair(scene, frame, step=step, outputs=tuple(sorted(wanted)), dtype=dtype, device=device,
+                       supersample=supersample)  # fmt: skip
     sample = {}
     for name in names:
         if name == "intrinsics":
@@ -152,20 +157,23 @@ def render_clip(
     dtype: torch.dtype = torch.float32,
     device=None,
     supersample: int = 2,
+    step: int = 1,
 ) -> dict:
-    """One clip sample (keys of `SyntheticDrivingDataset(clip=N)`) of frames frame .. frame + clip − 1.
+    """One clip sample (keys of `SyntheticDrivingDataset(clip=N)`) of the frames frame + j · step,
+    j = 0 .. clip − 1.
 
     The clip's pairs come from `render_sequence`, so each frame is rendered once and pair j of the clip
-    is bit-identical to `render_sample(scene, frame + j, ...)`. Any of "image1", "image2" gives
-    "images", every frame of the clip; `meta` is copied into the sample.
+    is bit-identical to `render_sample(scene, frame + j · step, ..., step=step)`. Any of "image1",
+    "image2" gives "images", every frame of the clip; `meta` is copied into the sample.
     """
     names = _check_outputs(outputs)
     wanted = {_SOURCES[n] for n in names if _SOURCES[n] is not None}
     wanted |= {_VALIDITY[n] for n in names if n in _VALIDITY}
     if wanted & {"image1", "image2"}:
         wanted |= {"image1", "image2"}
-    frames = range(frame, frame + clip - 1)
-    options = dict(outputs=tuple(sorted(wanted)), dtype=dtype, device=device, supersample=supersample)
+    frames = range(frame, frame + (clip - 1) * step, step)
+    options = dict(outputs=tuple(sorted(wanted)), dtype=dtype, device=device, supersample=supersample,
+                   step=step)  # fmt: skip
     pairs = [pair for _, pair in render_sequence(scene, frames, **options)]
     sample = {}
     for name in names:
@@ -206,6 +214,22 @@ def _check_clip(clip, sequences) -> int:
             f"clip <= {shortest} or sequences of at least {clip} frames"
         )
     return clip
+
+
+def _check_step(step, frames: int, sequences) -> int:
+    """`step` checked: an int >= 1 whose samples of `frames` frames, step apart, fit in every paper
+    `sequences` (None for random)."""
+    if type(step) is not int or step < 1:
+        raise UserError(f"step must be an int >= 1 (pairs of frames t, t + step), got {step!r}")
+    span = (frames - 1) * step + 1
+    short = [name for name in sequences or () if _paper_frames(name) < span]
+    if short:
+        shortest = min(_paper_frames(name) for name in short)
+        raise UserError(
+            f"step {step} passes the last frame of sequences {short} (a sample spans {span} frames, the "
+            f"shortest sequence has {shortest}); choose step <= {(shortest - 1) // (frames - 1)}"
+        )
+    return step
 
 
 def _check_stereo(outputs, baseline, ranges, augment, clip) -> None:
@@ -274,16 +298,19 @@ class SyntheticDrivingDataset(torch.utils.data.Dataset):
             "random" gives `length` clips, clip i of scene i (its first pair is pair sample i).
         baseline: None (a mono camera, the default) or the stereo baseline in metres of every scene's
             rig; for "random", `ranges.baseline` may draw it per sample instead.
+        step: k >= 1: each pair is frames (t, t + k) (default 1, consecutive frames), its flow and every
+            other entry from one to the other directly; a clip holds frames t + j · k. For "paper" a
+            sample must fit in every chosen sequence.
 
     Returns (per index, a dict with the requested entries and always "meta"):
-        "image1", "image2": (3, H, W) float32 RGB in [0, 1] of frames t and t + 1.
-        "flow", "flow_backward": (2, H, W) dtype, u right / v down in pixels, t -> t + 1 (backward:
-            t + 1 -> t); 0 where "valid" ("valid_backward") is False, never NaN.
+        "image1", "image2": (3, H, W) float32 RGB in [0, 1] of frames t and t + step.
+        "flow", "flow_backward": (2, H, W) dtype, u right / v down in pixels, t -> t + step (backward:
+            t + step -> t); 0 where "valid" ("valid_backward") is False, never NaN.
         "valid", "valid_backward": (H, W) bool, where the flow is the ground truth (visible at both).
         "mask": (H, W) uint8 codes of `torchflow.truth.flow` (0 valid, 1 sky, 2 leaves, 3 occluded, 4 behind).
         "depth1": (H, W) dtype camera z at t, +inf on sky; "object_id1": (H, W) int64, -1 on sky.
         "intrinsics": (3, 3) float64 K of the rescaled (and zoomed and cropped) camera; "poses":
-            (2, 4, 4) float64 world_T_camera of frames t and t + 1 (of the mirrored world when flipped).
+            (2, 4, 4) float64 world_T_camera of frames t and t + step (of the mirrored world when flipped).
         "depth_next", "points", "scene_flow", "scene_flow_backward", "disparity", "disparity_next",
             "disparity_mask", "disparity_valid", "image_right1", "image_right2", "class_id", "objects":
             as `torchflow.truth.render_pair` gives them, except that "scene_flow" and
@@ -295,13 +322,14 @@ class SyntheticDrivingDataset(torch.utils.data.Dataset):
             "complex": bool}; for "random": sequence "random-{seed}-{i}", speed a float in units of
             S1 (1.8 m/s), complex whether any vehicle moves, frame the perturbation phase in frames;
             with `augment`, also "augment": {"zoom": float, "crop_x": int, "crop_y": int, "flip": bool};
-            with a stereo rig, also "baseline": float, metres.
+            with a stereo rig, also "baseline": float, metres; with a step k > 1, also "step": k.
 
     Clips (`clip=N`; the same dict, pair entries stacked along a new first dimension, pair j being
-    frames t + j and t + j + 1; "image1", "image2" or "images" in `outputs` asks for "images"):
-        "images": (N, 3, H, W) float32 RGB in [0, 1] of frames t .. t + N − 1.
+    frames t + j k and t + (j + 1) k for the step k; "image1", "image2" or "images" in `outputs` asks for
+    "images"):
+        "images": (N, 3, H, W) float32 RGB in [0, 1] of frames t, t + k, .., t + (N − 1) k.
         "flow", "flow_backward": (N − 1, 2, H, W) dtype; "valid", "valid_backward": (N − 1, H, W) bool;
-            "mask": (N − 1, H, W) uint8; "depth1", "object_id1": (N − 1, H, W), of frames t .. t + N − 2.
+            "mask": (N − 1, H, W) uint8; "depth1", "object_id1": (N − 1, H, W), of each pair's first frame.
         "intrinsics": (3, 3) float64, one camera for the clip; "poses": (N, 4, 4) float64 world_T_camera
             of each frame.
         "meta": as for pairs, frame being t, the clip's first frame. With `augment`, every frame and
@@ -330,6 +358,7 @@ class SyntheticDrivingDataset(torch.utils.data.Dataset):
         augment: Augment | None = None,
         clip: int | None = None,
         baseline: float | None = None,
+        step: int = 1,
     ):
         if preset not in ("paper", "random"):
             raise UserError(f"preset must be 'paper' or 'random', got {preset!r}")
@@ -362,6 +391,7 @@ class SyntheticDrivingDataset(torch.utils.data.Dataset):
         if clip is not None:
             clip = _check_clip(clip, sequences if preset == "paper" else None)
             outputs = _clip_outputs(outputs)
+        self.step = _check_step(step, 2 if clip is None else clip, sequences if preset == "paper" else None)
         _check_stereo(_check_outputs(outputs), baseline, ranges, augment, clip)
         self.baseline = None if baseline is None else float(baseline)
         self.clip = clip
@@ -379,7 +409,7 @@ class SyntheticDrivingDataset(torch.utils.data.Dataset):
         # starts[k]: index of sequence k's first pair or clip (paper preset).
         self._starts = [0]
         for name in sequences or ():
-            self._starts.append(self._starts[-1] + _paper_frames(name) - self._frames() + 1)
+            self._starts.append(self._starts[-1] + _paper_frames(name) - self._span() + 1)
         self._scenes: dict[str, Scene] = {}
 
     def __len__(self) -> int:
@@ -415,15 +445,18 @@ class SyntheticDrivingDataset(torch.utils.data.Dataset):
         """(scene, first frame, meta) of the pair or clip at an index: what `dataset[index]` renders."""
         if self.preset == "random":
             index, size = self._check_index(index), self._size()
-            return random_pair(
-                self.seed, index, self.ranges, size, frames=self._frames(), baseline=self.baseline
+            scene, frame, meta = random_pair(
+                self.seed, index, self.ranges, size, frames=self._span(), baseline=self.baseline
             )
-        name, frame = self.locate(index)
-        scene = self.scene(name)
-        meta = {"sequence": name, "frame": frame}
-        meta.update({key: scene.meta[key] for key in ("speed", "texture", "complex")})
-        if scene.baseline is not None:
-            meta["baseline"] = scene.baseline
+        else:
+            name, frame = self.locate(index)
+            scene = self.scene(name)
+            meta = {"sequence": name, "frame": frame}
+            meta.update({key: scene.meta[key] for key in ("speed", "texture", "complex")})
+            if scene.baseline is not None:
+                meta["baseline"] = scene.baseline
+        if self.step != 1:
+            meta = {**meta, "step": self.step}
         return scene, frame, meta
 
     def _size(self) -> tuple[int, int]:
@@ -432,6 +465,10 @@ class SyntheticDrivingDataset(torch.utils.data.Dataset):
     def _frames(self) -> int:
         """Frames of a sample: 2 for a pair, N for a clip."""
         return 2 if self.clip is None else self.clip
+
+    def _span(self) -> int:
+        """Frames of a scene that a sample spans, first to last: (frames − 1) · step + 1."""
+        return (self._frames() - 1) * self.step + 1
 
     def augment_params(self, index: int) -> AugmentParams | None:
         """The augmentation draws of an index (None without `augment`), without rendering anything."""
@@ -460,6 +497,7 @@ class SyntheticDrivingDataset(torch.utils.data.Dataset):
             dtype=self.dtype,
             device=self.device,
             supersample=self.supersample,
+            step=self.step,
         )
         if self.augment is not None:
             sample = self.augment.apply(sample, params, generator)
@@ -481,6 +519,7 @@ class SyntheticDrivingDataset(torch.utils.data.Dataset):
             dtype=self.dtype,
             device=self.device,
             supersample=self.supersample,
+            step=self.step,
         )
         if self.augment is not None:
             sample = self.augment.apply(sample, params, generator)

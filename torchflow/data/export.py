@@ -1,8 +1,8 @@
 """Export the paper's sequences to a folder laid out like MPI Sintel (Butler et al., ECCV 2012).
 
-Layout, with k the frame number from 0 and pair k the frames (k, k + 1):
+Layout, with k the frame number from 0 and pair k the frames (k, k + step), step 1 unless chosen:
 
-    DIR/<sequence>/image/frame_<k>.png       8-bit RGB of every frame (k = 0 .. F - 1)
+    DIR/<sequence>/image/frame_<k>.png       8-bit RGB of every frame a pair holds (k = 0 .. F - 1 for step 1)
     DIR/<sequence>/flow/frame_<k>.flo        forward flow of pair k, Middlebury .flo (invalid -> unknown)
     DIR/<sequence>/flow_kitti/frame_<k>.png  the same, KITTI 16-bit PNG with its valid channel
     DIR/<sequence>/flow_exr/frame_<k>.exr    the same, OpenEXR channels u, v (float32, NaN invalid)
@@ -11,12 +11,13 @@ Layout, with k the frame number from 0 and pair k the frames (k, k + 1):
     DIR/<sequence>/mask/frame_<k>.png        uint8 mask codes of pair k (`torchflow.truth.flow`, 0 = valid)
     DIR/<sequence>/object_id/frame_<k>.png   uint16 object id + 1 of frame k (0 = sky)
     DIR/<sequence>/camera.json               K, width, height, fps and world_T_camera (4×4) per frame
-    DIR/settings.json                        preset, width, height and supersample of every file in DIR
+    DIR/settings.json                        preset, width, height, supersample and step of every file in DIR
     DIR/manifest.json                        every file with its sequence, frame and kind
 
 Each frame is rendered once: the pairs to write are walked in frame order, and each run of consecutive
 pairs goes through one `torchflow.truth.render_sequence`, so a frame's rasters and image serve both
-pairs that touch it; the image of frame k is pair k's image1, the last frame's the last pair's image2.
+pairs that touch it; the image of frame k is pair k's image1, and that of a frame that starts no pair
+(the last `step` frames) the image2 of the pair that ends on it.
 The files of pair k are written by a background thread while pair k + 1 renders. Pairs are numbered
 globally over the chosen sequences (in `PAPER_SEQUENCES` order), and shard I/N exports the pairs whose
 global index % N == I.
@@ -68,8 +69,10 @@ SUFFIX = {
 MANIFEST = "manifest.json"
 MANIFEST_VERSION = 1
 SETTINGS = "settings.json"
-SETTINGS_KEYS = ("preset", "width", "height", "supersample")
+SETTINGS_KEYS = ("preset", "width", "height", "supersample", "step")
 """What every file of one export folder shares; a later export into the folder must match them all."""
+SETTINGS_DEFAULTS = {"step": 1}
+"""The value of a setting that a folder exported before the setting was recorded was made with."""
 LOCK = ".export.lock"
 
 
@@ -136,6 +139,7 @@ def export(
     shard: tuple[int, int] = (0, 1),
     resume: bool = False,
     supersample: int = 2,
+    step: int = 1,
     device=None,
     progress: bool = True,
 ) -> dict:
@@ -150,6 +154,8 @@ def export(
         resume: skip files that already exist (complete, thanks to atomic writes); render the pairs that
             miss any file and write only the missing ones.
         supersample: image supersampling factor passed to `render_sequence` (1, 2 or 4).
+        step: pair k is frames (k, k + step), its flow, mask and the rest from frame k to k + step
+            directly (`torchflow.truth.render_pair`); an int >= 1 below the frames of every sequence.
         device: where to render.
         progress: a progress bar (tqdm) or progress lines on stderr.
 
@@ -158,8 +164,8 @@ def export(
          "skipped": files skipped, "removed": stale temporary files removed, "manifest": its path}.
 
     Raises:
-        UserError: an unknown sequence or format, a bad size, shard or supersample; `out` holds an export
-            with other settings (the message names each differing setting with both values); its
+        UserError: an unknown sequence or format, a bad size, shard, supersample or step; `out` holds an
+            export with other settings (the message names each differing setting with both values); its
             settings.json or manifest.json cannot be read.
 
     Example:
@@ -173,12 +179,13 @@ def export(
     if supersample not in (1, 2, 4):
         raise UserError(f"supersample must be 1, 2 or 4, got {supersample!r}")
     height, width = _check_size(size)
-    settings = {"preset": "paper", "width": width, "height": height, "supersample": supersample}
     scenes = {name: paper_sequence(name, width=width, height=height) for name in names}
-    jobs = [(name, k) for name in names for k in range(scenes[name].num_frames - 1)]
+    _check_step(step, scenes)
+    settings = {"preset": "paper", "width": width, "height": height, "supersample": supersample, "step": step}
+    jobs = [(name, k) for name in names for k in range(scenes[name].num_frames - step)]
     plan, started = [], set()
     for name, k in (job for g, job in enumerate(jobs) if g % count == index):
-        files = _pair_files(name, k, scenes[name].num_frames, formats)
+        files = _pair_files(name, k, scenes[name].num_frames, formats, step)
         if name not in started:  # camera.json comes with the sequence's first pair in this shard
             started.add(name)
             files.insert(0, _File(name, "camera", None))
@@ -197,7 +204,7 @@ def export(
     work = []  # (sequence, k, files, the files still to write, the outputs they need) per planned pair
     for name, k, files in plan:
         todo = [f for f in files if not (resume and (out / f.relpath).is_file())]
-        work.append((name, k, files, todo, _outputs(k, todo)))
+        work.append((name, k, files, todo, _outputs(k, todo, step)))
     bar = _progress(len(plan), progress)
     with _writing() as write:
         for run in _runs(work):
@@ -206,7 +213,7 @@ def export(
             # alone (the flow always comes with its mask), and a frame's image is made once for both pairs
             wanted = sorted(set().union(*(outputs for *_, outputs in run)))
             frames = [k for _, k, *_, outputs in run if outputs]
-            options = dict(outputs=wanted, supersample=supersample, device=device)
+            options = dict(outputs=wanted, supersample=supersample, device=device, step=step)
             pairs = render_sequence(scenes[name], frames, **options) if frames else iter(())
             for _, k, files, todo, outputs in run:
                 bar.set_postfix_str(f"{name} pair {k}")
@@ -233,11 +240,25 @@ def _check_size(size) -> tuple[int, int]:
     return height, width
 
 
-def _pair_files(name: str, k: int, num_frames: int, formats: Sequence[str]) -> list[_File]:
-    """Files of pair k: image k (and k + 1 for the last pair), flow in each format, depth, mask, ids."""
+def _check_step(step, scenes: dict) -> None:
+    """`step`: an int >= 1 that leaves at least one pair in every sequence, or a UserError naming it."""
+    if isinstance(step, bool) or not isinstance(step, int) or step < 1:
+        raise UserError(f"step must be an int >= 1 (pair k is frames k, k + step), got {step!r}")
+    shortest = min(scene.num_frames for scene in scenes.values())
+    if step > shortest - 1:
+        short = [name for name, scene in scenes.items() if scene.num_frames <= step]
+        raise UserError(
+            f"step {step} passes the last frame of sequences {short} ({shortest} frames); choose "
+            f"step <= {shortest - 1}"
+        )
+
+
+def _pair_files(name: str, k: int, num_frames: int, formats: Sequence[str], step: int = 1) -> list[_File]:
+    """Files of pair k: image k (and k + step where that frame starts no pair), flow in each format,
+    depth, mask, ids."""
     files = [_File(name, "image", k)]
-    if k == num_frames - 2:
-        files.append(_File(name, "image", k + 1))
+    if k + step > num_frames - 1 - step:
+        files.append(_File(name, "image", k + step))
     files += [_File(name, FLOW_FORMATS[f], k) for f in formats]
     files += [_File(name, kind, k) for kind in ("depth", "mask", "object_id")]
     return files
@@ -258,8 +279,9 @@ def _runs(work: list) -> Iterator[list]:
         yield run
 
 
-def _outputs(k: int, todo: list[_File]) -> set[str]:
-    """The `render_pair` outputs that the files `todo` of pair k need (empty: nothing to render)."""
+def _outputs(k: int, todo: list[_File], step: int = 1) -> set[str]:
+    """The `render_pair` outputs that the files `todo` of pair k (frames k, k + step) need (empty:
+    nothing to render)."""
     kinds = {f.kind for f in todo}
     outputs = set()
     if kinds & {"flow", "flow_kitti", "flow_exr", "flow_viz", "mask"}:
@@ -271,7 +293,7 @@ def _outputs(k: int, todo: list[_File]) -> set[str]:
     frames = {f.frame for f in todo if f.kind == "image"}
     if k in frames:
         outputs.add("image1")
-    if k + 1 in frames:
+    if k + step in frames:
         outputs.add("image2")
     return outputs
 
@@ -393,9 +415,13 @@ def _read_manifest(out: Path) -> dict | None:
 
 def _refuse_other_settings(out: Path, source: str, recorded: dict, settings: dict) -> None:
     """A UserError naming every setting in which `recorded` (read from `source`) and `settings` differ."""
-    differ = [key for key in SETTINGS_KEYS if recorded.get(key) != settings[key]]
+
+    def value(key):
+        return recorded.get(key, SETTINGS_DEFAULTS.get(key))
+
+    differ = [key for key in SETTINGS_KEYS if value(key) != settings[key]]
     if differ:
-        was = ", ".join(f"{key}={recorded.get(key)!r}" for key in differ)
+        was = ", ".join(f"{key}={value(key)!r}" for key in differ)
         now = ", ".join(f"{key}={settings[key]!r}" for key in differ)
         raise UserError(
             f"--out {out}: its {source} has {was}, this export {now}; "

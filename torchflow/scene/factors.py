@@ -30,8 +30,17 @@ def _number(owner: str, name: str, value, low: float = 0.0, high: float = math.i
 class MotionBlur:
     """A shutter open for `shutter` of the frame period, centred on the frame instant (0: instantaneous).
 
-    The image is the mean of sub-frame renders spread over the open shutter, as many as keep every
-    point's motion between samples within about `max_step_px` pixels, at most `max_samples`.
+    The image is the mean of N sub-frame renders at the midpoints of N equal parts of the open shutter
+    (`sample_offsets`), N = ceil(D / `max_step_px`) within [1, `max_samples`] for a frame whose points
+    move at most D pixels along their image paths while the shutter is open (`sample_count`; D is
+    measured by `torchflow.render.motion_blur.shutter_displacement`), so consecutive samples lie within
+    about `max_step_px` pixels of each other along every path. The ground truth stays at the frame
+    instants.
+
+    Attributes:
+        shutter: the open time as a fraction of the frame period, in [0, 1] (0.5: film's 180° shutter).
+        max_step_px: the largest image-space step between consecutive samples, pixels (> 0).
+        max_samples: the cap on N (>= 1); a faster frame is sampled more coarsely than `max_step_px`.
     """
 
     shutter: float = 0.0
@@ -51,6 +60,30 @@ class MotionBlur:
     @property
     def on(self) -> bool:
         return self.shutter > 0
+
+    def sample_count(self, displacement_px: float) -> int:
+        """N for a frame whose points move up to `displacement_px` pixels (>= 0, +inf allowed) along their
+        paths over the open shutter: ceil(displacement_px / max_step_px) within [1, max_samples]; 1 when
+        the blur is off."""
+        if (
+            isinstance(displacement_px, bool)
+            or not isinstance(displacement_px, (int, float))
+            or not (displacement_px >= 0)
+        ):
+            raise UserError(f"displacement_px must be a number of pixels >= 0, got {displacement_px!r}")
+        if not self.on:
+            return 1
+        if displacement_px == math.inf:
+            return self.max_samples
+        return min(self.max_samples, max(1, math.ceil(displacement_px / self.max_step_px)))
+
+    def sample_offsets(self, count: int) -> tuple[float, ...]:
+        """The times of `count` samples in frames from the frame instant: the midpoints
+        shutter · ((i + 0.5) / count − 0.5), i = 0 .. count − 1, of `count` equal parts of the open
+        shutter [−shutter / 2, shutter / 2] (exactly 0 for the middle sample of an odd count)."""
+        if isinstance(count, bool) or not isinstance(count, int) or count < 1:
+            raise UserError(f"count must be an int >= 1, got {count!r}")
+        return tuple(self.shutter * ((i + 0.5) / count - 0.5) for i in range(count))
 
 
 @dataclass(frozen=True)

@@ -9,6 +9,7 @@ as one at the origin.
 from __future__ import annotations
 
 import math
+import numbers
 from dataclasses import dataclass, field, replace
 from functools import cached_property
 
@@ -135,13 +136,24 @@ class Scene:
             raise UserError(f"Scene object ids must be unique, got {ids}")
 
     # --- time -------------------------------------------------------------------------------------
-    def time(self, frame: int) -> float:
-        """Time in seconds of a frame; raises ValueError outside 0 .. num_frames - 1."""
-        if isinstance(frame, bool) or not isinstance(frame, int) or not 0 <= frame < self.num_frames:
+    def time(self, frame: float) -> float:
+        """Time in seconds of a frame, frame / fps.
+
+        Args:
+            frame: a frame index 0 .. num_frames - 1, or any real-valued frame in [-0.5, num_frames - 0.5]
+                (an instant between frames; the half frame beyond the first and last frames holds any
+                shutter centred on them, `torchflow.scene.factors.MotionBlur`).
+
+        Raises:
+            UserError: `frame` is not a real number or lies outside [-0.5, num_frames - 0.5].
+        """
+        last = self.num_frames - 1
+        if isinstance(frame, bool) or not isinstance(frame, numbers.Real) or not -0.5 <= frame <= last + 0.5:
             raise UserError(
-                f"frame must be an int in [0, {self.num_frames - 1}] for scene {self.name!r}, got {frame!r}"
+                f"frame must be a frame in [0, {last}] or a real-valued time in frames in "
+                f"[-0.5, {last + 0.5}] for scene {self.name!r}, got {frame!r}"
             )
-        return frame / self.fps
+        return (frame if isinstance(frame, int) else float(frame)) / self.fps
 
     @property
     def intrinsics(self) -> Intrinsics:
@@ -152,14 +164,17 @@ class Scene:
         """The stereo baseline in metres, None for a mono camera (`CameraRig.baseline`)."""
         return self.camera.baseline
 
-    def camera_pose(self, frame: int, camera: str = "left") -> torch.Tensor:
-        """world_T_camera (4, 4) float64 at a frame, of the "left" camera (a mono rig's one) or "right"."""
+    def camera_pose(self, frame: float, camera: str = "left") -> torch.Tensor:
+        """world_T_camera (4, 4) float64 at a frame, of the "left" camera (a mono rig's one) or "right".
+
+        `frame` may be real-valued (`time`): `camera_pose(2.5)` is the pose on the camera's trajectory at
+        time 2.5 / fps, halfway in time between frames 2 and 3."""
         left_T_camera = self.camera.left_T_camera(camera)
         world_T_left = self.camera.trajectory.pose(self.time(frame))
         return world_T_left if camera == "left" else world_T_left @ left_T_camera
 
-    def object_poses(self, frame: int) -> torch.Tensor:
-        """(O, 4, 4) float64 world_T_object of every object at a frame."""
+    def object_poses(self, frame: float) -> torch.Tensor:
+        """(O, 4, 4) float64 world_T_object of every object at a frame (real-valued too, `time`)."""
         t = self.time(frame)
         if not self.objects:
             return torch.zeros(0, 4, 4, dtype=torch.float64)
@@ -176,17 +191,18 @@ class Scene:
         """All meshes packed into one array set (built once per scene)."""
         return SceneGeometry.pack(self.objects)
 
-    def camera_T_objects(self, frame: int) -> torch.Tensor:
-        """(O, 4, 4) float64 camera_T_object of every object at a frame, composed in float64."""
+    def camera_T_objects(self, frame: float) -> torch.Tensor:
+        """(O, 4, 4) float64 camera_T_object of every object at a frame (real-valued too), in float64."""
         camera_T_world = transforms.inverse(self.camera_pose(frame))
         return camera_T_world @ self.object_poses(frame)
 
-    def camera_triangles(self, frame: int, dtype=torch.float32, device=None) -> torch.Tensor:
+    def camera_triangles(self, frame: float, dtype=torch.float32, device=None) -> torch.Tensor:
         """(V, 3) camera-space vertices of the whole scene at a frame, composed in float64 then cast."""
         return self.geometry.to_camera(self.camera_T_objects(frame)).to(dtype=dtype, device=device)
 
-    def world_triangles(self, frame: int):
-        """World-space geometry at a frame, as plain tensors for checking with any other tool.
+    def world_triangles(self, frame: float):
+        """World-space geometry at a frame (real-valued too, `time`), as plain tensors for checking with
+        any other tool.
 
         Returns:
             verts (N, 3) float64, faces (F, 3) int64, face_object (F,) int64 (object ids).

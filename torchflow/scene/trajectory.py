@@ -1,12 +1,15 @@
 """Rigid trajectories: `pose(t)` gives `world_T_object` (4, 4) float64 at time t in seconds.
 
-Time is continuous, so frame k of a scene at f frames per second is t = k / f.
+Time is continuous: `pose(t)` takes any finite real t, so frame k of a scene at f frames per second is
+t = k / f and any instant between two frames (a sub-frame sample of a motion-blurred image, a frame of
+another frame rate) lies on the same path. A non-finite t is refused rather than turned into a NaN pose.
 """
 
 from __future__ import annotations
 
 import bisect
 import math
+import numbers
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -21,6 +24,13 @@ def _vector3(value, name: str) -> tuple[float, float, float]:
     if len(values) != 3 or not all(math.isfinite(v) for v in values):
         raise UserError(f"{name} must be three finite numbers, got {value!r}")
     return values
+
+
+def check_time(t) -> float:
+    """t as a float number of seconds, or a UserError naming `t` when it is not a finite real number."""
+    if isinstance(t, bool) or not isinstance(t, numbers.Real) or not math.isfinite(t):
+        raise UserError(f"t must be a finite real number of seconds, got {t!r}")
+    return float(t)
 
 
 def _finite(value, name: str) -> float:
@@ -73,7 +83,7 @@ class Trajectory:
     moving: bool = True
 
     def pose(self, t: float) -> torch.Tensor:
-        """world_T_object (4, 4) float64 at time t (seconds)."""
+        """world_T_object (4, 4) float64 at time t, any finite real number of seconds."""
         raise NotImplementedError
 
     def translated(self, offset) -> Trajectory:
@@ -97,6 +107,7 @@ class Static(Trajectory):
             _finite(getattr(self, name), name)
 
     def pose(self, t: float) -> torch.Tensor:
+        check_time(t)
         return transforms.rigid(
             transforms.rotation_zyx(self.yaw_deg, self.pitch_deg, self.roll_deg), self.position
         )
@@ -126,6 +137,7 @@ class ConstantVelocity(Trajectory):
         return any(v != 0 for v in self.velocity)
 
     def pose(self, t: float) -> torch.Tensor:
+        t = check_time(t)
         position = [s + v * t for s, v in zip(self.start, self.velocity, strict=True)]
         return transforms.rigid(transforms.rotation_zyx(self.yaw_deg), position)
 
@@ -167,6 +179,7 @@ class OnboardCamera(Trajectory):
         return self.speed != 0 or self.yaw_amplitude_deg != 0 or self.pitch_amplitude_deg != 0
 
     def pose(self, t: float) -> torch.Tensor:
+        t = check_time(t)
         phase = 2 * math.pi * t / self.period_s
         yaw = self.heading_deg + self.yaw_amplitude_deg * math.sin(phase)
         pitch = self.pitch_amplitude_deg * math.sin(phase + math.pi / 2)
@@ -208,6 +221,7 @@ class Keyframes(Trajectory):
         return any(not torch.equal(p, self.poses[0]) for p in self.poses[1:])
 
     def pose(self, t: float) -> torch.Tensor:
+        t = check_time(t)
         if t <= self.times[0]:
             return self.poses[0].clone()
         if t >= self.times[-1]:

@@ -1,10 +1,16 @@
-"""`render_pair`: the ground truth (and images) between `frame` and `frame + 1` of a scene.
+"""`render_pair`: the ground truth (and images) between `frame` and `frame + step` of a scene.
 
 Both frames are read as `torchflow.view.FrameView`s, made once each; every output is computed from them
 (the flow from the first view's Fragments, the occlusion test against the second's, images from the same
 Fragments where the image resolution allows), and only what is asked for is computed: without a mask
 the second frame is never rasterised, without images nothing is textured, and a stereo rig's right
 camera is viewed only for the outputs that need it (its mask and its images), one raster per frame.
+
+A step k > 1 pairs `frame` with `frame + k` directly: each point is moved along its own object's
+trajectory from one instant to the other (one rigid transform per object, as for k = 1), never by chaining
+one-frame flows, so the flow of a step carries no error accumulated over the frames between. Images of a
+scene with motion blur on (`torchflow.scene.factors.MotionBlur`) are averaged over the shutter
+(`torchflow.render.motion_blur`); the ground truth is the same with it on or off.
 """
 
 from __future__ import annotations
@@ -15,6 +21,7 @@ import torch
 
 from torchflow.errors import UserError
 from torchflow.render import DEFAULT_BLUR_SIGMA, DEFAULT_SUPERSAMPLE, render_image
+from torchflow.render.motion_blur import motion_blurred_image
 from torchflow.scene.lighting import Lighting
 from torchflow.scene.scene import Scene
 from torchflow.truth import stereo
@@ -66,7 +73,7 @@ _DEFAULTS = dict(
     lighting=None,
 )
 _OPTIONS = frozenset(_DEFAULTS)
-# flow, mask, valid, scene flow, disparity of the moved point; source and destination frame (0: t, 1: t + 1)
+# flow, mask, valid, scene flow, disparity of the moved point; source and destination (0: t, 1: t + step)
 _DIRECTIONS = (
     ("flow", "mask", "valid", "scene_flow", "disparity_next", 0, 1),
     ("flow_backward", "mask_backward", "valid_backward", "scene_flow_backward", None, 1, 0),
@@ -77,6 +84,7 @@ def render_pair(
     scene: Scene,
     frame: int,
     *,
+    step: int = 1,
     outputs=DEFAULT_OUTPUTS,
     dtype: torch.dtype = torch.float32,
     device=None,
@@ -87,11 +95,13 @@ def render_pair(
     textures: dict | None = None,
     lighting: Lighting | None = None,
 ) -> dict:
-    """Ground truth between `frame` and `frame + 1` of a scene.
+    """Ground truth between `frame` and `frame + step` of a scene.
 
     Args:
         scene: the scene.
-        frame: first frame of the pair, in [0, num_frames - 2].
+        frame: first frame of the pair, in [0, num_frames - 1 - step].
+        step: the pair's second frame is `frame + step` (an int >= 1; default 1, consecutive frames);
+            every output goes from one frame to the other directly (module docstring).
         outputs: names to compute, from `torchflow.truth.OUTPUTS`; only these are computed.
         dtype: float32 or float64 for every floating output except the images (float32).
         device: where to render (default CPU).
@@ -116,60 +126,63 @@ def render_pair(
     Returns:
         A dict with the requested entries:
             "flow", "flow_backward": (2, H, W) dtype, channel 0 = u (right), 1 = v (down), in pixels;
-                forward from `frame` to `frame + 1`, backward from `frame + 1` to `frame`; NaN where the
+                forward from `frame` to `frame + step`, backward from `frame + step` to `frame`; NaN where the
                 mask is not 0.
             "mask", "mask_backward": (H, W) uint8 codes (`torchflow.truth.flow`: 0 valid, 1 sky,
                 2 leaves the image, 3 occluded, 4 behind the camera).
             "valid", "valid_backward": (H, W) bool, mask == 0.
             "depth": (H, W) camera z of `frame` (+inf on sky); "object_id", "face_id": (H, W) int64 (-1 sky).
-            "depth_next": (H, W) dtype camera z of `frame + 1` on its own pixel grid (+inf on sky).
+            "depth_next": (H, W) dtype camera z of `frame + step` on its own pixel grid (+inf on sky).
             "points": (3, H, W) dtype the point X (x, y, z) seen at each pixel in the camera of `frame`
                 (metres; NaN on sky).
-            "scene_flow": (3, H, W) dtype X' - X, X' the same physical point at `frame + 1` in the camera
-                of `frame + 1` (projecting X' gives the pixel plus "flow"); NaN where "mask" is not 0.
-            "scene_flow_backward": (3, H, W) dtype the same from `frame + 1` (its pixel grid and camera) to
+            "scene_flow": (3, H, W) dtype X' - X, X' the same physical point at `frame + step` in the camera
+                of `frame + step` (projecting X' gives the pixel plus "flow"); NaN where "mask" is not 0.
+            "scene_flow_backward": (3, H, W) dtype the same from `frame + step` (its pixel grid and camera) to
                 `frame`; NaN where "mask_backward" is not 0.
             "disparity": (H, W) dtype fx · B / z at `frame` on the left pixel grid, pixels; NaN on sky
                 (defined also where the right camera does not see the point: see "disparity_mask").
-            "disparity_next": (H, W) dtype fx · B / z' of the same point at `frame + 1` (z' of X'), on
+            "disparity_next": (H, W) dtype fx · B / z' of the same point at `frame + step` (z' of X'), on
                 the grid of `frame` (KITTI 2015's disp_1); NaN on sky and where X' is behind the camera.
             "disparity_mask": (H, W) uint8 codes of X in the right camera of `frame`: 0 valid, 1 sky,
                 2 leaves the right image, 3 occluded in the right view (the ray from the right camera to
                 X meets a nearer surface, the rule of "mask"), 4 behind; "disparity_valid": (H, W) bool,
                 disparity_mask == 0.
-            "image1", "image2": (3, H, W) float32 RGB in [0, 1] of `frame` and `frame + 1`;
+            "image1", "image2": (3, H, W) float32 RGB in [0, 1] of `frame` and `frame + step`;
                 "image_right1", "image_right2": the same of the right camera.
             "class_id": (H, W) int64 `torchflow.scene.classes.SemanticClass` at each pixel of `frame`
                 (0 sky, 1 road, 2 lane marking, 3 sidewalk, 4 building, 5 vehicle, 6 other).
             "objects": per object of `scene.objects` (O of them), `torchflow.truth.semantics.
                 object_metadata`: {"id": (O,) int64, "name": list of str, "class_id": (O,) int64,
-                "world_T_object": (O, 2, 4, 4) float64 at `frame` and `frame + 1`, "camera_T_box":
+                "world_T_object": (O, 2, 4, 4) float64 at `frame` and `frame + step`, "camera_T_box":
                 (O, 4, 4), "box_size": (O, 3), "box_corners": (O, 8, 3) float64, the object's bounding
                 box in the camera of `frame`}.
         and always "intrinsics" (3, 3) float64 K (of both cameras of a stereo rig) and "world_T_camera"
-        (2, 4, 4) float64, the poses of `frame` and `frame + 1` (of the left camera; the right one's is
+        (2, 4, 4) float64, the poses of `frame` and `frame + step` (of the left camera; the right one's is
         `scene.camera_pose(frame, "right")`).
     """
     frames = _Frames(scene, outputs, dtype, device, near, occlusion_tolerance, supersample, blur_sigma,
-                     textures, lighting)  # fmt: skip
+                     textures, lighting, step=step)  # fmt: skip
     return frames.pair(frame)
 
 
 def render_sequence(
-    scene: Scene, frames=None, *, outputs=DEFAULT_OUTPUTS, **options
+    scene: Scene, frames=None, *, step: int = 1, outputs=DEFAULT_OUTPUTS, **options
 ) -> Iterator[tuple[int, dict]]:
-    """The pairs of consecutive frames of a scene, each frame rendered once.
+    """The pairs (frame, frame + step) of a scene, each frame rendered once.
 
     Args:
         scene: the scene.
-        frames: first frames of the pairs, each in [0, num_frames - 2] (default every pair, in order).
+        frames: first frames of the pairs, each in [0, num_frames - 1 - step] (default every pair, in
+            order).
+        step: as `render_pair`: each pair is (frame, frame + step).
         outputs, options: as `render_pair` (dtype, device, near, occlusion_tolerance, supersample,
             blur_sigma, textures, lighting).
 
     Yields:
-        (frame, pair) with pair exactly `render_pair(scene, frame, outputs=outputs, **options)`, bit for
-        bit. A frame's view (its rasters) and its image are made once and shared by the pair that ends on
-        it and the pair that starts on it, so a run of consecutive pairs costs about one frame each.
+        (frame, pair) with pair exactly `render_pair(scene, frame, step=step, outputs=outputs,
+        **options)`, bit for bit. A frame's view (its rasters) and its image are made once and shared by
+        the pair that ends on it and the pair that starts on it, so a run of pairs in frame order costs
+        about one frame each.
 
     Example:
         >>> for frame, pair in render_sequence(scene, outputs=("flow", "valid", "image1", "image2")):
@@ -178,21 +191,22 @@ def render_sequence(
     unknown = set(options) - _OPTIONS
     if unknown:
         raise TypeError(f"render_sequence got unknown options {sorted(unknown)}")
-    frames = range(scene.num_frames - 1) if frames is None else frames
-    cache = _Frames(scene, outputs, **{**_DEFAULTS, **options}, shared=True)
+    _check_step(scene, step)
+    frames = range(scene.num_frames - step) if frames is None else frames
+    cache = _Frames(scene, outputs, **{**_DEFAULTS, **options}, step=step, shared=True)
     for frame in frames:
         yield frame, cache.pair(frame)
 
 
 class _Frames:
     """The frame views of one request and their images, made on first use; those of the last few frames
-    are kept."""
-
-    KEEP = 3
+    are kept (step + 2 of them: pairs in frame order reach back `step` frames for their first frame)."""
 
     def __init__(self, scene, outputs, dtype, device, near, occlusion_tolerance, supersample, blur_sigma,
-                 textures, lighting, shared=False):  # fmt: skip
+                 textures, lighting, step=1, shared=False):  # fmt: skip
         self.scene = scene
+        self.step = _check_step(scene, step)
+        self.keep = step + 2
         self.shared = shared  # frames serve several pairs: hand out copies of what is kept
         self.outputs = _check_request(scene, outputs, dtype, occlusion_tolerance)
         self.dtype, self.device, self.near, self.tolerance = dtype, device, near, occlusion_tolerance
@@ -212,7 +226,7 @@ class _Frames:
             self.views[key] = FrameView.of(
                 self.scene, frame, dtype=key[1], device=self.device, near=self.near, camera=camera
             )
-            _forget_oldest(self.views, self.KEEP * 2 * self.cameras)
+            _forget_oldest(self.views, self.keep * 2 * self.cameras)
         return self.views[key]
 
     def image(self, frame: int, camera: str = "left") -> torch.Tensor:
@@ -220,13 +234,18 @@ class _Frames:
         if key not in self.images:
             # images are float32 whatever the ground truth's dtype
             view = self.view(frame, torch.float32, camera)
-            self.images[key] = render_image(view, self.textures, **self.image_options)
-            _forget_oldest(self.images, self.KEEP * self.cameras)
+            if self.scene.factors.motion_blur.on:
+                image = motion_blurred_image(view, self.textures, render=render_image, **self.image_options)
+            else:
+                image = render_image(view, self.textures, **self.image_options)
+            self.images[key] = image
+            _forget_oldest(self.images, self.keep * self.cameras)
         return self.images[key]
 
     def pair(self, frame: int) -> dict:
-        _check_frame(self.scene, frame)
-        views = (self.view(frame), self.view(frame + 1))
+        _check_frame(self.scene, frame, self.step)
+        last = frame + self.step
+        views = (self.view(frame), self.view(last))
         result = {
             "intrinsics": self.scene.intrinsics.K,
             "world_T_camera": torch.stack([view.world_T_camera for view in views]),
@@ -242,12 +261,16 @@ class _Frames:
             values = {"disparity_mask": mask, "disparity_valid": mask == 0}
             result.update({key: values[key] for key in self.outputs & set(values)})
         if "objects" in self.outputs:
-            result["objects"] = object_metadata(self.scene, frame, views[0].camera_T_objects)
+            objects = object_metadata(self.scene, frame, views[0].camera_T_objects)
+            if self.step != 1:
+                poses = (self.scene.object_poses(frame), self.scene.object_poses(last))
+                objects["world_T_object"] = torch.stack(poses, 1)
+            result["objects"] = objects
         images = (("image1", 0, "left"), ("image2", 1, "left"), ("image_right1", 0, "right"),
                   ("image_right2", 1, "right"))  # fmt: skip
         for key, k, camera in images:
             if key in self.outputs:
-                image = self.image(frame + k, camera)
+                image = self.image(frame + k * self.step, camera)
                 result[key] = image.clone() if self.shared else image
         return result
 
@@ -275,11 +298,25 @@ def _check_request(scene: Scene, outputs, dtype, occlusion_tolerance) -> set:
     return outputs
 
 
-def _check_frame(scene: Scene, frame) -> None:
-    if not isinstance(frame, int) or isinstance(frame, bool) or not 0 <= frame < scene.num_frames - 1:
+def _check_step(scene: Scene, step) -> int:
+    """`step` checked: an int in [1, num_frames - 1], or a UserError naming it."""
+    if not isinstance(step, int) or isinstance(step, bool) or step < 1:
+        raise UserError(f"step must be an int >= 1 (the pair is frame, frame + step), got {step!r}")
+    if step > scene.num_frames - 1:
         raise UserError(
-            f"frame must be an int in [0, {scene.num_frames - 2}] (the pair's first frame) for scene "
-            f"{scene.name!r} with {scene.num_frames} frames, got {frame!r}"
+            f"step {step} passes the last frame {scene.num_frames - 1} of scene {scene.name!r} from every "
+            f"frame; choose step <= {scene.num_frames - 1}"
+        )
+    return step
+
+
+def _check_frame(scene: Scene, frame, step: int = 1) -> None:
+    last = scene.num_frames - 1 - step
+    if not isinstance(frame, int) or isinstance(frame, bool) or not 0 <= frame <= last:
+        raise UserError(
+            f"frame must be an int in [0, {last}] (the pair's first frame, so that frame + step <= "
+            f"{scene.num_frames - 1}) for scene {scene.name!r} with {scene.num_frames} frames and step "
+            f"{step}, got {frame!r}"
         )
 
 
