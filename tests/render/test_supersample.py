@@ -11,7 +11,7 @@ import torch.nn.functional as F
 from torchflow.evaluation.validate import backward_warp, nrmse
 from torchflow.render import mip_textures, render_image, shade
 from torchflow.render.footprint import surface_siblings, uniform_footprints
-from torchflow.render.refine import refine_mask, surface_ids
+from torchflow.render.refine import alone_along_an_axis, refine_mask, surface_ids, surface_map
 from torchflow.render.run_raster import rasterize_subsamples
 from torchflow.render.supersample import box_prefiltered, refined_pixels, shade_samples
 from torchflow.render.texturing import MipTexture
@@ -106,6 +106,16 @@ class TestRefineMask:
             assert int(mixed.sum()) > 10
             assert bool(refined[mixed].all())  # every pixel whose subsamples meet the outline
             assert not bool((refined & ~marked).any())  # and only pixels beside it
+
+    def test_alone_along_an_axis(self):
+        surface = torch.zeros(5, 6, dtype=torch.int32)
+        surface[:, 2] = 7  # a column one pixel thin
+        surface[4, 4] = 3  # a pixel alone on the bottom row: so are its neighbours along x there
+        alone = alone_along_an_axis(surface)
+        expected = torch.zeros(5, 6, dtype=torch.bool)
+        expected[:, 2] = True
+        expected[4, 3:] = True
+        assert torch.equal(alone, expected)
 
     def test_marks_every_pixel_beside_another_surface(self):
         view = street()
@@ -250,23 +260,26 @@ class TestAdaptiveImage:
         mips = mip_textures(scene.textures)
         filtered = box_prefiltered(mips, k)
         image = render_image(view, mips, supersample=k, blur_sigma=0.0)
-        label = geometry.face_material * (int(geometry.face_slot.max()) + 1) + geometry.face_slot
+        surfaces = surface_ids(geometry)
         one = shade(view.fragments(1), view.verts, view.faces, geometry.uv, geometry.face_material, filtered,
-                    view.camera_T_world, view.intrinsics, scene.lighting, face_label=label,
+                    view.camera_T_world, view.intrinsics, scene.lighting, face_label=surfaces,
                     mip_bias=-math.log2(k))  # fmt: skip
         refined = refined_pixels(view, k)
-        marked = refine_mask(view.fragments(1), surface_ids(geometry))
+        marked = refine_mask(view.fragments(1), surfaces)
+        alone = alone_along_an_axis(surface_map(view.fragments(1), surfaces))
         height, width = refined.shape
-        assert 0 < int(refined.sum()) < int(marked.sum())
-        # elsewhere: the 1× image, one lookup in the box-filtered pyramid log2 k levels finer
-        assert torch.equal(image[:, ~marked], one[:, ~marked])
-        # marked but proven uniform: that lookup with the level of the pixel's own face
-        uniform = (marked & ~refined).view(-1).nonzero().view(-1)
+        assert 0 < int(refined.sum()) < int(marked.sum()) and 0 < int((marked & ~refined & alone).sum())
+        # elsewhere: the 1× image, one lookup in the box-filtered pyramid log2 k levels finer, its uv steps
+        # within a surface
+        assert torch.equal(image[:, ~refined & ~(marked & alone)], one[:, ~refined & ~(marked & alone)])
+        # marked, proven uniform and without a step within its surface along an axis: that lookup with the
+        # uv steps of the pixel's own face
+        uniform = (marked & ~refined & alone).view(-1).nonzero().view(-1)
         bary = view.fragments(1).bary[0].permute(2, 0, 1).reshape(3, -1)[:, uniform]
         face = view.fragments(1).face_id.view(-1)[uniform]
-        alone = shade_samples(face, bary, uniform // width, uniform % width, view, filtered, view.intrinsics,
-                              scene.lighting, -math.log2(k))  # fmt: skip
-        assert torch.equal(image.reshape(3, -1)[:, uniform], alone)
+        alone_colours = shade_samples(face, bary, uniform // width, uniform % width, view, filtered,
+                                      view.intrinsics, scene.lighting, -math.log2(k))  # fmt: skip
+        assert torch.equal(image.reshape(3, -1)[:, uniform], alone_colours)
         # refined: the mean of the k × k subsamples of the dense k× raster
         full = view.fragments(k)
         pixel = refined.view(-1).nonzero().view(-1)

@@ -103,12 +103,12 @@ def render_image(
     mips = mip_textures(scene.textures if textures is None else textures, device)
     light = scene.lighting if lighting is None else lighting
     geometry = view.geometry
+    if supersample > 1 and supersample_mode == "adaptive" and not silhouettes:
+        image, _ = adaptive_image(view, mips, supersample, light, mip_bias)
+        return optical_blur(image, blur_sigma)
     # Surfaces are told apart for the uv differences by material and object together.
     label = geometry.face_material * (int(geometry.face_slot.max()) + 1 if geometry.face_slot.numel() else 1)
     label = label + geometry.face_slot
-    if supersample > 1 and supersample_mode == "adaptive" and not silhouettes:
-        image, _ = adaptive_image(view, mips, supersample, light, mip_bias, label)
-        return optical_blur(image, blur_sigma)
     fragments = view.fragments(supersample)
     intrinsics = view.intrinsics_at(supersample)
     image = shade(fragments, view.verts, view.faces, geometry.uv, geometry.face_material, mips,

@@ -20,7 +20,7 @@ import torch
 from torchflow.raster.fragments import Fragments
 from torchflow.render.cache import IdentityCache
 
-__all__ = ["refine_mask", "surface_ids"]
+__all__ = ["alone_along_an_axis", "refine_mask", "surface_ids", "surface_map"]
 
 # Planes and texture mappings are compared on this grid (metres, and metres of uv per metre): the
 # object-frame geometry is float64, so the faces of one surface agree to ~1e-13 and only a value within
@@ -67,6 +67,13 @@ def _surface_ids(geometry) -> torch.Tensor:
     return torch.unique(key, dim=0, return_inverse=True)[1]
 
 
+def surface_map(fragments: Fragments, face_surface: torch.Tensor) -> torch.Tensor:
+    """(H, W) int32 surface at every pixel centre of a 1× raster (B = 1), -1 for the sky."""
+    height, width = fragments.size
+    table = torch.cat((face_surface.new_full((1,), -1), face_surface)).to(torch.int32)
+    return table.index_select(0, (fragments.face_id[0] + 1).view(-1)).view(height, width)
+
+
 def refine_mask(fragments: Fragments, face_surface: torch.Tensor) -> torch.Tensor:
     """(H, W) bool: pixels of a 1× raster (B = 1) whose 3 × 3 neighbourhood shows more than one surface.
 
@@ -74,9 +81,8 @@ def refine_mask(fragments: Fragments, face_surface: torch.Tensor) -> torch.Tenso
         fragments: the 1× Fragments of a view.
         face_surface: (F,) int64 surface per face (`surface_ids`), on the fragments' device.
     """
-    height, width = fragments.size
-    table = torch.cat((face_surface.new_full((1,), -1), face_surface)).to(torch.int32)  # -1: the sky
-    surface = table.index_select(0, (fragments.face_id[0] + 1).view(-1)).view(height, width)
+    surface = surface_map(fragments, face_surface)
+    height, width = surface.shape
     mask = torch.zeros(height, width, dtype=torch.bool, device=surface.device)
     # Each pair of neighbours along x, y and both diagonals that differ marks both of its pixels.
     for dy, dx in ((0, 1), (1, 0), (1, 1), (1, -1)):
@@ -86,3 +92,13 @@ def refine_mask(fragments: Fragments, face_surface: torch.Tensor) -> torch.Tenso
         mask[: height - dy, max(0, -dx) : width - max(0, dx)] |= differ
         mask[dy:, max(0, dx) : width - max(0, -dx)] |= differ
     return mask
+
+
+def alone_along_an_axis(surface: torch.Tensor) -> torch.Tensor:
+    """(H, W) bool: pixels of a surface map with neither neighbour along x, or neither along y, on their
+    own surface (a surface one pixel thin there, or a pixel at the image border beside another)."""
+    padded = torch.nn.functional.pad(surface, (1, 1, 1, 1), value=-2)
+    own = padded[1:-1, 1:-1]
+    alone_x = (padded[1:-1, :-2] != own) & (padded[1:-1, 2:] != own)
+    alone_y = (padded[:-2, 1:-1] != own) & (padded[2:, 1:-1] != own)
+    return alone_x | alone_y

@@ -103,18 +103,10 @@ def rasterize_subsamples(
                 for a, b in coverage.budget_slices(trapezoids.rows, max_chunk_spans):
                     _scatter_subsamples(keys, trapezoids.slice(a, b), pixels, k, id_bits, width,
                                         max_chunk_fragments)  # fmt: skip
-    # The keys are held run by run (each run k rows of k times its length): reorder them to blocks.
     sample = torch.arange(total, device=device)
-    rank = sample // (k * k)
-    sub_row, sub_col = (sample // k) % k, sample % k
-    pixel = pixels.index.index_select(0, rank)
-    run = pixels.runs_upto.index_select(0, pixel).long() - 1
-    first_rank = pixels.run_rank.index_select(0, run)
-    run_length = (pixels.run_end - pixels.run_start).index_select(0, run)
-    held = first_rank * (k * k) + sub_row * (k * run_length) + (rank - first_rank) * k + sub_col
-    keys = keys.index_select(0, held)
-    row = (pixel // width) * k + sub_row
-    col = (pixel % width) * k + sub_col
+    pixel = pixels.index.repeat_interleave(k * k, output_size=total)
+    row = (pixel // width) * k + (sample // k) % k
+    col = (pixel % width) * k + sample % k
     face_id, depth, bary = _decode(keys, verts_cam, faces, fine, row, col, id_bits)
     return SubsampleFragments(face_id=face_id, depth=depth, bary=bary, row=row, col=col)
 
@@ -137,6 +129,8 @@ class _Pixels:
         self.runs_upto = torch.cumsum(starts.view(-1), 0, dtype=torch.int32)  # runs starting up to a pixel
         lengths = self.run_end - self.run_start
         self.run_rank = torch.cumsum(lengths, 0) - lengths  # rank of each run's first pixel among all
+        self.run_col = self.run_start % mask.shape[1]  # column of each run's first pixel
+        self.run_end_col = self.run_col + lengths  # and one past its last
 
 
 @dataclass(frozen=True)
@@ -218,8 +212,7 @@ def _trapezoids(verts, faces, intrinsics, near, face_solid, id_bits) -> _Trapezo
 def _scatter_subsamples(keys, traps: _Trapezoids, pixels: _Pixels, k: int, id_bits: int, width: int,
                         max_fragments: int) -> None:  # fmt: skip
     """Keep the nearest key of every wanted subsample that the trapezoids' spans cover (amax into `keys`,
-    held run by run: run r's k × k·L subsamples row-major from k² times the rank of its first pixel);
-    `width` is the 1× width, spans are in the k× image."""
+    in block order); `width` is the 1× width, spans are in the k× image."""
     row, centre, trap, col0, length = coverage.spans(traps.row_start, traps.rows, traps.edge_a, traps.edge_b,
                                                      width * k)  # fmt: skip
     # The runs each span meets, from the 1× pixels under its first and last subsample.
@@ -231,37 +224,33 @@ def _scatter_subsamples(keys, traps: _Trapezoids, pixels: _Pixels, k: int, id_bi
     spans = count.nonzero().view(-1)
     if spans.numel() == 0:
         return
+    # Per span that meets a run: its columns, 1/z at its first pixel and the step, its tie-break value.
     count = count.index_select(0, spans)
+    col0, length, row = col0.index_select(0, spans), length.index_select(0, spans), row.index_select(0, spans)
+    trap = trap.index_select(0, spans)
+    step = traps.inverse_depth[0].index_select(0, trap)
+    iz0 = (
+        step * (col0.to(torch.float64) + 0.5)
+        + traps.inverse_depth[1].index_select(0, trap) * centre.index_select(0, spans)
+        + traps.inverse_depth[2].index_select(0, trap)
+    )
     num_pieces = int(count.sum())
-    span = spans.repeat_interleave(count, output_size=num_pieces)
+    span = torch.arange(spans.numel(), device=keys.device).repeat_interleave(count, output_size=num_pieces)
     run = torch.arange(num_pieces, device=keys.device)
     run += (first.index_select(0, spans) - torch.cumsum(count, 0) + count).repeat_interleave(
         count, output_size=num_pieces
     )
     # A piece: the span cut to one run, in subsample columns.
-    row_base = row_base.index_select(0, span)
-    run_start = pixels.run_start.index_select(0, run)
-    run_end = pixels.run_end.index_select(0, run)
-    run_col = (run_start - row_base) * k
+    run_col = pixels.run_col.index_select(0, run) * k
     col_start = col0.index_select(0, span)
     start = torch.maximum(col_start, run_col)
-    end = torch.minimum(col_start + length.index_select(0, span), (run_end - row_base) * k)
-    trap = trap.index_select(0, span)
-    step = traps.inverse_depth[0].index_select(0, trap)
-    iz0 = (
-        step * (col_start.to(torch.float64) + 0.5)
-        + traps.inverse_depth[1].index_select(0, trap) * centre.index_select(0, span)
-        + traps.inverse_depth[2].index_select(0, trap)
-    )
-    target = (
-        pixels.run_rank.index_select(0, run) * (k * k)
-        + (row.index_select(0, span) % k) * (k * (run_end - run_start))
-        + (start - run_col)
-    )
-    pieces = _Pieces(end - start, start - col_start, length.index_select(0, span), target, iz0, step,
-                     traps.low.index_select(0, trap))  # fmt: skip
+    end = torch.minimum(col_start + length.index_select(0, span), pixels.run_end_col.index_select(0, run) * k)
+    base = pixels.run_rank.index_select(0, run) * (k * k) + (row % k).index_select(0, span) * k
+    pieces = _Pieces(end - start, start - col_start, length.index_select(0, span), start - run_col, base,
+                     iz0.index_select(0, span), step.index_select(0, span),
+                     traps.low.index_select(0, trap).index_select(0, span))  # fmt: skip
     for a, b in coverage.budget_slices(pieces.count, max_fragments):
-        _scatter_pieces(keys, pieces.slice(a, b), id_bits)
+        _scatter_pieces(keys, pieces.slice(a, b), k, id_bits)
 
 
 @dataclass(frozen=True)
@@ -271,7 +260,8 @@ class _Pieces:
     count: torch.Tensor  # subsamples in the piece
     position: torch.Tensor  # of its first subsample in its span
     span_length: torch.Tensor
-    target: torch.Tensor  # where its first subsample's key is held
+    local: torch.Tensor  # subsample column of its first subsample in its run
+    base: torch.Tensor  # block index of the run's first pixel's subsample on the piece's row
     iz0: torch.Tensor  # 1/z at the span's first pixel
     step: torch.Tensor  # and its change along the row
     low: torch.Tensor  # tie-break value (larger wins: the lower face id)
@@ -283,7 +273,7 @@ class _Pieces:
         return _Pieces(*(getattr(self, name).index_select(0, index) for name in self.__dataclass_fields__))
 
 
-def _scatter_pieces(keys, pieces: _Pieces, id_bits: int) -> None:
+def _scatter_pieces(keys, pieces: _Pieces, k: int, id_bits: int) -> None:
     """Expand pieces to fragments and keep the nearest key of every subsample (amax into `keys`).
 
     1/z is formed as `coverage.scatter_fragments` forms it: a span is cut into binary runs (its length's
@@ -299,13 +289,16 @@ def _scatter_pieces(keys, pieces: _Pieces, id_bits: int) -> None:
         offset = (length >> top) << top  # the start of the binary run that holds `position`
         taken = torch.minimum(pieces.count, offset + (1 << (top - 1)) - position)
         start_iz = pieces.iz0 + pieces.step * offset.to(torch.float64)
-        parts.append((taken, position - offset, pieces.target, start_iz, pieces.step, pieces.low))
+        parts.append((taken, position - offset, pieces.local, pieces.base, start_iz, pieces.step, pieces.low))
         rest = (taken < pieces.count).nonzero().view(-1)
         pieces = pieces.select(rest)
         taken = taken.index_select(0, rest)
         pieces = dataclasses.replace(pieces, count=pieces.count - taken, position=pieces.position + taken,
-                                     target=pieces.target + taken)  # fmt: skip
-    count, first, target, start_iz, step, low = (torch.cat(values) for values in zip(*parts, strict=True))
+                                     local=pieces.local + taken)  # fmt: skip
+    count, first, local, base, start_iz, step, low = (
+        torch.cat(values) for values in zip(*parts, strict=True)
+    )
+    shift = k.bit_length() - 1
     cut = max(id_bits, 52 - coverage.TIE_MANTISSA_BITS)
     high_mask, half_step = -(1 << cut), 1 << (cut - 1)
     for j in range(int(count.max()).bit_length()):
@@ -323,7 +316,9 @@ def _scatter_pieces(keys, pieces: _Pieces, id_bits: int) -> None:
         key += half_step
         key &= high_mask
         key |= low.index_select(0, sel)
-        held = (target.index_select(0, sel) + offset) + ar
+        # Block index: subsample column q of a run is column q % k of its pixel q // k.
+        q = (local.index_select(0, sel) + offset) + ar
+        held = (q >> shift).mul_(k * k - k).add_(q).add_(base.index_select(0, sel))
         keys.scatter_reduce_(0, held.view(-1), key.view(-1), "amax")
 
 

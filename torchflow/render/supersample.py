@@ -16,13 +16,14 @@
   texels (`box_prefiltered`; k subsamples of a level-(λ - log2 k) pixel are one texel apart, and the box
   of k bilinear lookups one texel apart equals, at texel centres, the kernel [1, 2, ..., 2, 1] / 2k).
   Without it the 1× texture both aliases more and changes mip level between frames nearer the camera,
-  which costs ~4 % of back-warp NRMSE on the high-contrast T4 road. A marked pixel proven uniform takes
-  that lookup with the level of its own face: `shade`'s 1× level there reads the uv step across the
-  change of surface when the other side has the same material and object, or none along an axis
-  (~2 % of NRMSE on the complex pairs).
+  which costs ~4 % of back-warp NRMSE on the high-contrast T4 road. Its uv steps are taken within the
+  pixel's surface (`shade`'s face_label; by material and object, a pixel beside a crease between two
+  faces of one material and object reads the step across it, ~13 % of NRMSE on the pixels proven
+  uniform), and a marked pixel proven uniform with no neighbour on its surface along an axis takes the
+  steps of its own face (`shade` has none to take there).
 
 Then the image is blurred as every image is. Cost: one 1× shading pass, the refine mask and its proof,
-the subsample raster, and k² × (refined pixels) + (marked pixels proven uniform) shaded samples.
+the subsample raster, and k² × (refined pixels) shaded subsamples.
 """
 
 from __future__ import annotations
@@ -34,7 +35,7 @@ import torch
 
 from torchflow.render.cache import IdentityCache
 from torchflow.render.footprint import surface_siblings, uniform_footprints
-from torchflow.render.refine import refine_mask, surface_ids
+from torchflow.render.refine import alone_along_an_axis, refine_mask, surface_ids, surface_map
 from torchflow.render.run_raster import rasterize_subsamples
 from torchflow.render.shading import shade
 from torchflow.render.texturing import MipTexture, check_slots, texture_atlas
@@ -90,7 +91,7 @@ def _refinement(view, k: int):
     return mask, uniform
 
 
-def adaptive_image(view, mips: dict, supersample: int, lighting: Lighting, mip_bias: float, label):
+def adaptive_image(view, mips: dict, supersample: int, lighting: Lighting, mip_bias: float):
     """The (3, H, W) image of `view` before blur, adaptively supersampled k = `supersample` (2 or 4),
     and the (H, W) bool mask of the refined pixels.
 
@@ -100,26 +101,28 @@ def adaptive_image(view, mips: dict, supersample: int, lighting: Lighting, mip_b
         supersample: k.
         lighting: the light.
         mip_bias: added to every mip level.
-        label: (F,) int64 per-face label that separates surfaces for the uv differences (as `shade`'s).
     """
     k = supersample
     geometry = view.geometry
     fragments = view.fragments(1)
     filtered = box_prefiltered(mips, k)
+    # uv steps for the mip level within a surface: by material and object (`label`), a pixel beside a
+    # crease between faces of one material and object would read the step across it
+    surfaces = surface_ids(geometry).to(view.device)
     image = shade(fragments, view.verts, view.faces, geometry.uv, geometry.face_material, filtered,
-                  view.camera_T_world, view.intrinsics, lighting, face_label=label,
+                  view.camera_T_world, view.intrinsics, lighting, face_label=surfaces,
                   mip_bias=mip_bias - math.log2(k))  # fmt: skip
     mask, uniform = _refinement(view, k)
     height, width = fragments.size
     image = image.reshape(3, -1)
-    if uniform.numel():
-        # Beside a change of surface the 1× mip level reads a uv step across it (to another face of the
-        # same material and object) or none along an axis: these pixels take their face's own.
-        face_id = fragments.face_id.view(-1).index_select(0, uniform)
-        bary = fragments.bary[0].permute(2, 0, 1).reshape(3, -1).index_select(1, uniform)
-        colours = shade_samples(face_id, bary, uniform // width, uniform % width, view, filtered,
-                                view.intrinsics, lighting, mip_bias - math.log2(k))  # fmt: skip
-        image = image.index_copy(1, uniform, colours)
+    alone = alone_along_an_axis(surface_map(fragments, surfaces)).view(-1)
+    alone = uniform.index_select(0, alone.index_select(0, uniform).nonzero().view(-1))
+    if alone.numel():  # no step within the surface along an axis: these take the uv steps of their face
+        face_id = fragments.face_id.view(-1).index_select(0, alone)
+        bary = fragments.bary[0].permute(2, 0, 1).reshape(3, -1).index_select(1, alone)
+        colours = shade_samples(face_id, bary, alone // width, alone % width, view, filtered, view.intrinsics,
+                                lighting, mip_bias - math.log2(k))  # fmt: skip
+        image = image.index_copy(1, alone, colours)
     refined = mask.view(-1).nonzero().view(-1)
     if refined.numel() == 0:
         return image.view(3, height, width), mask
