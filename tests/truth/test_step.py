@@ -81,6 +81,18 @@ class TestStep:
         inside = (moved_depth >= 0.99 * corners.amin(0)) & (moved_depth <= 1.01 * corners.amax(0))
         assert inside[valid].float().mean() > 0.99
 
+    @pytest.mark.parametrize(("slow", "step"), [("S1T1", 4), ("S2T3", 2)])
+    def test_a_slow_sequence_stepped_is_the_fast_one(self, slow, step):
+        # the paper's speeds: S4 moves 4x (S2 2x) as far as S1 a frame, along the same road, and flow does
+        # not depend on the texture, so S1's pair (4 j, 4 j + 4) is S4's pair (j, j + 1)
+        fast = paper_sequence("S4T2", width=96, height=72)
+        for j in (0, 2):
+            got = render_pair(
+                paper_sequence(slow, width=96, height=72), step * j, step=step, outputs=("flow", "mask")
+            )
+            expected = render_pair(fast, j, outputs=("flow", "mask"))
+            assert same(got["flow"], expected["flow"]) and torch.equal(got["mask"], expected["mask"])
+
     def test_float32_agrees_with_float64(self):
         scene = paper_sequence("complex-S4T4", width=96, height=72)
         low = render_pair(scene, 0, step=4, outputs=("flow", "valid"))
