@@ -22,6 +22,8 @@ class Lighting:
         sun: irradiance of the sun (fraction of albedo at normal incidence), >= 0.
         ambient: ambient term added everywhere, >= 0.
         sky_horizon, sky_zenith: RGB in [0, 1] of the sky at the horizon and at 30° elevation and above.
+        colour: RGB >= 0, the colour of the light over the whole view (sun, ambient and the sky they
+            light), applied to the rendered image (`torchflow.render.formation`); (1, 1, 1): none.
     """
 
     sun_direction: tuple[float, float, float] = (-0.5, 0.35, 0.8)
@@ -29,6 +31,7 @@ class Lighting:
     ambient: float = 0.35
     sky_horizon: tuple[float, float, float] = (0.78, 0.85, 0.93)
     sky_zenith: tuple[float, float, float] = (0.42, 0.6, 0.85)
+    colour: tuple[float, float, float] = (1.0, 1.0, 1.0)
 
     def __post_init__(self):
         direction = _triple(self.sun_direction, "sun_direction")
@@ -46,6 +49,10 @@ class Lighting:
             if not all(0 <= c <= 1 for c in rgb):
                 raise UserError(f"Lighting.{name} must be RGB in [0, 1], got {rgb}")
             object.__setattr__(self, name, rgb)
+        colour = _triple(self.colour, "colour")
+        if not all(c >= 0 for c in colour):
+            raise UserError(f"Lighting.colour must be RGB >= 0, got {colour}")
+        object.__setattr__(self, "colour", colour)
 
 
 def _triple(value, name: str) -> tuple[float, float, float]:

@@ -10,7 +10,8 @@ A step k > 1 pairs `frame` with `frame + k` directly: each point is moved along 
 trajectory from one instant to the other (one rigid transform per object, as for k = 1), never by chaining
 one-frame flows, so the flow of a step carries no error accumulated over the frames between. Images of a
 scene with motion blur on (`torchflow.scene.factors.MotionBlur`) are averaged over the shutter
-(`torchflow.render.motion_blur`); the ground truth is the same with it on or off.
+(`torchflow.render.motion_blur`), then pass through the light's colour, fog, exposure and sensor
+(`torchflow.render.formation`); the ground truth is the same with any of them on or off.
 """
 
 from __future__ import annotations
@@ -21,6 +22,7 @@ import torch
 
 from torchflow.errors import UserError
 from torchflow.render import DEFAULT_BLUR_SIGMA, DEFAULT_SUPERSAMPLE, render_image
+from torchflow.render.formation import factor_images
 from torchflow.render.motion_blur import motion_blurred_image
 from torchflow.scene.lighting import Lighting
 from torchflow.scene.scene import Scene
@@ -56,10 +58,23 @@ OUTPUTS = frozenset(
         "image_right2",
         "class_id",
         "objects",
+        "image1_linear",
+        "image2_linear",
+        "image_right1_linear",
+        "image_right2_linear",
     }
 )
 STEREO_OUTPUTS = frozenset(
-    {"disparity", "disparity_next", "disparity_mask", "disparity_valid", "image_right1", "image_right2"}
+    {
+        "disparity",
+        "disparity_next",
+        "disparity_mask",
+        "disparity_valid",
+        "image_right1",
+        "image_right2",
+        "image_right1_linear",
+        "image_right2_linear",
+    }
 )
 DEFAULT_OUTPUTS = ("flow", "mask", "valid")
 _DEFAULTS = dict(
@@ -149,6 +164,9 @@ def render_pair(
                 disparity_mask == 0.
             "image1", "image2": (3, H, W) float32 RGB in [0, 1] of `frame` and `frame + step`;
                 "image_right1", "image_right2": the same of the right camera.
+            "image1_linear", "image2_linear", "image_right1_linear", "image_right2_linear": (3, H, W)
+                float32, the same images before the sensor's tone curve and the clamp (linear, may leave
+                [0, 1]; `torchflow.render.formation`); equal to the images when no factor is on.
             "class_id": (H, W) int64 `torchflow.scene.classes.SemanticClass` at each pixel of `frame`
                 (0 sky, 1 road, 2 lane marking, 3 sidewalk, 4 building, 5 vehicle, 6 other).
             "objects": per object of `scene.objects` (O of them), `torchflow.truth.semantics.
@@ -229,7 +247,7 @@ class _Frames:
             _forget_oldest(self.views, self.keep * 2 * self.cameras)
         return self.views[key]
 
-    def image(self, frame: int, camera: str = "left") -> torch.Tensor:
+    def image(self, frame: int, camera: str = "left", linear: bool = False) -> torch.Tensor:
         key = (frame, camera)
         if key not in self.images:
             # images are float32 whatever the ground truth's dtype
@@ -238,9 +256,10 @@ class _Frames:
                 image = motion_blurred_image(view, self.textures, render=render_image, **self.image_options)
             else:
                 image = render_image(view, self.textures, **self.image_options)
-            self.images[key] = image
+            # fog, light, exposure and sensor (displayed, linear); the image itself twice when all are off
+            self.images[key] = factor_images(image, view, lighting=self.image_options["lighting"])
             _forget_oldest(self.images, self.keep * self.cameras)
-        return self.images[key]
+        return self.images[key][linear]
 
     def pair(self, frame: int) -> dict:
         _check_frame(self.scene, frame, self.step)
@@ -268,9 +287,10 @@ class _Frames:
             result["objects"] = objects
         images = (("image1", 0, "left"), ("image2", 1, "left"), ("image_right1", 0, "right"),
                   ("image_right2", 1, "right"))  # fmt: skip
+        images += tuple((key + "_linear", k, camera) for key, k, camera in images)
         for key, k, camera in images:
             if key in self.outputs:
-                image = self.image(frame + k * self.step, camera)
+                image = self.image(frame + k * self.step, camera, linear=key.endswith("_linear"))
                 result[key] = image.clone() if self.shared else image
         return result
 
