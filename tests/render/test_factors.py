@@ -11,6 +11,7 @@ from torchflow.render.atmosphere import fog_image, optical_depth, ray_distance
 from torchflow.render.formation import factor_images
 from torchflow.render.sensor import noise_seed, sensor_linear, tone_curve, vignetting_map
 from torchflow.scene import Fog, LightChange, Sensor
+from torchflow.scene.lighting import Lighting
 from torchflow.scene.presets import paper_sequence
 from torchflow.truth import OUTPUTS, STEREO_OUTPUTS, render_pair
 from torchflow.view import FrameView
@@ -183,3 +184,59 @@ class TestLight:
         expected = fog_image(image, view, factors.fog) * 4.0 * 0.5
         torch.testing.assert_close(linear, expected)
         torch.testing.assert_close(shown, expected.clamp(0, 1))
+
+    def test_light_colour_tints_the_image(self, scene, plain):
+        lighting = Lighting(colour=(1.0, 0.8, 0.5))
+        out = render_pair(scene, 0, outputs=IMAGES, lighting=lighting, **SHARP)
+        expected = plain["image1"] * torch.tensor(lighting.colour)[:, None, None]
+        torch.testing.assert_close(out["image1"], expected.float())
+
+    def test_time_of_day_changes_images_not_truth(self, scene):
+        dusk = Lighting.at(20.0, latitude_deg=50.0)
+        truth = render_pair(scene, 0, outputs=TRUTH)
+        lit = render_pair(scene, 0, outputs=(*TRUTH, "image1"), lighting=dusk)
+        assert _same({k: lit[k] for k in truth}, truth)
+        noon = render_pair(scene, 0, outputs=("image1",), lighting=Lighting.at(12.0, latitude_deg=50.0))
+        assert lit["image1"].mean() < 0.6 * noon["image1"].mean()
+        assert lit["image1"][0].mean() > lit["image1"][2].mean()  # orange
+
+
+class TestTimeOfDay:
+    def test_from_sun_direction_and_colour(self):
+        high, low = Lighting.from_sun(90.0, 0.0), Lighting.from_sun(5.0, 90.0)
+        assert high.colour == (1.0, 1.0, 1.0) and math.isclose(high.sun, 0.65)
+        assert all(
+            math.isclose(a, b, abs_tol=1e-12) for a, b in zip(high.sun_direction, (0, 0, 1), strict=True)
+        )
+        el = math.radians(5.0)
+        assert all(
+            math.isclose(a, b, abs_tol=1e-12)
+            for a, b in zip(low.sun_direction, (0, math.cos(el), math.sin(el)), strict=True)
+        )
+        assert low.sun < 0.5 * high.sun and low.colour[0] == 1.0 and low.colour[2] < 0.5
+        assert Lighting.from_sun(-5.0, 0.0).sun == 0.0
+
+    def test_at_known_positions(self):
+        noon = Lighting.at(12.0, latitude_deg=40.0, day_of_year=81)  # equinox: declination ~0
+        elevation = math.degrees(math.asin(noon.sun_direction[2]))
+        assert abs(elevation - 50.0) < 0.5 and noon.sun_direction[0] < 0  # due south of a road heading north
+        rise = Lighting.at(6.0, latitude_deg=40.0, day_of_year=81)
+        assert abs(rise.sun_direction[2]) < 0.01 and rise.sun_direction[1] < -0.99  # due east: -y
+        east_road = Lighting.at(6.0, latitude_deg=40.0, day_of_year=81, road_heading_deg=90.0)
+        assert east_road.sun_direction[0] > 0.99
+
+    @pytest.mark.parametrize(
+        ("call", "name"),
+        [
+            (lambda: Lighting.at(25.0), "hour"),
+            (lambda: Lighting.at(12.0, latitude_deg=91.0), "latitude_deg"),
+            (lambda: Lighting.at(12.0, day_of_year=0), "day_of_year"),
+            (lambda: Lighting.from_sun(95.0, 0.0), "elevation_deg"),
+            (lambda: Lighting.from_sun(10.0, math.nan), "azimuth_deg"),
+            (lambda: Lighting.from_sun(10.0, 0.0, sun=-1.0), "sun"),
+            (lambda: Lighting(colour=(1.0, -0.1, 1.0)), "colour"),
+        ],
+    )
+    def test_bad_input_names_the_argument(self, call, name):
+        with pytest.raises(ValueError, match=name):
+            call()
