@@ -8,9 +8,9 @@ import pytest
 import torch
 
 import torchflow.truth.flow as flow_module
-import torchflow.truth.occlusion as occlusion_module
 import torchflow.truth.pair as pair_module
 import torchflow.view as view_module
+from tests.truth.test_occlusion import check_against_reference
 from torchflow import Intrinsics, rasterize
 from torchflow.scene import primitives, transforms
 from torchflow.scene.presets import PAPER_SEQUENCES, paper_sequence
@@ -297,60 +297,26 @@ class TestRenderPairErrors:
         assert math.isfinite(float(Keyframes([0.0], [torch.eye(4)]).pose(3.0)[0, 0]))
 
 
-def _occlusion_reference(face_dst, verts_dst, faces, intrinsics, face_src, u, v, z, candidates, tolerance):
-    """The module docstring's occlusion rule, one pixel at a time (slow; small images only)."""
-    height, width = face_dst.shape
-
-    def hidden(col, row, k):
-        """(occluded, unsure) of pixel k's point against the face seen at pixel centre (col, row)."""
-        if not (0 <= col < width and 0 <= row < height):
-            return False, False
-        other = int(face_dst[row, col])
-        if other < 0 or other == int(face_src[k]):
-            return False, False
-        depth, hit = occlusion_module.ray_triangle(
-            verts_dst, faces, torch.tensor([other]), u[k : k + 1], v[k : k + 1], intrinsics
-        )
-        nearer = bool(depth[0] < z[k] * (1 - tolerance))
-        return nearer and bool(hit[0]), nearer and not bool(hit[0])
-
-    occluded = torch.zeros(height * width, dtype=torch.bool)
-    second_stage = 0  # points found occluded only by the four-neighbour stage
-    for k in candidates.reshape(-1).nonzero().view(-1).tolist():
-        first, unsure = hidden(math.floor(u[k]), math.floor(v[k]), k)
-        if unsure:
-            col0, row0 = math.floor(u[k] - 0.5), math.floor(v[k] - 0.5)
-            first = any(hidden(col0 + dc, row0 + dr, k)[0] for dc in (0, 1) for dr in (0, 1))
-            second_stage += first
-        occluded[k] = first
-    return occluded.view(height, width), second_stage
-
-
 class TestPointFlowReference:
     @pytest.mark.parametrize(("name", "frame"), [("complex-S4T4", 8), ("S4T1", 8)])
-    def test_occlusion_matches_per_pixel_reference(self, monkeypatch, name, frame):
+    def test_occlusion_matches_every_face_reference(self, monkeypatch, name, frame):
+        """The mask's occluded pixels are those whose moved point a ray test against every face (float64,
+        tests/truth/test_occlusion.py) finds hidden: also behind faces no pixel centre sees."""
         scene = paper_sequence(name, width=64, height=48)
         seen = []
         real = flow_module.occluded
 
-        def capture(*args):
-            seen.append((args, real(*args)))
+        def capture(*args, **kwargs):
+            seen.append((args, real(*args, **kwargs)))
             return seen[-1][1]
 
         monkeypatch.setattr(flow_module, "occluded", capture)
         out = render_pair(scene, frame, outputs=("mask", "mask_backward"))
-        second_stage = 0
-        for args, occluded in seen:
-            fragments_dst, verts_dst, faces, intrinsics, face_src, u, v, z, candidates, tolerance = args
-            flat = [t.reshape(-1) for t in (face_src, u, v, z)]
-            expected, found_late = _occlusion_reference(
-                fragments_dst.face_id[0], verts_dst, faces, intrinsics, *flat, candidates, tolerance
-            )
-            second_stage += found_late
-            assert torch.equal(occluded, expected)
-        assert len(seen) == 2 and any(bool(occluded.any()) for _, occluded in seen)
-        assert bool(((out["mask"] == MASK_OCCLUDED) | (out["mask_backward"] == MASK_OCCLUDED)).any())
-        assert second_stage > 0  # the four-neighbour stage decides some pixel
+        assert len(seen) == 2
+        for (args, occluded), key in zip(seen, ("mask", "mask_backward"), strict=True):
+            check_against_reference(args, occluded)
+            assert torch.equal(out[key] == MASK_OCCLUDED, occluded)
+        assert any(bool(occluded.any()) for _, occluded in seen)
 
     def test_each_object_moves_with_its_own_motion(self):
         scene = paper_sequence("complex-S2T3", width=160, height=120)

@@ -77,7 +77,8 @@ def point_flow(
         fragments: Fragments of the source view (B = 1), whose `object_id` holds each pixel's object slot.
         motion: (O, 4, 4) float64 camera_dst_T_camera_src per object slot, or (1, 4, 4) for all.
         intrinsics: the camera (same for both views).
-        near: near plane; moved points with z < near are "behind the camera".
+        near: near plane; moved points with z < near are "behind the camera", and only surfaces in front
+            of it occlude.
         fragments_dst, verts_dst, faces: the destination view's Fragments and camera-space vertices, for
             the occlusion test; without them no mask is computed.
         occlusion_tolerance: relative depth margin.
@@ -139,6 +140,7 @@ def point_flow(
         z1,
         candidates,
         occlusion_tolerance,
+        near=near,
     )
     # The four cases are disjoint (occluded points are candidates), so the codes add up; uint8
     # arithmetic on the bool masks is much cheaper than masked writes.

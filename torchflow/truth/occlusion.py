@@ -1,77 +1,176 @@
 """The occlusion test of the ground truth: is a moved point hidden at the destination frame?
 
-A point X' (a pixel's point of frame t moved to the destination frame) is occluded when the exact ray
-through project(X') passes through another face (inside its triangle, not just its plane) nearer than X' by
-more than `occlusion_tolerance` · z' (relative; default 1e-3, i.e. 1 mm at 1 m). The faces tried are those
-visible at t + 1 at the pixel containing project(X') and, where that face is nearer but does not contain
-project(X'), at the four pixel centres around it. A point on its own surface gives a depth equal to z' up to
-rounding (~1e-6 relative in float32), so the tolerance only has to absorb rounding; checking containment
-keeps points beside a convex crease of their own surface visible. The test is exact whenever the face that
-is in front at project(X') is visible at one of those pixel centres; it can miss an occluder thinner than a
-pixel, or the sliver within half a pixel outside the outline of an occluder seen only there.
+The rule. A point X' (a pixel's point of frame t moved to the destination frame, at depth z') is
+occluded when the exact ray through its projection (u, v) meets a face other than the point's own,
+inside its triangle (not just its plane), at a depth in [near, z' · (1 - tolerance)): nearer than X'
+by more than `occlusion_tolerance` · z' (relative; default 1e-3, i.e. 1 mm at 1 m), and in front of
+the near plane, where the rasteriser draws it. A point on its own surface gives a depth equal to z' up
+to rounding (~1e-6 relative in float32), so the tolerance only has to absorb rounding; checking
+containment keeps points beside a convex crease of their own surface visible. The ray test
+(`ray_triangle`) runs in float64 whatever the dtype of the view.
+
+The guarantee: every face of the destination view is considered, also faces that cover no pixel centre
+near (u, v) (slivers, faces seen nearly edge-on, objects smaller than a pixel) and faces hidden at
+every pixel centre. The faces are found by a search that is conservative by 1e-4 px and by 1e-6 of
+every depth bound, and each is decided by the float64 `ray_triangle`, so the mask is that ray test run
+against every face, point by point; an independent float64 ray test agrees wherever its decision is
+not within ~1e-9 of an edge or of the depth limit (tests/truth/test_occlusion.py).
+
+How. `torchflow.truth.occluders.candidate_pairs` walks the faces' footprints over pixel squares and
+keeps a (face, pixel) pair only where a lower bound of the face's depth over the square is nearer than
+the farthest point landing in that pixel, and where the face is not proved to lie on or behind the
+plane that all the pixel's points lie on (`torchflow.truth.planes`). So most points are proved visible
+without any ray test. Each kept pair is joined with the points of its pixel, bounded again at the
+point itself, and the few pairs left are decided by `ray_triangle`.
+
+Cost (640×480, one thread, the paper's first pairs): see docs/benchmarks.md.
 """
 
 from __future__ import annotations
 
 import torch
 
+from torchflow.raster.coverage import budget_slices
+from torchflow.truth.occluders import NOT_OWNED, SLACK, candidate_pairs
+from torchflow.truth.planes import FacePlanes
+
 __all__ = ["occluded", "ray_triangle"]
 
 
-def occluded(fragments_dst, verts_dst, faces, intrinsics, face_src, u, v, z, candidates, tolerance):
+def occluded(
+    fragments_dst,
+    verts_dst,
+    faces,
+    intrinsics,
+    face_src,
+    u,
+    v,
+    z,
+    candidates,
+    tolerance,
+    *,
+    near: float = 0.05,
+    max_faces: int = 1 << 16,
+    max_pairs: int = 1 << 17,
+):
     """(H, W) bool: whether the moved points (u, v, z) of the `candidates` pixels are hidden at the
-    destination (see the module docstring); every input is (H, W), and candidates project inside the
-    image.
+    destination (the module docstring states the rule).
 
-    A face occludes a point when the ray through (u, v) passes through the face (inside its triangle)
-    nearer than z · (1 - tolerance). Candidates are the faces visible at the destination pixel centres
-    around (u, v): first the pixel containing (u, v); where its face is nearer but does not contain
-    (u, v) (a crease of the point's own surface, or another triangle of an occluder), the faces of the
-    four surrounding pixel centres are tried as well. The first test runs on every pixel at once (a
-    candidate's pixel (floor u, floor v) is inside the image, so no compaction is needed); only the
-    pixels whose seen face is another one go through `ray_triangle`.
+    Args:
+        fragments_dst: the destination view's Fragments (B = 1).
+        verts_dst: (V, 3) camera-space vertices of the destination view.
+        faces: (F, 3) int64.
+        intrinsics: the destination camera.
+        face_src: (H, W) int64, the face each point lies on (it never hides its own point).
+        u, v, z: (H, W) projection and depth of the moved points at the destination.
+        candidates: (H, W) bool, the pixels to test; their points project inside the image and have
+            z >= near.
+        tolerance: relative depth margin, in [0, 1).
+        near: the destination camera's near plane; faces hide points only where they are in front of it.
+        max_faces, max_pairs: faces set up at once, and search items or (face, point) tests expanded at
+            once; they bound the working memory (about 1 kB a face and 200 bytes an item).
+
+    Returns:
+        (H, W) bool, False outside `candidates`.
     """
     height, width = fragments_dst.face_id.shape[1:]
-    face_dst = fragments_dst.face_id[0].reshape(-1)
-    face_src, u, v, z = (t.reshape(-1) for t in (face_src, u, v, z))
-
-    def hidden_by(other, queries):
-        """(occluded, unsure) of the points `queries` (pixel indices) against faces `other`."""
-        depth, hit = ray_triangle(
-            verts_dst, faces, other, u.index_select(0, queries), v.index_select(0, queries), intrinsics
-        )
-        nearer = depth < z.index_select(0, queries) * (1 - tolerance)
-        return nearer & hit, nearer & ~hit
-
+    size = height * width
+    candidates = candidates.reshape(-1)
+    u, v, z, own = (t.reshape(-1) for t in (u, v, z, face_src))
+    xyz = tuple(verts_dst.detach()[:, k].to(torch.float64).contiguous() for k in range(3))
+    corners = tuple(faces[:, k].contiguous() for k in range(3))
+    planes = FacePlanes(xyz, corners, intrinsics)
     # For candidates (0 <= u < W, 0 <= v < H) truncation is floor; other pixels only need a safe index.
-    # int32 is ample for a pixel index and much cheaper to convert to than int64.
-    col = u.int().clamp_(0, width - 1)
-    row = v.int().clamp_(0, height - 1)
-    other = face_dst.index_select(0, row.mul_(width).add_(col))
-    # A point is never hidden by the face it lies on.
-    ask = (candidates.reshape(-1) & (other >= 0) & (other != face_src)).nonzero().view(-1)
-    occluded = torch.zeros(height * width, dtype=torch.bool, device=u.device)
-    if not ask.numel():
-        return occluded.view(height, width)
-    hit, unsure = hidden_by(other.index_select(0, ask), ask)
-    occluded.index_put_((ask,), hit)
-    sel = ask[unsure]
-    if sel.numel():
-        col0 = (u.index_select(0, sel) - 0.5).floor().long()
-        row0 = (v.index_select(0, sel) - 0.5).floor().long()
-        own = face_src.index_select(0, sel)
-        found = torch.zeros_like(sel, dtype=torch.bool)
-        for dc in (0, 1):
-            for dr in (0, 1):
-                c, r = col0 + dc, row0 + dr
-                inside_image = (c >= 0) & (c < width) & (r >= 0) & (r < height)
-                seen = face_dst.index_select(0, r.clamp(0, height - 1) * width + c.clamp(0, width - 1))
-                pick = (inside_image & (seen >= 0) & (seen != own)).nonzero().view(-1)
-                if pick.numel():
-                    hit = hidden_by(seen.index_select(0, pick), sel.index_select(0, pick))[0]
-                    found.index_put_((pick,), found.index_select(0, pick) | hit)
-        occluded.index_put_((sel,), found)
-    return occluded.view(height, width)
+    pixel = v.int().clamp_(0, height - 1).mul_(width).add_(u.int().clamp_(0, width - 1))
+    owner = _owners(planes, fragments_dst.face_id[0].reshape(-1), pixel, u, v, z, candidates, tolerance)
+    # The depth limit z (1 - tolerance) of the farthest point of each pixel (0 where none).
+    limit = torch.zeros(size, dtype=z.dtype, device=z.device)
+    limit.scatter_reduce_(0, pixel, z * candidates, "amax").mul_(1 - tolerance)
+    # A point not behind its plane by more than tolerance / 4 is hidden by nothing whose 1/z is at most
+    # `behind` times its plane's: (1 - tolerance / 4) over the rule's (1 - tolerance).
+    behind = (1 - tolerance / 4) / (1 - tolerance)
+    grid = (limit.view(height, width), owner.view(height, width))
+    pairs = candidate_pairs(
+        xyz, corners, planes, intrinsics, near, *grid, behind, max_faces=max_faces, max_items=max_pairs
+    )
+
+    hidden = torch.zeros(size, dtype=torch.bool, device=z.device)
+    for face, pair_pixel, *bound in _gathered(pairs, max_pairs):
+        for pair, point in _points_of(pair_pixel.long(), pixel, candidates, max_pairs):
+            # The face's depth bound at the point itself ends most pairs (a face beside the point's own
+            # in its plane) without a ray test.
+            pu, pv, pz = (t.index_select(0, point).to(torch.float64) for t in (u, v, z))
+            a, b, c, cap = (t.index_select(0, pair) for t in bound)
+            pair_face = face.index_select(0, pair)
+            keep = torch.minimum(a.mul_(pu).add_(b.mul_(pv)).add_(c), cap).mul_(pz) > (1 - SLACK) / (
+                1 - tolerance
+            )
+            keep &= (pair_face != own.index_select(0, point)) & ~hidden.index_select(0, point)
+            keep = keep.nonzero().view(-1)
+            if keep.numel() == 0:
+                continue
+            point, pair_face = point.index_select(0, keep), pair_face.index_select(0, keep)
+            pu, pv, pz = (t.index_select(0, keep) for t in (pu, pv, pz))
+            depth, inside = _ray_hits(xyz, corners, pair_face, pu, pv, intrinsics)
+            hit = inside & (depth >= near) & (depth < pz * (1 - tolerance))
+            hidden.index_fill_(0, point.masked_select(hit), True)
+    return hidden.view(height, width)
+
+
+def _owners(planes: FacePlanes, seen, pixel, u, v, z, candidates, tolerance) -> torch.Tensor:
+    """(H·W,) int32: the plane group that owns each pixel, -1 where no face is seen, `NOT_OWNED` where
+    a point landing in the pixel is behind the plane of that group by more than tolerance / 4 of its
+    depth.
+
+    A pixel's owner is the group of the face seen at its centre. A point lies on (or in front of) that
+    plane when 1/z >= iz_plane(u, v) · (1 - tolerance / 4), tested with an upper bound of iz_plane in
+    float32; a point of another surface passes only where that surface is as near as the plane.
+    """
+    group = torch.cat((planes.group.new_full((1,), -1), planes.group))
+    owner = group.index_select(0, seen + 1)
+    seen_at = seen.index_select(0, pixel).add_(1)
+    a, b, c = (t.index_select(0, seen_at) for t in planes.rep_plane)
+    off_plane = a.mul_(u).addcmul_(b, v).add_(c).mul_(z) > (1 - SLACK) / (1 - tolerance / 4)
+    elsewhere = (off_plane & candidates).nonzero().view(-1)
+    return owner.index_fill_(0, pixel.index_select(0, elsewhere).long(), NOT_OWNED)
+
+
+def _points_of(pair_pixel, pixel, candidates, budget: int):
+    """For pairs at pixels `pair_pixel` (each holding at least one candidate point), slices of
+    (pair, point) index pairs: every candidate point landing in each pair's pixel."""
+    size = candidates.numel()
+    asked = torch.zeros(size, dtype=torch.bool, device=pixel.device)
+    asked.index_fill_(0, pair_pixel, True)
+    point = (asked.index_select(0, pixel) & candidates).nonzero().view(-1)
+    point_pixel, order = torch.sort(pixel.index_select(0, point))
+    point = point.index_select(0, order)
+    distinct, counts = torch.unique_consecutive(point_pixel, return_counts=True)
+    slot = torch.empty(size, dtype=torch.int32, device=pixel.device)
+    slot.index_put_((distinct,), torch.arange(distinct.numel(), dtype=torch.int32, device=pixel.device))
+    slot = slot.index_select(0, pair_pixel)
+    count = counts.index_select(0, slot)
+    start = (torch.cumsum(counts, 0) - counts).index_select(0, slot)
+    for a, b in budget_slices(count, budget):
+        part = count[a:b]
+        total = int(part.sum())
+        pair = torch.repeat_interleave(torch.arange(a, b, device=pixel.device), part, output_size=total)
+        rank = torch.arange(total, device=pixel.device) - (torch.cumsum(part, 0) - part).index_select(
+            0, pair - a
+        )
+        yield pair, point.index_select(0, start.index_select(0, pair) + rank)
+
+
+def _gathered(blocks, budget: int):
+    """The blocks of tensors concatenated into blocks of at least `budget` rows (the last may be less)."""
+    held, rows = [], 0
+    for block in blocks:
+        held.append(block)
+        rows += block[0].shape[0]
+        if rows >= budget:
+            yield tuple(torch.cat(parts) for parts in zip(*held, strict=True))
+            held, rows = [], 0
+    if held:
+        yield tuple(torch.cat(parts) for parts in zip(*held, strict=True))
 
 
 def ray_triangle(verts_cam, faces, face_id, u, v, intrinsics):
@@ -86,9 +185,16 @@ def ray_triangle(verts_cam, faces, face_id, u, v, intrinsics):
     Returns:
         (depth (N,), inside (N,) bool): camera z where the ray meets the face's plane (+inf if parallel
         or behind the camera), and whether that point lies in the triangle (barycentrics >= 0). The
-        test is in 3D, so it holds for faces that cross the near plane.
+        test is in 3D, so it holds for faces that cross the near plane. It runs in the inputs' dtype;
+        `occluded` calls it in float64.
     """
-    p = [verts_cam.index_select(0, faces[:, k].index_select(0, face_id)).unbind(1) for k in range(3)]
+    xyz = tuple(verts_cam[:, k].contiguous() for k in range(3))
+    return _ray_hits(xyz, tuple(faces[:, k].contiguous() for k in range(3)), face_id, u, v, intrinsics)
+
+
+def _ray_hits(xyz, corners, face_id, u, v, intrinsics):
+    """`ray_triangle` with the vertices' coordinates and the faces' corners as contiguous columns."""
+    p = [tuple(t.index_select(0, c.index_select(0, face_id)) for t in xyz) for c in corners]
     rx = (u - intrinsics.cx) / intrinsics.fx
     ry = (v - intrinsics.cy) / intrinsics.fy
 
