@@ -5,26 +5,46 @@ otherwise) is rendered plain and with each chosen factor at its default strength
 of each in turn per round, so that both share the machine's state; the median over the rounds is
 reported with the ratio to the plain pair. Motion blur also reports the sub-frame count N of each image
 (`torchflow.render.motion_blur.blur_samples`) and the largest image-space path D over the shutter that
-chose it: its images cost about N times the plain ones, the ground truth the same.
+chose it: its images cost about N times the plain ones, the ground truth the same. Fog, light and the
+sensor act once on each rendered image (`torchflow.render.formation`): for them the time of that step
+alone on frame 0's image is reported too (median of 10), as the pair's difference is within the run-to-run
+variation of a pair; "light" is an evening sun (`Lighting.at(19.0)`, 8° up) with an exposure change of
+half a stop a frame.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import statistics
 import time
 
 import torch
 
+from torchflow.render.formation import factor_images
 from torchflow.render.motion_blur import DEFAULT_SHUTTER, blur_samples, shutter_displacement
-from torchflow.scene.factors import MotionBlur
+from torchflow.scene.factors import Fog, LightChange, MotionBlur, Sensor
+from torchflow.scene.lighting import Lighting
 from torchflow.scene.presets import paper_sequence
 from torchflow.truth import render_pair
 from torchflow.view import FrameView
 
 CASES = ("S1T1", "S4T4", "complex-S4T4")
 OUTPUTS = ("flow", "mask", "valid", "image1", "image2")
-FACTORS = {"blur": {"motion_blur": MotionBlur(shutter=DEFAULT_SHUTTER)}}
-"""Factor name -> the `Scene.with_factors` changes of its default strength."""
+FACTORS = {
+    "blur": {"motion_blur": MotionBlur(shutter=DEFAULT_SHUTTER)},
+    "fog": {"fog": Fog(density=0.02)},
+    "light": {"light_change": LightChange(exposure_per_frame=0.5), "lighting": Lighting.at(19.0)},
+    "sensor": {"sensor": Sensor(shot=1e-3, read=5e-3, vignetting=0.5, gamma=2.2)},
+}
+"""Factor name -> the `Scene.with_factors` changes of its default strength ("lighting": the scene's)."""
+
+
+def with_factor(scene, changes: dict):
+    """`scene` with the changes of one `FACTORS` entry."""
+    changes = dict(changes)
+    lighting = changes.pop("lighting", None)
+    scene = scene.with_factors(**changes)
+    return scene if lighting is None else dataclasses.replace(scene, lighting=lighting)
 
 
 def bench_factors(
@@ -35,7 +55,7 @@ def bench_factors(
     rows = []
     for name in cases:
         plain = paper_sequence(name, width=size[1], height=size[0])
-        scenes = {"plain": plain, **{f: plain.with_factors(**FACTORS[f]) for f in factors}}
+        scenes = {"plain": plain, **{f: with_factor(plain, FACTORS[f]) for f in factors}}
 
         def pair(scene):
             return render_pair(scene, 0, outputs=OUTPUTS, supersample=supersample, device=device)
@@ -71,6 +91,17 @@ def bench_factors(
                     f", shutter {blur.shutter:g}: {row['samples'][0]} and {row['samples'][1]} samples "
                     f"(paths up to {max(row['displacement_px']):.1f} px)"
                 )
+            else:
+                scene = scenes[factor]
+                view = FrameView.of(scene, 0, device=device)
+                image = pair(scene)["image1"]
+                step = []
+                for _ in range(10):
+                    start = time.perf_counter()
+                    factor_images(image, view)
+                    step.append((time.perf_counter() - start) * 1e3)
+                row["factor_step_ms"] = statistics.median(step)
+                detail = f", the factor's own step {row['factor_step_ms']:.1f} ms a frame"
             rows.append(row)
             print(
                 f"factors {name:>13} {size[1]}x{size[0]} {factor}: {row['factor_ms']:.0f} ms per pair "

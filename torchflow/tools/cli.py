@@ -564,7 +564,8 @@ def _add_bench_factors(sub) -> None:
     from torchflow.tools.bench_factors import CASES, FACTORS, bench_factors
 
     factors = _command(
-        sub, "factors", "time a pair with image-formation factors on (motion blur) beside the plain pair",
+        sub, "factors",
+        "time a pair with image-formation factors on (blur, fog, light, sensor) beside the plain pair",
         cmd_bench_factors,
     )  # fmt: skip
     _add_cases(factors, CASES, "paper sequences")
