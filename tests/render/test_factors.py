@@ -161,6 +161,15 @@ class TestSensor:
         assert out["image1_linear"].max() > 1
         torch.testing.assert_close(out["image1"], linear.clamp(0, 1) ** (1 / 2.2))
 
+    def test_linear_image_round_trips_through_exr(self, scene, tmp_path):
+        from torchflow.io.exr import read_exr, write_exr
+
+        bright = scene.with_factors(sensor=Sensor(gain=4.0, read=0.01))
+        linear = render_pair(bright, 0, outputs=("image1_linear",), **SHARP)["image1_linear"]
+        write_exr(tmp_path / "linear.exr", dict(zip("RGB", linear, strict=True)))
+        back = read_exr(tmp_path / "linear.exr")
+        assert linear.max() > 1 and torch.equal(torch.stack([back[c] for c in "RGB"]), linear)
+
     def test_tone_curve(self):
         x = torch.tensor([-0.2, 0.0, 0.25, 1.0, 1.7])
         assert torch.equal(tone_curve(x, 1.0), x.clamp(0, 1))
