@@ -173,9 +173,11 @@ class LightChange:
 
 @dataclass(frozen=True)
 class Sensor:
-    """A camera sensor on the linear image: photon shot noise (Poisson-like, variance `shot` · value),
-    read noise (standard deviation `read`), a gain, vignetting (cos⁴-like falloff of strength
-    `vignetting` at the corners) and an output tone curve (`gamma`; 1 keeps the values linear)."""
+    """A camera sensor on the linear image x (`torchflow.render.sensor`; Foi et al., IEEE TIP 2008, and
+    EMVA 1288): y = gain · (V x + n), n ~ N(0, `shot` · V x + `read`²) (shot noise growing with the
+    signal, read noise of standard deviation `read`), V = 1 − `vignetting` · (1 − cos⁴ θ), then the tone
+    curve clamp(y, 0, 1)^(1 / `gamma`) (1 keeps the values linear); the noise is seeded by (`seed`, frame,
+    camera)."""
 
     shot: float = 0.0
     read: float = 0.0
