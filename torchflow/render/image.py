@@ -26,6 +26,7 @@ from torchflow.raster import edge_topology
 from torchflow.render.blur import optical_blur
 from torchflow.render.cache import IdentityCache
 from torchflow.render.shading import shade
+from torchflow.render.shadows import sun_shadow_map
 from torchflow.render.supersample import adaptive_image
 from torchflow.render.texturing import mip_textures
 from torchflow.scene.lighting import Lighting
@@ -60,8 +61,12 @@ def render_image(
     blur_sigma: float = DEFAULT_BLUR_SIGMA,
     mip_bias: float = DEFAULT_MIP_BIAS,
     silhouettes: bool = False,
+    shadow_map=None,
 ) -> torch.Tensor:
     """(3, H, W) image of one frame view, differentiable in the view's vertices.
+
+    The scene's `Materials` and `Shadows` factors (`view.scene.factors`) act here, on every pixel and
+    subsample alike (`torchflow.render.shading.factor_colour`).
 
     Args:
         view: the frame (`torchflow.view.FrameView.of(scene, frame, ...)`); its Fragments at the
@@ -86,6 +91,8 @@ def render_image(
             also differentiable where visibility changes: outlines against the sky and objects passing
             in front of others (~10 ms at 640×480; off by default, and nothing is computed when off).
             It needs the dense k× raster, so an image with silhouettes is supersampled in "full" mode.
+        shadow_map: the frame's `torchflow.render.shadows.ShadowMap` when the scene's Shadows are on (made
+            from the view when not given; a stereo pair's two cameras share the left one's).
 
     Returns:
         (3, H, W) in the view's dtype, in [0, 1].
@@ -103,8 +110,13 @@ def render_image(
     mips = mip_textures(scene.textures if textures is None else textures, device)
     light = scene.lighting if lighting is None else lighting
     geometry = view.geometry
+    materials = scene.factors.materials
+    if not scene.factors.shadows.on:
+        shadow_map = None
+    else:
+        shadow_map = sun_shadow_map(view) if shadow_map is None else shadow_map.seen_from(view.world_T_camera)
     if supersample > 1 and supersample_mode == "adaptive" and not silhouettes:
-        image, _ = adaptive_image(view, mips, supersample, light, mip_bias)
+        image, _ = adaptive_image(view, mips, supersample, light, mip_bias, materials, shadow_map)
         return optical_blur(image, blur_sigma)
     # Surfaces are told apart for the uv differences by material and object together.
     label = geometry.face_material * (int(geometry.face_slot.max()) + 1 if geometry.face_slot.numel() else 1)
@@ -112,7 +124,8 @@ def render_image(
     fragments = view.fragments(supersample)
     intrinsics = view.intrinsics_at(supersample)
     image = shade(fragments, view.verts, view.faces, geometry.uv, geometry.face_material, mips,
-                  view.camera_T_world, intrinsics, light, face_label=label, mip_bias=mip_bias)  # fmt: skip
+                  view.camera_T_world, intrinsics, light, face_label=label, mip_bias=mip_bias,
+                  materials=materials, shadow_map=shadow_map)  # fmt: skip
     if silhouettes:
         topology = _TOPOLOGIES.get(
             [geometry],

@@ -4,6 +4,11 @@ Shading is view-independent (albedo × (ambient + sun · max(0, n · l)), with n
 towards the camera), so a surface point has the same colour in every frame and brightness constancy,
 which the back-warp validation measures, holds by construction. Textures are sampled with trilinear
 mipmapping from one atlas image (`torchflow.render.texturing`).
+
+Two factors change that where they are on (`factor_colour`): `Materials` adds a view-dependent
+specular term on chosen materials and darkens a wet road (`torchflow.render.specular`), and `Shadows`
+takes the sun's term away where the sun's shadow map sees something nearer to the sun
+(`torchflow.render.shadows`). Off, the colour is the Lambertian one above to the bit.
 """
 
 from __future__ import annotations
@@ -13,10 +18,12 @@ import math
 import torch
 
 from torchflow.raster.fragments import Fragments
+from torchflow.render.specular import blinn_phong, material_tables
 from torchflow.render.texturing import check_slots, mip_level, texture_atlas
+from torchflow.scene.factors import Materials
 from torchflow.scene.lighting import Lighting
 
-__all__ = ["shade", "sky_image"]
+__all__ = ["factor_colour", "face_normals", "shade", "sky_image"]
 
 
 def shade(
@@ -31,6 +38,8 @@ def shade(
     lighting: Lighting | None = None,
     face_label: torch.Tensor | None = None,
     mip_bias: float = 0.0,
+    materials: Materials | None = None,
+    shadow_map=None,
 ) -> torch.Tensor:
     """Colour one view (B = 1) from its Fragments.
 
@@ -48,6 +57,9 @@ def shade(
         face_label: optional (F,) int64 label that separates surfaces for the uv differences
             (default: the material).
         mip_bias: added to every pixel's mip level (> 0 is blurrier texture, less aliasing).
+        materials: the specular and wet-road factor (`factor_colour`); default off.
+        shadow_map: the view's `torchflow.render.shadows.ShadowMap` when the sun casts shadows; default
+            none.
 
     Every pixel is shaded in one dense pass (an empty pixel reads a dummy face 0 of every per-face table,
     shifted by one as in the rasteriser, and gets the sky), so no pixel list is gathered or scattered.
@@ -67,14 +79,14 @@ def shade(
             return sky_image(intrinsics, camera_T_world, lighting, device, dtype)
     face1 = (fragments.face_id[0] + 1).view(-1).to(torch.int32)  # 0: no surface
     bary = fragments.bary[0].permute(2, 0, 1).reshape(3, -1)  # the rasteriser's planar storage; 0 if empty
-    materials = face_material.to(device)
+    on_device = face_material.to(device)
     atlas = texture_atlas(textures, device)
-    face_slot = atlas.slots_of(materials, strict=False)
+    face_slot = atlas.slots_of(on_device, strict=False)
     if face_slot.numel() and int(face_slot.min()) < 0:  # only the visible faces need a texture
         seen = torch.zeros(face_slot.shape[0] + 1, dtype=torch.bool, device=device)
         seen.index_fill_(0, face1.long(), True)
         visible = seen[1:].nonzero().view(-1)
-        check_slots(face_slot.index_select(0, visible), materials.index_select(0, visible))
+        check_slots(face_slot.index_select(0, visible), on_device.index_select(0, visible))
 
     def per_pixel(table: torch.Tensor, empty) -> torch.Tensor:
         """(P,) values of a per-face (F,) table at every pixel, `empty` where no surface."""
@@ -86,7 +98,7 @@ def shade(
     for k in range(3):
         du, dv = (per_pixel(face_uv[:, k, c], 0.0) * bary[k] for c in range(2))
         u, v = (du, dv) if u is None else (u + du, v + dv)
-    label = materials if face_label is None else face_label.to(device)
+    label = on_device if face_label is None else face_label.to(device)
     same = per_pixel(label, -1).view(height, width)
     slots = per_pixel(torch.where(face_slot >= 0, face_slot, 0), 0)
     per_metre = atlas.texels_per_metre.to(dtype)
@@ -94,21 +106,92 @@ def shade(
     level = mip_level(u.view(height, width), v.view(height, width), same, texels_u, texels_v, mip_bias)
 
     # Flat Lambertian shading per face, with the normal turned towards the camera.
-    p0, p1, p2 = (verts_cam.to(torch.float64)[faces[:, k]] for k in range(3))
-    normal = torch.linalg.cross(p1 - p0, p2 - p0)
-    normal = normal / normal.norm(dim=1, keepdim=True).clamp(min=1e-30)
-    normal = torch.where(((normal * p0).sum(1, keepdim=True) > 0), -normal, normal)
+    normal = face_normals(verts_cam, faces)
     sun = torch.as_tensor(lighting.sun_direction, dtype=torch.float64, device=device)
     sun_cam = camera_T_world[:3, :3].to(device) @ (sun / sun.norm())
-    face_light = (lighting.ambient + lighting.sun * (normal @ sun_cam).clamp(min=0)).to(dtype)
-
-    colour = atlas.sample_planar(slots, u, v, level.view(-1)) * per_pixel(face_light, 0.0)
+    materials = Materials() if materials is None else materials
+    if materials.on or shadow_map is not None:
+        rx, ry = intrinsics.pixel_rays(dtype, device)
+        rx, ry = rx.expand(height, width).reshape(-1), ry[:, None].expand(height, width).reshape(-1)
+        texture = atlas.sample_planar(slots, u, v, level.view(-1))
+        colour = factor_colour(texture, face1, bary, rx, ry, verts_cam, faces, normal, sun_cam, face_material,
+                               lighting, materials, shadow_map)  # fmt: skip
+    else:
+        face_light = (lighting.ambient + lighting.sun * (normal @ sun_cam).clamp(min=0)).to(dtype)
+        colour = atlas.sample_planar(slots, u, v, level.view(-1)) * per_pixel(face_light, 0.0)
     image = colour.clamp_(0, 1).view(3, height, width)
     if open_rows.numel():  # the sky, computed only over the rows that show some
         r0, r1 = int(open_rows[0]), int(open_rows[-1]) + 1
         sky = sky_image(intrinsics, camera_T_world, lighting, device, dtype, rows=(r0, r1))
         image[:, r0:r1] = torch.where(covered[r0:r1], image[:, r0:r1], sky)
     return image
+
+
+def face_normals(verts_cam: torch.Tensor, faces: torch.Tensor) -> torch.Tensor:
+    """(F, 3) float64 unit normal of every face in camera axes, turned towards the camera."""
+    p0, p1, p2 = (verts_cam.to(torch.float64)[faces[:, k]] for k in range(3))
+    normal = torch.linalg.cross(p1 - p0, p2 - p0)
+    normal = normal / normal.norm(dim=1, keepdim=True).clamp(min=1e-30)
+    return torch.where(((normal * p0).sum(1, keepdim=True) > 0), -normal, normal)
+
+
+def factor_colour(
+    texture: torch.Tensor,
+    face1: torch.Tensor,
+    bary: torch.Tensor,
+    rx: torch.Tensor,
+    ry: torch.Tensor,
+    verts_cam: torch.Tensor,
+    faces: torch.Tensor,
+    normal: torch.Tensor,
+    sun_cam: torch.Tensor,
+    face_material: torch.Tensor,
+    lighting: Lighting,
+    materials: Materials,
+    shadow_map=None,
+) -> torch.Tensor:
+    """(3, P) colour of P points (pixels or subsamples) with the Materials and Shadows factors:
+
+        texture · a · (ambient + sun · max(0, n · l) · S) + k_s · sun · max(0, n · h)^s · [n · l > 0] · S,
+
+    a and k_s the albedo scale and specular strength of each face's material
+    (`torchflow.render.specular.material_tables`), S the sun's share at the point
+    (`torchflow.render.shadows.ShadowMap.sun_share`; 1 without shadows). `shade` and the adaptive path's
+    `shade_samples` both colour through it, so a factor acts the same on every sample.
+
+    Args:
+        texture: (3, P) texture colour; face1: (P,) int32 visible face + 1 (0: none); bary: (3, P) its
+            perspective-correct barycentrics; rx, ry: (P,) each point's ray, normalised to z = 1.
+        verts_cam, faces: the view's camera-space vertices (V, 3) and faces (F, 3).
+        normal: (F, 3) float64 (`face_normals`); sun_cam: (3,) float64 unit direction towards the sun in
+            camera axes; face_material: (F,) int64.
+        lighting, materials, shadow_map: the light and the two factors (`shade`).
+    """
+    dtype = texture.dtype
+
+    def per_point(table: torch.Tensor) -> torch.Tensor:
+        return torch.cat((table.new_zeros(1), table)).index_select(0, face1)
+
+    albedo, strength = material_tables(face_material.to(face1.device), materials, dtype)
+    n_l = normal @ sun_cam
+    direct = per_point((lighting.sun * n_l.clamp(min=0)).to(dtype) * albedo)
+    share = None
+    if shadow_map is not None:
+        points = [None] * 3
+        for k in range(3):  # the visible point, from the perspective-correct barycentrics
+            corner = verts_cam.to(dtype).index_select(0, faces[:, k])
+            for c in range(3):
+                term = per_point(corner[:, c]) * bary[k]
+                points[c] = term if points[c] is None else points[c] + term
+        share = shadow_map.sun_share(points, per_point(shadow_map.face_bias(normal, sun_cam).to(dtype)))
+        direct = direct * share
+    colour = texture * (per_point(lighting.ambient * albedo) + direct)
+    highlight = (n_l > 0).to(dtype) * strength * lighting.sun
+    if materials.on and bool(highlight.any()):
+        normal_at = tuple(per_point(normal[:, c].to(dtype)) for c in range(3))
+        highlight = blinn_phong(normal_at, rx, ry, sun_cam, materials.shininess) * per_point(highlight)
+        colour = colour + (highlight if share is None else highlight * share)
+    return colour
 
 
 def sky_image(

@@ -37,8 +37,9 @@ from torchflow.render.cache import IdentityCache
 from torchflow.render.footprint import surface_siblings, uniform_footprints
 from torchflow.render.refine import alone_along_an_axis, refine_mask, surface_ids, surface_map
 from torchflow.render.run_raster import rasterize_subsamples
-from torchflow.render.shading import shade
+from torchflow.render.shading import face_normals, factor_colour, shade
 from torchflow.render.texturing import MipTexture, check_slots, texture_atlas
+from torchflow.scene.factors import Materials
 from torchflow.scene.lighting import Lighting
 
 __all__ = ["adaptive_image", "box_prefiltered", "refined_pixels", "shade_samples"]
@@ -91,7 +92,8 @@ def _refinement(view, k: int):
     return mask, uniform
 
 
-def adaptive_image(view, mips: dict, supersample: int, lighting: Lighting, mip_bias: float):
+def adaptive_image(view, mips: dict, supersample: int, lighting: Lighting, mip_bias: float,
+                   materials: Materials | None = None, shadow_map=None):  # fmt: skip
     """The (3, H, W) image of `view` before blur, adaptively supersampled k = `supersample` (2 or 4),
     and the (H, W) bool mask of the refined pixels.
 
@@ -101,6 +103,8 @@ def adaptive_image(view, mips: dict, supersample: int, lighting: Lighting, mip_b
         supersample: k.
         lighting: the light.
         mip_bias: added to every mip level.
+        materials, shadow_map: the Materials and Shadows factors, as `shade`'s (default off); every pixel
+            and subsample is coloured with them.
     """
     k = supersample
     geometry = view.geometry
@@ -111,7 +115,7 @@ def adaptive_image(view, mips: dict, supersample: int, lighting: Lighting, mip_b
     surfaces = surface_ids(geometry).to(view.device)
     image = shade(fragments, view.verts, view.faces, geometry.uv, geometry.face_material, filtered,
                   view.camera_T_world, view.intrinsics, lighting, face_label=surfaces,
-                  mip_bias=mip_bias - math.log2(k))  # fmt: skip
+                  mip_bias=mip_bias - math.log2(k), materials=materials, shadow_map=shadow_map)  # fmt: skip
     mask, uniform = _refinement(view, k)
     height, width = fragments.size
     image = image.reshape(3, -1)
@@ -121,7 +125,7 @@ def adaptive_image(view, mips: dict, supersample: int, lighting: Lighting, mip_b
         face_id = fragments.face_id.view(-1).index_select(0, alone)
         bary = fragments.bary[0].permute(2, 0, 1).reshape(3, -1).index_select(1, alone)
         colours = shade_samples(face_id, bary, alone // width, alone % width, view, filtered, view.intrinsics,
-                                lighting, mip_bias - math.log2(k))  # fmt: skip
+                                lighting, mip_bias - math.log2(k), materials, shadow_map)  # fmt: skip
         image = image.index_copy(1, alone, colours)
     refined = mask.view(-1).nonzero().view(-1)
     if refined.numel() == 0:
@@ -130,12 +134,13 @@ def adaptive_image(view, mips: dict, supersample: int, lighting: Lighting, mip_b
     samples = rasterize_subsamples(view.verts, view.faces, view.intrinsics, mask, k, near=view.near,
                                    face_solid=view.face_solid)  # fmt: skip
     colours = shade_samples(samples.face_id, samples.bary, samples.row, samples.col, view, mips, intrinsics,
-                            lighting, mip_bias)  # fmt: skip
+                            lighting, mip_bias, materials, shadow_map)  # fmt: skip
     means = colours.view(3, -1, k * k).mean(2)
     return image.index_copy(1, refined, means).view(3, height, width), mask
 
 
-def shade_samples(face_id, bary, row, col, view, mips: dict, intrinsics, lighting: Lighting, mip_bias):
+def shade_samples(face_id, bary, row, col, view, mips: dict, intrinsics, lighting: Lighting, mip_bias,
+                  materials: Materials | None = None, shadow_map=None):  # fmt: skip
     """(3, N) colours of N = P·k² subsamples in block order (P pixels, each k × k row-major), as `shade`
     colours the pixels of a k× raster, with each mip level from the uv steps of its own face to the next
     subsample along x and along y (`shade` takes them from the neighbouring subsamples, the same where
@@ -144,19 +149,19 @@ def shade_samples(face_id, bary, row, col, view, mips: dict, intrinsics, lightin
     Args:
         face_id: (N,) int64 visible face (-1: the sky); bary: (3, N) its barycentrics.
         row, col: (N,) int64 pixel of each subsample in the k× image of `intrinsics`.
-        view, mips, lighting, mip_bias: as `adaptive_image`'s.
+        view, mips, lighting, mip_bias, materials, shadow_map: as `adaptive_image`'s.
     """
     device, dtype = view.device, bary.dtype
     geometry = view.geometry
-    materials = geometry.face_material.to(device)
+    face_material = geometry.face_material.to(device)
     atlas = texture_atlas(mips, device)
-    face_slot = atlas.slots_of(materials, strict=False)
+    face_slot = atlas.slots_of(face_material, strict=False)
     face1 = (face_id + 1).to(torch.int32)
     if face_slot.numel() and int(face_slot.min()) < 0:  # only the visible faces need a texture
         seen = torch.zeros(face_slot.shape[0] + 1, dtype=torch.bool, device=device)
         seen.index_fill_(0, face1.long(), True)
         visible = seen[1:].nonzero().view(-1)
-        check_slots(face_slot.index_select(0, visible), materials.index_select(0, visible))
+        check_slots(face_slot.index_select(0, visible), face_material.index_select(0, visible))
 
     def per_sample(table: torch.Tensor, empty) -> torch.Tensor:
         return torch.cat((table.new_full((1,), empty), table)).index_select(0, face1)
@@ -170,15 +175,20 @@ def shade_samples(face_id, bary, row, col, view, mips: dict, intrinsics, lightin
     level = _mip_levels(face_id, row, col, view, atlas, slots, intrinsics, mip_bias)
 
     # Flat Lambertian shading per face, with the normal turned towards the camera (as `shade`).
-    p0, p1, p2 = (view.verts.to(torch.float64)[view.faces[:, c]] for c in range(3))
-    normal = torch.linalg.cross(p1 - p0, p2 - p0)
-    normal = normal / normal.norm(dim=1, keepdim=True).clamp(min=1e-30)
-    normal = torch.where(((normal * p0).sum(1, keepdim=True) > 0), -normal, normal)
+    normal = face_normals(view.verts, view.faces)
     sun = torch.as_tensor(lighting.sun_direction, dtype=torch.float64, device=device)
     camera_T_world = view.camera_T_world
     sun_cam = camera_T_world[:3, :3].to(device) @ (sun / sun.norm())
-    face_light = (lighting.ambient + lighting.sun * (normal @ sun_cam).clamp(min=0)).to(dtype)
-    colour = atlas.sample_planar(slots, u, v, level.view(-1)) * per_sample(face_light, 0.0)
+    materials = Materials() if materials is None else materials
+    if materials.on or shadow_map is not None:
+        rx = ((col.to(torch.float64) + 0.5 - intrinsics.cx) / intrinsics.fx).to(dtype)
+        ry = ((row.to(torch.float64) + 0.5 - intrinsics.cy) / intrinsics.fy).to(dtype)
+        texture = atlas.sample_planar(slots, u, v, level.view(-1))
+        colour = factor_colour(texture, face1, bary, rx, ry, view.verts, view.faces, normal, sun_cam,
+                               face_material, lighting, materials, shadow_map)  # fmt: skip
+    else:
+        face_light = (lighting.ambient + lighting.sun * (normal @ sun_cam).clamp(min=0)).to(dtype)
+        colour = atlas.sample_planar(slots, u, v, level.view(-1)) * per_sample(face_light, 0.0)
     colour = colour.clamp(0, 1)
 
     # The sky of `torchflow.render.sky_image`, at the rays of the subsamples that see it.

@@ -112,13 +112,15 @@ class Fog:
 
 @dataclass(frozen=True)
 class Materials:
-    """View-dependent reflection on chosen materials (a specular term over the Lambertian albedo), so
-    that brightness constancy breaks where it breaks on real car paint, glass and wet roads.
+    """View-dependent reflection on chosen materials: a Blinn-Phong highlight over the Lambertian albedo
+    (`torchflow.render.specular`), so that brightness constancy breaks where it breaks on real car
+    paint, glass and wet roads.
 
     Attributes:
-        specular: strength of the specular term on car paint and glass (0: off).
-        shininess: its exponent (higher: a tighter highlight).
-        wet_road: 0 dry .. 1 wet: the road's specular strength and darkening.
+        specular: k_s, the strength of the highlight on car paint and glass (>= 0; 0: none).
+        shininess: its exponent s (>= 1; higher: a tighter highlight), on every glossy material.
+        wet_road: 0 dry .. 1 wet: the road's highlight (k_s = wet_road · `WET_SPECULAR`) and the darkening
+            of its albedo (by wet_road · `WET_DARKENING`).
     """
 
     specular: float = 0.0
@@ -138,10 +140,19 @@ class Materials:
 @dataclass(frozen=True)
 class Shadows:
     """The sun's shadows of buildings and vehicles, by a shadow map rendered from the sun with torchflow's
-    own rasteriser; a shadowed point keeps only the ambient light (times `darkness` of the sun's term)."""
+    own rasteriser once a frame (`torchflow.render.shadows`); a shadowed point keeps the ambient light
+    and `darkness` of the sun's term.
+
+    Attributes:
+        enabled: whether the sun casts shadows.
+        resolution: texels along the longer side of the map (>= 16); the texel is the power of two in
+            metres that fits the region the camera sees (0.25 m at 1024 for the paper's street).
+        darkness: the share of the sun's light a shadowed point keeps, in [0, 1] (0: the sun's term is
+            gone).
+    """
 
     enabled: bool = False
-    resolution: int = 2048
+    resolution: int = 1024
     darkness: float = 0.0
 
     def __post_init__(self):
