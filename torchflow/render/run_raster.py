@@ -116,21 +116,21 @@ class _Pixels:
     before every pixel (so the runs a span meets are two lookups away)."""
 
     def __init__(self, mask: torch.Tensor):
-        flat = mask.reshape(-1)
-        self.index = flat.nonzero().view(-1)  # flat index of every wanted pixel, row-major
+        width = mask.shape[1]
+        self.mask = mask.reshape(-1)
+        self.index = self.mask.nonzero().view(-1)  # flat index of every wanted pixel, row-major
         self.count = self.index.numel()
-        self.mask = flat.to(torch.int32)
-        starts = mask.clone()
-        starts[:, 1:] &= ~mask[:, :-1]
-        ends = mask.clone()
-        ends[:, :-1] &= ~mask[:, 1:]
-        self.run_start = starts.view(-1).nonzero().view(-1)  # flat 1× index of each run's first pixel
-        self.run_end = ends.view(-1).nonzero().view(-1) + 1  # one past each run's last pixel
-        self.runs_upto = torch.cumsum(starts.view(-1), 0, dtype=torch.int32)  # runs starting up to a pixel
-        lengths = self.run_end - self.run_start
-        self.run_rank = torch.cumsum(lengths, 0) - lengths  # rank of each run's first pixel among all
-        self.run_col = self.run_start % mask.shape[1]  # column of each run's first pixel
+        index = self.index
+        # A run starts where the index is not one past the previous one, or at the start of a row.
+        starts = torch.ones(self.count, dtype=torch.bool, device=mask.device)
+        starts[1:] = (index[1:] != index[:-1] + 1) | (index[1:] % width == 0)
+        self.run_rank = starts.nonzero().view(-1)  # rank of each run's first pixel among all
+        self.run_start = index.index_select(0, self.run_rank)  # flat 1× index of each run's first pixel
+        lengths = torch.diff(self.run_rank, append=self.run_rank.new_full((1,), self.count))
+        self.run_col = self.run_start % width  # column of each run's first pixel
         self.run_end_col = self.run_col + lengths  # and one past its last
+        first = torch.zeros(self.mask.numel(), dtype=torch.int32, device=mask.device)
+        self.runs_upto = first.index_fill_(0, self.run_start, 1).cumsum_(0)  # runs starting up to a pixel
 
 
 @dataclass(frozen=True)
@@ -219,7 +219,9 @@ def _scatter_subsamples(keys, traps: _Trapezoids, pixels: _Pixels, k: int, id_bi
     row_base = (row // k) * width
     first_pixel = row_base + col0.clamp(max=width * k - 1) // k
     last_pixel = row_base + (col0 + length - 1).clamp_(0, width * k - 1) // k
-    first = (pixels.runs_upto.index_select(0, first_pixel) - pixels.mask.index_select(0, first_pixel)).long()
+    first = (
+        pixels.runs_upto.index_select(0, first_pixel).long() - pixels.mask.index_select(0, first_pixel).long()
+    )
     count = (pixels.runs_upto.index_select(0, last_pixel).long() - first) * (length > 0)
     spans = count.nonzero().view(-1)
     if spans.numel() == 0:
