@@ -328,6 +328,10 @@ def cmd_evaluate(args) -> int:
     from torchflow.evaluation import evaluate
     from torchflow.methods import get_method
 
+    if args.factors is not None:
+        return _evaluate_factors(args)
+    args.size = getattr(args, "size", evaluate.DEFAULT_SIZE)
+    args.methods = args.methods or EVALUATE_METHODS
     names = [n.strip() for n in args.methods.split(",") if n.strip()]
     if not names:
         raise UserError("--methods is empty; give comma-separated names such as tvl1,horn-schunck")
@@ -370,6 +374,63 @@ def cmd_evaluate(args) -> int:
         )
         return 1
     return 0
+
+
+EVALUATE_METHODS = "tvl1,dis,farneback,horn-schunck"
+
+
+class _Given(argparse.Action):
+    """Stores the value and notes that the option was given (`<dest>_given`), for mode-dependent defaults."""
+
+    def __call__(self, parser, namespace, values, option_string=None):
+        setattr(namespace, self.dest, values)
+        setattr(namespace, f"{self.dest}_given", True)
+
+
+def _evaluate_factors(args) -> int:
+    """`evaluate --factors`: each method's error against each factor's strength (evaluation.factors)."""
+    from torchflow.evaluation import factors as study
+    from torchflow.methods import get_method
+    from torchflow.scene.presets import PAPER_SEQUENCES
+
+    size = getattr(args, "size", study.DEFAULT_SIZE)
+    names = [n.strip() for n in (args.methods or ",".join(study.DEFAULT_METHODS)).split(",") if n.strip()]
+    if not names:
+        raise UserError("--methods is empty; give comma-separated names such as dis,horn-schunck")
+    methods = [get_method(name) for name in names]
+    for method in methods:
+        missing = method.missing()
+        if missing:
+            raise UserError(f'method {method.name} needs {", ".join(missing)}: pip install -e ".[eval]"')
+    factors = (
+        None
+        if args.factors == "all"
+        else _names(
+            args.factors, study.FACTOR_STUDY, "--factors", "factors such as " + ",".join(study.FACTOR_STUDY)
+        )
+    )
+    sequences = (
+        study.DEFAULT_SEQUENCES
+        if args.sequences is None
+        else _names(args.sequences, PAPER_SEQUENCES, "--sequences", PAPER_HINT)
+    )
+    pairs = (
+        args.pairs_per_sequence if getattr(args, "pairs_per_sequence_given", False) else study.DEFAULT_PAIRS
+    )
+    if pairs < 1:
+        raise UserError("--pairs-per-sequence must be >= 1")
+    rows = study.factor_study(
+        methods, sequences, factors, pairs_per_sequence=pairs, size=size, device=args.device,
+        radius=args.boundary_radius, progress=not args.no_progress,
+    )  # fmt: skip
+    written = study.write_factor_report(rows, args.out, size=size)
+    print((Path(args.out) / "factors.md").read_text(), end="")
+    height, width = size
+    print(f"studied {len(methods)} methods at {width}x{height}; wrote {', '.join(written)} to {args.out}")
+    failures = [row["error"] for row in rows if row["error"]]
+    for line in failures:
+        print(f"torchflow evaluate: {line}", file=sys.stderr)
+    return 1 if failures else 0
 
 
 def cmd_export(args) -> int:
@@ -638,21 +699,36 @@ def _add_evaluate(sub) -> None:
         "run flow methods on the paper's sequences: Table 3 (AAE, EPE), metrics per sequence, run time",
         cmd_evaluate,
     )  # fmt: skip
+    from torchflow.evaluation.factors import DEFAULT_METHODS, DEFAULT_SEQUENCES, FACTOR_STUDY
+
     evaluate.add_argument(
-        "--methods", default="tvl1,dis,farneback,horn-schunck",
+        "--methods", default=None,
         help="comma-separated: registered names (torchflow.methods), package.module:function (found from "
-        "the current folder first, as python -m finds modules) or path/to/file.py:function",
+        f"the current folder first, as python -m finds modules) or path/to/file.py:function (default "
+        f"{EVALUATE_METHODS}; with --factors {','.join(DEFAULT_METHODS)})",
     )  # fmt: skip
     evaluate.add_argument("--preset", default="paper", choices=["paper"], help="the sequences to choose from")
     evaluate.add_argument(
-        "--sequences", default=None, help="comma-separated subset, e.g. S1T1,complex-S4T4 (default: all 32)"
-    )
+        "--sequences", default=None,
+        help="comma-separated subset, e.g. S1T1,complex-S4T4 (default: all 32; with --factors "
+        f"{','.join(DEFAULT_SEQUENCES)})",
+    )  # fmt: skip
     evaluate.add_argument(
         "--pairs-per-sequence", type=int, default=library_default(run_evaluation, "pairs_per_sequence"),
-        metavar="N", help="the first N pairs of each sequence",
+        action=_Given, metavar="N", help="the first N pairs of each sequence (default %(default)s; with "
+        "--factors 1)",
     )  # fmt: skip
     evaluate.add_argument("--limit", type=int, default=None, metavar="N", help="at most N pairs in all")
-    _add_size(evaluate)
+    evaluate.add_argument(
+        "--size", default=argparse.SUPPRESS, metavar="WxH",
+        help="frame width x height in pixels (default 640x480; with --factors 160x120)",
+    )  # fmt: skip
+    evaluate.add_argument(
+        "--factors", nargs="?", const="all", default=None, metavar="NAMES",
+        help="instead of Table 3: each method's EPE, AAE and Fl-all and the back-warp NRMSE against the "
+        f"strength of each factor (comma-separated, default all: {','.join(FACTOR_STUDY)}), on the same "
+        "pairs; writes factors.md, factors.csv, factors_summary.csv and factors.png to --out",
+    )  # fmt: skip
     evaluate.add_argument(
         "--boundary-radius", type=int, default=3, metavar="R", help="occlusion-boundary region radius in px"
     )
