@@ -145,17 +145,15 @@ class _Grid:
         self.strip_limit, self.strip_owner = strip_limit[:height].reshape(-1), strip_owner.reshape(-1)
         self.pixel_limit, self.pixel_owner = pixel_limit.reshape(-1), pixel_owner.reshape(-1)
 
-    def behind_owner(self, tris, tri, owner, u_lo, u_hi, v_lo, v_hi):
-        """Whether triangles `tri` are on or behind their region's owner plane all over the rectangles
-        [u_lo, u_hi] × [v_lo, v_hi]: max(iz - behind · iz_owner) + the rounding bounds <= 0."""
-        ga, gb, gc, gs = (t.index_select(0, owner + 2) for t in self.group_plane)
+    def behind_owner(self, plane, owner, u_lo, u_hi, v_lo, v_hi):
+        """Whether planes (a, b, c_up) are on or behind their region's owner plane all over the
+        rectangles [u_lo, u_hi] × [v_lo, v_hi]: max(iz_upper - behind · iz_owner_lower) <= 0."""
+        a, b, c_up = plane
+        ga, gb, gc = (t.index_select(0, owner + 2) for t in self.group_plane)
         k = self.behind
-        da = tris.a.index_select(0, tri) - k * ga
-        db = tris.b.index_select(0, tri) - k * gb
+        da, db = a - k * ga, b - k * gb
         excess = torch.maximum(da * u_lo, da * u_hi).add_(torch.maximum(db * v_lo, db * v_hi))
-        excess += tris.c.index_select(0, tri) - k * gc
-        excess += tris.slack.index_select(0, tri) + k * gs
-        return excess <= 0
+        return excess.add_(c_up).sub_(k * gc) <= 0
 
 
 def _outside_sides(xyz, cam: Intrinsics, near: float) -> torch.Tensor:
@@ -209,9 +207,8 @@ class _Triangles:
             t.index_select(0, keep) for t in (col0, col1, row0, row1)
         )
         self.face = face.index_select(0, source)
-        self.a, self.b, self.c, self.slack, self.cap = (
-            t.index_select(0, source) for t in (a, b, c, slack, cap)
-        )
+        # c_up = c + slack: a·u + b·v + c_up bounds the face's 1/z from above anywhere in the image.
+        self.a, self.b, self.c_up, self.cap = (t.index_select(0, source) for t in (a, b, c + slack, cap))
         # Corners sorted by v and the edges' slopes du/dv: long v0 -> v2, short v0 -> v1 and v1 -> v2.
         self.corners = tuple(t.index_select(0, keep) for t in (u0, v0, u1, v1, u2, v2))
         u0, v0, u1, v1, u2, v2 = self.corners
@@ -220,12 +217,15 @@ class _Triangles:
             for ua, va, ub, vb in ((u0, v0, u2, v2), (u0, v0, u1, v1), (u1, v1, u2, v2))
         )
 
-    def bound(self, tri, u_lo, u_hi, v_lo, v_hi):
-        """Upper bound of 1/z of triangles `tri` over the rectangles [u_lo, u_hi] × [v_lo, v_hi]."""
-        a, b = self.a.index_select(0, tri), self.b.index_select(0, tri)
-        plane = torch.maximum(a * u_lo, a * u_hi).add_(torch.maximum(b * v_lo, b * v_hi))
-        plane += self.c.index_select(0, tri) + self.slack.index_select(0, tri)
-        return torch.minimum(plane, self.cap.index_select(0, tri))
+    def planes(self, tri):
+        """(a, b, c_up) of triangles `tri`."""
+        return tuple(t.index_select(0, tri) for t in (self.a, self.b, self.c_up))
+
+    def bound(self, tri, plane, u_lo, u_hi, v_lo, v_hi):
+        """Upper bound of 1/z of triangles `tri` (planes `plane`) over [u_lo, u_hi] × [v_lo, v_hi]."""
+        a, b, c_up = plane
+        iz = torch.maximum(a * u_lo, a * u_hi).add_(torch.maximum(b * v_lo, b * v_hi)).add_(c_up)
+        return torch.minimum(iz, self.cap.index_select(0, tri))
 
     def band_range(self, tri, top):
         """(u_lo, u_hi): the u-range of triangles `tri` within the bands [top, top + 1] of v.
@@ -277,10 +277,10 @@ def _tiles(tris: _Triangles, grid: _Grid, max_items: int):
         row1 = torch.minimum(tile_row * TILE + (TILE - 1), tris.row1.index_select(0, tri))
         left, right = col0.double(), col1.double() + 1
         top, bottom = row0.double(), row1.double() + 1
-        keep = (
-            tris.bound(tri, left, right, top, bottom).mul_(grid.tile_limit.index_select(0, tile)) > 1 - SLACK
-        )
-        keep &= ~grid.behind_owner(tris, tri, grid.tile_owner.index_select(0, tile), left, right, top, bottom)
+        plane = tris.planes(tri)
+        bound = tris.bound(tri, plane, left, right, top, bottom)
+        keep = bound.mul_(grid.tile_limit.index_select(0, tile)) > 1 - SLACK
+        keep &= ~grid.behind_owner(plane, grid.tile_owner.index_select(0, tile), left, right, top, bottom)
         keep = keep.nonzero().view(-1)
         if keep.numel():
             items = (tri, tile_col, col0, col1, left, right, row0, row1)
@@ -295,8 +295,12 @@ def _rows(tris, grid, tri, tile_col, col0, col1, left, right, row0, row1, max_it
         strip = row * grid.tiles_w + tile_col.index_select(0, sel)
         top = row.double()
         lo, hi = left.index_select(0, sel), right.index_select(0, sel)
-        keep = tris.bound(t, lo, hi, top, top + 1).mul_(grid.strip_limit.index_select(0, strip)) > 1 - SLACK
-        keep &= ~grid.behind_owner(tris, t, grid.strip_owner.index_select(0, strip), lo, hi, top, top + 1)
+        plane = tris.planes(t)
+        keep = (
+            tris.bound(t, plane, lo, hi, top, top + 1).mul_(grid.strip_limit.index_select(0, strip))
+            > 1 - SLACK
+        )
+        keep &= ~grid.behind_owner(plane, grid.strip_owner.index_select(0, strip), lo, hi, top, top + 1)
         keep = keep.nonzero().view(-1)
         if keep.numel() == 0:
             continue
@@ -309,10 +313,8 @@ def _rows(tris, grid, tri, tile_col, col0, col1, left, right, row0, row1, max_it
 
 def _pixels(tris, grid, tri, row, top, col0, length, max_items):
     # Along a row the plane bound over pixel square [c, c + 1] is a·c + (max(a, 0) + the row's terms).
-    a, b = tris.a.index_select(0, tri), tris.b.index_select(0, tri)
-    base = torch.maximum(b * top, b * (top + 1)).add_(a.clamp(min=0))
-    base += tris.c.index_select(0, tri) + tris.slack.index_select(0, tri)
-    base.add_(a * col0.double())
+    a, b, c_up = tris.planes(tri)
+    base = torch.maximum(b * top, b * (top + 1)).add_(a.clamp(min=0)).add_(c_up).add_(a * col0.double())
     cap = tris.cap.index_select(0, tri)
     first = row * grid.width + col0
     for s0, span, offset in _expand(length, max_items):
@@ -329,20 +331,15 @@ def _pixels(tris, grid, tri, row, top, col0, length, max_items):
         left = (pixel - row.index_select(0, s) * grid.width).double()
         top_s = top.index_select(0, s)
         owner = grid.pixel_owner.index_select(0, pixel)
-        keep = (
-            (~grid.behind_owner(tris, pair_tri, owner, left, left + 1, top_s, top_s + 1)).nonzero().view(-1)
-        )
+        plane = tris.planes(pair_tri)
+        keep = (~grid.behind_owner(plane, owner, left, left + 1, top_s, top_s + 1)).nonzero().view(-1)
         if keep.numel():
             pair_tri = pair_tri.index_select(0, keep)
-            plane = tuple(t.index_select(0, pair_tri) for t in (tris.a, tris.b, tris.c, tris.slack, tris.cap))
-            a_, b_, c_, slack, cap_ = plane
             yield (
                 tris.face.index_select(0, pair_tri),
                 pixel.index_select(0, keep),
-                a_,
-                b_,
-                c_.add_(slack),
-                cap_,
+                *(t.index_select(0, keep) for t in plane),
+                tris.cap.index_select(0, pair_tri),
             )
 
 

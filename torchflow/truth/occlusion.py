@@ -127,9 +127,9 @@ def _owners(planes: FacePlanes, seen, pixel, u, v, z, candidates, tolerance) -> 
     float32; a point of another surface passes only where that surface is as near as the plane.
     """
     group = torch.cat((planes.group.new_full((1,), -1), planes.group))
-    owner = group.index_select(0, seen + 1)
-    seen_at = seen.index_select(0, pixel).add_(1)
-    a, b, c = (t.index_select(0, seen_at) for t in planes.rep_plane)
+    owner = group.index_select(0, seen.to(torch.int32).add_(1))  # int32 indices gather faster
+    owner_at = owner.index_select(0, pixel).add_(2)
+    a, b, c = (t.index_select(0, owner_at) for t in planes.group_upper)
     off_plane = a.mul_(u).addcmul_(b, v).add_(c).mul_(z) > (1 - SLACK) / (1 - tolerance / 4)
     elsewhere = (off_plane & candidates).nonzero().view(-1)
     return owner.index_fill_(0, pixel.index_select(0, elsewhere).long(), NOT_OWNED)

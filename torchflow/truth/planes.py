@@ -37,11 +37,12 @@ class FacePlanes:
     Attributes:
         a, b, c, slack: (F,) float64; a face seen edge-on or a needle has a = b = 0, c = slack = +inf.
         group: (F,) int32 plane group of each face (an edge-on face or a needle is alone in its group).
-        group_plane: (a, b, c, slack) of each group's first face as (G + 2,) float64 tables indexed by
-            group + 2; entries 0 and 1 (an owner value of -2 or -1: several groups, or none) and
-            groups whose plane is not used have c = -inf, so no face is ever proved behind them.
-        rep_plane: (a, b, c + slack) of each face's group's first face as (F + 1,) float32 tables
-            indexed by face + 1 (an upper bound of that plane's 1/z); entry 0 (no face) has c = +inf.
+        group_plane: (a, b, c - slack) of each group's first face (a lower bound of its plane's 1/z)
+            as (G + 2,) float64 tables indexed by group + 2; entries 0 and 1 (an owner value of -2 or
+            -1: several groups, or none) and groups whose plane is not used have c = -inf, so no face
+            is ever proved behind them.
+        group_upper: (a, b, c + slack) of each group's first face (an upper bound of its plane's 1/z)
+            as (G + 2,) float32 tables indexed by group + 2; entries 0 and 1 (no group) have c = +inf.
     """
 
     def __init__(self, xyz, corners, cam: Intrinsics):
@@ -86,14 +87,19 @@ class FacePlanes:
         self.group = group.to(torch.int32)
         # A group whose plane is not used (edge-on) proves nothing: it gets the entries of no group.
         usable = conditioned.index_select(0, first)
-        never = (0.0, 0.0, -float("inf"), 0.0)
+        never = (0.0, 0.0, -float("inf"))
+        lower = (self.a, self.b, self.c - self.slack)
         self.group_plane = tuple(
             torch.cat((d.new_full((2,), value), torch.where(usable, t.index_select(0, first), value)))
-            for value, t in zip(never, (self.a, self.b, self.c, self.slack), strict=True)
+            for value, t in zip(never, lower, strict=True)
         )
-        rep = first.index_select(0, group)
-        none = torch.tensor([0.0, 0.0, float("inf")], dtype=torch.float32, device=d.device)
         upper = (self.a, self.b, self.c + self.slack)
-        self.rep_plane = tuple(
-            torch.cat((none[k : k + 1], t.index_select(0, rep).float())) for k, t in enumerate(upper)
+        self.group_upper = tuple(
+            torch.cat(
+                (
+                    d.new_tensor([0.0, 0.0]) if k < 2 else d.new_full((2,), float("inf")),
+                    t.index_select(0, first),
+                )
+            ).float()
+            for k, t in enumerate(upper)
         )
