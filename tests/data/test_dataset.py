@@ -22,6 +22,7 @@ from torchflow.data.dataset import (
     worker_init,
 )
 from torchflow.scene import presets
+from torchflow.scene.random_scenes import random_pair
 
 SIZE = (48, 64)
 PROBES = [0, 100, 316, 459]  # S1T1 frame 0, S3T1 frame 2, complex-S1T1 frame 0, complex-S4T4 frame 8
@@ -245,7 +246,7 @@ class TestRandomPreset:
         with pytest.raises(ValueError, match="sequences"):
             SyntheticDrivingDataset("random", length=4, sequences=["S1T1"])
         with pytest.raises(ValueError, match="RandomRanges.vehicles"):
-            RandomRanges(vehicles=(0, 3))
+            RandomRanges(vehicles=(0, 7))
         with pytest.raises(ValueError, match="RandomRanges.speed_mps"):
             RandomRanges(speed_mps=(5.0, 1.0))
 
@@ -405,3 +406,88 @@ class TestStep:
     def test_exceptions(self, options, message):
         with pytest.raises(ValueError, match=message):
             SyntheticDrivingDataset(sequences=["S4T1", "S1T2"], size=SIZE, **options)
+
+
+def _random_fingerprint(scene, frame, meta) -> str:
+    """A hash of everything a random scene is made of (poses, camera, light, factors, meshes)."""
+    import hashlib
+
+    parts = [
+        repr(frame),
+        repr(sorted(meta.items())),
+        repr(scene.camera.trajectory),
+        repr(scene.camera.intrinsics),
+    ]
+    parts += [repr(scene.camera.baseline), repr(scene.lighting), repr(scene.factors), repr(scene.num_frames)]
+    parts.append(repr(sorted(scene.meta.items())))
+    for obj in scene.objects:
+        parts += [obj.name, repr(obj.object_id), repr(obj.trajectory)]
+        for t in (obj.mesh.verts, obj.mesh.faces, obj.mesh.uv, obj.mesh.face_material):
+            parts.append(hashlib.sha256(t.contiguous().numpy().tobytes()).hexdigest())
+    return hashlib.sha256("\n".join(parts).encode()).hexdigest()[:16]
+
+
+class TestRandomWorldAndFactors:
+    # random_pair's scenes before the world and factor ranges existed (seed 0 default ranges; seed 7
+    # two vehicles and a drawn baseline), indices 0-5 at 32x24
+    BEFORE = {
+        0: ["ef6d687da0bccaf0", "84f408f61f08064c", "aa5796c8a67eaa33", "c663fb799473767c",
+            "b30d6a46b623dab4", "be0ea74ff5411dcd"],
+        7: ["8e67eaedaac5b58b", "c69b26f70f366bfd", "6526ba3d87312abb", "0dcd92da44a6a879",
+            "c873aa99646bd1a8", "42441eed379c928c"],
+    }  # fmt: skip
+
+    def test_default_ranges_keep_the_scenes_bit_identical(self):
+        for seed, ranges in ((0, RandomRanges()), (7, RandomRanges(vehicles=(2, 2), baseline=(0.3, 0.6)))):
+            found = [_random_fingerprint(*random_pair(seed, i, ranges, (24, 32))) for i in range(6)]
+            assert found == self.BEFORE[seed]
+
+    WIDE = dict(
+        vehicles=(6, 6), vehicle_scale=(0.7, 1.4), vehicle_colours=True, camera_height=(1.0, 3.0),
+        fov_deg=(40.0, 90.0), sun_elevation_deg=(5.0, 60.0), sun_azimuth_deg=(-90.0, 90.0), fog=(0.0, 0.05),
+        blur=(0.1, 0.5), noise=(0.0, 0.03), exposure=(-0.3, 0.3), dusk=(0.0, 1.0),
+    )  # fmt: skip
+
+    def test_new_ranges_are_drawn_per_pair_and_reproducible(self):
+        ranges = RandomRanges(**self.WIDE)
+        scenes = [random_pair(3, i, ranges, (24, 32)) for i in range(6)]
+        again = [random_pair(3, i, ranges, (24, 32)) for i in range(6)]
+        assert [_random_fingerprint(*s) for s in scenes] == [_random_fingerprint(*s) for s in again]
+        heights = {s.camera.trajectory.start[2] for s, _, _ in scenes}
+        focals = {s.intrinsics.fx for s, _, _ in scenes}
+        suns = {s.lighting.sun_direction for s, _, _ in scenes}
+        assert len(heights) == len(focals) == len(suns) == 6
+        assert all(1.0 <= h <= 3.0 for h in heights)
+        for scene, _, meta in scenes:
+            assert len(scene.objects) == 7 and len({o.object_id for o in scene.objects}) == 7
+            assert set(meta["factors"]) == {"fog", "blur", "noise", "exposure", "dusk"}
+            assert (
+                scene.factors.motion_blur.shutter == meta["factors"]["blur"]
+                and 0.1 <= meta["factors"]["blur"]
+            )
+            lengths = {
+                round(float(o.mesh.verts[:, 0].max() - o.mesh.verts[:, 0].min()), 6)
+                for o in scene.objects[1:]
+            }
+            assert len(lengths) > 1  # vehicle sizes drawn
+        paints = {int(o.mesh.face_material.max()) for s, _, _ in scenes for o in s.objects[1:]}
+        assert len(paints) == 2
+
+    def test_factors_leave_the_world_as_drawn(self):
+        """The factor ranges draw from uniforms of their own: the geometry, camera and light stay."""
+        world = {k: v for k, v in self.WIDE.items() if k not in ("fog", "blur", "noise", "exposure", "dusk")}
+        plain = random_pair(3, 2, RandomRanges(**world), (24, 32))[0]
+        fogged = random_pair(3, 2, RandomRanges(**world, fog=(0.01, 0.02)), (24, 32))[0]
+        assert fogged.factors.fog.on and not plain.factors.on
+        assert repr(fogged.camera) == repr(plain.camera) and fogged.lighting == plain.lighting
+        assert [repr(o.trajectory) for o in fogged.objects] == [repr(o.trajectory) for o in plain.objects]
+
+    @pytest.mark.parametrize(
+        ("field", "value"),
+        [("vehicle_scale", (0.2, 1.0)), ("camera_height", (2.0, 1.0)), ("fov_deg", (5.0, 40.0)),
+         ("sun_elevation_deg", (-5.0, 10.0)), ("fog", (-0.1, 0.0)), ("blur", (0.0, 2.0)),
+         ("vehicle_colours", 1), ("vehicles", (0, 7))],
+    )  # fmt: skip
+    def test_bad_new_ranges_name_the_field(self, field, value):
+        with pytest.raises(ValueError, match=f"RandomRanges.{field}"):
+            RandomRanges(**{field: value})
