@@ -149,30 +149,24 @@ def _face_table(verts_cam, faces, intrinsics, near):
     x, y, z = v.unbind(1)
     in_front = z > near
     safe = torch.where(in_front, z, torch.ones_like(z))
-    u = intrinsics.fx * x / safe + intrinsics.cx
-    w = intrinsics.fy * y / safe + intrinsics.cy
-    corner = faces.unbind(1)
-    pu, pw = [u.index_select(0, c) for c in corner], [w.index_select(0, c) for c in corner]
-    p = [v.index_select(0, c) for c in corner]
-    normal = torch.linalg.cross(p[1] - p[0], p[2] - p[0])
-    d = (p[0] * normal).sum(1)
-    area = (pu[1] - pu[0]) * (pw[2] - pw[0]) - (pu[2] - pu[0]) * (pw[1] - pw[0])
-    valid = (
-        in_front.index_select(0, corner[0])
-        & in_front.index_select(0, corner[1])
-        & in_front.index_select(0, corner[2])
-    )
-    valid &= (d != 0) & (area != 0)
-    d = torch.where(d != 0, d, torch.ones_like(d))
     fx, fy, cx, cy = intrinsics.fx, intrinsics.fy, intrinsics.cx, intrinsics.cy
-    columns = [normal[:, 0] / (fx * d), normal[:, 1] / (fy * d),
-               (normal[:, 2] - normal[:, 0] * cx / fx - normal[:, 1] * cy / fy) / d]  # fmt: skip
-    for i, j in ((0, 1), (1, 2), (2, 0)):
-        a, b = pw[i] - pw[j], pu[j] - pu[i]
-        scale = torch.sign(area) / torch.sqrt(a * a + b * b).clamp(min=1e-300)
-        a, b = a * scale, b * scale
-        columns += [a, b, -(a * pu[i] + b * pw[i]), a.abs() + b.abs()]
-    table = torch.stack(columns)
+    corner = faces.reshape(-1)
+    pu = (fx * x / safe + cx).index_select(0, corner).view(-1, 3)  # F × 3 corners
+    pw = (fy * y / safe + cy).index_select(0, corner).view(-1, 3)
+    p = v.index_select(0, corner).view(-1, 3, 3)
+    normal = torch.linalg.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0])
+    d = (p[:, 0] * normal).sum(1)
+    area = (pu[:, 1] - pu[:, 0]) * (pw[:, 2] - pw[:, 0]) - (pu[:, 2] - pu[:, 0]) * (pw[:, 1] - pw[:, 0])
+    valid = in_front.index_select(0, corner).view(-1, 3).all(1) & (d != 0) & (area != 0)
+    d = torch.where(d != 0, d, torch.ones_like(d))
+    constant = (normal[:, 2] - normal[:, 0] * cx / fx - normal[:, 1] * cy / fy) / d
+    inverse_depth = torch.stack((normal[:, 0] / (fx * d), normal[:, 1] / (fy * d), constant))
+    # edge i runs from corner i to corner i + 1
+    a, b = pw - pw.roll(-1, 1), pu.roll(-1, 1) - pu
+    scale = torch.sign(area)[:, None] / torch.sqrt(a * a + b * b).clamp(min=1e-300)
+    a, b = a * scale, b * scale
+    edges = torch.stack((a, b, -(a * pu + b * pw), a.abs() + b.abs()), 2).view(-1, 12).T  # 12 × F
+    table = torch.cat((inverse_depth, edges))
     return torch.where(valid, table, 0.0), valid
 
 

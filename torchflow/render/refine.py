@@ -20,7 +20,7 @@ import torch
 from torchflow.raster.fragments import Fragments
 from torchflow.render.cache import IdentityCache
 
-__all__ = ["alone_along_an_axis", "refine_mask", "surface_ids", "surface_map"]
+__all__ = ["alone_along_an_axis", "marked", "refine_mask", "surface_ids", "surface_map"]
 
 # Planes and texture mappings are compared on this grid (metres, and metres of uv per metre): the
 # object-frame geometry is float64, so the faces of one surface agree to ~1e-13 and only a value within
@@ -81,7 +81,11 @@ def refine_mask(fragments: Fragments, face_surface: torch.Tensor) -> torch.Tenso
         fragments: the 1× Fragments of a view.
         face_surface: (F,) int64 surface per face (`surface_ids`), on the fragments' device.
     """
-    surface = surface_map(fragments, face_surface)
+    return marked(surface_map(fragments, face_surface))
+
+
+def marked(surface: torch.Tensor) -> torch.Tensor:
+    """`refine_mask` of an (H, W) surface map (`surface_map`)."""
     height, width = surface.shape
     mask = torch.zeros(height, width, dtype=torch.bool, device=surface.device)
     # Each pair of neighbours along x, y and both diagonals that differ marks both of its pixels.

@@ -35,7 +35,7 @@ import torch
 
 from torchflow.render.cache import IdentityCache
 from torchflow.render.footprint import surface_siblings, uniform_footprints
-from torchflow.render.refine import alone_along_an_axis, refine_mask, surface_ids, surface_map
+from torchflow.render.refine import alone_along_an_axis, marked, surface_ids, surface_map
 from torchflow.render.run_raster import rasterize_subsamples
 from torchflow.render.shading import face_normals, factor_colour, shade
 from torchflow.render.texturing import MipTexture, check_slots, texture_atlas
@@ -45,6 +45,7 @@ from torchflow.scene.lighting import Lighting
 __all__ = ["adaptive_image", "box_prefiltered", "refined_pixels", "shade_samples"]
 
 _PREFILTERED = IdentityCache(64)
+_UV_PLANES = IdentityCache(4)  # per view: its two shading passes share them (no gradient flows in them)
 
 
 def box_prefiltered(textures: dict, supersample: int) -> dict:
@@ -78,18 +79,19 @@ def refined_pixels(view, supersample: int) -> torch.Tensor:
 
 
 def _refinement(view, k: int):
-    """(refined (H, W) bool, flat indices of the marked pixels proven uniform)."""
+    """(refined (H, W) bool, flat indices of the marked pixels proven uniform, the (H, W) surface map)."""
     geometry = view.geometry
     fragments = view.fragments(1)
     surfaces = surface_ids(geometry).to(view.device)
-    mask = refine_mask(fragments, surfaces)
+    surface = surface_map(fragments, surfaces)
+    mask = marked(surface)
     candidates = mask.view(-1).nonzero().view(-1)
     siblings = surface_siblings(geometry.faces, surface_ids(geometry))
     uniform = uniform_footprints(candidates, fragments.face_id[0], view.verts, view.faces, view.intrinsics,
                                  view.near, surfaces, siblings, k)  # fmt: skip
     uniform = candidates.index_select(0, uniform.nonzero().view(-1))
     mask.view(-1).index_fill_(0, uniform, False)
-    return mask, uniform
+    return mask, uniform, surface
 
 
 def adaptive_image(view, mips: dict, supersample: int, lighting: Lighting, mip_bias: float,
@@ -116,10 +118,10 @@ def adaptive_image(view, mips: dict, supersample: int, lighting: Lighting, mip_b
     image = shade(fragments, view.verts, view.faces, geometry.uv, geometry.face_material, filtered,
                   view.camera_T_world, view.intrinsics, lighting, face_label=surfaces,
                   mip_bias=mip_bias - math.log2(k), materials=materials, shadow_map=shadow_map)  # fmt: skip
-    mask, uniform = _refinement(view, k)
+    mask, uniform, surface = _refinement(view, k)
     height, width = fragments.size
     image = image.reshape(3, -1)
-    alone = alone_along_an_axis(surface_map(fragments, surfaces)).view(-1)
+    alone = alone_along_an_axis(surface).view(-1)
     alone = uniform.index_select(0, alone.index_select(0, uniform).nonzero().view(-1))
     if alone.numel():  # no step within the surface along an axis: these take the uv steps of their face
         face_id = fragments.face_id.view(-1).index_select(0, alone)
@@ -215,15 +217,10 @@ def _mip_levels(face_id, row, col, view, atlas, slots, intrinsics, mip_bias: flo
     uv(r) = (r · a) / (r · n) with a = Σ uv_c n_c and n = Σ n_c: three dot products per position.
     """
     with torch.no_grad():
-        p = [view.verts.detach().to(torch.float64).index_select(0, view.faces[:, c]) for c in range(3)]
-        n = [torch.linalg.cross(p[(c + 1) % 3], p[(c + 2) % 3]) for c in range(3)]  # barycentric_c ∝ r · n_c
-        uv = view.geometry.uv.to(device=view.device, dtype=torch.float64)
-        corner_uv = [uv.index_select(0, view.faces[:, c]) for c in range(3)]
-        total = n[0] + n[1] + n[2]
-        tables = [sum(n[c] * corner_uv[c][:, j : j + 1] for c in range(3)) for j in range(2)] + [total]
+        tables = _UV_PLANES.get([view], None, lambda: _uv_planes(view))
         visible = face_id.clamp(min=0)
         # per subsample: the x, y and constant coefficient of a_u, a_v and n, one 1-D gather each
-        a_u, a_v, normal = ([t[:, i].contiguous().index_select(0, visible) for i in range(3)] for t in tables)
+        a_u, a_v, normal = ([t.index_select(0, visible) for t in table] for table in tables)
         rx = (col.to(torch.float64) + 0.5 - intrinsics.cx) / intrinsics.fx
         ry = (row.to(torch.float64) + 0.5 - intrinsics.cy) / intrinsics.fy
         dot_u, dot_v, dot_n = (c[0] * rx + c[1] * ry + c[2] for c in (a_u, a_v, normal))
@@ -238,3 +235,16 @@ def _mip_levels(face_id, row, col, view, atlas, slots, intrinsics, mip_bias: flo
             squared = du * du + dv * dv
             longest = squared if longest is None else torch.maximum(longest, squared)
         return longest.to(view.dtype).clamp_(min=1e-12).log2_().mul_(0.5).add_(mip_bias).clamp_(min=0)
+
+
+def _uv_planes(view):
+    """Per face of `view`, the coefficients of a_u, a_v and n of `_mip_levels` as three (x, y, z) tuples of
+    contiguous (F,) float64 tensors."""
+    with torch.no_grad():
+        p = [view.verts.detach().to(torch.float64).index_select(0, view.faces[:, c]) for c in range(3)]
+        n = [torch.linalg.cross(p[(c + 1) % 3], p[(c + 2) % 3]) for c in range(3)]  # barycentric_c ∝ r · n_c
+        uv = view.geometry.uv.to(device=view.device, dtype=torch.float64)
+        corner_uv = [uv.index_select(0, view.faces[:, c]) for c in range(3)]
+        total = n[0] + n[1] + n[2]
+        tables = [sum(n[c] * corner_uv[c][:, j : j + 1] for c in range(3)) for j in range(2)] + [total]
+        return [tuple(t[:, i].contiguous() for i in range(3)) for t in tables]
