@@ -114,7 +114,11 @@ def render_image(
     if not scene.factors.shadows.on:
         shadow_map = None
     else:
-        shadow_map = sun_shadow_map(view) if shadow_map is None else shadow_map.seen_from(view.world_T_camera)
+        shadow_map = (
+            sun_shadow_map(view, lighting=light)
+            if shadow_map is None
+            else shadow_map.seen_from(view.world_T_camera)
+        )
     if supersample > 1 and supersample_mode == "adaptive" and not silhouettes:
         image, _ = adaptive_image(view, mips, supersample, light, mip_bias, materials, shadow_map)
         return optical_blur(image, blur_sigma)

@@ -114,14 +114,16 @@ class ShadowMap:
         i0 = u0.to(torch.int64) + 1
         j0 = v0.to(torch.int64) + 1
         reach = sz - bias.to(dtype)
-        share = None
-        for dj, wv in ((0, 1 - fv), (1, fv)):
+        rows = []
+        for dj in (0, 1):
             row = (j0 + dj).clamp(0, height + 1) * (width + 2)
-            for di, wu in ((0, 1 - fu), (1, fu)):
-                lit = (reach <= flat.index_select(0, row + (i0 + di).clamp(0, width + 1))).to(dtype)
-                term = wu * wv * lit
-                share = term if share is None else share + term
-        return share.mul_(1 - self.darkness).add_(self.darkness)
+            lit = [
+                (reach <= flat.index_select(0, row + (i0 + di).clamp(0, width + 1))).to(dtype)
+                for di in (0, 1)
+            ]
+            rows.append(torch.lerp(lit[0], lit[1], fu))  # exact where both agree
+        share = torch.lerp(rows[0], rows[1], fv)
+        return 1 - (1 - share) * (1 - self.darkness)  # exactly 1 where lit
 
 
 def sun_shadow_map(view, shadows: Shadows | None = None, lighting: Lighting | None = None) -> ShadowMap:

@@ -9,7 +9,9 @@ chose it: its images cost about N times the plain ones, the ground truth the sam
 sensor act once on each rendered image (`torchflow.render.formation`): for them the time of that step
 alone on frame 0's image is reported too (median of 10), as the pair's difference is within the run-to-run
 variation of a pair; "light" is an evening sun (`Lighting.at(19.0)`, 8° up) with an exposure change of
-half a stop a frame.
+half a stop a frame. "specular" is `DEFAULT_MATERIALS` (car paint and glass k_s 0.5, s 64, a half-wet
+road) and "shadows" the sun's shadow map at its default resolution, whose raster alone on frame 0 is
+reported too (median of 5).
 """
 
 from __future__ import annotations
@@ -22,7 +24,9 @@ import torch
 
 from torchflow.render.formation import factor_images
 from torchflow.render.motion_blur import DEFAULT_SHUTTER, blur_samples, shutter_displacement
-from torchflow.scene.factors import Fog, LightChange, MotionBlur, Sensor
+from torchflow.render.shadows import sun_shadow_map
+from torchflow.render.specular import DEFAULT_MATERIALS
+from torchflow.scene.factors import Fog, LightChange, MotionBlur, Sensor, Shadows
 from torchflow.scene.lighting import Lighting
 from torchflow.scene.presets import paper_sequence
 from torchflow.truth import render_pair
@@ -35,6 +39,8 @@ FACTORS = {
     "fog": {"fog": Fog(density=0.02)},
     "light": {"light_change": LightChange(exposure_per_frame=0.5), "lighting": Lighting.at(19.0)},
     "sensor": {"sensor": Sensor(shot=1e-3, read=5e-3, vignetting=0.5, gamma=2.2)},
+    "specular": {"materials": DEFAULT_MATERIALS},
+    "shadows": {"shadows": Shadows(enabled=True)},
 }
 """Factor name -> the `Scene.with_factors` changes of its default strength ("lighting": the scene's)."""
 
@@ -91,6 +97,21 @@ def bench_factors(
                     f", shutter {blur.shutter:g}: {row['samples'][0]} and {row['samples'][1]} samples "
                     f"(paths up to {max(row['displacement_px']):.1f} px)"
                 )
+            elif factor in ("specular", "shadows"):  # they act inside the shading of every sample
+                if factor == "shadows":
+                    view = FrameView.of(scenes[factor], 0, device=device)
+                    view.fragments()
+                    step = []
+                    for _ in range(5):
+                        start = time.perf_counter()
+                        shadow_map = sun_shadow_map(view)
+                        step.append((time.perf_counter() - start) * 1e3)
+                    row["shadow_map_ms"] = statistics.median(step)
+                    row["shadow_map_size"] = list(shadow_map.depth.shape)
+                    detail = (
+                        f", the sun's map {row['shadow_map_size'][1]}x{row['shadow_map_size'][0]} "
+                        f"({shadow_map.texel:g} m texels) {row['shadow_map_ms']:.0f} ms a frame"
+                    )
             else:
                 scene = scenes[factor]
                 view = FrameView.of(scene, 0, device=device)

@@ -24,6 +24,7 @@ from torchflow.errors import UserError
 from torchflow.render import DEFAULT_BLUR_SIGMA, DEFAULT_SUPERSAMPLE, render_image
 from torchflow.render.formation import factor_images
 from torchflow.render.motion_blur import motion_blurred_image
+from torchflow.render.shadows import sun_shadow_map
 from torchflow.scene.lighting import Lighting
 from torchflow.scene.scene import Scene
 from torchflow.truth import stereo
@@ -237,6 +238,7 @@ class _Frames:
         self.cameras = 2 if self.outputs & STEREO_OUTPUTS else 1
         self.views: dict = {}
         self.images: dict = {}
+        self.shadow_maps: dict = {}
 
     def view(self, frame: int, dtype=None, camera: str = "left") -> FrameView:
         key = (frame, dtype or self.dtype, camera)
@@ -254,12 +256,24 @@ class _Frames:
             view = self.view(frame, torch.float32, camera)
             if self.scene.factors.motion_blur.on:
                 image = motion_blurred_image(view, self.textures, render=render_image, **self.image_options)
+            elif self.scene.factors.shadows.on:
+                image = render_image(
+                    view, self.textures, shadow_map=self.shadow_map(frame), **self.image_options
+                )
             else:
                 image = render_image(view, self.textures, **self.image_options)
             # fog, light, exposure and sensor (displayed, linear); the image itself twice when all are off
             self.images[key] = factor_images(image, view, lighting=self.image_options["lighting"])
             _forget_oldest(self.images, self.keep * self.cameras)
         return self.images[key][linear]
+
+    def shadow_map(self, frame: int):
+        """The sun's shadow map of a frame, rasterised once from its left view for both cameras."""
+        if frame not in self.shadow_maps:
+            view = self.view(frame, torch.float32)
+            self.shadow_maps[frame] = sun_shadow_map(view, lighting=self.image_options["lighting"])
+            _forget_oldest(self.shadow_maps, self.keep)
+        return self.shadow_maps[frame]
 
     def pair(self, frame: int) -> dict:
         _check_frame(self.scene, frame, self.step)
