@@ -48,6 +48,8 @@ FACTOR_STUDY: dict[str, tuple[float, ...]] = {
     "noise": (0.0, 0.01, 0.02, 0.05),
     "exposure": (0.0, 0.1, 0.25, 0.5),
     "dusk": (0.0, 0.5, 1.0),
+    "shadows": (0.0, 0.5, 1.0),
+    "wet": (0.0, 0.5, 1.0),
 }
 """Factor (a keyword of `FACTOR_STRENGTHS`) -> the strengths studied, 0 (the plain pair) first."""
 DEFAULT_SEQUENCES = ("S1T1", "S4T4", "complex-S4T4")
@@ -253,7 +255,7 @@ def _plot(summary: list[dict], out: Path) -> list[str]:
     )
     figure, axes = plt.subplots(
         len(rows), len(factors), figsize=(2.6 * len(factors) + 1, 2.2 * len(rows) + 0.5),
-        squeeze=False, constrained_layout=True, sharey="row",
+        squeeze=False, constrained_layout=True,
     )  # fmt: skip
     for j, factor in enumerate(factors):
         for i, (key, label, scale) in enumerate(rows):

@@ -165,10 +165,14 @@ FACTOR_SEQUENCES: dict[str, dict[str, float]] = {
     "S4T4+blur": {"blur": 0.5},
     "S4T4+noise": {"noise": 0.02},
     "S4T4+dusk": {"dusk": 1.0},
+    "complex-S4T4+shadows": {"shadows": 1.0},
+    "S1T1+specular": {"specular": 0.5, "wet": 0.5},
 }
 """Named factor sequences: name -> the strengths (`FACTOR_STRENGTHS`) set on its base sequence, the part
 of the name before "+". Fog 0.02 /m: a visibility (5 % contrast) of ~150 m; blur 0.5: film's 180° shutter;
-noise 0.02: read noise of 2 % of full scale; dusk 1: the light of 18 h."""
+noise 0.02: read noise of 2 % of full scale; dusk 1: the light of 18 h; shadows 1: full sun shadows;
+specular 0.5 on car paint and glass with a half-wet road (S1T1 has no cars: its specular surface is the
+road)."""
 
 
 def apply_strengths(scene: Scene, strengths: dict[str, float]) -> Scene:
