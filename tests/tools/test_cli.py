@@ -261,7 +261,9 @@ class TestHelp:
                 if isinstance(action, argparse._HelpAction | argparse._SubParsersAction):
                     continue
                 assert action.help, f"{line} {action.option_strings or action.dest} has no help"
-                if action.default is not None and action.default is not False:
+                if action.default is argparse.SUPPRESS:  # a default that depends on another flag
+                    assert "default" in action.help, f"{line}: {action.dest}"
+                elif action.default is not None and action.default is not False:
                     assert f"(default: {action.default})" in text, f"{line}: {action.dest}"
 
     def test_every_bench_is_a_subcommand(self):

@@ -22,7 +22,7 @@ from torchflow.view import FrameView
 from .test_sequence import same
 
 ALL = tuple(sorted(OUTPUTS))
-IMAGES = {"image1", "image2", "image_right1", "image_right2"}
+IMAGES = {name for name in OUTPUTS if name.startswith("image")}  # displayed and linear, both cameras
 CAM = Intrinsics(fx=150.0, fy=150.0, cx=80.0, cy=60.0, width=160, height=120)
 
 

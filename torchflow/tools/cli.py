@@ -715,8 +715,7 @@ def _add_evaluate(sub) -> None:
     )  # fmt: skip
     evaluate.add_argument(
         "--pairs-per-sequence", type=int, default=library_default(run_evaluation, "pairs_per_sequence"),
-        action=_Given, metavar="N", help="the first N pairs of each sequence (default %(default)s; with "
-        "--factors 1)",
+        action=_Given, metavar="N", help="the first N pairs of each sequence (1 with --factors unless given)",
     )  # fmt: skip
     evaluate.add_argument("--limit", type=int, default=None, metavar="N", help="at most N pairs in all")
     evaluate.add_argument(
