@@ -34,7 +34,14 @@ from torchflow.raster.coverage import budget_slices
 from torchflow.truth.occluders import NOT_OWNED, SLACK, candidate_pairs
 from torchflow.truth.planes import FacePlanes
 
-__all__ = ["occluded", "ray_triangle"]
+__all__ = ["EDGE_MARGIN", "occluded", "ray_triangle"]
+
+# A ray this close to an occluder's outline (in barycentric coordinates, ~1e-9 of the triangle's size) is
+# not hidden by it: rounding decides such rays either way (a pixel centre on the projection of an edge),
+# while the rasteriser's fill rule has already decided which face a pixel centre sees. Without motion a
+# visible point so stays visible; the price is that a ray exactly along a shared edge of two occluding
+# triangles (a set of measure zero) is called visible.
+EDGE_MARGIN = 1e-9
 
 
 def occluded(
@@ -111,7 +118,7 @@ def occluded(
                 continue
             point, pair_face = point.index_select(0, keep), pair_face.index_select(0, keep)
             pu, pv, pz = (t.index_select(0, keep) for t in (pu, pv, pz))
-            depth, inside = _ray_hits(xyz, corners, pair_face, pu, pv, intrinsics)
+            depth, inside = _ray_hits(xyz, corners, pair_face, pu, pv, intrinsics, margin=EDGE_MARGIN)
             hit = inside & (depth >= near) & (depth < pz * (1 - tolerance))
             hidden.index_fill_(0, point.masked_select(hit), True)
     return hidden.view(height, width)
@@ -192,8 +199,9 @@ def ray_triangle(verts_cam, faces, face_id, u, v, intrinsics):
     return _ray_hits(xyz, tuple(faces[:, k].contiguous() for k in range(3)), face_id, u, v, intrinsics)
 
 
-def _ray_hits(xyz, corners, face_id, u, v, intrinsics):
-    """`ray_triangle` with the vertices' coordinates and the faces' corners as contiguous columns."""
+def _ray_hits(xyz, corners, face_id, u, v, intrinsics, margin: float = 0.0):
+    """`ray_triangle` with the vertices' coordinates and the faces' corners as contiguous columns; with
+    `margin` > 0 a ray counts as inside only where every barycentric coordinate is at least `margin`."""
     p = [tuple(t.index_select(0, c.index_select(0, face_id)) for t in xyz) for c in corners]
     rx = (u - intrinsics.cx) / intrinsics.fx
     ry = (v - intrinsics.cy) / intrinsics.fy
@@ -213,5 +221,6 @@ def _ray_hits(xyz, corners, face_id, u, v, intrinsics):
     det = p[0][0] * n0[0] + p[0][1] * n0[1] + p[0][2] * n0[2]
     depth = det / total
     ok = (total != 0) & (depth > 0)
-    inside = ok & (e[0] * total >= 0) & (e[1] * total >= 0) & (e[2] * total >= 0)
+    floor = margin * total * total  # b_k = e_k / total >= margin, without a division
+    inside = ok & (e[0] * total >= floor) & (e[1] * total >= floor) & (e[2] * total >= floor)
     return torch.where(ok, depth, float("inf")), inside
