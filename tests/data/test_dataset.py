@@ -491,3 +491,23 @@ class TestRandomWorldAndFactors:
     def test_bad_new_ranges_name_the_field(self, field, value):
         with pytest.raises(ValueError, match=f"RandomRanges.{field}"):
             RandomRanges(**{field: value})
+
+
+class TestSupersampleMode:
+    def test_full_mode_reaches_the_images_and_nothing_else(self):
+        from torchflow.scene.presets import paper_sequence as sequence
+
+        scene = sequence("complex-S4T4", width=48, height=36)
+        outputs = ("flow", "valid", "image1", "image2")
+        adaptive = SyntheticDrivingDataset(sequences="complex-S4T4", size=(36, 48), outputs=outputs)[0]
+        full = SyntheticDrivingDataset(
+            sequences="complex-S4T4", size=(36, 48), outputs=outputs, supersample_mode="full"
+        )[0]
+        expected = render_pair(scene, 0, outputs=outputs, supersample_mode="full")
+        assert torch.equal(full["image1"], expected["image1"]) and torch.equal(
+            full["image2"], expected["image2"]
+        )
+        assert not torch.equal(full["image1"], adaptive["image1"])
+        assert torch.equal(full["flow"], adaptive["flow"]) and torch.equal(full["valid"], adaptive["valid"])
+        with pytest.raises(ValueError, match="supersample_mode"):
+            SyntheticDrivingDataset(supersample_mode="half")

@@ -45,6 +45,7 @@ import torch
 
 from torchflow.data.augment import Augment, AugmentParams, augment_generator
 from torchflow.errors import UserError
+from torchflow.render.image import DEFAULT_SUPERSAMPLE_MODE, SUPERSAMPLE_MODES
 from torchflow.scene import presets
 from torchflow.scene.random_scenes import MOTIONS, RandomRanges, make_pair_scene, random_pair
 from torchflow.scene.scene import Scene
@@ -121,6 +122,7 @@ def render_sample(
     device=None,
     supersample: int = 2,
     step: int = 1,
+    supersample_mode: str = DEFAULT_SUPERSAMPLE_MODE,
 ) -> dict:
     """One sample dict (keys of `SyntheticDrivingDataset`) of the pair (frame, frame + step) of a scene.
 
@@ -130,7 +132,7 @@ def render_sample(
     wanted = {_SOURCES[n] for n in names if _SOURCES[n] is not None}
     wanted |= {_VALIDITY[n] for n in names if n in _VALIDITY}
     pair = render_pair(scene, frame, step=step, outputs=tuple(sorted(wanted)), dtype=dtype, device=device,
-                       supersample=supersample)  # fmt: skip
+                       supersample=supersample, supersample_mode=supersample_mode)  # fmt: skip
     sample = {}
     for name in names:
         if name == "intrinsics":
@@ -158,6 +160,7 @@ def render_clip(
     device=None,
     supersample: int = 2,
     step: int = 1,
+    supersample_mode: str = DEFAULT_SUPERSAMPLE_MODE,
 ) -> dict:
     """One clip sample (keys of `SyntheticDrivingDataset(clip=N)`) of the frames frame + j · step,
     j = 0 .. clip − 1.
@@ -173,7 +176,7 @@ def render_clip(
         wanted |= {"image1", "image2"}
     frames = range(frame, frame + (clip - 1) * step, step)
     options = dict(outputs=tuple(sorted(wanted)), dtype=dtype, device=device, supersample=supersample,
-                   step=step)  # fmt: skip
+                   step=step, supersample_mode=supersample_mode)  # fmt: skip
     pairs = [pair for _, pair in render_sequence(scene, frames, **options)]
     sample = {}
     for name in names:
@@ -285,6 +288,8 @@ class SyntheticDrivingDataset(torch.utils.data.Dataset):
         dtype: float32 or float64 of flow and depth (images are always float32).
         device: where to render (default CPU; keep CPU when DataLoader workers render).
         supersample: image supersampling k in (1, 2, 4) (see `torchflow.render.image`).
+        supersample_mode: "adaptive" (default: k × k samples only where a pixel's footprint changes
+            surface) or "full" (every pixel at k×).
         length: "random" only: number of pairs.
         seed: "random" only: an int in [0, 2**31).
         ranges: "random" only: a `RandomRanges` (default `RandomRanges()`).
@@ -358,6 +363,7 @@ class SyntheticDrivingDataset(torch.utils.data.Dataset):
         augment: Augment | None = None,
         clip: int | None = None,
         baseline: float | None = None,
+        supersample_mode: str = DEFAULT_SUPERSAMPLE_MODE,
         step: int = 1,
     ):
         if preset not in ("paper", "random"):
@@ -406,6 +412,9 @@ class SyntheticDrivingDataset(torch.utils.data.Dataset):
         self.dtype = dtype
         self.device = None if device is None else str(torch.device(device))
         self.supersample = supersample
+        if supersample_mode not in SUPERSAMPLE_MODES:
+            raise UserError(f"supersample_mode must be one of {SUPERSAMPLE_MODES}, got {supersample_mode!r}")
+        self.supersample_mode = supersample_mode
         # starts[k]: index of sequence k's first pair or clip (paper preset).
         self._starts = [0]
         for name in sequences or ():
@@ -498,6 +507,7 @@ class SyntheticDrivingDataset(torch.utils.data.Dataset):
             device=self.device,
             supersample=self.supersample,
             step=self.step,
+            supersample_mode=self.supersample_mode,
         )
         if self.augment is not None:
             sample = self.augment.apply(sample, params, generator)
@@ -520,6 +530,7 @@ class SyntheticDrivingDataset(torch.utils.data.Dataset):
             device=self.device,
             supersample=self.supersample,
             step=self.step,
+            supersample_mode=self.supersample_mode,
         )
         if self.augment is not None:
             sample = self.augment.apply(sample, params, generator)

@@ -21,7 +21,7 @@ from collections.abc import Iterator
 import torch
 
 from torchflow.errors import UserError
-from torchflow.render import DEFAULT_BLUR_SIGMA, DEFAULT_SUPERSAMPLE, render_image
+from torchflow.render import DEFAULT_BLUR_SIGMA, DEFAULT_SUPERSAMPLE, DEFAULT_SUPERSAMPLE_MODE, render_image
 from torchflow.render.formation import factor_images
 from torchflow.render.motion_blur import motion_blurred_image
 from torchflow.render.shadows import sun_shadow_map
@@ -84,6 +84,7 @@ _DEFAULTS = dict(
     near=0.05,
     occlusion_tolerance=1e-3,
     supersample=DEFAULT_SUPERSAMPLE,
+    supersample_mode=DEFAULT_SUPERSAMPLE_MODE,
     blur_sigma=None,
     textures=None,
     lighting=None,
@@ -107,6 +108,7 @@ def render_pair(
     near: float = 0.05,
     occlusion_tolerance: float = 1e-3,
     supersample: int = DEFAULT_SUPERSAMPLE,
+    supersample_mode: str = DEFAULT_SUPERSAMPLE_MODE,
     blur_sigma: float | None = None,
     textures: dict | None = None,
     lighting: Lighting | None = None,
@@ -126,6 +128,8 @@ def render_pair(
         supersample: images only: k in (1, 2, 4), rendered at k× resolution and box-filtered
             (`torchflow.render`); the flow stays at the final pixel centres. Default 2: with the
             default blur it keeps the back-warp NRMSE of every paper pair below the paper's.
+        supersample_mode: images only: "adaptive" (the default: k × k samples only where a pixel's
+            footprint changes surface) or "full" (the whole frame at k×); see `torchflow.render`.
         blur_sigma: images only: Gaussian anti-aliasing filter in pixels (default
             `torchflow.render.DEFAULT_BLUR_SIGMA`; 0 for none).
         textures: images only: {material id: Texture or MipTexture}; default the scene's own textures.
@@ -180,7 +184,7 @@ def render_pair(
         `scene.camera_pose(frame, "right")`).
     """
     frames = _Frames(scene, outputs, dtype, device, near, occlusion_tolerance, supersample, blur_sigma,
-                     textures, lighting, step=step)  # fmt: skip
+                     textures, lighting, step=step, supersample_mode=supersample_mode)  # fmt: skip
     return frames.pair(frame)
 
 
@@ -195,7 +199,7 @@ def render_sequence(
             order).
         step: as `render_pair`: each pair is (frame, frame + step).
         outputs, options: as `render_pair` (dtype, device, near, occlusion_tolerance, supersample,
-            blur_sigma, textures, lighting).
+            supersample_mode, blur_sigma, textures, lighting).
 
     Yields:
         (frame, pair) with pair exactly `render_pair(scene, frame, step=step, outputs=outputs,
@@ -222,7 +226,8 @@ class _Frames:
     are kept (step + 2 of them: pairs in frame order reach back `step` frames for their first frame)."""
 
     def __init__(self, scene, outputs, dtype, device, near, occlusion_tolerance, supersample, blur_sigma,
-                 textures, lighting, step=1, shared=False):  # fmt: skip
+                 textures, lighting, step=1, shared=False,
+                 supersample_mode=DEFAULT_SUPERSAMPLE_MODE):  # fmt: skip
         self.scene = scene
         self.step = _check_step(scene, step)
         self.keep = step + 2
@@ -231,6 +236,7 @@ class _Frames:
         self.dtype, self.device, self.near, self.tolerance = dtype, device, near, occlusion_tolerance
         self.image_options = dict(
             supersample=supersample,
+            supersample_mode=supersample_mode,
             lighting=lighting,
             blur_sigma=DEFAULT_BLUR_SIGMA if blur_sigma is None else blur_sigma,
         )
