@@ -13,7 +13,7 @@ import torch
 
 from torchflow.data import dataset as dataset_module
 from torchflow.errors import MissingFileError, UserError
-from torchflow.tools import bench, bench_loader, cli
+from torchflow.tools import bench, bench_loader, cli, cli_bench, cli_jobs
 from torchflow.tools import demo as demo_module
 from torchflow.tools.cli import build_parser, check_out, main, parse_device, parse_size
 
@@ -155,8 +155,10 @@ class TestOutMistakes:
         def refuse(args):
             raise AssertionError(f"{args.prog} ran with a bad --out")
 
-        for name in ("cmd_demo", "cmd_evaluate", "cmd_export", "cmd_bench_accuracy", "cmd_validate"):
-            monkeypatch.setattr(cli, name, refuse)
+        owners = {"cmd_demo": cli, "cmd_evaluate": cli_jobs, "cmd_export": cli_jobs, "cmd_validate": cli_jobs}
+        owners["cmd_bench_accuracy"] = cli_bench
+        for name, module in owners.items():
+            monkeypatch.setattr(module, name, refuse)
 
     @pytest.mark.parametrize("command", list(OUT_COMMANDS))
     def test_read_only(self, read_only_folder, capsys, command):
