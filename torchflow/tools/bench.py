@@ -9,8 +9,6 @@ the same rays in the same subprocess.
 
 from __future__ import annotations
 
-import contextlib
-import functools
 import json
 import resource
 import statistics
@@ -317,22 +315,6 @@ IMAGE_CASES = ("S1T1", "S4T4", "complex-S1T1", "complex-S4T4")
 IMAGE_OUTPUTS = ("flow", "mask", "valid", "image1", "image2")
 
 
-@contextlib.contextmanager
-def _images_in_mode(mode: str):
-    """`render_pair` and `render_sequence` with their images supersampled in `mode` ("adaptive" or
-    "full"). They take no mode of their own (they render the default, adaptive), so for the length of
-    the block their image function is given the mode."""
-    from torchflow.render import render_image
-    from torchflow.truth import pair
-
-    held = pair.render_image
-    pair.render_image = functools.partial(render_image, supersample_mode=mode)
-    try:
-        yield
-    finally:
-        pair.render_image = held
-
-
 def _image_settings(supersamples, modes) -> list[tuple[int, str]]:
     """(k, mode) of each row: k = 1 once (both modes are the same there), every mode for k > 1."""
     return [(k, mode) for k in supersamples for mode in (modes if k > 1 else modes[:1])]
@@ -374,9 +356,8 @@ def bench_images(
         scene = paper_sequence(name, width=size[1], height=size[0])
 
         def pair(k, mode, sigma, scene=scene):
-            with _images_in_mode(mode):
-                return render_pair(scene, 0, outputs=IMAGE_OUTPUTS, supersample=k, blur_sigma=sigma,
-                                   device=device)  # fmt: skip
+            return render_pair(scene, 0, outputs=IMAGE_OUTPUTS, supersample=k, supersample_mode=mode,
+                               blur_sigma=sigma, device=device)  # fmt: skip
 
         rows = []
         for k, mode, sigma in settings:
@@ -439,14 +420,13 @@ def bench_images_all_pairs(
         for k, mode in _image_settings([supersample], list(modes)):
             scores = []
             start = time.perf_counter()
-            with _images_in_mode(mode):
-                pairs = render_sequence(scene, outputs=("flow", "valid", "image1", "image2"), supersample=k,
-                                        blur_sigma=sigma, device=device)  # fmt: skip
-                for frame, out in pairs:
-                    warped, mask = backward_warp(out["image2"], out["flow"], out["valid"])
-                    scores.append(nrmse(out["image1"], warped, mask))
-                    progress = f"\r  {name} {mode}: pair {frame + 1}/{scene.num_frames - 1}"
-                    print(progress, end="", file=sys.stderr, flush=True)
+            pairs = render_sequence(scene, outputs=("flow", "valid", "image1", "image2"), supersample=k,
+                                    supersample_mode=mode, blur_sigma=sigma, device=device)  # fmt: skip
+            for frame, out in pairs:
+                warped, mask = backward_warp(out["image2"], out["flow"], out["valid"])
+                scores.append(nrmse(out["image1"], warped, mask))
+                progress = f"\r  {name} {mode}: pair {frame + 1}/{scene.num_frames - 1}"
+                print(progress, end="", file=sys.stderr, flush=True)
             print(file=sys.stderr)
             row = {
                 "sequence": name,

@@ -23,7 +23,7 @@ import time
 import torch
 
 from torchflow.render.image import DEFAULT_SUPERSAMPLE_MODE
-from torchflow.tools.bench import _images_in_mode, _peak_rss_mb, _refined_share
+from torchflow.tools.bench import _peak_rss_mb, _refined_share
 
 CLIP = 5  # frames of a sample in the clip mode (video flow methods train on 3-5)
 
@@ -120,9 +120,10 @@ def bench_dataset(
     """
     from torchflow.data.dataset import SyntheticDrivingDataset
 
-    def dataset(k: int, frames: int | None = None):
+    def dataset(k: int, frames: int | None = None, mode: str = DEFAULT_SUPERSAMPLE_MODE):
         kwargs = {"length": batches * batch_size * 4, "seed": 0} if preset == "random" else {}
-        return SyntheticDrivingDataset(preset=preset, supersample=k, size=tuple(size), clip=frames, **kwargs)
+        return SyntheticDrivingDataset(preset=preset, supersample=k, size=tuple(size), clip=frames,
+                                       supersample_mode=mode, **kwargs)  # fmt: skip
 
     default = dataset(supersample)
     pairs = batches * batch_size
@@ -160,9 +161,7 @@ def bench_dataset(
         (f"clip {clip}", supersample, DEFAULT_SUPERSAMPLE_MODE, clip),
     )
     for name, k, image_mode, frames in others:
-        # render_pair takes no mode of its own; the workers fork inside the block and keep its mode.
-        with _images_in_mode(image_mode):
-            measured = _through_loader(dataset(k, frames), batches, batch_size, workers)
+        measured = _through_loader(dataset(k, frames, image_mode), batches, batch_size, workers)
         mode = _mode_row(name, k, image_mode, frames, measured)
         modes.append(mode)
         clips = "" if frames is None else f" ({mode['samples_per_second']:.2f} clips/s of {frames} frames)"
