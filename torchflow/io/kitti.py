@@ -1,8 +1,9 @@
-"""KITTI optical flow PNG files.
+"""KITTI optical flow and disparity PNG files.
 
-Encoding of the KITTI 2015 flow benchmark (Menze & Geiger, "Object Scene Flow for Autonomous Vehicles",
-CVPR 2015; devkit io_flow.h by A. Geiger): a 16-bit RGB PNG, R = 64·u + 2^15, G = 64·v + 2^15, B = 1 where
-the flow is valid; invalid pixels are 0, 0, 0.
+Encodings of the KITTI 2015 scene flow benchmark (Menze & Geiger, "Object Scene Flow for Autonomous
+Vehicles", CVPR 2015; devkit io_flow.h and io_disp.h by A. Geiger): flow is a 16-bit RGB PNG, R = 64·u +
+2^15, G = 64·v + 2^15, B = 1 where the flow is valid, invalid pixels 0, 0, 0; disparity a 16-bit grey PNG
+of 256·d, 0 where invalid.
 """
 
 from __future__ import annotations
@@ -19,6 +20,7 @@ from torchflow.io.png import decode_png, png_header, write_png
 
 _SCALE = 64.0
 _OFFSET = 2.0**15
+_DISPARITY_SCALE = 256.0
 
 
 def read_kitti_flow(path: str | os.PathLike) -> tuple[torch.Tensor, torch.Tensor]:
@@ -71,3 +73,57 @@ def write_kitti_flow(path: str | os.PathLike, flow: torch.Tensor, valid: torch.T
     image[:, :, :2] = np.where(keep, encoded, 0).transpose(1, 2, 0)
     image[:, :, 2] = keep
     write_png(path, image)
+
+
+def read_kitti_disparity(path: str | os.PathLike) -> tuple[torch.Tensor, torch.Tensor]:
+    """Read a KITTI disparity PNG.
+
+    Args:
+        path: a 16-bit grey PNG; anything else (8-bit, RGB such as KITTI flow maps) raises `UserError`.
+
+    Returns:
+        disparity: (H, W) float32, CPU, in pixels, in steps of 1/256 px; 0 where invalid.
+        valid: (H, W) bool, True where the stored value is non-zero.
+
+    Example:
+        >>> disparity, valid = read_kitti_disparity("disp_occ_0/000000_10.png")  # doctest: +SKIP
+    """
+    path = Path(path)
+    data = path.read_bytes()
+    header = png_header(data, path)
+    if header.bit_depth != 16 or header.colour_type != 0:
+        raise UserError(f"{path}: a KITTI disparity PNG is 16-bit grey, this one is {header.describe()}")
+    stored = decode_png(data, path)
+    disparity = stored.astype(np.float32) / np.float32(_DISPARITY_SCALE)  # exact in float32
+    return torch.from_numpy(disparity), torch.from_numpy(stored > 0)
+
+
+def write_kitti_disparity(
+    path: str | os.PathLike, disparity: torch.Tensor, valid: torch.Tensor | None = None
+) -> None:
+    """Write disparity as a KITTI disparity PNG (uint16 256·d, 0 invalid), atomically.
+
+    Values are rounded to the nearest 1/256 px and clamped to [1/256, 65535/256] px where valid, so that
+    a valid pixel never reads back as invalid.
+
+    Args:
+        path: the file to write.
+        disparity: (H, W) floating-point tensor on any device, in pixels.
+        valid: optional (H, W) mask, non-zero where the disparity is valid; pixels with non-finite or
+            negative disparity are written invalid whatever it says. None: valid wherever it is finite
+            and >= 0.
+
+    Example:
+        >>> write_kitti_disparity("disp_0/frame_0000.png", pair["disparity"])  # doctest: +SKIP
+    """
+    array = float_array(disparity, "disparity", dtype=torch.float64)
+    keep = np.isfinite(array) & (np.nan_to_num(array, nan=-1.0) >= 0)
+    if valid is not None:
+        mask = torch.as_tensor(valid)
+        if tuple(mask.shape) != keep.shape:
+            raise UserError(
+                f"valid must have shape {keep.shape} (H, W) like disparity, got {tuple(mask.shape)}"
+            )
+        keep &= mask.detach().cpu().numpy() != 0
+    encoded = np.clip(np.rint(np.where(keep, array, 0.0) * _DISPARITY_SCALE), 1, 65535)
+    write_png(path, np.where(keep, encoded, 0).astype(np.uint16))
