@@ -12,7 +12,25 @@ Layout, with k the frame number from 0 and pair k the frames (k, k + step), step
     DIR/<sequence>/object_id/frame_<k>.png   uint16 object id + 1 of frame k (0 = sky)
     DIR/<sequence>/camera.json               K, width, height, fps and world_T_camera (4×4) per frame
     DIR/settings.json                        preset, width, height, supersample and step of every file in DIR
+                                             (and baseline, seed where given)
     DIR/manifest.json                        every file with its sequence, frame and kind
+
+and, where `outputs` asks for them (`EXTRA_OUTPUTS`; those of `STEREO_EXPORTS` need a `baseline`):
+
+    DIR/<sequence>/disp_0/frame_<k>.png         disparity of frame k, KITTI 2015 uint16 256·d (0 invalid: sky)
+    DIR/<sequence>/disp_1/frame_<k>.png         disparity at k + step of the point seen at k, on k's grid
+    DIR/<sequence>/disparity_mask/frame_<k>.png uint8 codes of frame k's points in the right camera (0 valid)
+    DIR/<sequence>/flow_backward/frame_<k>.exr  flow of pair k from k + step to k, channels u, v (NaN invalid)
+    DIR/<sequence>/image_right/frame_<k>.png    8-bit RGB of the right camera, the frames of image/
+    DIR/<sequence>/class_id/frame_<k>.png       uint16 `SemanticClass` of frame k (0 sky); DIR/classes.json
+    DIR/<sequence>/points/frame_<k>.exr         camera point of frame k, channels X, Y, Z, metres (NaN sky)
+    DIR/<sequence>/scene_flow/frame_<k>.exr     X' - X of pair k, channels X, Y, Z, metres (NaN invalid)
+    DIR/<sequence>/depth_next/frame_<k>.exr     camera z of frame k + step, its own grid, channel Z (+inf sky)
+    DIR/<sequence>/objects/frame_<k>.json       each object's id, name, class, poses and box (JSON lists)
+
+preset "random" exports `count` pairs of `torchflow.scene.random_scenes.random_pair(seed, i, ...)`, the
+scenes of `SyntheticDrivingDataset(preset="random")`, pair i as the sequence random-<seed>-<i> whose one
+pair k is the scene's first frame.
 
 Each frame is rendered once: the pairs to write are walked in frame order, and each run of consecutive
 pairs goes through one `torchflow.truth.render_sequence`, so a frame's rasters and image serve both
@@ -47,10 +65,20 @@ import numpy as np
 import torch
 
 from torchflow.errors import UserError
-from torchflow.io import write_exr_depth, write_exr_flow, write_flo, write_kitti_flow, write_png
+from torchflow.io import (
+    write_exr,
+    write_exr_depth,
+    write_exr_flow,
+    write_flo,
+    write_kitti_disparity,
+    write_kitti_flow,
+    write_png,
+)
 from torchflow.io.atomic import TEMPORARY_MARK, temporary_target, write_bytes_atomic
 from torchflow.progress import progress
+from torchflow.scene.classes import class_table
 from torchflow.scene.presets import PAPER_SEQUENCES, paper_sequence
+from torchflow.scene.random_scenes import RandomRanges, random_pair
 from torchflow.truth import render_sequence
 
 FLOW_FORMATS = {"png": "flow_viz", "flo": "flow", "kitti": "flow_kitti", "exr": "flow_exr"}
@@ -64,14 +92,52 @@ SUFFIX = {
     "depth": ".exr",
     "mask": ".png",
     "object_id": ".png",
+    "disp_0": ".png",
+    "disp_1": ".png",
+    "disparity_mask": ".png",
+    "flow_backward": ".exr",
+    "image_right": ".png",
+    "class_id": ".png",
+    "points": ".exr",
+    "scene_flow": ".exr",
+    "depth_next": ".exr",
+    "objects": ".json",
 }
 """Kind of a per-frame file -> its extension; the kind is also the folder name."""
+EXTRA_OUTPUTS = {
+    "disparity": "disp_0",
+    "disparity_next": "disp_1",
+    "disparity_mask": "disparity_mask",
+    "flow_backward": "flow_backward",
+    "image_right": "image_right",
+    "class_id": "class_id",
+    "points": "points",
+    "scene_flow": "scene_flow",
+    "depth_next": "depth_next",
+    "objects": "objects",
+}
+"""--outputs name -> the kind (and folder) of the file it adds to every pair."""
+STEREO_EXPORTS = frozenset({"disparity", "disparity_next", "disparity_mask", "image_right"})
+"""The outputs that need a stereo rig (`baseline`)."""
+_RENDERED = {
+    "disp_0": {"disparity"},
+    "disp_1": {"disparity_next"},
+    "disparity_mask": {"disparity_mask"},
+    "flow_backward": {"flow_backward", "mask_backward", "valid_backward"},
+    "class_id": {"class_id"},
+    "points": {"points"},
+    "scene_flow": {"scene_flow", "mask", "valid"},
+    "depth_next": {"depth_next"},
+    "objects": {"objects"},
+}
+"""Kind of an added file -> the `render_pair` outputs it is written from (the images aside)."""
+CLASSES = "classes.json"
 MANIFEST = "manifest.json"
 MANIFEST_VERSION = 1
 SETTINGS = "settings.json"
-SETTINGS_KEYS = ("preset", "width", "height", "supersample", "step")
+SETTINGS_KEYS = ("preset", "width", "height", "supersample", "step", "baseline", "seed")
 """What every file of one export folder shares; a later export into the folder must match them all."""
-SETTINGS_DEFAULTS = {"step": 1}
+SETTINGS_DEFAULTS = {"step": 1, "baseline": None, "seed": None}
 """The value of a setting that a folder exported before the setting was recorded was made with."""
 LOCK = ".export.lock"
 
@@ -130,6 +196,16 @@ def parse_formats(names: Sequence[str]) -> list[str]:
     return [n for n in FLOW_FORMATS if n in set(names)]
 
 
+def parse_outputs(names: Sequence[str]) -> list[str]:
+    """Added outputs, deduplicated, in `EXTRA_OUTPUTS` order, or a `UserError` naming the unknown ones."""
+    if isinstance(names, str):
+        raise UserError(f"outputs must be a sequence of names, got the string {names!r}")
+    unknown = [n for n in names if n not in EXTRA_OUTPUTS]
+    if unknown:
+        raise UserError(f"unknown --outputs {','.join(unknown)}; choose from {','.join(EXTRA_OUTPUTS)}")
+    return [n for n in EXTRA_OUTPUTS if n in set(names)]
+
+
 def export(
     out: str | os.PathLike,
     sequences: Sequence[str] | None = None,
@@ -140,6 +216,11 @@ def export(
     resume: bool = False,
     supersample: int = 2,
     step: int = 1,
+    outputs: Sequence[str] = (),
+    baseline: float | None = None,
+    preset: str = "paper",
+    count: int | None = None,
+    seed: int = 0,
     device=None,
     progress: bool = True,
 ) -> dict:
@@ -147,7 +228,7 @@ def export(
 
     Args:
         out: the folder (created).
-        sequences: names from `PAPER_SEQUENCES` (default all 32).
+        sequences: preset "paper" only: names from `PAPER_SEQUENCES` (default all 32).
         formats: flow formats from `FLOW_FORMATS` (images, depth, mask, ids and camera are always written).
         size: (height, width) in pixels.
         shard: (I, N): export only the pairs whose global index % N == I.
@@ -156,6 +237,12 @@ def export(
         supersample: image supersampling factor passed to `render_sequence` (1, 2 or 4).
         step: pair k is frames (k, k + step), its flow, mask and the rest from frame k to k + step
             directly (`torchflow.truth.render_pair`); an int >= 1 below the frames of every sequence.
+        outputs: names from `EXTRA_OUTPUTS`, files added to every pair (module docstring; default none).
+        baseline: None (a mono camera) or the stereo baseline in metres, which the outputs of
+            `STEREO_EXPORTS` need; recorded in settings.json.
+        preset: "paper" (the sequences) or "random" (`count` pairs of the dataset's random scenes).
+        count: preset "random" only: the number of pairs, an int >= 1.
+        seed: preset "random" only: the dataset seed, an int in [0, 2**31); recorded in settings.json.
         device: where to render.
         progress: a progress bar (tqdm) or progress lines on stderr.
 
@@ -164,28 +251,41 @@ def export(
          "skipped": files skipped, "removed": stale temporary files removed, "manifest": its path}.
 
     Raises:
-        UserError: an unknown sequence or format, a bad size, shard, supersample or step; `out` holds an
+        UserError: an unknown sequence, format or output, a bad size, shard, supersample, step, baseline,
+            preset, count or seed, a stereo output without a baseline; `out` holds an
             export with other settings (the message names each differing setting with both values); its
             settings.json or manifest.json cannot be read.
 
     Example:
         >>> export("out/paper", ["S4T1"], size=(48, 64), supersample=1)  # doctest: +SKIP
     """
-    names = parse_sequences(sequences)
     formats = parse_formats(formats)
-    index, count = shard
-    if count < 1 or not 0 <= index < count:
+    outputs = parse_outputs(outputs)
+    _check_baseline(baseline, outputs)
+    index, count_of_shards = shard
+    if count_of_shards < 1 or not 0 <= index < count_of_shards:
         raise UserError(f"shard must be (I, N) with 0 <= I < N, got {shard!r}")
     if supersample not in (1, 2, 4):
         raise UserError(f"supersample must be 1, 2 or 4, got {supersample!r}")
     height, width = _check_size(size)
-    scenes = {name: paper_sequence(name, width=width, height=height) for name in names}
-    _check_step(step, scenes)
-    settings = {"preset": "paper", "width": width, "height": height, "supersample": supersample, "step": step}
-    jobs = [(name, k) for name in names for k in range(scenes[name].num_frames - step)]
+    settings = {"preset": preset, "width": width, "height": height, "supersample": supersample, "step": step}
+    if baseline is not None:
+        settings["baseline"] = float(baseline)
+    if preset == "paper":
+        if count is not None or seed != 0:
+            raise UserError("count and seed apply only to preset 'random'")
+        names = parse_sequences(sequences)
+        scenes = {name: paper_sequence(name, width=width, height=height, baseline=baseline) for name in names}
+        _check_step(step, scenes)
+        jobs = [(name, k) for name in names for k in range(scenes[name].num_frames - step)]
+    elif preset == "random":
+        scenes, jobs = _random_scenes(sequences, count, seed, (height, width), step, baseline)
+        settings["seed"] = seed
+    else:
+        raise UserError(f"preset must be 'paper' or 'random', got {preset!r}")
     plan, started = [], set()
-    for name, k in (job for g, job in enumerate(jobs) if g % count == index):
-        files = _pair_files(name, k, scenes[name].num_frames, formats, step)
+    for name, k in (job for g, job in enumerate(jobs) if g % count_of_shards == index):
+        files = _pair_files(name, k, scenes[name].num_frames, formats, step, outputs)
         if name not in started:  # camera.json comes with the sequence's first pair in this shard
             started.add(name)
             files.insert(0, _File(name, "camera", None))
@@ -198,7 +298,9 @@ def export(
         _claim(out, settings)
         # this shard's files are written by no other shard, the shared ones only under this lock: any
         # temporary file of theirs found now was left by a killed export
-        removed = _remove_temporaries(out, {f.relpath for f in planned} | {SETTINGS, MANIFEST})
+        removed = _remove_temporaries(out, {f.relpath for f in planned} | {SETTINGS, MANIFEST, CLASSES})
+        if "class_id" in outputs:
+            write_bytes_atomic(out / CLASSES, (json.dumps(class_table(), indent=1) + "\n").encode())
 
     stats = {"pairs": len(plan), "rendered": 0, "written": 0, "skipped": 0, "removed": removed}
     work = []  # (sequence, k, files, the files still to write, the outputs they need) per planned pair
@@ -229,6 +331,37 @@ def export(
     return stats
 
 
+def _check_baseline(baseline, outputs: Sequence[str]) -> None:
+    """`baseline`: None or a positive finite number of metres, given where a stereo output is asked for."""
+    if baseline is not None and not (
+        isinstance(baseline, (int, float)) and not isinstance(baseline, bool) and 0 < baseline < float("inf")
+    ):
+        raise UserError(f"baseline must be None (mono) or a positive number of metres, got {baseline!r}")
+    stereo = [name for name in outputs if name in STEREO_EXPORTS]
+    if stereo and baseline is None:
+        raise UserError(
+            f"outputs {','.join(stereo)} need a stereo camera: give a baseline (metres, e.g. 0.54)"
+        )
+
+
+def _random_scenes(sequences, count, seed, size: tuple[int, int], step, baseline) -> tuple[dict, list]:
+    """The scenes (random-<seed>-<i>: scene) and jobs (name, first frame) of preset "random"."""
+    if sequences is not None:
+        raise UserError("sequences applies only to preset 'paper'; preset 'random' takes count and seed")
+    if isinstance(count, bool) or not isinstance(count, int) or count < 1:
+        raise UserError(f"preset 'random' needs count, an int >= 1 (the number of pairs), got {count!r}")
+    if isinstance(seed, bool) or not isinstance(seed, int) or not 0 <= seed < 2**31:
+        raise UserError(f"seed must be an int in [0, 2**31), got {seed!r}")
+    if isinstance(step, bool) or not isinstance(step, int) or step < 1:
+        raise UserError(f"step must be an int >= 1 (pair k is frames k, k + step), got {step!r}")
+    scenes, jobs = {}, []
+    for i in range(count):
+        scene, frame, _ = random_pair(seed, i, RandomRanges(), size, frames=step + 1, baseline=baseline)
+        scenes[scene.name] = scene
+        jobs.append((scene.name, frame))
+    return scenes, jobs
+
+
 def _check_size(size) -> tuple[int, int]:
     """(height, width) as two ints >= 1, or a UserError naming `size`."""
     try:
@@ -253,14 +386,22 @@ def _check_step(step, scenes: dict) -> None:
         )
 
 
-def _pair_files(name: str, k: int, num_frames: int, formats: Sequence[str], step: int = 1) -> list[_File]:
+def _pair_files(
+    name: str, k: int, num_frames: int, formats: Sequence[str], step: int = 1, outputs: Sequence[str] = ()
+) -> list[_File]:
     """Files of pair k: image k (and k + step where that frame starts no pair), flow in each format,
-    depth, mask, ids."""
+    depth, mask, ids, then the added `outputs` (right images for the same frames as the left)."""
+    last = k + step > num_frames - 1 - step
     files = [_File(name, "image", k)]
-    if k + step > num_frames - 1 - step:
+    if last:
         files.append(_File(name, "image", k + step))
     files += [_File(name, FLOW_FORMATS[f], k) for f in formats]
     files += [_File(name, kind, k) for kind in ("depth", "mask", "object_id")]
+    for output in outputs:
+        kind = EXTRA_OUTPUTS[output]
+        files.append(_File(name, kind, k))
+        if kind == "image_right" and last:
+            files.append(_File(name, kind, k + step))
     return files
 
 
@@ -290,11 +431,17 @@ def _outputs(k: int, todo: list[_File], step: int = 1) -> set[str]:
         outputs.add("depth")
     if "object_id" in kinds:
         outputs.add("object_id")
-    frames = {f.frame for f in todo if f.kind == "image"}
-    if k in frames:
-        outputs.add("image1")
-    if k + step in frames:
-        outputs.add("image2")
+    for kind in kinds & set(_RENDERED):
+        outputs |= _RENDERED[kind]
+    for kind, first, second in (
+        ("image", "image1", "image2"),
+        ("image_right", "image_right1", "image_right2"),
+    ):
+        frames = {f.frame for f in todo if f.kind == kind}
+        if k in frames:
+            outputs.add(first)
+        if k + step in frames:
+            outputs.add(second)
     return outputs
 
 
@@ -362,6 +509,35 @@ def _write_file(path: Path, file: _File, k: int, pair: dict, scene) -> None:
         write_png(path, pair["mask"].cpu().numpy().astype(np.uint8))
     elif kind == "object_id":
         write_png(path, (pair["object_id"] + 1).cpu().numpy().astype(np.uint16))
+    else:
+        _write_added(path, kind, file.frame == k, pair)
+
+
+def _write_added(path: Path, kind: str, first: bool, pair: dict) -> None:
+    """Write one file of an added output (`EXTRA_OUTPUTS`); `first`: of the pair's first frame."""
+    if kind == "disp_0":
+        write_kitti_disparity(path, pair["disparity"])
+    elif kind == "disp_1":
+        write_kitti_disparity(path, pair["disparity_next"])
+    elif kind == "disparity_mask":
+        write_png(path, pair["disparity_mask"].cpu().numpy().astype(np.uint8))
+    elif kind == "flow_backward":
+        write_exr_flow(path, pair["flow_backward"])
+    elif kind == "image_right":
+        write_png(path, _to_uint8(pair["image_right1" if first else "image_right2"]))
+    elif kind == "class_id":
+        write_png(path, pair["class_id"].cpu().numpy().astype(np.uint16))
+    elif kind in ("points", "scene_flow"):
+        write_exr(path, dict(zip("XYZ", pair[kind].unbind(0), strict=True)))
+    elif kind == "depth_next":
+        write_exr_depth(path, pair["depth_next"])
+    elif kind == "objects":
+        objects = {
+            key: value.tolist() if torch.is_tensor(value) else value for key, value in pair["objects"].items()
+        }
+        write_bytes_atomic(path, (json.dumps(objects, indent=1) + "\n").encode())
+    else:
+        raise AssertionError(f"no writer for kind {kind!r}")
 
 
 def _to_uint8(image: torch.Tensor) -> np.ndarray:
@@ -416,13 +592,13 @@ def _read_manifest(out: Path) -> dict | None:
 def _refuse_other_settings(out: Path, source: str, recorded: dict, settings: dict) -> None:
     """A UserError naming every setting in which `recorded` (read from `source`) and `settings` differ."""
 
-    def value(key):
-        return recorded.get(key, SETTINGS_DEFAULTS.get(key))
+    def value(values, key):
+        return values.get(key, SETTINGS_DEFAULTS.get(key))
 
-    differ = [key for key in SETTINGS_KEYS if value(key) != settings[key]]
+    differ = [key for key in SETTINGS_KEYS if value(recorded, key) != value(settings, key)]
     if differ:
-        was = ", ".join(f"{key}={value(key)!r}" for key in differ)
-        now = ", ".join(f"{key}={settings[key]!r}" for key in differ)
+        was = ", ".join(f"{key}={value(recorded, key)!r}" for key in differ)
+        now = ", ".join(f"{key}={value(settings, key)!r}" for key in differ)
         raise UserError(
             f"--out {out}: its {source} has {was}, this export {now}; "
             "use another --out, or the recorded settings to add to this one"
@@ -474,11 +650,18 @@ def _write_manifest(out: Path, settings: dict, planned: list[_File], scenes: dic
         manifest = {
             "version": MANIFEST_VERSION,
             **settings,
-            "sequences": {name: sequences[name] for name in PAPER_SEQUENCES if name in sequences},
+            "sequences": {name: sequences[name] for name in sorted(sequences, key=_sequence_order)},
             "files": [files[key] for key in sorted(files)],
         }
         write_bytes_atomic(path, (json.dumps(manifest, indent=1) + "\n").encode())
     return path
+
+
+def _sequence_order(name: str) -> tuple:
+    """Paper sequences in `PAPER_SEQUENCES` order, then random-<seed>-<i> by seed and i."""
+    if name in PAPER_SEQUENCES:
+        return (0, PAPER_SEQUENCES.index(name))
+    return (1, *(int(part) if part.isdigit() else 0 for part in name.split("-")[1:]), name)
 
 
 @contextlib.contextmanager

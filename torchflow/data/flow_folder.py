@@ -4,15 +4,19 @@ Two layouts are read (frame numbers are the digits at the end of a file's stem):
 
 - `torchflow export` (`torchflow.data.export`): DIR/<sequence>/image/*.png, with the flow of pair k in
   flow_exr/*.exr, flow/*.flo or flow_kitti/*.png (the first found, in that order), and mask/, depth/,
-  object_id/ where present.
+  object_id/ and the added outputs (disp_0/, disp_1/, disparity_mask/, flow_backward/, image_right/,
+  class_id/, points/, scene_flow/, depth_next/, objects/) where present. Pair k is frames k and k + step,
+  the step of DIR/settings.json (1 without one).
 - MPI Sintel (Butler et al., ECCV 2012): DIR/<pass>/<sequence>/*.png (pass "clean" by default) with
   DIR/flow/<sequence>/*.flo.
 
-Pair k is frame k and the next frame; a pair is listed when both images and a flow file of frame k exist.
+In Sintel, pair k is frame k and the next frame. A pair is listed when both images and a flow file of
+frame k exist.
 """
 
 from __future__ import annotations
 
+import json
 import os
 import re
 from dataclasses import dataclass
@@ -23,9 +27,40 @@ import torch
 from torch.utils.data import Dataset
 
 from torchflow.errors import MissingFileError, UserError
-from torchflow.io import read_exr_depth, read_exr_flow, read_flo, read_kitti_flow, read_png
+from torchflow.io import (
+    read_exr,
+    read_exr_depth,
+    read_exr_flow,
+    read_flo,
+    read_kitti_disparity,
+    read_kitti_flow,
+    read_png,
+)
 
 _FLOW_FOLDERS = (("flow_exr", ".exr"), ("flow", ".flo"), ("flow_kitti", ".png"))
+_EXTRA_FOLDERS = {
+    "mask": ".png",
+    "depth": ".exr",
+    "object_id": ".png",
+    "disp_0": ".png",
+    "disp_1": ".png",
+    "disparity_mask": ".png",
+    "flow_backward": ".exr",
+    "class_id": ".png",
+    "points": ".exr",
+    "scene_flow": ".exr",
+    "depth_next": ".exr",
+    "objects": ".json",
+}
+"""Folder of a per-pair file of an export -> its extension (the file of pair k is frame k's)."""
+_OBJECT_DTYPES = {
+    "id": torch.int64,
+    "class_id": torch.int64,
+    "world_T_object": torch.float64,
+    "camera_T_box": torch.float64,
+    "box_size": torch.float64,
+    "box_corners": torch.float64,
+}
 _NUMBER = re.compile(r"(\d+)$")
 
 
@@ -36,9 +71,10 @@ class _Pair:
     image1: Path
     image2: Path
     flow: Path
-    mask: Path | None
-    depth: Path | None
-    object_id: Path | None
+    extras: dict[str, Path]
+    """Folder in `_EXTRA_FOLDERS` -> the file of this pair, for those the folder holds."""
+    right: tuple[Path, Path] | None = None
+    """The right images of both frames (image_right/), where both exist."""
 
 
 class FlowFolderDataset(Dataset):
@@ -55,6 +91,13 @@ class FlowFolderDataset(Dataset):
         "valid": (H, W) bool: mask == 0 where a mask is stored, else the KITTI valid channel or finite flow.
         "mask": (H, W) uint8 codes, "depth1": (H, W) float32 camera z of image1 (+inf sky),
             "object_id1": (H, W) int64 (-1 sky): only where the folder holds them.
+        The added outputs of an export, where present, as `SyntheticDrivingDataset` names them:
+        "disparity", "disparity_next": (H, W) float32 pixels, 1/256 px steps, 0 invalid (disp_0/,
+            disp_1/); "disparity_mask": (H, W) uint8 and "disparity_valid": (H, W) bool (disparity_mask/);
+            "flow_backward": (2, H, W) float32, 0 where "valid_backward" (finite) is False;
+            "image_right1", "image_right2": (3, H, W) float32; "class_id": (H, W) int64;
+            "points", "scene_flow": (3, H, W) float32, 0 where the file holds NaN; "depth_next": (H, W)
+            float32 (+inf sky); "objects": the dict of `torchflow.truth.render_pair`, lists as tensors.
         "meta": {"sequence": str, "frame": int (the number of image1's file)}.
 
     A pair whose files are not all one size (a folder that mixes exports) raises a `UserError` naming the
@@ -95,12 +138,10 @@ class FlowFolderDataset(Dataset):
         else:
             flow, valid = read_kitti_flow(pair.flow)
             flow = flow.masked_fill(~valid, float("nan"))
-        if pair.mask is not None:
-            item["mask"] = torch.from_numpy(read_png(pair.mask).astype(np.uint8))
-        if pair.depth is not None:
-            item["depth1"] = read_exr_depth(pair.depth)
-        if pair.object_id is not None:
-            item["object_id1"] = torch.from_numpy(read_png(pair.object_id).astype(np.int64)) - 1
+        if pair.right is not None:
+            item["image_right1"], item["image_right2"] = (_read_image(path) for path in pair.right)
+        for folder, path in pair.extras.items():
+            item.update(_read_extra(folder, path))
         _check_sizes(pair, {**item, "flow": flow})
         if "mask" in item:
             valid = item["mask"] == 0
@@ -111,16 +152,61 @@ class FlowFolderDataset(Dataset):
         return item
 
 
+_KEYS = {
+    "mask": "mask", "depth": "depth1", "object_id": "object_id1", "disp_0": "disparity",
+    "disp_1": "disparity_next", "disparity_mask": "disparity_mask", "flow_backward": "flow_backward",
+    "class_id": "class_id", "points": "points", "scene_flow": "scene_flow", "depth_next": "depth_next",
+}  # fmt: skip
+"""Folder of an export -> the item key of its file (objects/ aside: not an image)."""
+
+
+def _read_extra(folder: str, path: Path) -> dict:
+    """The item entries of the file of an export folder (`_EXTRA_FOLDERS`)."""
+    if folder == "mask":
+        return {"mask": torch.from_numpy(read_png(path).astype(np.uint8))}
+    if folder == "depth":
+        return {"depth1": read_exr_depth(path)}
+    if folder == "depth_next":
+        return {"depth_next": read_exr_depth(path)}
+    if folder == "object_id":
+        return {"object_id1": torch.from_numpy(read_png(path).astype(np.int64)) - 1}
+    if folder == "class_id":
+        return {"class_id": torch.from_numpy(read_png(path).astype(np.int64))}
+    if folder in ("disp_0", "disp_1"):
+        return {_KEYS[folder]: read_kitti_disparity(path)[0]}
+    if folder == "disparity_mask":
+        mask = torch.from_numpy(read_png(path).astype(np.uint8))
+        return {"disparity_mask": mask, "disparity_valid": mask == 0}
+    if folder == "flow_backward":
+        flow = read_exr_flow(path)
+        valid = torch.isfinite(flow).all(0)
+        return {"flow_backward": torch.where(valid, flow, 0.0), "valid_backward": valid}
+    if folder in ("points", "scene_flow"):
+        channels = read_exr(path)
+        if not set("XYZ") <= set(channels):
+            raise UserError(f"{path}: {folder} needs channels 'X', 'Y', 'Z', the file has {sorted(channels)}")
+        return {folder: torch.stack([channels[c] for c in "XYZ"]).nan_to_num(nan=0.0)}
+    if folder == "objects":
+        try:
+            objects = json.loads(path.read_bytes())
+        except (UnicodeDecodeError, json.JSONDecodeError) as error:
+            raise UserError(f"{path}: not valid JSON ({error})") from None
+        if not isinstance(objects, dict):
+            raise UserError(f"{path}: expected a JSON object of object metadata")
+        return {"objects": {
+            key: torch.tensor(value, dtype=_OBJECT_DTYPES[key]) if key in _OBJECT_DTYPES else value
+            for key, value in objects.items()
+        }}  # fmt: skip
+    raise AssertionError(f"no reader for folder {folder!r}")
+
+
 def _check_sizes(pair: _Pair, item: dict) -> None:
     """A UserError naming the files of `pair` and their sizes when they are not all one size."""
-    sizes = {
-        path: tuple(item[key].shape[-2:])
-        for key, path in (
-            ("image1", pair.image1), ("image2", pair.image2), ("flow", pair.flow), ("mask", pair.mask),
-            ("depth1", pair.depth), ("object_id1", pair.object_id),
-        )
-        if key in item
-    }  # fmt: skip
+    files = [("image1", pair.image1), ("image2", pair.image2), ("flow", pair.flow)]
+    files += [(_KEYS[folder], path) for folder, path in pair.extras.items() if folder in _KEYS]
+    if pair.right is not None:
+        files += [("image_right1", pair.right[0]), ("image_right2", pair.right[1])]
+    sizes = {path: tuple(item[key].shape[-2:]) for key, path in files if key in item}
     if len(set(sizes.values())) > 1:
         listing = ", ".join(f"{path} {w}x{h}" for path, (h, w) in sizes.items())
         raise UserError(
@@ -140,43 +226,56 @@ def _numbered(folder: Path, suffix: str) -> dict[int, Path]:
     return files
 
 
-def _pairs(sequence: str, images: dict[int, Path], flows: dict[int, Path], extras: dict) -> list[_Pair]:
-    return [
-        _Pair(
-            sequence,
-            k,
-            images[k],
-            images[k + 1],
-            flows[k],
-            *(extras[name].get(k) for name in ("mask", "depth", "object_id")),
-        )  # fmt: skip
-        for k in sorted(images)
-        if k + 1 in images and k in flows
-    ]
+def _pairs(
+    sequence: str,
+    images: dict[int, Path],
+    flows: dict[int, Path],
+    extras: dict[str, dict[int, Path]],
+    right: dict[int, Path],
+    step: int = 1,
+) -> list[_Pair]:
+    pairs = []
+    for k in sorted(images):
+        if k + step in images and k in flows:
+            files = {folder: numbered[k] for folder, numbered in extras.items() if k in numbered}
+            rights = (right[k], right[k + step]) if k in right and k + step in right else None
+            pairs.append(_Pair(sequence, k, images[k], images[k + step], flows[k], files, rights))
+    return pairs
+
+
+def _export_step(root: Path) -> int:
+    """The step of the export in `root` (its settings.json), 1 where it records none."""
+    path = root / "settings.json"
+    if not path.is_file():
+        return 1
+    try:
+        step = json.loads(path.read_bytes()).get("step", 1)
+    except (UnicodeDecodeError, json.JSONDecodeError, AttributeError):
+        raise UserError(f"FlowFolderDataset: {path} is not a JSON object of export settings") from None
+    if isinstance(step, bool) or not isinstance(step, int) or step < 1:
+        raise UserError(f"FlowFolderDataset: {path} records step {step!r}, not an int >= 1")
+    return step
 
 
 def _export_pairs(root: Path) -> list[_Pair]:
     pairs = []
+    step = _export_step(root)
     for folder in sorted(p for p in root.iterdir() if (p / "image").is_dir()):
         images = _numbered(folder / "image", ".png")
         flows = {}
         for name, suffix in reversed(_FLOW_FOLDERS):  # earlier folders win
             flows.update(_numbered(folder / name, suffix))
-        extras = {
-            "mask": _numbered(folder / "mask", ".png"),
-            "depth": _numbered(folder / "depth", ".exr"),
-            "object_id": _numbered(folder / "object_id", ".png"),
-        }
-        pairs += _pairs(folder.name, images, flows, extras)
+        extras = {name: _numbered(folder / name, suffix) for name, suffix in _EXTRA_FOLDERS.items()}
+        right = _numbered(folder / "image_right", ".png")
+        pairs += _pairs(folder.name, images, flows, extras, right, step)
     return pairs
 
 
 def _sintel_pairs(root: Path, pass_name: str) -> list[_Pair]:
     pairs = []
-    extras = {"mask": {}, "depth": {}, "object_id": {}}
     for folder in sorted(p for p in (root / pass_name).iterdir() if p.is_dir()):
         images = _numbered(folder, ".png")
-        pairs += _pairs(folder.name, images, _numbered(root / "flow" / folder.name, ".flo"), extras)
+        pairs += _pairs(folder.name, images, _numbered(root / "flow" / folder.name, ".flo"), {}, {})
     return pairs
 
 

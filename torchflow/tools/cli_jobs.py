@@ -251,21 +251,41 @@ def cmd_export(args) -> int:
             raise UserError(f"{option} is empty; give comma-separated names")
         return items
 
-    sequences = export.parse_sequences(names(args.sequences, "--sequences"))
+    if args.preset == "random":
+        if args.sequences is not None:
+            raise UserError(
+                "--sequences applies only to --preset paper; --preset random takes --count, --seed"
+            )
+        if args.count is None:
+            raise UserError("--preset random needs --count N, the number of pairs")
+        sequences, chosen = None, f"{args.count} random scenes (seed {args.seed or 0})"
+    else:
+        if args.count is not None or args.seed is not None:
+            raise UserError("--count and --seed apply only to --preset random")
+        sequences = export.parse_sequences(names(args.sequences, "--sequences"))
+        chosen = f"{len(sequences)} sequences"
     formats = export.parse_formats(names(args.formats, "--formats"))
+    outputs = export.parse_outputs(names(args.outputs, "--outputs") or [])
     shard = export.parse_shard(args.shard)
     height, width = args.size
     out = Path(args.out)
     if out.exists() and not out.is_dir():
         raise UserError(f"--out {out}: exists and is not a folder")
+    if args.baseline is not None and not 0 < args.baseline < math.inf:
+        raise UserError(f"--baseline {args.baseline}: give a positive number of metres, e.g. 0.54")
+    if args.baseline is None and set(outputs) & export.STEREO_EXPORTS:
+        stereo = ",".join(n for n in outputs if n in export.STEREO_EXPORTS)
+        raise UserError(f"--outputs {stereo} need a stereo camera: give --baseline (metres, e.g. 0.54)")
+    random = {"count": args.count, "seed": args.seed or 0} if args.preset == "random" else {}
     stats = export.export(
         out, sequences, formats=formats, size=args.size, shard=shard, resume=args.resume,
-        supersample=args.supersample, step=args.step, device=args.device, progress=not args.no_progress,
+        supersample=args.supersample, step=args.step, outputs=outputs, baseline=args.baseline,
+        preset=args.preset, **random, device=args.device, progress=not args.no_progress,
     )  # fmt: skip
     removed = f", removed {stats['removed']} temporary files of a killed export" if stats["removed"] else ""
     step = f" (frames k, k + {args.step})" if args.step != 1 else ""
     print(
-        f"exported {stats['pairs']} pairs{step} of {len(sequences)} sequences at {width}x{height} "
+        f"exported {stats['pairs']} pairs{step} of {chosen} at {width}x{height} "
         f"(shard {shard[0]}/{shard[1]}): rendered {stats['rendered']} pairs, wrote {stats['written']} files, "
         f"skipped {stats['skipped']} existing{removed}; manifest {stats['manifest']}"
     )
@@ -336,6 +356,7 @@ def _add_evaluate(sub) -> None:
 
 
 def _add_export(sub) -> None:
+    from torchflow.data.export import EXTRA_OUTPUTS
     from torchflow.data.export import export as run_export
 
     export = _command(
@@ -343,7 +364,16 @@ def _add_export(sub) -> None:
         "render paper sequences to a Sintel-style folder: images, flow, depth, masks, ids, cameras",
         cmd_export,
     )  # fmt: skip
-    export.add_argument("--preset", default="paper", choices=["paper"], help="the sequences to choose from")
+    export.add_argument(
+        "--preset", default="paper", choices=["paper", "random"],
+        help="paper: the sequences to choose from; random: --count scenes of the dataset's random preset",
+    )  # fmt: skip
+    export.add_argument(
+        "--count", type=int, default=None, metavar="N", help="--preset random: the number of pairs"
+    )
+    export.add_argument(
+        "--seed", type=int, default=None, metavar="S", help="--preset random: the dataset seed (default 0)"
+    )
     export.add_argument("--out", required=True, metavar="DIR", help="output folder (created)")
     export.add_argument(
         "--sequences", default=None, help="comma-separated subset, e.g. S1T1,complex-S4T4 (default: all 32)"
@@ -351,6 +381,15 @@ def _add_export(sub) -> None:
     export.add_argument(
         "--formats", default="png,flo,kitti,exr",
         help="flow formats: png (colour wheel, flow_viz/), flo (flow/), kitti (flow_kitti/), exr (flow_exr/)",
+    )  # fmt: skip
+    export.add_argument(
+        "--outputs", default=None, metavar="LIST",
+        help="comma-separated files to add to every pair: " + ",".join(EXTRA_OUTPUTS)
+        + " (disparity, disparity_next, disparity_mask and image_right need --baseline)",
+    )  # fmt: skip
+    export.add_argument(
+        "--baseline", type=float, default=None, metavar="M",
+        help="stereo baseline in metres (recorded in settings.json); default a mono camera",
     )  # fmt: skip
     _add_size(export)
     export.add_argument(

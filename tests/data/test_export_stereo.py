@@ -1,0 +1,189 @@
+"""The added outputs of `torchflow export` (`--outputs`, `--baseline`, `--preset random`) and
+`FlowFolderDataset` reading them back with the keys of `SyntheticDrivingDataset`, at 32×24."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from torchflow.data import SyntheticDrivingDataset
+from torchflow.data.export import EXTRA_OUTPUTS, export
+from torchflow.data.flow_folder import FlowFolderDataset
+from torchflow.errors import UserError
+from torchflow.io import read_kitti_disparity, read_png
+from torchflow.scene.classes import class_table
+from torchflow.tools.cli import main
+
+WIDTH, HEIGHT = 32, 24
+BASELINE = 0.54
+KEYS = (
+    "image1", "image2", "flow", "valid", "mask", "depth1", "object_id1", "flow_backward", "valid_backward",
+    "depth_next", "points", "scene_flow", "disparity", "disparity_next", "disparity_mask", "disparity_valid",
+    "image_right1", "image_right2", "class_id", "objects",
+)  # fmt: skip
+"""Every key an export with all outputs gives back."""
+EXACT = ("flow", "flow_backward", "depth1", "depth_next", "points", "scene_flow")
+"""Keys stored as float32 EXR: read back bit for bit."""
+EQUAL = ("valid", "mask", "object_id1", "valid_backward", "disparity_mask", "disparity_valid", "class_id")
+OPTIONS = dict(size=(HEIGHT, WIDTH), supersample=1, formats=("exr",), progress=False)
+
+
+@pytest.fixture(scope="module")
+def paper(tmp_path_factory) -> Path:
+    out = tmp_path_factory.mktemp("stereo")
+    export(out, ["S4T1"], outputs=tuple(EXTRA_OUTPUTS), baseline=BASELINE, **OPTIONS)
+    return out
+
+
+@pytest.fixture(scope="module")
+def random(tmp_path_factory) -> Path:
+    out = tmp_path_factory.mktemp("random")
+    export(out, preset="random", count=2, seed=3, outputs=tuple(EXTRA_OUTPUTS), baseline=BASELINE, **OPTIONS)
+    return out
+
+
+def assert_same_sample(read: dict, truth: dict) -> None:
+    """`read` (from the files) equals the dataset's `truth` within the precision of the file formats."""
+    assert set(read) == set(truth) == {*KEYS, "meta"}
+    for key in EXACT:
+        assert read[key].dtype == truth[key].dtype and torch.equal(read[key], truth[key]), key
+    for key in EQUAL:
+        assert torch.equal(read[key], truth[key]), key
+    for key in ("image1", "image2", "image_right1", "image_right2"):  # 8-bit PNG
+        assert (read[key] - truth[key]).abs().max() <= 0.5 / 255 + 1e-6, key
+    for key in ("disparity", "disparity_next"):  # KITTI: 1/256 px, 0 invalid
+        assert torch.equal(read[key] == 0, truth[key] == 0), key
+        assert (read[key] - truth[key]).abs().max() <= 1 / 512 + 1e-4, key
+    assert read["objects"]["name"] == truth["objects"]["name"]
+    for key, value in truth["objects"].items():
+        if key != "name":
+            assert read["objects"][key].dtype == value.dtype and torch.equal(read["objects"][key], value), key
+
+
+class TestRoundTrip:
+    def test_paper_sequence_reads_back_as_the_dataset(self, paper):
+        data = FlowFolderDataset(paper)
+        dataset = SyntheticDrivingDataset(
+            sequences=["S4T1"], outputs=KEYS, size=(HEIGHT, WIDTH), supersample=1, baseline=BASELINE
+        )
+        assert len(data) == len(dataset) == 9
+        for k in (0, 4, 8):
+            assert_same_sample(data[k], dataset[k])
+
+    def test_random_preset_reads_back_as_the_dataset(self, random):
+        data = FlowFolderDataset(random)
+        dataset = SyntheticDrivingDataset(
+            "random", outputs=KEYS, size=(HEIGHT, WIDTH), supersample=1, length=2, seed=3, baseline=BASELINE
+        )
+        assert len(data) == 2
+        for i in range(2):
+            truth = dataset[i]
+            assert data[i]["meta"] == {"sequence": f"random-3-{i}", "frame": truth["meta"]["frame"]}
+            assert_same_sample(data[i], truth)
+
+
+class TestLayout:
+    def test_folders_units_and_settings(self, paper):
+        settings = json.loads((paper / "settings.json").read_text())
+        assert settings == {"preset": "paper", "width": WIDTH, "height": HEIGHT, "supersample": 1,
+                            "step": 1, "baseline": BASELINE}  # fmt: skip
+        assert json.loads((paper / "classes.json").read_text()) == class_table()
+        sequence = paper / "S4T1"
+        for kind in EXTRA_OUTPUTS.values():
+            frames = 10 if kind == "image_right" else 9
+            assert len(list((sequence / kind).iterdir())) == frames, kind
+        disparity = read_png(sequence / "disp_0/frame_0000.png")
+        assert disparity.dtype == np.uint16 and disparity.shape == (HEIGHT, WIDTH)
+        classes = read_png(sequence / "class_id/frame_0000.png")
+        assert classes.dtype == np.uint16 and (classes == 0).any()
+        assert ((disparity == 0) == (classes == 0)).all()  # invalid exactly on sky
+        objects = json.loads((sequence / "objects/frame_0000.json").read_text())
+        assert objects["name"][0] == "street" and np.shape(objects["world_T_object"])[1:] == (2, 4, 4)
+
+    def test_manifest_lists_the_added_files(self, paper):
+        manifest = json.loads((paper / "manifest.json").read_text())
+        kinds = {entry["kind"] for entry in manifest["files"]}
+        assert set(EXTRA_OUTPUTS.values()) <= kinds
+        assert manifest["baseline"] == BASELINE
+
+    def test_random_settings_and_sequences(self, random):
+        settings = json.loads((random / "settings.json").read_text())
+        assert settings["preset"] == "random" and settings["seed"] == 3
+        manifest = json.loads((random / "manifest.json").read_text())
+        assert list(manifest["sequences"]) == ["random-3-0", "random-3-1"]
+
+    def test_disparity_files_decode_as_kitti(self, paper):
+        read, valid = read_kitti_disparity(paper / "S4T1/disp_1/frame_0002.png")
+        stored = read_png(paper / "S4T1/disp_1/frame_0002.png")
+        assert torch.equal(read, torch.from_numpy(stored.astype(np.float32) / 256))
+        assert torch.equal(valid, torch.from_numpy(stored > 0))
+
+
+class TestStep:
+    def test_pairs_of_the_step_read_back(self, tmp_path):
+        export(tmp_path, ["S4T1"], outputs=("image_right", "flow_backward"), baseline=BASELINE, step=3,
+               **OPTIONS)  # fmt: skip
+        data = FlowFolderDataset(tmp_path)
+        dataset = SyntheticDrivingDataset(
+            sequences=["S4T1"], outputs=("image2", "image_right2", "flow_backward"), size=(HEIGHT, WIDTH),
+            supersample=1, baseline=BASELINE, step=3,
+        )  # fmt: skip
+        assert len(data) == len(dataset) == 7
+        item, truth = data[6], dataset[6]
+        assert torch.equal(item["flow_backward"], truth["flow_backward"])
+        assert (item["image_right2"] - truth["image_right2"]).abs().max() <= 0.5 / 255 + 1e-6
+
+
+class TestUserMistakes:
+    ARGS = ["--sequences", "S4T1", "--size", f"{WIDTH}x{HEIGHT}", "--supersample", "1", "--no-progress"]
+
+    @pytest.mark.parametrize(
+        ("extra", "message"),
+        [
+            (["--outputs", "disparity,points"], "--outputs disparity need a stereo camera: give --baseline"),
+            (["--outputs", "points,normals"], "unknown --outputs normals"),
+            (["--outputs", ","], "--outputs is empty"),
+            (["--baseline", "-1", "--outputs", "disparity"], "--baseline -1.0: give a positive number"),
+            (["--count", "2"], "--count and --seed apply only to --preset random"),
+            (["--preset", "random", "--count", "2"], "--sequences applies only to --preset paper"),
+        ],
+    )
+    def test_exit_2_with_one_line(self, tmp_path, capsys, extra, message):
+        assert main(["export", "--out", str(tmp_path / "out"), *self.ARGS, *extra]) == 2
+        err = capsys.readouterr().err
+        assert err.startswith(f"torchflow export: error: {message}") and err.count("\n") == 1
+        assert not (tmp_path / "out").exists()
+
+    def test_random_needs_a_count(self, tmp_path, capsys):
+        assert main(["export", "--out", str(tmp_path / "out"), "--preset", "random"]) == 2
+        assert "--preset random needs --count N" in capsys.readouterr().err
+        with pytest.raises(UserError, match="needs count, an int >= 1"):
+            export(tmp_path / "out", preset="random", count=0, **OPTIONS)
+
+    def test_library_names_the_argument(self, tmp_path):
+        with pytest.raises(UserError, match="outputs image_right need a stereo camera: give a baseline"):
+            export(tmp_path, ["S4T1"], outputs=("image_right",), **OPTIONS)
+        with pytest.raises(UserError, match="baseline must be None"):
+            export(tmp_path, ["S4T1"], baseline=0.0, **OPTIONS)
+        with pytest.raises(UserError, match="outputs must be a sequence of names"):
+            export(tmp_path, ["S4T1"], outputs="points", **OPTIONS)
+
+    def test_other_baseline_into_the_same_folder_refused(self, paper, capsys):
+        args = [*self.ARGS, "--outputs", "disparity", "--resume"]
+        assert main(["export", "--out", str(paper), *args, "--baseline", "0.3"]) == 2
+        assert "settings.json has baseline=0.54, this export baseline=0.3" in capsys.readouterr().err
+        assert main(["export", "--out", str(paper), *args, "--baseline", str(BASELINE)]) == 0
+
+
+class TestCommandLine:
+    def test_random_preset_with_outputs(self, tmp_path, capsys):
+        args = ["--preset", "random", "--count", "1", "--seed", "5", "--size", f"{WIDTH}x{HEIGHT}"]
+        args += ["--supersample", "1", "--no-progress", "--formats", "kitti", "--outputs", "points,objects"]
+        assert main(["export", "--out", str(tmp_path), *args]) == 0
+        assert "exported 1 pairs of 1 random scenes (seed 5)" in capsys.readouterr().out
+        item = FlowFolderDataset(tmp_path)[0]
+        assert item["points"].shape == (3, HEIGHT, WIDTH) and "objects" in item
