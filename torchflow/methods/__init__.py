@@ -10,9 +10,13 @@ torchflow:
 
 Built in: "tvl1", "dis", "farneback" (OpenCV, `torchflow.methods.opencv`; need the `eval` extra) and
 "horn-schunck" (pure torch, `torchflow.methods.horn_schunck`; differentiable, runs on the images' device).
+
+Stereo methods, (left, right) -> disparity, have a registry of their own beside it
+(`torchflow.methods.stereo_registry`: `register_stereo_method`, `get_stereo_method`), with "sgbm" and "bm"
+(OpenCV, `torchflow.methods.opencv_stereo`) built in.
 """
 
-from torchflow.methods import opencv
+from torchflow.methods import opencv, opencv_stereo
 from torchflow.methods.horn_schunck import horn_schunck
 from torchflow.methods.registry import (
     Method,
@@ -21,17 +25,33 @@ from torchflow.methods.registry import (
     register_method,
     unregister_method,
 )
+from torchflow.methods.stereo_registry import (
+    StereoMethod,
+    available_stereo_methods,
+    get_stereo_method,
+    register_stereo_method,
+    unregister_stereo_method,
+)
 
 register_method("tvl1", opencv.tvl1, requires=("cv2",), description="TV-L1 (OpenCV contrib, defaults)")
 register_method("dis", opencv.dis, requires=("cv2",), description="DIS (OpenCV, preset medium)")
 register_method("farneback", opencv.farneback, requires=("cv2",), description="Farnebäck (OpenCV)")
 register_method("horn-schunck", horn_schunck, description="Horn-Schunck, coarse-to-fine with warping (torch)")
+register_stereo_method(
+    "sgbm", opencv_stereo.sgbm, requires=("cv2",), description="StereoSGBM (OpenCV, 3-way)"
+)
+register_stereo_method("bm", opencv_stereo.bm, requires=("cv2",), description="StereoBM (OpenCV, 15 x 15)")
 
 __all__ = [
     "Method",
+    "StereoMethod",
     "available_methods",
+    "available_stereo_methods",
     "get_method",
+    "get_stereo_method",
     "horn_schunck",
     "register_method",
+    "register_stereo_method",
     "unregister_method",
+    "unregister_stereo_method",
 ]
