@@ -15,6 +15,7 @@ import pytest
 import torch
 
 import torchflow.data.export as export_module
+from torchflow.data.export_outputs import to_uint8
 from torchflow.data.flow_folder import FlowFolderDataset
 from torchflow.errors import UserError
 from torchflow.io import (
@@ -485,7 +486,7 @@ class TestStep:
             mask = torch.from_numpy(read_png(stepped / f"S4T1/mask/frame_{k:04d}.png").astype(np.int64))
             assert torch.equal(mask, pair["mask"].long())
         last = render_pair(scene, 6, step=3, outputs=("image2",), supersample=1)["image2"]
-        assert np.array_equal(read_png(stepped / "S4T1/image/frame_0009.png"), export_module._to_uint8(last))
+        assert np.array_equal(read_png(stepped / "S4T1/image/frame_0009.png"), to_uint8(last))
         one = render_pair(scene, 2, step=1, outputs=("flow",), supersample=1)["flow"]
         assert not exact(read_flo(stepped / "S4T1/flow/frame_0002.flo", unknown_to_nan=True), one)
 

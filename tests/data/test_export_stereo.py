@@ -11,7 +11,8 @@ import pytest
 import torch
 
 from torchflow.data import SyntheticDrivingDataset
-from torchflow.data.export import EXTRA_OUTPUTS, export
+from torchflow.data.export import export
+from torchflow.data.export_outputs import EXTRA_OUTPUTS
 from torchflow.data.flow_folder import FlowFolderDataset
 from torchflow.errors import UserError
 from torchflow.io import read_kitti_disparity, read_png

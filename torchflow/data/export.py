@@ -15,7 +15,8 @@ Layout, with k the frame number from 0 and pair k the frames (k, k + step), step
                                              (and baseline, seed where given)
     DIR/manifest.json                        every file with its sequence, frame and kind
 
-and, where `outputs` asks for them (`EXTRA_OUTPUTS`; those of `STEREO_EXPORTS` need a `baseline`):
+and, where `outputs` asks for them (`torchflow.data.export_outputs`, whose `STEREO_EXPORTS` need a
+`baseline`):
 
     DIR/<sequence>/disp_0/frame_<k>.png         disparity of frame k, KITTI 2015 uint16 256·d (0 invalid: sky)
     DIR/<sequence>/disp_1/frame_<k>.png         disparity at k + step of the point seen at k, on k's grid
@@ -62,21 +63,21 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-import torch
 
-from torchflow.errors import UserError
-from torchflow.io import (
-    write_exr,
-    write_exr_depth,
-    write_exr_flow,
-    write_flo,
-    write_kitti_disparity,
-    write_kitti_flow,
-    write_png,
+from torchflow.data.export_outputs import (
+    CLASS_TABLE_JSON,
+    CLASSES,
+    EXTRA_OUTPUTS,
+    RENDERED,
+    check_baseline,
+    parse_outputs,
+    to_uint8,
+    write_added,
 )
+from torchflow.errors import UserError
+from torchflow.io import write_exr_depth, write_exr_flow, write_flo, write_kitti_flow, write_png
 from torchflow.io.atomic import TEMPORARY_MARK, temporary_target, write_bytes_atomic
 from torchflow.progress import progress
-from torchflow.scene.classes import class_table
 from torchflow.scene.presets import PAPER_SEQUENCES, paper_sequence
 from torchflow.scene.random_scenes import RandomRanges, random_pair
 from torchflow.truth import render_sequence
@@ -104,34 +105,6 @@ SUFFIX = {
     "objects": ".json",
 }
 """Kind of a per-frame file -> its extension; the kind is also the folder name."""
-EXTRA_OUTPUTS = {
-    "disparity": "disp_0",
-    "disparity_next": "disp_1",
-    "disparity_mask": "disparity_mask",
-    "flow_backward": "flow_backward",
-    "image_right": "image_right",
-    "class_id": "class_id",
-    "points": "points",
-    "scene_flow": "scene_flow",
-    "depth_next": "depth_next",
-    "objects": "objects",
-}
-"""--outputs name -> the kind (and folder) of the file it adds to every pair."""
-STEREO_EXPORTS = frozenset({"disparity", "disparity_next", "disparity_mask", "image_right"})
-"""The outputs that need a stereo rig (`baseline`)."""
-_RENDERED = {
-    "disp_0": {"disparity"},
-    "disp_1": {"disparity_next"},
-    "disparity_mask": {"disparity_mask"},
-    "flow_backward": {"flow_backward", "mask_backward", "valid_backward"},
-    "class_id": {"class_id"},
-    "points": {"points"},
-    "scene_flow": {"scene_flow", "mask", "valid"},
-    "depth_next": {"depth_next"},
-    "objects": {"objects"},
-}
-"""Kind of an added file -> the `render_pair` outputs it is written from (the images aside)."""
-CLASSES = "classes.json"
 MANIFEST = "manifest.json"
 MANIFEST_VERSION = 1
 SETTINGS = "settings.json"
@@ -196,16 +169,6 @@ def parse_formats(names: Sequence[str]) -> list[str]:
     return [n for n in FLOW_FORMATS if n in set(names)]
 
 
-def parse_outputs(names: Sequence[str]) -> list[str]:
-    """Added outputs, deduplicated, in `EXTRA_OUTPUTS` order, or a `UserError` naming the unknown ones."""
-    if isinstance(names, str):
-        raise UserError(f"outputs must be a sequence of names, got the string {names!r}")
-    unknown = [n for n in names if n not in EXTRA_OUTPUTS]
-    if unknown:
-        raise UserError(f"unknown --outputs {','.join(unknown)}; choose from {','.join(EXTRA_OUTPUTS)}")
-    return [n for n in EXTRA_OUTPUTS if n in set(names)]
-
-
 def export(
     out: str | os.PathLike,
     sequences: Sequence[str] | None = None,
@@ -237,9 +200,10 @@ def export(
         supersample: image supersampling factor passed to `render_sequence` (1, 2 or 4).
         step: pair k is frames (k, k + step), its flow, mask and the rest from frame k to k + step
             directly (`torchflow.truth.render_pair`); an int >= 1 below the frames of every sequence.
-        outputs: names from `EXTRA_OUTPUTS`, files added to every pair (module docstring; default none).
+        outputs: names from `export_outputs.EXTRA_OUTPUTS`, files added to every pair (module docstring;
+            default none).
         baseline: None (a mono camera) or the stereo baseline in metres, which the outputs of
-            `STEREO_EXPORTS` need; recorded in settings.json.
+            `export_outputs.STEREO_EXPORTS` need; recorded in settings.json.
         preset: "paper" (the sequences) or "random" (`count` pairs of the dataset's random scenes).
         count: preset "random" only: the number of pairs, an int >= 1.
         seed: preset "random" only: the dataset seed, an int in [0, 2**31); recorded in settings.json.
@@ -261,7 +225,7 @@ def export(
     """
     formats = parse_formats(formats)
     outputs = parse_outputs(outputs)
-    _check_baseline(baseline, outputs)
+    check_baseline(baseline, outputs)
     index, count_of_shards = shard
     if count_of_shards < 1 or not 0 <= index < count_of_shards:
         raise UserError(f"shard must be (I, N) with 0 <= I < N, got {shard!r}")
@@ -300,7 +264,7 @@ def export(
         # temporary file of theirs found now was left by a killed export
         removed = _remove_temporaries(out, {f.relpath for f in planned} | {SETTINGS, MANIFEST, CLASSES})
         if "class_id" in outputs:
-            write_bytes_atomic(out / CLASSES, (json.dumps(class_table(), indent=1) + "\n").encode())
+            write_bytes_atomic(out / CLASSES, CLASS_TABLE_JSON)
 
     stats = {"pairs": len(plan), "rendered": 0, "written": 0, "skipped": 0, "removed": removed}
     work = []  # (sequence, k, files, the files still to write, the outputs they need) per planned pair
@@ -329,19 +293,6 @@ def export(
     bar.close()
     stats["manifest"] = str(_write_manifest(out, settings, planned, scenes))
     return stats
-
-
-def _check_baseline(baseline, outputs: Sequence[str]) -> None:
-    """`baseline`: None or a positive finite number of metres, given where a stereo output is asked for."""
-    if baseline is not None and not (
-        isinstance(baseline, (int, float)) and not isinstance(baseline, bool) and 0 < baseline < float("inf")
-    ):
-        raise UserError(f"baseline must be None (mono) or a positive number of metres, got {baseline!r}")
-    stereo = [name for name in outputs if name in STEREO_EXPORTS]
-    if stereo and baseline is None:
-        raise UserError(
-            f"outputs {','.join(stereo)} need a stereo camera: give a baseline (metres, e.g. 0.54)"
-        )
 
 
 def _random_scenes(sequences, count, seed, size: tuple[int, int], step, baseline) -> tuple[dict, list]:
@@ -431,8 +382,8 @@ def _outputs(k: int, todo: list[_File], step: int = 1) -> set[str]:
         outputs.add("depth")
     if "object_id" in kinds:
         outputs.add("object_id")
-    for kind in kinds & set(_RENDERED):
-        outputs |= _RENDERED[kind]
+    for kind in kinds & set(RENDERED):
+        outputs |= RENDERED[kind]
     for kind, first, second in (
         ("image", "image1", "image2"),
         ("image_right", "image_right1", "image_right2"),
@@ -492,7 +443,7 @@ def _write_file(path: Path, file: _File, k: int, pair: dict, scene) -> None:
     if kind == "camera":
         write_bytes_atomic(path, _camera_json(scene))
     elif kind == "image":
-        write_png(path, _to_uint8(pair["image1" if file.frame == k else "image2"]))
+        write_png(path, to_uint8(pair["image1" if file.frame == k else "image2"]))
     elif kind == "flow":
         write_flo(path, pair["flow"])
     elif kind == "flow_kitti":
@@ -510,39 +461,7 @@ def _write_file(path: Path, file: _File, k: int, pair: dict, scene) -> None:
     elif kind == "object_id":
         write_png(path, (pair["object_id"] + 1).cpu().numpy().astype(np.uint16))
     else:
-        _write_added(path, kind, file.frame == k, pair)
-
-
-def _write_added(path: Path, kind: str, first: bool, pair: dict) -> None:
-    """Write one file of an added output (`EXTRA_OUTPUTS`); `first`: of the pair's first frame."""
-    if kind == "disp_0":
-        write_kitti_disparity(path, pair["disparity"])
-    elif kind == "disp_1":
-        write_kitti_disparity(path, pair["disparity_next"])
-    elif kind == "disparity_mask":
-        write_png(path, pair["disparity_mask"].cpu().numpy().astype(np.uint8))
-    elif kind == "flow_backward":
-        write_exr_flow(path, pair["flow_backward"])
-    elif kind == "image_right":
-        write_png(path, _to_uint8(pair["image_right1" if first else "image_right2"]))
-    elif kind == "class_id":
-        write_png(path, pair["class_id"].cpu().numpy().astype(np.uint16))
-    elif kind in ("points", "scene_flow"):
-        write_exr(path, dict(zip("XYZ", pair[kind].unbind(0), strict=True)))
-    elif kind == "depth_next":
-        write_exr_depth(path, pair["depth_next"])
-    elif kind == "objects":
-        objects = {
-            key: value.tolist() if torch.is_tensor(value) else value for key, value in pair["objects"].items()
-        }
-        write_bytes_atomic(path, (json.dumps(objects, indent=1) + "\n").encode())
-    else:
-        raise AssertionError(f"no writer for kind {kind!r}")
-
-
-def _to_uint8(image: torch.Tensor) -> np.ndarray:
-    """(3, H, W) float in [0, 1] -> (H, W, 3) uint8, rounded to nearest."""
-    return (image.clamp(0, 1) * 255).round().to(torch.uint8).permute(1, 2, 0).cpu().numpy()
+        write_added(path, kind, file.frame == k, pair)
 
 
 def _camera_json(scene) -> bytes:
