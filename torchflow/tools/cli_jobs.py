@@ -361,7 +361,8 @@ def _add_export(sub) -> None:
 
     export = _command(
         sub, "export",
-        "render paper sequences to a Sintel-style folder: images, flow, depth, masks, ids, cameras",
+        "render paper sequences or random scenes to a Sintel-style folder: images, flow, depth, masks, ids, "
+        "cameras, and stereo, 3D and semantic files with --outputs",
         cmd_export,
     )  # fmt: skip
     export.add_argument(
