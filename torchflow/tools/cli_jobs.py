@@ -136,6 +136,10 @@ def cmd_evaluate(args) -> int:
     from torchflow.methods import get_method
 
     if args.factors is not None:
+        if args.data is not None or args.stereo_methods is not None:
+            raise UserError(
+                "--factors renders its own pairs; it cannot be combined with --data or --stereo-methods"
+            )
         return _evaluate_factors(args)
     args.size = getattr(args, "size", evaluate.DEFAULT_SIZE)
     args.methods = args.methods or EVALUATE_METHODS
@@ -147,6 +151,15 @@ def cmd_evaluate(args) -> int:
         missing = method.missing()
         if missing:
             raise UserError(f'method {method.name} needs {", ".join(missing)}: pip install -e ".[eval]"')
+    stereo_methods = _stereo_methods(args.stereo_methods)
+    if not args.baseline > 0:
+        raise UserError(f"--baseline must be > 0 metres, got {args.baseline}")
+    for name in ("pairs_per_sequence", "limit"):
+        value = getattr(args, name)
+        if value is not None and value < 1:
+            raise UserError(f"--{name.replace('_', '-')} must be >= 1")
+    if args.data is not None:
+        return _evaluate_data(args, methods, stereo_methods)
     preset = evaluate.PRESETS[args.preset]
     sequences = args.sequences.split(",") if args.sequences else list(preset)
     unknown = [s for s in sequences if s not in preset]
@@ -154,10 +167,6 @@ def cmd_evaluate(args) -> int:
         raise UserError(
             f"unknown --sequences {','.join(unknown)}; choose {args.preset} sequences such as S1T1"
         )
-    for name in ("pairs_per_sequence", "limit"):
-        value = getattr(args, name)
-        if value is not None and value < 1:
-            raise UserError(f"--{name.replace('_', '-')} must be >= 1")
     height, width = args.size
     rows = evaluate.evaluate(
         methods, sequences, pairs_per_sequence=args.pairs_per_sequence, limit=args.limit, size=args.size,
@@ -166,21 +175,107 @@ def cmd_evaluate(args) -> int:
     written = evaluate.write_report(rows, args.out, size=args.size)
     print((Path(args.out) / "table3.md").read_text(), end="")
     pairs = len({(r["sequence"], r["pair"]) for r in rows})
+    failures, runs = [row["error"] for row in rows if row["error"]], len(rows)
+    if stereo_methods:
+        from torchflow.evaluation import stereo
+
+        stereo_rows = stereo.evaluate_stereo(
+            stereo_methods, methods, sequences, baseline=args.baseline,
+            pairs_per_sequence=args.pairs_per_sequence, limit=args.limit, size=args.size,
+            device=args.device, progress=not args.no_progress,
+        )  # fmt: skip
+        stereo_pairs = len({(r["sequence"], r["pair"]) for r in stereo_rows})
+        description = (
+            f"Stereo versions of the paper's sequences (baseline {args.baseline:g} m) at {width}x{height}, "
+            f"{stereo_pairs} pair{'s' if stereo_pairs != 1 else ''}"
+        )
+        written += stereo.write_stereo_report(stereo_rows, args.out, description)
+        print()
+        print((Path(args.out) / "stereo.md").read_text(), end="")
+        failures += [row["error"] for row in stereo_rows if row["error"]]
+        runs += len(stereo_rows)
+    stereo_note = f" and {len(stereo_methods)} stereo methods" if stereo_methods else ""
     print(
-        f"evaluated {len(methods)} methods on {pairs} pairs at {width}x{height}; "
+        f"evaluated {len(methods)} methods{stereo_note} on {pairs} pairs at {width}x{height}; "
         f"wrote {', '.join(written)} to {args.out}"
     )
-    failures = [row["error"] for row in rows if row["error"]]
+    return _report_failures(failures, runs, args.out)
+
+
+def _report_failures(failures: list[str], runs: int, out) -> int:
     for line in failures:  # shown as they happened too, but a long run's progress scrolls them away
         print(f"torchflow evaluate: {line}", file=sys.stderr)
     if failures:
         print(
-            f"torchflow evaluate: {len(failures)} of {len(rows)} runs failed; the report in {args.out} "
-            "holds every other result",
+            f"torchflow evaluate: {len(failures)} of {runs} runs failed; the report in {out} holds every "
+            "other result",
             file=sys.stderr,
         )
         return 1
     return 0
+
+
+def _stereo_methods(text: str | None) -> list:
+    """The stereo methods of --stereo-methods (None: none), their modules checked."""
+    from torchflow.methods import get_stereo_method
+
+    if text is None:
+        return []
+    names = [n.strip() for n in text.split(",") if n.strip()]
+    if not names:
+        raise UserError("--stereo-methods is empty; give comma-separated names such as sgbm,bm")
+    methods = [get_stereo_method(name) for name in names]
+    for method in methods:
+        missing = method.missing()
+        if missing:
+            raise UserError(
+                f'stereo method {method.name} needs {", ".join(missing)}: pip install -e ".[eval]"'
+            )
+    return methods
+
+
+def _evaluate_data(args, methods: list, stereo_methods: list) -> int:
+    """`evaluate --data DIR`: the flow methods (and stereo methods where the folder has the truth) on the
+    pairs of a folder FlowFolderDataset reads."""
+    from torchflow.data.flow_folder import FlowFolderDataset
+    from torchflow.evaluation import folder, stereo
+
+    if args.sequences is not None:
+        raise UserError("--sequences chooses rendered sequences; with --data every pair of DIR is evaluated")
+    root = Path(args.data)
+    if not root.is_dir():
+        raise UserError(f"--data {root}: no such folder")
+    dataset = FlowFolderDataset(root)
+    rows = folder.evaluate_folder(
+        methods, dataset, limit=args.limit, device=args.device, radius=args.boundary_radius,
+        progress=not args.no_progress,
+    )  # fmt: skip
+    written = folder.write_folder_report(rows, args.out, str(root))
+    print((Path(args.out) / "folder.md").read_text(), end="")
+    failures, runs = [row["error"] for row in rows if row["error"]], len(rows)
+    if stereo_methods:
+        pairs = folder.folder_stereo_pairs(dataset, limit=args.limit, device=args.device)
+        if not pairs:
+            print(
+                f"torchflow evaluate: {root} holds no stereo truth (right images and disparity at t and "
+                "t + 1 read back by FlowFolderDataset); evaluated flow methods only",
+                file=sys.stderr,
+            )
+        else:
+            stereo_rows = stereo.score_stereo_pairs(
+                pairs, stereo_methods, methods, total=len(pairs), progress=not args.no_progress
+            )
+            written += stereo.write_stereo_report(stereo_rows, args.out, f"{len(pairs)} pairs of {root}")
+            print()
+            print((Path(args.out) / "stereo.md").read_text(), end="")
+            failures += [row["error"] for row in stereo_rows if row["error"]]
+            runs += len(stereo_rows)
+    pairs_read = len({(r["sequence"], r["pair"]) for r in rows})
+    print(
+        f"evaluated {len(methods)} methods on {pairs_read} pairs of {root}; "
+        f"wrote {', '.join(written)} to {args.out}"
+    )
+    return _report_failures(failures, runs, args.out)
 
 
 EVALUATE_METHODS = "tvl1,dis,farneback,horn-schunck"
@@ -319,6 +414,7 @@ def _add_evaluate(sub) -> None:
         cmd_evaluate,
     )  # fmt: skip
     from torchflow.evaluation.factors import DEFAULT_METHODS, DEFAULT_SEQUENCES, FACTOR_STUDY
+    from torchflow.scene.presets import KITTI_BASELINE
 
     evaluate.add_argument(
         "--methods", default=None,
@@ -350,6 +446,23 @@ def _add_evaluate(sub) -> None:
     evaluate.add_argument(
         "--boundary-radius", type=int, default=3, metavar="R", help="occlusion-boundary region radius in px"
     )
+    evaluate.add_argument(
+        "--stereo-methods", default=None, metavar="NAMES",
+        help="comma-separated stereo methods (torchflow.methods' stereo registry: sgbm, bm; or "
+        "package.module:function, path/to/file.py:function), each scored with every flow method of "
+        "--methods on stereo versions of the sequences: KITTI 2015 D1, D2, Fl, SF outliers in stereo.md, "
+        "stereo.csv, stereo_pairs.csv (default: none)",
+    )  # fmt: skip
+    evaluate.add_argument(
+        "--baseline", type=float, default=KITTI_BASELINE, metavar="M",
+        help="stereo rig baseline in metres for --stereo-methods (the default is KITTI's)",
+    )  # fmt: skip
+    evaluate.add_argument(
+        "--data", default=None, metavar="DIR",
+        help="evaluate on the pairs of a folder torchflow.data.FlowFolderDataset reads (a torchflow export "
+        "or MPI Sintel) instead of rendering: folder.md, folder.csv, folder_pairs.csv; stereo methods too "
+        "where the folder holds right images and disparity",
+    )  # fmt: skip
     evaluate.add_argument("--out", default="out/evaluate", metavar="DIR", help="output folder (created)")
     _add_device(evaluate)
     _add_progress(evaluate)
