@@ -179,6 +179,21 @@ class TestCli:
             tmp_path / "report" / "stereo.md"
         ).exists()
 
+    def test_data_folder_with_stereo_truth(self, tmp_path, test_methods):
+        from torchflow.data.export import export
+
+        outputs = ("disparity", "disparity_next", "disparity_mask", "image_right")
+        export(tmp_path / "data", preset="random", count=1, size=(32, 48), formats=("flo",), outputs=outputs,
+               baseline=0.54, supersample=1, progress=False)  # fmt: skip
+        argv = ["evaluate", "--data", str(tmp_path / "data"), "--methods", "test-zero-flow"]
+        argv += ["--stereo-methods", "test-flat", "--out", str(tmp_path / "report"), "--no-progress"]
+        with contextlib.redirect_stdout(io.StringIO()) as out:
+            assert main(argv) == 0
+        assert "| test-flat | test-zero-flow |" in out.getvalue()
+        with open(tmp_path / "report" / "stereo_pairs.csv") as handle:
+            (row,) = list(csv.DictReader(handle))
+        assert all(0.0 <= float(row[key]) <= 100.0 for key in SCENE_FLOW_METRIC_KEYS)
+
     @pytest.mark.parametrize(
         ("extra", "message"),
         [
