@@ -22,6 +22,7 @@ from torchflow.scene.presets import paper_sequence
 from torchflow.scene.scene import CameraRig, Scene, SceneObject
 from torchflow.scene.trajectory import Keyframes, Static
 from torchflow.truth import MASK_OCCLUDED, MASK_VALID, occluded, ray_triangle, render_pair
+from torchflow.truth.occluders import solid_back_faces
 
 CAM = Intrinsics(fx=150.0, fy=150.0, cx=80.0, cy=60.0, width=160, height=120)
 NEAR = 0.05
@@ -401,3 +402,91 @@ class TestRayTriangle:
         assert torch.allclose(d32.double(), expected, rtol=1e-3)  # the wall's corners are 1 km away
         assert bool(in64[face == 0].all())
         assert float((in64 != in32).float().mean()) < 0.01
+
+
+def render_with_and_without_solids(scene, outputs=("mask", "mask_backward")):
+    """render_pair, with each occlusion test's mask recomputed without `face_solid`: a list of
+    (args, face_solid, mask with it, mask without it)."""
+    calls = []
+    real = flow_module.occluded
+
+    def capture(*args, face_solid=None, **kwargs):
+        hidden = real(*args, face_solid=face_solid, **kwargs)
+        calls.append((args, face_solid, hidden, real(*args, **kwargs)))
+        return hidden
+
+    flow_module.occluded = capture
+    try:
+        render_pair(scene, 0, outputs=outputs)
+    finally:
+        flow_module.occluded = real
+    return calls
+
+
+def skipped_faces(args, face_solid):
+    """`solid_back_faces` of the destination view of an occlusion test's arguments."""
+    verts, faces = args[1], args[2]
+    xyz = tuple(verts.detach()[:, k].double().contiguous() for k in range(3))
+    return solid_back_faces(xyz, tuple(faces[:, k].contiguous() for k in range(3)), face_solid, NEAR)
+
+
+def scene_of_boxes(boxes, camera_y=(0.0, 0.3)):
+    """Closed boxes (solids) in front of a wall at x = 10 m, the camera looking along +x and moving
+    sideways by `camera_y`."""
+    wall = primitives.grid((10.0, 20.0, -10.0), (0, -40.0, 0), (0, 0, 20.0), 4, 4)
+    objects = [SceneObject("wall", wall, 0)] + [
+        SceneObject(f"box{k}", primitives.box(center, size), 1 + k, Static())
+        for k, (center, size) in enumerate(boxes)
+    ]
+    poses = [transforms.rigid(transforms.WORLD_R_CAMERA, (0.0, y, 0.2)) for y in camera_y]
+    return Scene(tuple(objects), CameraRig(CAM, Keyframes([0.0, 0.1], poses)), num_frames=2, fps=10.0)
+
+
+class TestSolidBackFaces:
+    def test_closed_boxes_give_the_same_mask_with_and_without_skipping(self):
+        # boxes at several depths, two overlapping, one straddling the wall, one thin and seen edge-on
+        scene = scene_of_boxes(
+            [
+                ((4.0, 0.3, 0.2), (0.6, 0.4, 1.0)),
+                ((4.3, 0.5, 0.0), (0.5, 0.5, 0.5)),
+                ((7.0, -0.8, -0.3), (1.0, 0.3, 0.8)),
+                ((10.0, 1.2, 0.4), (1.0, 0.6, 0.6)),
+                ((3.0, -0.3, 0.6), (1.5, 0.002, 0.3)),
+            ]
+        )
+        calls = render_with_and_without_solids(scene)
+        assert len(calls) == 2
+        for args, face_solid, hidden, reference in calls:
+            assert face_solid is not None and int(skipped_faces(args, face_solid).sum()) > 0
+            assert torch.equal(hidden, reference)
+            check_against_reference(args, hidden)
+        assert all(bool(hidden.any()) for _, _, hidden, _ in calls)
+
+    def test_nothing_of_a_box_around_the_camera_is_skipped(self):
+        # The camera inside a room (a closed box): every face of it that the camera sees is a back face.
+        # A box moving out through the room's far wall is hidden at the next frame by that back face
+        # alone, so skipping it would call those points visible.
+        room = ((0.0, 0.0, 0.2), (16.0, 16.0, 6.0))
+        scene = scene_of_boxes([room, ((4.0, 0.3, 0.2), (0.6, 0.4, 1.0))])
+        leaving = SceneObject(
+            "leaving",
+            primitives.box((0.0, 0.0, 0.0), (0.5, 1.0, 1.0)),
+            len(scene.objects),
+            Keyframes(
+                [0.0, 0.1],
+                [transforms.rigid(torch.eye(3, dtype=torch.float64), (x, -0.5, 0.3)) for x in (7.0, 9.0)],
+            ),
+        )
+        scene = Scene((*scene.objects, leaving), scene.camera, num_frames=2, fps=10.0)
+        calls = render_with_and_without_solids(scene, outputs=("mask",))
+        ((args, face_solid, hidden, reference),) = calls
+        skipped = skipped_faces(args, face_solid)
+        room_faces = slice(32, 44)  # after the wall's 32
+        assert bool((face_solid[room_faces] == face_solid[32]).all()) and int(face_solid[32]) >= 0
+        assert not bool(skipped[room_faces].any())
+        assert int(skipped.sum()) > 0  # the box in front of the camera still is skipped
+        assert torch.equal(hidden, reference)
+        check_against_reference(args, hidden)
+        # every point of the leaving box is behind the far wall (without the wall's faces ~80 % are not)
+        on_leaving = args[4] >= 44 + 12
+        assert int(on_leaving.sum()) > 100 and bool(hidden[on_leaving].all())

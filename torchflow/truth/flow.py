@@ -70,6 +70,7 @@ def point_flow(
     occlusion_tolerance: float = 1e-3,
     *,
     moved: bool = False,
+    face_solid: torch.Tensor | None = None,
 ):
     """Flow of the visible points of one view under rigid motions, with the occlusion mask.
 
@@ -83,6 +84,8 @@ def point_flow(
             the occlusion test; without them no mask is computed.
         occlusion_tolerance: relative depth margin.
         moved: also return the moved points X' (for scene flow and disparity at the destination).
+        face_solid: (F,) int64 closed-surface ids of the destination view's faces (`FrameView.face_solid`),
+            or None; the occlusion test then skips the back faces it proves hide nothing (same mask).
 
     Returns:
         (flow (2, H, W), mask (H, W) uint8 or None), and with `moved` a third entry (x', y', z'), the
@@ -141,6 +144,7 @@ def point_flow(
         candidates,
         occlusion_tolerance,
         near=near,
+        face_solid=face_solid,
     )
     # The four cases are disjoint (occluded points are candidates), so the codes add up; uint8
     # arithmetic on the bool masks is much cheaper than masked writes.

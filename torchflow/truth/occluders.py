@@ -23,7 +23,8 @@ behind it.
 Stages, each a dense tensor pass over the items of the previous one (faces come in blocks and every
 expansion is cut into slices of bounded size, so working memory is bounded whatever the scene):
 
-1. Faces wholly behind the near plane or wholly outside one side of the view frustum are dropped;
+1. Faces wholly behind the near plane or wholly outside one side of the view frustum are dropped, and
+   the faces the caller proves hide nothing (`skip`: back faces of solids, `solid_back_faces`);
    faces crossing the near plane are clipped to one or two screen triangles in front of it
    (`torchflow.raster.coverage.clip_near`), keeping the face's plane.
 2. Screen triangles are split over tiles of `TILE` × `TILE` pixels; a (triangle, tile) item is kept
@@ -48,7 +49,7 @@ from torchflow.camera import Intrinsics
 from torchflow.raster import coverage
 from torchflow.truth.planes import MARGIN, FacePlanes
 
-__all__ = ["EPS", "NOT_OWNED", "SLACK", "TILE", "candidate_pairs"]
+__all__ = ["EPS", "NOT_OWNED", "SLACK", "TILE", "candidate_pairs", "solid_back_faces"]
 
 TILE = 16
 # Footprints are widened by this many pixels, far more than the rounding of a float64 projection.
@@ -69,6 +70,7 @@ def candidate_pairs(
     pixel_owner: torch.Tensor,
     behind: float,
     *,
+    skip: torch.Tensor | None = None,
     max_faces: int = 1 << 16,
     max_items: int = 1 << 17,
 ) -> Iterator[tuple[torch.Tensor, ...]]:
@@ -88,6 +90,7 @@ def candidate_pairs(
             1 / (z · (1 - tolerance)) >= behind · iz_owner(u, v), so that no face whose 1/z is at most
             `behind` times the owner plane's can hide it.
         behind: that factor (the caller's (1 - tolerance / 4) / (1 - tolerance)).
+        skip: (F,) bool, faces left out of the search (`solid_back_faces`), or None.
         max_faces, max_items: faces set up at once, and items (tiles, rows, pixels) expanded at once.
 
     Yields:
@@ -99,7 +102,10 @@ def candidate_pairs(
     for f0 in range(0, corners[0].shape[0], max_faces):
         ids = [c[f0 : f0 + max_faces] for c in corners]
         out = outside.index_select(0, ids[0]) & outside.index_select(0, ids[1])
-        face = (~(out & outside.index_select(0, ids[2])).any(1)).nonzero().view(-1)
+        dropped = (out & outside.index_select(0, ids[2])).any(1)
+        if skip is not None:
+            dropped |= skip[f0 : f0 + max_faces]
+        face = (~dropped).nonzero().view(-1)
         if face.numel() == 0:
             continue
         p = [tuple(t.index_select(0, i.index_select(0, face)) for t in xyz) for i in ids]
@@ -154,6 +160,48 @@ class _Grid:
         da, db = a - k * ga, b - k * gb
         excess = torch.maximum(da * u_lo, da * u_hi).add_(torch.maximum(db * v_lo, db * v_hi))
         return excess.add_(c_up).sub_(k * gc) <= 0
+
+
+def solid_back_faces(xyz, corners, face_solid: torch.Tensor | None, near: float) -> torch.Tensor | None:
+    """(F,) bool: the back faces of the closed solids none of whose corners lies behind the near plane
+    (the rasteriser's rule, `torchflow.raster.coverage.unclipped_solid_faces`); None when no face is
+    part of a solid.
+
+    The camera is outside such a solid, so a ray reaching one of its back faces has entered the solid
+    through a front face of it, nearer and in front of the near plane (see `torchflow.truth.occlusion`
+    for why that face hides whatever the back face would). A face is a back face when its plane's
+    D = v0 · ((v1 - v0) × (v2 - v0)) is positive, computed as the rasteriser does.
+
+    Args:
+        xyz: the float64 camera-space x, y and z of the vertices, each (V,) contiguous.
+        corners: the three corner vertex ids of the faces, each (F,) int64 contiguous.
+        face_solid: (F,) int64 solid id of each face, -1 for open surfaces; or None.
+        near: the near plane.
+    """
+    top = -1 if face_solid is None or face_solid.numel() == 0 else int(face_solid.max())
+    if top < 0:
+        return None
+    behind = xyz[2] < near
+    clipped_face = (
+        behind.index_select(0, corners[0])
+        | behind.index_select(0, corners[1])
+        | behind.index_select(0, corners[2])
+    )
+    solid1 = face_solid + 1  # slot 0: open surfaces
+    clipped = torch.zeros(top + 2, dtype=torch.bool, device=face_solid.device)
+    clipped.index_fill_(0, solid1.masked_select(clipped_face), True)
+    face = ((face_solid >= 0) & ~clipped.index_select(0, solid1)).nonzero().view(-1)
+    (x0, y0, z0), (x1, y1, z1), (x2, y2, z2) = (
+        tuple(t.index_select(0, c.index_select(0, face)) for t in xyz) for c in corners
+    )
+    e1 = (x1 - x0, y1 - y0, z1 - z0)
+    e2 = (x2 - x0, y2 - y0, z2 - z0)
+    nx = e1[1] * e2[2] - e1[2] * e2[1]
+    ny = e1[2] * e2[0] - e1[0] * e2[2]
+    nz = e1[0] * e2[1] - e1[1] * e2[0]
+    d = x0 * nx + y0 * ny + z0 * nz
+    back = torch.zeros(face_solid.shape[0], dtype=torch.bool, device=face_solid.device)
+    return back.index_fill_(0, face.masked_select(d > 0), True)
 
 
 def _outside_sides(xyz, cam: Intrinsics, near: float) -> torch.Tensor:

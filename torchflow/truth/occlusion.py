@@ -23,6 +23,18 @@ plane that all the pixel's points lie on (`torchflow.truth.planes`). So most poi
 without any ray test. Each kept pair is joined with the points of its pixel, bounded again at the
 point itself, and the few pairs left are decided by `ray_triangle`.
 
+Solids. Given the destination view's `face_solid`, the back faces of each closed solid none of whose
+corners lies behind the near plane are left out of the search (`occluders.solid_back_faces`, the
+rasteriser's rule; ~2.7k of the 11.5k pairs kept on complex-S4T4's first pair). The camera is then
+outside the solid and the solid lies at z >= near, so a ray that meets one of its back faces g at a
+depth t has entered the solid through a front face h of it at a depth in [near, t): h hides whatever g
+would, unless h is the point's own face. It is not: the ray meets h's plane once, at the point (depth z'
+up to rounding), while t < z' (1 - tolerance). (A point on a front face whose ray crosses a back face of
+the same solid is hidden by neither: the back face is farther than the point.) So the mask is the one
+of every face, but for a ray entering the solid within EDGE_MARGIN of a front face's outline, where the
+margin rather than the geometry leaves h out (a set of measure ~1e-9, as the rasteriser's depth ties),
+and for a solid thinner there than the rounding of z'.
+
 Cost (640×480, one thread, the paper's first pairs): see docs/benchmarks.md.
 """
 
@@ -31,7 +43,7 @@ from __future__ import annotations
 import torch
 
 from torchflow.raster.coverage import budget_slices
-from torchflow.truth.occluders import NOT_OWNED, SLACK, candidate_pairs
+from torchflow.truth.occluders import NOT_OWNED, SLACK, candidate_pairs, solid_back_faces
 from torchflow.truth.planes import FacePlanes
 
 __all__ = ["EDGE_MARGIN", "occluded", "ray_triangle"]
@@ -57,6 +69,7 @@ def occluded(
     tolerance,
     *,
     near: float = 0.05,
+    face_solid: torch.Tensor | None = None,
     max_faces: int = 1 << 16,
     max_pairs: int = 1 << 17,
 ):
@@ -74,6 +87,9 @@ def occluded(
             z >= near.
         tolerance: relative depth margin, in [0, 1).
         near: the destination camera's near plane; faces hide points only where they are in front of it.
+        face_solid: (F,) int64 closed-surface id of each face in the destination view (`FrameView.face_solid`,
+            -1 open), or None; with it the back faces of solids wholly in front of the near plane are left
+            out of the search (the module docstring says why the mask stays the same).
         max_faces, max_pairs: faces set up at once, and search items or (face, point) tests expanded at
             once; they bound the working memory (about 1 kB a face and 200 bytes an item).
 
@@ -97,8 +113,18 @@ def occluded(
     # `behind` times its plane's: (1 - tolerance / 4) over the rule's (1 - tolerance).
     behind = (1 - tolerance / 4) / (1 - tolerance)
     grid = (limit.view(height, width), owner.view(height, width))
+    skip = solid_back_faces(xyz, corners, face_solid, near)
     pairs = candidate_pairs(
-        xyz, corners, planes, intrinsics, near, *grid, behind, max_faces=max_faces, max_items=max_pairs
+        xyz,
+        corners,
+        planes,
+        intrinsics,
+        near,
+        *grid,
+        behind,
+        skip=skip,
+        max_faces=max_faces,
+        max_items=max_pairs,
     )
 
     hidden = torch.zeros(size, dtype=torch.bool, device=z.device)

@@ -374,7 +374,14 @@ def _flows(views, outputs: set, moving: bool, tolerance: float) -> dict:
         occlusion = (target.fragments(), target.verts, target.faces) if masked else (None,) * 3
         fragments = source.fragments()
         flow, mask, moved = point_flow(
-            fragments, motion, source.intrinsics, source.near, *occlusion, tolerance, moved=True
+            fragments,
+            motion,
+            source.intrinsics,
+            source.near,
+            *occlusion,
+            tolerance,
+            moved=True,
+            face_solid=target.face_solid,
         )
         values = {flow_key: flow, mask_key: mask, valid_key: None if mask is None else mask == 0}
         if scene_key in wanted:

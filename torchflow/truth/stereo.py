@@ -82,5 +82,6 @@ def right_mask(left, right, tolerance: float) -> torch.Tensor:
         right.verts,
         right.faces,
         tolerance,
+        face_solid=right.face_solid,
     )
     return mask
