@@ -69,7 +69,7 @@ def evaluate_folder(
     resolved = stereo_evaluation.resolve_methods(methods, get_method, "method")
     dataset = _dataset(data)
     count = len(dataset) if limit is None else min(limit, len(dataset))
-    bar = _progress(count * len(resolved), progress)
+    meter = _progress(count * len(resolved), progress)
     warm: set[str] = set()
     rows = []
     try:
@@ -77,7 +77,7 @@ def evaluate_folder(
             item = _on(dataset[index], device)
             sequence, frame = item["meta"]["sequence"], item["meta"]["frame"]
             for method in resolved:
-                bar.set_postfix_str(f"{sequence} pair {frame} {method.name}")
+                meter.set_postfix_str(f"{sequence} pair {frame} {method.name}")
                 if method.name not in warm:
                     warm.add(method.name)
                     _warm_up(method, item)
@@ -89,15 +89,15 @@ def evaluate_folder(
                     rows.append({**row, "runtime_s": math.nan, **dict.fromkeys(FLOW_METRIC_KEYS, math.nan),
                                  "error": line})  # fmt: skip
                     if progress:
-                        _say(bar, line)
+                        _say(meter, line)
                 else:
                     metrics = flow_metrics(
                         flow, item["flow"], item["valid"], mask=item.get("mask"), radius=radius
                     )
                     rows.append({**row, "runtime_s": seconds, **metrics, "error": ""})
-                bar.update(1)
+                meter.update(1)
     finally:
-        bar.close()
+        meter.close()
     return rows
 
 

@@ -139,7 +139,7 @@ def score_stereo_pairs(pairs, stereo_methods, flow_methods=(), *, total=None, pr
     """
     stereo = resolve_methods(stereo_methods, get_stereo_method, "stereo method")
     flow_methods = resolve_methods(flow_methods, get_method, "method")
-    bar = _progress(total, progress)
+    meter = _progress(total, progress)
     rows = []
     try:
         for sequence, k, pair in pairs:
@@ -148,20 +148,20 @@ def score_stereo_pairs(pairs, stereo_methods, flow_methods=(), *, total=None, pr
                 raise UserError(f"{sequence} pair {k} lacks {', '.join(missing)} for stereo scoring")
             flows = {}
             for method in flow_methods:
-                bar.set_postfix_str(f"{sequence} pair {k} {method.name}")
+                meter.set_postfix_str(f"{sequence} pair {k} {method.name}")
                 flows[method.name] = _call(method, sequence, k, pair["image1"], pair["image2"])
             for method in stereo:
-                bar.set_postfix_str(f"{sequence} pair {k} {method.name}")
+                meter.set_postfix_str(f"{sequence} pair {k} {method.name}")
                 now = _call(method, sequence, k, pair["image1"], pair["image_right1"])
                 after = _call(method, sequence, k, pair["image2"], pair["image_right2"])
                 for flow_method in flow_methods or [None]:
                     flow = None if flow_method is None else flows[flow_method.name]
                     rows.append(_row(sequence, k, pair, method, now, after, flow_method, flow))
                     if progress and rows[-1]["error"]:
-                        _say(bar, rows[-1]["error"])
-            bar.update(1)
+                        _say(meter, rows[-1]["error"])
+            meter.update(1)
     finally:
-        bar.close()
+        meter.close()
     return rows
 
 
