@@ -87,7 +87,7 @@ class TestStereoRegistry:
 
 
 class TestNumDisparities:
-    @pytest.mark.parametrize(("width", "expected"), [(8, 16), (96, 32), (640, 160), (4000, 256)])
+    @pytest.mark.parametrize(("width", "expected"), [(8, 16), (96, 16), (640, 112), (4000, 256)])
     def test_values(self, width, expected):
         assert num_disparities(width) == expected
 

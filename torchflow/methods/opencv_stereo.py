@@ -26,9 +26,11 @@ MAX_DISPARITIES = 256
 
 
 def num_disparities(width: int) -> int:
-    """OpenCV's search range for an image `width` px wide: a quarter of the width rounded up to a multiple
-    of 16 (OpenCV's requirement), at least 16 and at most `MAX_DISPARITIES`."""
-    return int(min(MAX_DISPARITIES, max(16, 16 * math.ceil(width / 4 / 16))))
+    """OpenCV's search range for an image `width` px wide: a sixth of the width rounded up to a multiple
+    of 16 (OpenCV's requirement), at least 16 and at most `MAX_DISPARITIES`. The paper's scenes reach
+    0.15 × width at a 0.54 m baseline; OpenCV leaves the leftmost `num_disparities` columns without a
+    match, so a wider range costs outliers there."""
+    return int(min(MAX_DISPARITIES, max(16, 16 * math.ceil(width / 6 / 16))))
 
 
 def _as_disparity(fixed_point: np.ndarray) -> torch.Tensor:
