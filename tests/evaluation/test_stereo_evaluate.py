@@ -13,8 +13,8 @@ import torch
 
 from torchflow.errors import UserError
 from torchflow.evaluation.folder import evaluate_folder, folder_stereo_pairs
+from torchflow.evaluation.metrics import SCENE_FLOW_METRIC_KEYS
 from torchflow.evaluation.stereo import evaluate_stereo, score_stereo_pairs, stereo_markdown
-from torchflow.evaluation.stereo_metrics import SCENE_FLOW_METRIC_KEYS
 from torchflow.io import write_flo, write_png
 from torchflow.methods import (
     StereoMethod,

@@ -1,4 +1,4 @@
-"""torchflow.evaluation.stereo_metrics (KITTI 2015 D1, D2, Fl, SF) on hand-made cases, outliers counted."""
+"""torchflow.evaluation.metrics (KITTI 2015 D1, D2, Fl, SF) on hand-made cases, outliers counted."""
 
 from __future__ import annotations
 
@@ -9,7 +9,7 @@ import torch
 
 import torchflow
 from torchflow.errors import UserError
-from torchflow.evaluation.stereo_metrics import (
+from torchflow.evaluation.metrics import (
     SCENE_FLOW_METRIC_KEYS,
     d1,
     d2,

@@ -3,7 +3,7 @@
 Each stereo method (`torchflow.methods.stereo_registry`) runs on the left and right images of frames t and
 t + 1 of a pair; each flow method (`torchflow.methods`) on the left images. A (stereo, flow) combination
 is scored as one scene-flow method: D1 from the disparity of t, D2 from the disparity of t + 1 sampled at
-pixel + the method's flow (`torchflow.evaluation.stereo_metrics.warp_disparity`), Fl from the flow, SF
+pixel + the method's flow (`torchflow.evaluation.metrics.warp_disparity`), Fl from the flow, SF
 from all three (`scene_flow_metrics`, over KITTI's "all" and "noc" pixels as `scene_flow_masks` forms
 them). Without flow methods only D1 is scored.
 
@@ -35,7 +35,7 @@ from torchflow.evaluation.evaluate import (
     _say,
     _timed,
 )
-from torchflow.evaluation.stereo_metrics import (
+from torchflow.evaluation.metrics import (
     SCENE_FLOW_METRIC_KEYS,
     SCENE_FLOW_METRICS,
     SELECTIONS,

@@ -4,7 +4,7 @@ left, right: (3, H, W) float RGB in [0, 1], the rectified left and right images 
 camera `baseline` metres along the left camera's x axis, `torchflow.render_pair`'s "image1" and
 "image_right1"); disparity: (H, W) float32 in pixels on the left image's grid, x_left - x_right of the
 point seen at each left pixel (fx · B / z). NaN, ±inf or a negative value means "no match": the metrics
-score such a pixel as an outlier (`torchflow.evaluation.stereo_metrics`). A plain function, a
+score such a pixel as an outlier (`torchflow.evaluation.metrics`). A plain function, a
 `torch.nn.Module` or any callable returning a tensor or a NumPy array of that shape can be registered:
 
     import torchflow.methods as methods

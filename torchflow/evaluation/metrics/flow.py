@@ -241,20 +241,3 @@ def flow_metrics(
                 math.nan if select is None or total == 0 else int(select.sum()) / total
             )
     return result
-
-
-# KITTI 2015 scene-flow metrics live in their own module (they build on the flow ones above) and are
-# offered here too, so `torchflow.metrics` holds every metric.
-from torchflow.evaluation.stereo_metrics import (  # noqa: E402, F401
-    SCENE_FLOW_METRIC_KEYS,
-    d1,
-    d2,
-    disparity_error_map,
-    disparity_outliers,
-    fl,
-    flow_outliers,
-    scene_flow_masks,
-    scene_flow_metrics,
-    sf,
-    warp_disparity,
-)

@@ -27,7 +27,7 @@ import math
 import torch
 
 from torchflow.errors import UserError
-from torchflow.evaluation.metrics import FL_ABSOLUTE_PX, FL_RELATIVE, endpoint_error_map
+from torchflow.evaluation.metrics.flow import FL_ABSOLUTE_PX, FL_RELATIVE, endpoint_error_map
 
 SCENE_FLOW_METRICS = ("d1", "d2", "fl", "sf")
 SELECTIONS = ("all", "noc")
