@@ -23,16 +23,15 @@ import torch
 from torchflow.errors import UserError
 
 _NAME = re.compile(r"^[A-Za-z0-9_.+-]+$")  # no commas or spaces: the CLI takes comma-separated names
-_REGISTRY: dict[str, Method] = {}
 
 
 @dataclass(frozen=True)
-class Method:
-    """A named flow method.
+class NamedCallable:
+    """A named callable of a registry (a flow `Method`, a `StereoMethod`).
 
     Attributes:
         name: registry name (letters, digits, "_", ".", "+", "-").
-        fn: callable (image1, image2) -> flow, see the module docstring.
+        fn: the callable; its inputs and output are the kind's (see its module docstring).
         requires: modules that must be importable for `fn` to run (e.g. ("cv2",)).
         description: one line for listings and tables.
     """
@@ -46,6 +45,22 @@ class Method:
         """The modules of `requires` that cannot be imported here."""
         return [module for module in self.requires if importlib.util.find_spec(module) is None]
 
+    def _result(self, kind: str, result, expected: str) -> torch.Tensor:
+        """`result` of `fn` as a tensor, or a UserError naming the method and what was `expected`."""
+        if result is None:
+            raise UserError(f"{kind} {self.name!r} returned None, expected {expected}")
+        try:
+            return torch.as_tensor(result)
+        except (TypeError, ValueError, RuntimeError):
+            raise UserError(
+                f"{kind} {self.name!r} returned {type(result).__name__}, expected {expected} tensor"
+            ) from None
+
+
+@dataclass(frozen=True)
+class Method(NamedCallable):
+    """A named flow method (attributes: `NamedCallable`)."""
+
     def __call__(self, image1: torch.Tensor, image2: torch.Tensor) -> torch.Tensor:
         """Flow from image1 to image2 as (2, H, W) float32 on image1's device."""
         if image1.dim() != 3 or image1.shape != image2.shape:
@@ -53,15 +68,7 @@ class Method:
                 f"method {self.name!r}: image1 and image2 must be (C, H, W) of one shape, got "
                 f"{tuple(image1.shape)} and {tuple(image2.shape)}"
             )
-        result = self.fn(image1, image2)
-        if result is None:
-            raise UserError(f"method {self.name!r} returned None, expected a (2, H, W) flow")
-        try:
-            flow = torch.as_tensor(result)
-        except (TypeError, ValueError, RuntimeError):
-            raise UserError(
-                f"method {self.name!r} returned {type(result).__name__}, expected a (2, H, W) flow tensor"
-            ) from None
+        flow = self._result("method", self.fn(image1, image2), "a (2, H, W) flow")
         if flow.dim() == 4 and flow.shape[0] == 1:
             flow = flow[0]
         expected = (2, *image1.shape[1:])
@@ -70,6 +77,62 @@ class Method:
                 f"method {self.name!r} returned flow of shape {tuple(flow.shape)}, expected {expected}"
             )
         return flow.to(dtype=torch.float32, device=image1.device)
+
+
+class Registry:
+    """Named callables of one kind ("method", "stereo method"), each wrapped in `make` (a subclass of
+    `NamedCallable`); names are also "package.module:attribute" or "path/to/file.py:attribute"."""
+
+    def __init__(self, kind: str, make: type):
+        self.kind, self.make = kind, make
+        self._entries: dict[str, NamedCallable] = {}
+
+    def register(self, name: str, fn=None, *, requires=(), description: str = "", overwrite: bool = False):
+        """`register_method` for this registry's kind."""
+        if fn is None:
+
+            def decorator(function: Callable) -> Callable:
+                self.register(name, function, requires=requires, description=description, overwrite=overwrite)
+                return function
+
+            return decorator
+        kind = self.kind
+        if not isinstance(name, str) or not _NAME.match(name):
+            raise UserError(f"{kind} name must be letters, digits, '_', '.', '+' or '-', got {name!r}")
+        if not callable(fn):
+            raise UserError(f"{kind} {name!r}: fn must be callable, got {type(fn).__name__}")
+        if name in self._entries and not overwrite:
+            raise UserError(f"{kind} {name!r} is already registered (pass overwrite=True to replace it)")
+        entry = self.make(name, fn, tuple(requires), description)
+        self._entries[name] = entry
+        return entry
+
+    def unregister(self, name: str) -> None:
+        if name not in self._entries:
+            raise UserError(f"no {self.kind} {name!r} is registered")
+        del self._entries[name]
+
+    def names(self) -> list[str]:
+        return list(self._entries)
+
+    def get(self, name: str) -> NamedCallable:
+        """`get_method` for this registry's kind."""
+        if name in self._entries:
+            return self._entries[name]
+        if isinstance(name, str) and ":" in name:
+            fn = _load_attribute(name)
+            if isinstance(fn, self.make):
+                return fn
+            if not callable(fn):
+                raise UserError(f"{self.kind} {name!r}: {name.rpartition(':')[2]!r} is not callable")
+            return self.make(name, fn)
+        raise UserError(
+            f"unknown {self.kind} {name!r}; registered: {', '.join(self.names())} "
+            "(or give package.module:function or path/to/file.py:function)"
+        )
+
+
+_METHODS = Registry("method", Method)
 
 
 def register_method(
@@ -91,34 +154,17 @@ def register_method(
         >>> register_method("zero", lambda a, b: torch.zeros(2, *a.shape[1:]), overwrite=True).name
         'zero'
     """
-    if fn is None:
-
-        def decorator(function: Callable) -> Callable:
-            register_method(name, function, requires=requires, description=description, overwrite=overwrite)
-            return function
-
-        return decorator
-    if not isinstance(name, str) or not _NAME.match(name):
-        raise UserError(f"method name must be letters, digits, '_', '.', '+' or '-', got {name!r}")
-    if not callable(fn):
-        raise UserError(f"method {name!r}: fn must be callable, got {type(fn).__name__}")
-    if name in _REGISTRY and not overwrite:
-        raise UserError(f"method {name!r} is already registered (pass overwrite=True to replace it)")
-    method = Method(name, fn, tuple(requires), description)
-    _REGISTRY[name] = method
-    return method
+    return _METHODS.register(name, fn, requires=requires, description=description, overwrite=overwrite)
 
 
 def unregister_method(name: str) -> None:
     """Remove a registered method (ValueError if there is none of that name)."""
-    if name not in _REGISTRY:
-        raise UserError(f"no method {name!r} is registered")
-    del _REGISTRY[name]
+    _METHODS.unregister(name)
 
 
 def available_methods() -> list[str]:
     """Names of the registered methods, in registration order (built-ins first)."""
-    return list(_REGISTRY)
+    return _METHODS.names()
 
 
 @contextlib.contextmanager
@@ -179,16 +225,4 @@ def get_method(name: str) -> Method:
     Raises:
         ValueError: no such method (the message lists the registered names), or the import fails.
     """
-    if name in _REGISTRY:
-        return _REGISTRY[name]
-    if isinstance(name, str) and ":" in name:
-        fn = _load_attribute(name)
-        if isinstance(fn, Method):
-            return fn
-        if not callable(fn):
-            raise UserError(f"method {name!r}: {name.rpartition(':')[2]!r} is not callable")
-        return Method(name, fn)
-    raise UserError(
-        f"unknown method {name!r}; registered: {', '.join(available_methods())} "
-        "(or give package.module:function or path/to/file.py:function)"
-    )
+    return _METHODS.get(name)

@@ -16,37 +16,19 @@ Built in: "sgbm" and "bm" (OpenCV, `torchflow.methods.opencv_stereo`; need the `
 
 from __future__ import annotations
 
-import importlib.util
 from collections.abc import Callable
 from dataclasses import dataclass
 
 import torch
 
 from torchflow.errors import UserError
-from torchflow.methods.registry import _NAME, _load_attribute
-
-_REGISTRY: dict[str, StereoMethod] = {}
+from torchflow.methods.registry import NamedCallable, Registry
 
 
 @dataclass(frozen=True)
-class StereoMethod:
-    """A named stereo method.
-
-    Attributes:
-        name: registry name (letters, digits, "_", ".", "+", "-").
-        fn: callable (left, right) -> disparity, see the module docstring.
-        requires: modules that must be importable for `fn` to run (e.g. ("cv2",)).
-        description: one line for listings and tables.
-    """
-
-    name: str
-    fn: Callable
-    requires: tuple[str, ...] = ()
-    description: str = ""
-
-    def missing(self) -> list[str]:
-        """The modules of `requires` that cannot be imported here."""
-        return [module for module in self.requires if importlib.util.find_spec(module) is None]
+class StereoMethod(NamedCallable):
+    """A named stereo method (attributes: `torchflow.methods.registry.NamedCallable`; `fn` is
+    (left, right) -> disparity, see the module docstring)."""
 
     def __call__(self, left: torch.Tensor, right: torch.Tensor) -> torch.Tensor:
         """Disparity of the left image as (H, W) float32 on left's device (NaN or negative: no match)."""
@@ -55,16 +37,7 @@ class StereoMethod:
                 f"stereo method {self.name!r}: left and right must be (C, H, W) of one shape, got "
                 f"{tuple(left.shape)} and {tuple(right.shape)}"
             )
-        result = self.fn(left, right)
-        if result is None:
-            raise UserError(f"stereo method {self.name!r} returned None, expected an (H, W) disparity")
-        try:
-            disparity = torch.as_tensor(result)
-        except (TypeError, ValueError, RuntimeError):
-            raise UserError(
-                f"stereo method {self.name!r} returned {type(result).__name__}, expected an (H, W) "
-                "disparity tensor"
-            ) from None
+        disparity = self._result("stereo method", self.fn(left, right), "an (H, W) disparity")
         while disparity.dim() > 2 and disparity.shape[0] == 1:
             disparity = disparity[0]
         if tuple(disparity.shape) != tuple(left.shape[1:]):
@@ -73,6 +46,9 @@ class StereoMethod:
                 f"expected {tuple(left.shape[1:])}"
             )
         return disparity.to(dtype=torch.float32, device=left.device)
+
+
+_STEREO_METHODS = Registry("stereo method", StereoMethod)
 
 
 def register_stereo_method(
@@ -94,36 +70,17 @@ def register_stereo_method(
         >>> register_stereo_method("flat", lambda a, b: torch.ones(a.shape[1:]), overwrite=True).name
         'flat'
     """
-    if fn is None:
-
-        def decorator(function: Callable) -> Callable:
-            register_stereo_method(
-                name, function, requires=requires, description=description, overwrite=overwrite
-            )
-            return function
-
-        return decorator
-    if not isinstance(name, str) or not _NAME.match(name):
-        raise UserError(f"stereo method name must be letters, digits, '_', '.', '+' or '-', got {name!r}")
-    if not callable(fn):
-        raise UserError(f"stereo method {name!r}: fn must be callable, got {type(fn).__name__}")
-    if name in _REGISTRY and not overwrite:
-        raise UserError(f"stereo method {name!r} is already registered (pass overwrite=True to replace it)")
-    method = StereoMethod(name, fn, tuple(requires), description)
-    _REGISTRY[name] = method
-    return method
+    return _STEREO_METHODS.register(name, fn, requires=requires, description=description, overwrite=overwrite)
 
 
 def unregister_stereo_method(name: str) -> None:
     """Remove a registered stereo method (UserError if there is none of that name)."""
-    if name not in _REGISTRY:
-        raise UserError(f"no stereo method {name!r} is registered")
-    del _REGISTRY[name]
+    _STEREO_METHODS.unregister(name)
 
 
 def available_stereo_methods() -> list[str]:
     """Names of the registered stereo methods, in registration order (built-ins first)."""
-    return list(_REGISTRY)
+    return _STEREO_METHODS.names()
 
 
 def get_stereo_method(name: str) -> StereoMethod:
@@ -135,16 +92,4 @@ def get_stereo_method(name: str) -> StereoMethod:
     Raises:
         UserError: no such stereo method (the message lists the registered names), or the import fails.
     """
-    if name in _REGISTRY:
-        return _REGISTRY[name]
-    if isinstance(name, str) and ":" in name:
-        fn = _load_attribute(name)
-        if isinstance(fn, StereoMethod):
-            return fn
-        if not callable(fn):
-            raise UserError(f"stereo method {name!r}: {name.rpartition(':')[2]!r} is not callable")
-        return StereoMethod(name, fn)
-    raise UserError(
-        f"unknown stereo method {name!r}; registered: {', '.join(available_stereo_methods())} "
-        "(or give package.module:function or path/to/file.py:function)"
-    )
+    return _STEREO_METHODS.get(name)
