@@ -49,7 +49,7 @@ from torchflow.render.image import DEFAULT_SUPERSAMPLE_MODE, SUPERSAMPLE_MODES
 from torchflow.scene import presets
 from torchflow.scene.random_scenes import MOTIONS, RandomRanges, make_pair_scene, random_pair
 from torchflow.scene.scene import Scene
-from torchflow.truth import STEREO_OUTPUTS, render_pair, render_sequence
+from torchflow.truth import MOTION_3D_OUTPUTS, STEREO_OUTPUTS, render_pair, render_sequence
 
 PAPER_LENGTH = 460
 DEFAULT_OUTPUTS = ("image1", "image2", "flow", "valid")
@@ -69,19 +69,8 @@ _SOURCES = {
     "poses": None,
 }
 # Stereo and 3D-motion entries keep render_pair's names (torchflow.truth.render_pair documents them).
-_STEREO_AND_3D = (
-    "depth_next",
-    "points",
-    "scene_flow",
-    "scene_flow_backward",
-    "disparity",
-    "disparity_next",
-    "disparity_mask",
-    "disparity_valid",
-    "image_right1",
-    "image_right2",
-    "class_id",
-    "objects",
+_STEREO_AND_3D = sorted(
+    (MOTION_3D_OUTPUTS | STEREO_OUTPUTS) - {name for name in STEREO_OUTPUTS if name.endswith("_linear")}
 )
 _SOURCES.update({name: name for name in _STEREO_AND_3D})
 # render_pair's names accepted as aliases of the sample keys they fill.
@@ -491,47 +480,24 @@ class SyntheticDrivingDataset(torch.utils.data.Dataset):
         return self.augment.draw(generator, self._size(), self._frames()), generator
 
     def __getitem__(self, index: int) -> dict:
-        if self.clip is not None:
-            return self._clip(index)
+        """The pair (or, with `clip`, the clip) at an index: one camera, zoom, crop and flip for all of
+        its frames."""
         scene, frame, meta = self.pair_scene(index)
         if self.augment is not None:
             params, generator = self._augment_draw(self._check_index(index))
             scene = scene.with_intrinsics(self.augment.camera(scene.intrinsics, params))
             meta = {**meta, "augment": params.meta()}
-        sample = render_sample(
-            scene,
-            frame,
-            self.outputs,
-            meta,
+        options = dict(
             dtype=self.dtype,
             device=self.device,
             supersample=self.supersample,
             step=self.step,
             supersample_mode=self.supersample_mode,
         )
-        if self.augment is not None:
-            sample = self.augment.apply(sample, params, generator)
-        return sample
-
-    def _clip(self, index: int) -> dict:
-        """The clip sample at an index: one camera, zoom, crop and flip for all its frames."""
-        scene, frame, meta = self.pair_scene(index)
-        if self.augment is not None:
-            params, generator = self._augment_draw(self._check_index(index))
-            scene = scene.with_intrinsics(self.augment.camera(scene.intrinsics, params))
-            meta = {**meta, "augment": params.meta()}
-        sample = render_clip(
-            scene,
-            frame,
-            self.clip,
-            self.outputs,
-            meta,
-            dtype=self.dtype,
-            device=self.device,
-            supersample=self.supersample,
-            step=self.step,
-            supersample_mode=self.supersample_mode,
-        )
+        if self.clip is None:
+            sample = render_sample(scene, frame, self.outputs, meta, **options)
+        else:
+            sample = render_clip(scene, frame, self.clip, self.outputs, meta, **options)
         if self.augment is not None:
             sample = self.augment.apply(sample, params, generator)
         return sample

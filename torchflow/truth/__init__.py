@@ -11,10 +11,18 @@ from torchflow.truth.flow import (
     point_flow,
 )
 from torchflow.truth.occlusion import occluded, ray_triangle
-from torchflow.truth.pair import DEFAULT_OUTPUTS, OUTPUTS, STEREO_OUTPUTS, render_pair, render_sequence
+from torchflow.truth.pair import (
+    DEFAULT_OUTPUTS,
+    MOTION_3D_OUTPUTS,
+    OUTPUTS,
+    STEREO_OUTPUTS,
+    render_pair,
+    render_sequence,
+)
 
 __all__ = [
     "DEFAULT_OUTPUTS",
+    "MOTION_3D_OUTPUTS",
     "MASK_BEHIND",
     "MASK_LEAVES",
     "MASK_OCCLUDED",

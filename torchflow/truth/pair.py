@@ -32,39 +32,15 @@ from torchflow.truth.flow import object_motions, point_flow
 from torchflow.truth.semantics import class_map, object_metadata
 from torchflow.view import FrameView
 
-__all__ = ["DEFAULT_OUTPUTS", "OUTPUTS", "STEREO_OUTPUTS", "render_pair", "render_sequence"]
+__all__ = [
+    "DEFAULT_OUTPUTS",
+    "MOTION_3D_OUTPUTS",
+    "OUTPUTS",
+    "STEREO_OUTPUTS",
+    "render_pair",
+    "render_sequence",
+]
 
-OUTPUTS = frozenset(
-    {
-        "flow",
-        "mask",
-        "valid",
-        "flow_backward",
-        "mask_backward",
-        "valid_backward",
-        "depth",
-        "object_id",
-        "face_id",
-        "image1",
-        "image2",
-        "depth_next",
-        "points",
-        "scene_flow",
-        "scene_flow_backward",
-        "disparity",
-        "disparity_next",
-        "disparity_mask",
-        "disparity_valid",
-        "image_right1",
-        "image_right2",
-        "class_id",
-        "objects",
-        "image1_linear",
-        "image2_linear",
-        "image_right1_linear",
-        "image_right2_linear",
-    }
-)
 STEREO_OUTPUTS = frozenset(
     {
         "disparity",
@@ -76,6 +52,32 @@ STEREO_OUTPUTS = frozenset(
         "image_right1_linear",
         "image_right2_linear",
     }
+)
+"""The outputs that need the right camera of a stereo rig."""
+MOTION_3D_OUTPUTS = frozenset(
+    {"depth_next", "points", "scene_flow", "scene_flow_backward", "class_id", "objects"}
+)
+"""3D motion, classes and object metadata: outputs of one camera beyond the flow and its masks."""
+OUTPUTS = (
+    frozenset(
+        {
+            "flow",
+            "mask",
+            "valid",
+            "flow_backward",
+            "mask_backward",
+            "valid_backward",
+            "depth",
+            "object_id",
+            "face_id",
+            "image1",
+            "image2",
+            "image1_linear",
+            "image2_linear",
+        }
+    )
+    | MOTION_3D_OUTPUTS
+    | STEREO_OUTPUTS
 )
 DEFAULT_OUTPUTS = ("flow", "mask", "valid")
 _DEFAULTS = dict(
