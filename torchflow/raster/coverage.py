@@ -204,7 +204,7 @@ def clip_near(corners_xyz, corners_uv, inside, cam: CameraBatch, batch_index, ne
     return tuple(torch.cat(parts) for parts in zip(*tri, strict=True))
 
 
-def _sort_by_v(u0, v0, u1, v1, u2, v2):
+def sort_by_v(u0, v0, u1, v1, u2, v2):
     """Order the three corners of each triangle by v (a three-element sorting network)."""
 
     def swap(ua, va, ub, vb):
@@ -234,7 +234,7 @@ def trapezoids(u0, v0, u1, v1, u2, v2, height: int):
         (row_start, rows, edge_a, edge_b, tri) with edge_* = (u, v, du/dv) of the edge's upper end, and
         tri the index of the source triangle; trapezoids covering no row centre are dropped.
     """
-    u0, v0, u1, v1, u2, v2 = _sort_by_v(u0, v0, u1, v1, u2, v2)
+    u0, v0, u1, v1, u2, v2 = sort_by_v(u0, v0, u1, v1, u2, v2)
     r0, r1, r2 = _row_of(v0, height), _row_of(v1, height), _row_of(v2, height)
     s01, s02, s12 = _slope(u0, v0, u1, v1), _slope(u0, v0, u2, v2), _slope(u1, v1, u2, v2)
     tri = torch.arange(u0.shape[0], device=u0.device)

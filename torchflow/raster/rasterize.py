@@ -200,7 +200,7 @@ def _fragments_from_keys(keys, verts, faces, face_corners, cam, face_object, id_
         corners.append(flat_verts.index_select(0, vid).to(torch.float64).unbind(1))
     # Plane coefficients of the visible faces after the dummy plane, one contiguous 1-D table per number
     # so that every per-pixel gather and operation runs over contiguous rows.
-    n0, n1, n2, normal, d = _ray_plane_coefficients(*corners)
+    n0, n1, n2, normal, d = ray_plane_coefficients(*corners)
     one = torch.ones(1, dtype=torch.float64, device=device)
     zero = torch.zeros(1, dtype=torch.float64, device=device)
     pix_slot = slot.index_select(0, tri1).to(torch.int32)
@@ -229,7 +229,7 @@ def _fragments_from_keys(keys, verts, faces, face_corners, cam, face_object, id_
     return Fragments(face_id=(face1 - 1).view(shape), object_id=object_id.view(shape), depth=depth, bary=bary)
 
 
-def _ray_plane_coefficients(p0, p1, p2):
+def ray_plane_coefficients(p0, p1, p2):
     """Per face, the vectors n_k with barycentric_k(r) ∝ r · n_k, and D with depth = D / (r · Σ n_k).
 
     For a ray r = (rx, ry, 1) from the camera centre, the hit point t·r on the plane of (p0, p1, p2)

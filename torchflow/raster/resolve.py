@@ -14,7 +14,7 @@ import torch
 
 from torchflow.raster import coverage
 
-__all__ = ["resolve_depth"]
+__all__ = ["face_plane", "resolve_depth"]
 
 
 def resolve_depth(
@@ -126,17 +126,23 @@ def _cull_faces(points: _ProjectedVertices, t0: int, t1: int) -> _FaceSet | None
     )
 
 
-def _face_planes(faces: _FaceSet, cam, cull_backfaces: bool) -> _FacePlanes | None:
-    """Stage 1, per plane, and the depth set-up: drop faces seen edge-on, culled back faces and back faces
-    of solids, and give the rest their 1/z as a linear function of the pixel position; None if none left."""
-    px, py, pz = faces.corners
-    # Plane of each face: N = (v1 - v0) × (v2 - v0), D = v0 · N; 1/z along the ray r is (r · N) / D.
+def face_plane(px, py, pz):
+    """(nx, ny, nz, d) of each face's plane from its corners' coordinates (three (N,) tensors each):
+    N = (v1 - v0) × (v2 - v0), D = v0 · N, so 1/z along a ray r is (r · N) / D. Evaluated in this order,
+    so every caller's planes agree bit for bit with the rasteriser's."""
     e1 = (px[1] - px[0], py[1] - py[0], pz[1] - pz[0])
     e2 = (px[2] - px[0], py[2] - py[0], pz[2] - pz[0])
     nx = e1[1] * e2[2] - e1[2] * e2[1]
     ny = e1[2] * e2[0] - e1[0] * e2[2]
     nz = e1[0] * e2[1] - e1[1] * e2[0]
-    d = px[0] * nx + py[0] * ny + pz[0] * nz
+    return nx, ny, nz, px[0] * nx + py[0] * ny + pz[0] * nz
+
+
+def _face_planes(faces: _FaceSet, cam, cull_backfaces: bool) -> _FacePlanes | None:
+    """Stage 1, per plane, and the depth set-up: drop faces seen edge-on, culled back faces and back faces
+    of solids, and give the rest their 1/z as a linear function of the pixel position; None if none left."""
+    px, py, pz = faces.corners
+    nx, ny, nz, d = face_plane(px, py, pz)
     good = (d < 0) if cull_backfaces else (d != 0)
     if faces.solid is not None:
         good &= ~(faces.solid & (d > 0))  # back faces of solids in front of the near plane

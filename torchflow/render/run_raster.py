@@ -28,7 +28,8 @@ import torch
 from torchflow.camera import Intrinsics
 from torchflow.errors import UserError
 from torchflow.raster import coverage
-from torchflow.raster.rasterize import _ray_plane_coefficients
+from torchflow.raster.rasterize import ray_plane_coefficients
+from torchflow.raster.resolve import face_plane
 
 __all__ = ["SubsampleFragments", "rasterize_subsamples"]
 
@@ -169,13 +170,7 @@ def _trapezoids(verts, faces, intrinsics, near, face_solid, id_bits) -> _Trapezo
     vid = [i.index_select(0, face) for i in corner_ids]
     px, py, pz = ([t.index_select(0, i) for i in vid] for t in (x, y, z))
 
-    # Plane of each face: N = (v1 - v0) × (v2 - v0), D = v0 · N; 1/z along the ray r is (r · N) / D.
-    e1 = (px[1] - px[0], py[1] - py[0], pz[1] - pz[0])
-    e2 = (px[2] - px[0], py[2] - py[0], pz[2] - pz[0])
-    nx = e1[1] * e2[2] - e1[2] * e2[1]
-    ny = e1[2] * e2[0] - e1[0] * e2[2]
-    nz = e1[0] * e2[1] - e1[1] * e2[0]
-    d = px[0] * nx + py[0] * ny + pz[0] * nz
+    nx, ny, nz, d = face_plane(px, py, pz)
     good = d != 0
     if in_solid is not None:
         good &= ~(in_solid.index_select(0, face) & (d > 0))  # back faces of solids in front of the near plane
@@ -341,7 +336,7 @@ def _decode(keys, verts, faces, intrinsics, row, col, id_bits):
         verts.index_select(0, faces[:, k].index_select(0, vis_face)).to(torch.float64).unbind(1)
         for k in range(3)
     ]
-    n0, n1, n2, normal, d = _ray_plane_coefficients(*corners)
+    n0, n1, n2, normal, d = ray_plane_coefficients(*corners)
     one = torch.ones(1, dtype=torch.float64, device=device)
     zero = torch.zeros(1, dtype=torch.float64, device=device)
     pix_slot = slot.index_select(0, face1).to(torch.int32)

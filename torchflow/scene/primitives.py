@@ -60,8 +60,9 @@ def box(center, size, material: int = 0, *, bottom: bool = True) -> Mesh:
     return boxes(c, torch.as_tensor(size, dtype=torch.float64)[None], [int(material)], bottom=bottom)
 
 
-# Corner signs of a box, and its sides as corner quads (counter-clockwise from outside).
-_BOX_SIGNS = (
+# Corner k of a box is centre + BOX_CORNER_SIGNS[k] · size / 2 along the box's axes; its sides as corner
+# quads (counter-clockwise from outside).
+BOX_CORNER_SIGNS = (
     (-1, -1, -1),
     (1, -1, -1),
     (1, 1, -1),
@@ -97,7 +98,7 @@ def boxes(centers, sizes, materials, *, bottom: bool = True) -> Mesh:
             "boxes needs centers (N, 3), sizes (N, 3) and materials (N,), got "
             f"{tuple(c.shape)}, {tuple(half.shape)}, {tuple(material.shape)}"
         )
-    signs = torch.tensor(_BOX_SIGNS, dtype=torch.float64)
+    signs = torch.tensor(BOX_CORNER_SIGNS, dtype=torch.float64)
     corners = c[:, None, :] + signs * half[:, None, :]  # N×8×3
     sides = _BOX_SIDES + ((_BOX_BOTTOM,) if bottom else ())
     quads = torch.tensor(sides, dtype=torch.int64)  # S×4

@@ -218,7 +218,7 @@ def _add_bench_factors(sub) -> None:
 
     factors = _command(
         sub, "factors",
-        "time a pair with image-formation factors on (blur, fog, light, sensor) beside the plain pair",
+        f"time a pair with image-formation factors on ({', '.join(FACTORS)}) beside the plain pair",
         cmd_bench_factors,
     )  # fmt: skip
     _add_cases(factors, CASES, "paper sequences")

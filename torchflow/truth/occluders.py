@@ -244,7 +244,7 @@ class _Triangles:
             *clipped, clip_source = coverage.clip_near(corners_xyz, corners_uv, inside, batch, None, near)
             screen = [torch.cat((s, t)) for s, t in zip(screen, clipped, strict=True)]
             source = torch.cat((source, clip.index_select(0, clip_source)))
-        u0, v0, u1, v1, u2, v2 = _sort_by_v(*screen)
+        u0, v0, u1, v1, u2, v2 = coverage.sort_by_v(*screen)
         col0 = _cell(torch.minimum(torch.minimum(u0, u1), u2) - EPS, cam.width).clamp_(min=0)
         col1 = _cell(torch.maximum(torch.maximum(u0, u1), u2) + EPS, cam.width).clamp_(max=cam.width - 1)
         row0 = _cell(v0 - EPS, cam.height).clamp_(min=0)
@@ -410,16 +410,3 @@ def _expand(counts: torch.Tensor, budget: int) -> Iterator[tuple[int, torch.Tens
 def _cell(coord, size: int) -> torch.Tensor:
     """Index of the pixel cell containing `coord` (floor), clamped to [-1, size + 1]."""
     return coord.clamp(-1.0, size + 1.0).floor_().to(torch.int32)
-
-
-def _sort_by_v(u0, v0, u1, v1, u2, v2):
-    """Order the three corners of each triangle by v (a three-element sorting network)."""
-
-    def swap(ua, va, ub, vb):
-        s = vb < va
-        return torch.where(s, ub, ua), torch.where(s, vb, va), torch.where(s, ua, ub), torch.where(s, va, vb)
-
-    u0, v0, u1, v1 = swap(u0, v0, u1, v1)
-    u1, v1, u2, v2 = swap(u1, v1, u2, v2)
-    u0, v0, u1, v1 = swap(u0, v0, u1, v1)
-    return u0, v0, u1, v1, u2, v2

@@ -11,20 +11,9 @@ import torch
 
 from torchflow.scene.classes import SemanticClass, lane_marking
 from torchflow.scene.materials import Material
+from torchflow.scene.primitives import BOX_CORNER_SIGNS
 
 __all__ = ["BOX_CORNER_SIGNS", "class_map", "object_metadata"]
-
-# Corner k of a box is centre + signs[k] · size / 2 along the box's axes.
-BOX_CORNER_SIGNS = (
-    (-1, -1, -1),
-    (1, -1, -1),
-    (1, 1, -1),
-    (-1, 1, -1),
-    (-1, -1, 1),
-    (1, -1, 1),
-    (1, 1, 1),
-    (-1, 1, 1),
-)
 
 
 def class_map(view) -> torch.Tensor:
