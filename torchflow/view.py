@@ -11,6 +11,7 @@ trajectories put them at time 2.5 / fps, between frames 2 and 3 (a sub-frame sam
 
 from __future__ import annotations
 
+import threading
 from dataclasses import dataclass, field
 
 import torch
@@ -58,6 +59,8 @@ class FrameView:
     near: float = 0.05
     camera: str = "left"
     _fragments: dict = field(default_factory=dict, repr=False)
+    _lock: threading.Lock = field(default_factory=threading.Lock, repr=False)
+    _locks: dict = field(default_factory=dict, repr=False)
 
     @classmethod
     def of(
@@ -153,11 +156,20 @@ class FrameView:
         """The view's Fragments at `supersample` times the final resolution, rasterised on first use.
 
         Fragments of a view whose vertices require grad are not kept (each call builds its own graph).
+        Threads that ask for the same Fragments at once share one raster.
         """
-        held = self._fragments.get(supersample)
-        if held is not None:
+        if self.verts.requires_grad:
+            return self._rasterize(supersample)
+        with self._lock:  # one lock per resolution: a raster at one never waits for one at another
+            lock = self._locks.setdefault(supersample, threading.Lock())
+        with lock:
+            held = self._fragments.get(supersample)
+            if held is None:
+                held = self._fragments[supersample] = self._rasterize(supersample)
             return held
-        fragments = rasterize(
+
+    def _rasterize(self, supersample: int) -> Fragments:
+        return rasterize(
             self.verts,
             self.faces,
             self.intrinsics_at(supersample),
@@ -165,9 +177,6 @@ class FrameView:
             face_object=self.face_slot,
             face_solid=self.face_solid,
         )
-        if not self.verts.requires_grad:
-            self._fragments[supersample] = fragments
-        return fragments
 
 
 def _check_pose(pose) -> None:

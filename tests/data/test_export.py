@@ -142,7 +142,7 @@ class TestLayout:
         assert not list(tmp_path.glob("*/flow_exr"))
 
     def test_same_bytes_as_pairs_rendered_one_by_one(self, clean, tmp_path, monkeypatch):
-        def one_by_one(scene, frames, *, outputs, **options):
+        def one_by_one(scene, frames, *, outputs, prefetch, **options):
             return ((k, render_pair(scene, k, outputs=outputs, **options)) for k in frames)
 
         monkeypatch.setattr(export_module, "render_sequence", one_by_one)

@@ -37,7 +37,9 @@ Each frame is rendered once: the pairs to write are walked in frame order, and e
 pairs goes through one `torchflow.truth.render_sequence`, so a frame's rasters and image serve both
 pairs that touch it; the image of frame k is pair k's image1, and that of a frame that starts no pair
 (the last `step` frames) the image2 of the pair that ends on it.
-The files of pair k are written by a background thread while pair k + 1 renders. Pairs are numbered
+The files of pair k are written by a background thread while pair k + 1 renders, and the images are
+formed in another, a pair ahead of the ground truth (`render_sequence(prefetch=True)`); torch's
+intra-op threads are halved meanwhile, so that the three share the cores. Pairs are numbered
 globally over the chosen sequences (in `PAPER_SEQUENCES` order), and shard I/N exports the pairs whose
 global index % N == I.
 
@@ -63,6 +65,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+import torch
 
 from torchflow.data.export_outputs import (
     CLASS_TABLE_JSON,
@@ -272,14 +275,14 @@ def export(
         todo = [f for f in files if not (resume and (out / f.relpath).is_file())]
         work.append((name, k, files, todo, _outputs(k, todo, step)))
     bar = _progress(len(plan), progress)
-    with _writing() as write:
+    with _writing() as write, _shared_cores():
         for run in _runs(work):
             name = run[0][0]
             # a run asks for what any of its pairs needs: each output is what render_pair gives for it
             # alone (the flow always comes with its mask), and a frame's image is made once for both pairs
             wanted = sorted(set().union(*(outputs for *_, outputs in run)))
             frames = [k for _, k, *_, outputs in run if outputs]
-            options = dict(outputs=wanted, supersample=supersample, device=device, step=step)
+            options = dict(outputs=wanted, supersample=supersample, device=device, step=step, prefetch=True)
             pairs = render_sequence(scenes[name], frames, **options) if frames else iter(())
             for _, k, files, todo, outputs in run:
                 bar.set_postfix_str(f"{name} pair {k}")
@@ -423,6 +426,19 @@ def _writing() -> Iterator[Callable]:
         except BaseException:
             stop.set()
             raise
+
+
+@contextlib.contextmanager
+def _shared_cores() -> Iterator[None]:
+    """Torch's intra-op threads halved while the export runs: its rendering thread and the one that
+    forms the images (`render_sequence(prefetch=True)`) each take half the cores, and the writer the
+    time they leave; with all the cores each they would oversubscribe them."""
+    threads = torch.get_num_threads()
+    torch.set_num_threads(max(1, threads // 2))
+    try:
+        yield
+    finally:
+        torch.set_num_threads(threads)
 
 
 def _write_pair(out: Path, scene, k: int, todo: list[_File], pair: dict, stop: threading.Event) -> None:

@@ -17,6 +17,7 @@ scene with motion blur on (`torchflow.scene.factors.MotionBlur`) are averaged ov
 from __future__ import annotations
 
 from collections.abc import Iterator
+from concurrent.futures import ThreadPoolExecutor
 
 import torch
 
@@ -92,6 +93,14 @@ _DEFAULTS = dict(
     lighting=None,
 )
 _OPTIONS = frozenset(_DEFAULTS)
+# image outputs: the frame (0: t, 1: t + step) and camera of each
+_IMAGES = (
+    ("image1", 0, "left"),
+    ("image2", 1, "left"),
+    ("image_right1", 0, "right"),
+    ("image_right2", 1, "right"),
+)
+_IMAGE_OUTPUTS = frozenset(key + suffix for key, _, _ in _IMAGES for suffix in ("", "_linear"))
 # flow, mask, valid, scene flow, disparity of the moved point; source and destination (0: t, 1: t + step)
 _DIRECTIONS = (
     ("flow", "mask", "valid", "scene_flow", "disparity_next", 0, 1),
@@ -191,7 +200,7 @@ def render_pair(
 
 
 def render_sequence(
-    scene: Scene, frames=None, *, step: int = 1, outputs=DEFAULT_OUTPUTS, **options
+    scene: Scene, frames=None, *, step: int = 1, outputs=DEFAULT_OUTPUTS, prefetch: bool = False, **options
 ) -> Iterator[tuple[int, dict]]:
     """The pairs (frame, frame + step) of a scene, each frame rendered once.
 
@@ -202,6 +211,11 @@ def render_sequence(
         step: as `render_pair`: each pair is (frame, frame + step).
         outputs, options: as `render_pair` (dtype, device, near, occlusion_tolerance, supersample,
             supersample_mode, blur_sigma, textures, lighting).
+        prefetch: form the images in a background thread, the next pair's while this pair's ground truth
+            is computed (and while the caller works on the pair it was given), so that two cores share
+            a sequence's work. Results are the same. Torch's intra-op threads then serve two threads at
+            once: with few cores, `torch.set_num_threads` of about half the cores each avoids
+            oversubscribing them (`torchflow.data.export` does so).
 
     Yields:
         (frame, pair) with pair exactly `render_pair(scene, frame, step=step, outputs=outputs,
@@ -219,8 +233,23 @@ def render_sequence(
     _check_step(scene, step)
     frames = range(scene.num_frames - step) if frames is None else frames
     cache = _Frames(scene, outputs, **{**_DEFAULTS, **options}, step=step, shared=True)
-    for frame in frames:
-        yield frame, cache.pair(frame)
+    if not prefetch:
+        for frame in frames:
+            yield frame, cache.pair(frame)
+        return
+    with ThreadPoolExecutor(1, thread_name_prefix="torchflow-images") as pool:
+        cache.pool = pool
+        try:
+            frames = iter(frames)
+            upcoming = next(frames, None)
+            while upcoming is not None:
+                frame, upcoming = upcoming, next(frames, None)
+                cache.prefetch(frame)
+                if upcoming is not None:
+                    cache.prefetch(upcoming)
+                yield frame, cache.pair(frame)
+        finally:
+            cache.cancel()
 
 
 class _Frames:
@@ -247,6 +276,8 @@ class _Frames:
         self.views: dict = {}
         self.images: dict = {}
         self.shadow_maps: dict = {}
+        self.pool: ThreadPoolExecutor | None = None  # where `prefetch` forms images
+        self.pending: dict = {}  # (frame, camera) -> Future of the images being formed
 
     def view(self, frame: int, dtype=None, camera: str = "left") -> FrameView:
         key = (frame, dtype or self.dtype, camera)
@@ -260,20 +291,57 @@ class _Frames:
     def image(self, frame: int, camera: str = "left", linear: bool = False) -> torch.Tensor:
         key = (frame, camera)
         if key not in self.images:
-            # images are float32 whatever the ground truth's dtype
-            view = self.view(frame, torch.float32, camera)
-            if self.scene.factors.motion_blur.on:
-                image = motion_blurred_image(view, self.textures, render=render_image, **self.image_options)
-            elif self.scene.factors.shadows.on:
-                image = render_image(
-                    view, self.textures, shadow_map=self.shadow_map(frame), **self.image_options
-                )
+            pending = self.pending.pop(key, None)
+            if pending is not None:
+                self.images[key] = pending.result()
             else:
-                image = render_image(view, self.textures, **self.image_options)
-            # fog, light, exposure and sensor (displayed, linear); the image itself twice when all are off
-            self.images[key] = factor_images(image, view, lighting=self.image_options["lighting"])
+                self.images[key] = self._form(*self._image_inputs(frame, camera))
             _forget_oldest(self.images, self.keep * self.cameras)
         return self.images[key][linear]
+
+    def _image_inputs(self, frame: int, camera: str) -> tuple:
+        """What `_form` takes for the image of a frame: its view (images are float32 whatever the ground
+        truth's dtype) and the frame's shadow map where the scene's shadows are on (else None)."""
+        shadows = self.scene.factors.shadows.on and not self.scene.factors.motion_blur.on
+        return self.view(frame, torch.float32, camera), self.shadow_map(frame) if shadows else None
+
+    def _form(self, view: FrameView, shadow_map) -> tuple:
+        """The (displayed, linear) image of a view; reads nothing else of this object that changes, so
+        it may run in a background thread."""
+        if self.scene.factors.motion_blur.on:
+            image = motion_blurred_image(view, self.textures, render=render_image, **self.image_options)
+        else:
+            image = render_image(view, self.textures, shadow_map=shadow_map, **self.image_options)
+        # fog, light, exposure and sensor (displayed, linear); the image itself twice when all are off
+        return factor_images(image, view, lighting=self.image_options["lighting"])
+
+    def prefetch(self, frame: int) -> None:
+        """Start forming, in `pool`, the images that `pair(frame)` will ask for and that are neither held
+        nor started. The views are made here (the calling thread's tables only change here); so is the
+        1× raster of a view that the ground truth also reads, so that the pair does not wait for it."""
+        for key in self._image_keys(frame):
+            if key in self.images or key in self.pending:
+                continue
+            view, shadow_map = self._image_inputs(*key)
+            if self.dtype == torch.float32 and self.outputs - _IMAGE_OUTPUTS:
+                view.fragments()
+            self.pending[key] = self.pool.submit(self._form, view, shadow_map)
+
+    def cancel(self) -> None:
+        """Drop the images started and not yet taken (those running finish first)."""
+        for pending in self.pending.values():
+            pending.cancel()
+        self.pending.clear()
+        self.pool = None
+
+    def _image_keys(self, frame: int) -> list[tuple[int, str]]:
+        """(frame, camera) of every image `pair(frame)` asks for."""
+        keys = []
+        for key, k, camera in _IMAGES:
+            wanted = {key, key + "_linear"} & self.outputs
+            if wanted and (frame + k * self.step, camera) not in keys:
+                keys.append((frame + k * self.step, camera))
+        return keys
 
     def shadow_map(self, frame: int):
         """The sun's shadow map of a frame, rasterised once from its left view for both cameras."""
@@ -307,9 +375,7 @@ class _Frames:
                 poses = (self.scene.object_poses(frame), self.scene.object_poses(last))
                 objects["world_T_object"] = torch.stack(poses, 1)
             result["objects"] = objects
-        images = (("image1", 0, "left"), ("image2", 1, "left"), ("image_right1", 0, "right"),
-                  ("image_right2", 1, "right"))  # fmt: skip
-        images += tuple((key + "_linear", k, camera) for key, k, camera in images)
+        images = _IMAGES + tuple((key + "_linear", k, camera) for key, k, camera in _IMAGES)
         for key, k, camera in images:
             if key in self.outputs:
                 image = self.image(frame + k * self.step, camera, linear=key.endswith("_linear"))
