@@ -1,17 +1,19 @@
 """`torchflow bench export`: exporting whole paper sequences, against rendering their pairs one by one.
 
-Three ways through every pair of a sequence are timed in turn, one run each per round:
+Four ways through every pair of a sequence are timed in turn, one run each per round:
 
 - one by one: `render_pair` of each pair with the outputs the export writes for it (flow, mask, valid,
   depth, object ids and both images), nothing written: each inner frame is rendered twice;
-- sequence: the same pairs through `render_sequence`, nothing written: the export's rendering alone;
+- in order: the same pairs through `render_sequence` in one thread, nothing written;
+- sequence: the same pairs as the export renders them (`render_sequence(prefetch=True)`, the images
+  formed a pair ahead in a second thread, intra-op threads halved), nothing written;
 - export: `torchflow.data.export.export` of the sequence into a fresh temporary folder.
 
 The best round of each is reported (the one least disturbed by other work on the machine), with the
 ratio export / one by one; writing is what the export costs beyond the sequence. The export's CPU time
-is split between the thread that renders and the rest of the process (the writer thread), so that a
-wall time below their sum shows the writing overlapping the rendering. Then each kind of file is timed
-alone, written from one rendered pair (best of the rounds, in ms a file).
+is split between the thread that yields the pairs and the rest of the process (the image and writer
+threads), so that a wall time below their sum shows the work overlapping. Then each kind of file is
+timed alone, written from one rendered pair (best of the rounds, in ms a file).
 """
 
 from __future__ import annotations
@@ -59,7 +61,7 @@ def _file_ms(scene, formats: list[str], supersample: int, device: str, repeats: 
 def export_case(
     name: str, formats: list[str], supersample: int, repeats: int, device: str, size: tuple[int, int]
 ) -> dict:
-    """Time one sequence at `size` (H, W) the three ways (module docstring); returns a dict of figures."""
+    """Time one sequence at `size` (H, W) the four ways (module docstring); returns a dict of figures."""
     height, width = size
     scene = paper_sequence(name, width=width, height=height)
     pairs = scene.num_frames - 1
@@ -70,16 +72,21 @@ def export_case(
         for k in range(pairs):
             render_pair(scene, k, **options)
 
-    def sequence():
+    def in_order():
         for _ in render_sequence(scene, **options):
             pass
+
+    def sequence():
+        with export_module._shared_cores():
+            for _ in render_sequence(scene, prefetch=True, **options):
+                pass
 
     def export():
         with tempfile.TemporaryDirectory() as folder:
             export_module.export(folder, [name], formats=formats, size=size, supersample=supersample,
                                  device=device, progress=False)  # fmt: skip
 
-    runs = {"one_by_one": one_by_one, "sequence": sequence, "export": export}
+    runs = {"one_by_one": one_by_one, "in_order": in_order, "sequence": sequence, "export": export}
     times: dict[str, list] = {key: [] for key in runs}
     for _ in range(repeats):
         for key, fn in runs.items():
@@ -91,6 +98,7 @@ def export_case(
         "pairs": pairs,
         "threads": torch.get_num_threads(),
         "one_by_one_s": best["one_by_one"][0],
+        "in_order_s": best["in_order"][0],
         "sequence_s": best["sequence"][0],
         "export_s": wall,
         "ratio": wall / best["one_by_one"][0],
@@ -119,8 +127,9 @@ def bench_export(
             f"export {name:>13} ({row['pairs']} pairs, {size[1]}x{size[0]}, supersample {supersample}, "
             f"{','.join(formats)}, {device}, {row['threads']} threads, best of {repeats}): "
             f"export {row['export_s']:.2f} s, pairs one by one {row['one_by_one_s']:.2f} s, "
-            f"ratio {row['ratio']:.2f}; sequence alone {row['sequence_s']:.2f} s, writing "
-            f"{row['writing_s']:.2f} s; export CPU {row['export_render_thread_cpu_s']:.2f} s rendering "
+            f"ratio {row['ratio']:.2f}; sequence alone {row['sequence_s']:.2f} s (in order in one thread "
+            f"{row['in_order_s']:.2f} s), writing "
+            f"{row['writing_s']:.2f} s; export CPU {row['export_render_thread_cpu_s']:.2f} s main "
             f"thread + {row['export_other_threads_cpu_s']:.2f} s others",
             flush=True,
         )

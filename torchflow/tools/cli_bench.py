@@ -208,7 +208,7 @@ def _add_bench_export(sub) -> None:
         "--supersample", type=int, default=library_default(run_export, "supersample"), choices=[1, 2, 4],
         help="image supersampling factor (the export's own default)",
     )  # fmt: skip
-    _add_repeats(export, 3, "rounds, each timing the three ways once")
+    _add_repeats(export, 3, "rounds, each timing the four ways once")
     _add_size(export)
     _add_device(export)
 
