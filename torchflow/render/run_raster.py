@@ -20,7 +20,6 @@ pixels: the fragments and per-pixel work elsewhere, most of a k× raster, are ne
 
 from __future__ import annotations
 
-import dataclasses
 from dataclasses import dataclass
 
 import torch
@@ -266,57 +265,54 @@ class _Pieces:
     def slice(self, a: int, b: int) -> _Pieces:
         return _Pieces(*(getattr(self, name)[a:b] for name in self.__dataclass_fields__))
 
-    def select(self, index: torch.Tensor) -> _Pieces:
-        return _Pieces(*(getattr(self, name).index_select(0, index) for name in self.__dataclass_fields__))
-
 
 def _scatter_pieces(keys, pieces: _Pieces, k: int, id_bits: int) -> None:
     """Expand pieces to fragments and keep the nearest key of every subsample (amax into `keys`).
 
     1/z is formed as `coverage.scatter_fragments` forms it: a span is cut into binary runs (its length's
-    set bits, highest first) and a pixel's 1/z steps from the start of the binary run that holds it. So
-    pieces are first cut where they cross from one binary run of their span into the next (each part
-    then has one start), and parts expand as that function expands spans, by the binary digits of their
-    length into dense (2^j, parts) blocks.
+    set bits, highest first) and a pixel's 1/z steps from the start of the binary run that holds it. The
+    run that holds position p of a span of length L starts at L with its bits below the highest bit in
+    which L and p differ cleared, so every fragment finds its start on its own.
     """
-    parts = []
-    while pieces.count.numel():
-        position, length = pieces.position, pieces.span_length
-        top = torch.frexp((length ^ position).to(torch.float32)).exponent.to(torch.int64)  # differing bit + 1
-        offset = (length >> top) << top  # the start of the binary run that holds `position`
-        taken = torch.minimum(pieces.count, offset + (1 << (top - 1)) - position)
-        start_iz = pieces.iz0 + pieces.step * offset.to(torch.float64)
-        parts.append((taken, position - offset, pieces.local, pieces.base, start_iz, pieces.step, pieces.low))
-        rest = (taken < pieces.count).nonzero().view(-1)
-        pieces = pieces.select(rest)
-        taken = taken.index_select(0, rest)
-        pieces = dataclasses.replace(pieces, count=pieces.count - taken, position=pieces.position + taken,
-                                     local=pieces.local + taken)  # fmt: skip
-    count, first, local, base, start_iz, step, low = (
-        torch.cat(values) for values in zip(*parts, strict=True)
-    )
-    shift = k.bit_length() - 1
+    count = pieces.count
+    total = int(count.sum())
+    if total == 0:
+        return
+    device = keys.device
+    ahead = torch.cumsum(count, 0).sub_(count)  # fragments of the pieces before each piece
+    piece = _owners(ahead, total)
+
+    def per_fragment(values: torch.Tensor) -> torch.Tensor:
+        return values.index_select(0, piece)
+
+    along = torch.arange(total, dtype=torch.int32, device=device)
+    position = per_fragment((pieces.position - ahead).to(torch.int32)).add_(along)  # in its span
+    local = per_fragment((pieces.local - ahead).to(torch.int32)).add_(along)  # subsample column in its run
+    length = per_fragment(pieces.span_length.to(torch.int32))
+    # the highest bit in which they differ, + 1: the exponent of its float32, exact below 2^24
+    top = (length ^ position).to(torch.float32).view(torch.int32).bitwise_right_shift_(23).sub_(126)
+    offset = length.bitwise_right_shift_(top).bitwise_left_shift_(top)  # the start of its binary run
+    step = per_fragment(pieces.step)
+    # Separate multiply and add, as in coverage.scatter_fragments.
+    iz = per_fragment(pieces.iz0) + step * offset.to(torch.float64)
+    iz += step * position.sub_(offset).to(torch.float64)
     cut = max(id_bits, 52 - coverage.TIE_MANTISSA_BITS)
-    high_mask, half_step = -(1 << cut), 1 << (cut - 1)
-    for j in range(int(count.max()).bit_length()):
-        bit = 1 << j
-        sel = (count & bit).nonzero().view(-1)
-        if sel.numel() == 0:
-            continue
-        offset = count.index_select(0, sel) & -(bit << 1)
-        ar = torch.arange(bit, device=keys.device)[:, None]
-        # Runs laid out (2^j, parts), multiply and add kept apart as in coverage.scatter_fragments.
-        iz = start_iz.index_select(0, sel) + step.index_select(0, sel) * (
-            first.index_select(0, sel) + offset + ar
-        ).to(torch.float64)
-        key = iz.view(torch.int64)
-        key += half_step
-        key &= high_mask
-        key |= low.index_select(0, sel)
-        # Block index: subsample column q of a run is column q % k of its pixel q // k.
-        q = (local.index_select(0, sel) + offset) + ar
-        held = (q >> shift).mul_(k * k - k).add_(q).add_(base.index_select(0, sel))
-        keys.scatter_reduce_(0, held.view(-1), key.view(-1), "amax")
+    key = iz.view(torch.int64)
+    key += 1 << (cut - 1)
+    key &= -(1 << cut)
+    key |= per_fragment(pieces.low)
+    # Block index: subsample column q of a run is column q % k of its pixel q // k.
+    held = (local >> (k.bit_length() - 1)).mul_(k * k - k).add_(local).add_(per_fragment(pieces.base))
+    keys.scatter_reduce_(0, held, key, "amax")
+
+
+def _owners(ahead: torch.Tensor, total: int) -> torch.Tensor:
+    """(total,) int32: the item each entry belongs to when item i holds the `total` entries from ahead[i]
+    on (ahead: (N,) int64 ascending, the entries of the items before each): `repeat_interleave` of the
+    items by their counts, formed from a cumulative sum of item starts (several times faster)."""
+    starts = torch.zeros(total + 1, dtype=torch.int32, device=ahead.device)
+    starts.index_add_(0, ahead, torch.ones(ahead.numel(), dtype=torch.int32, device=ahead.device))
+    return starts[:total].cumsum_(0).sub_(1)
 
 
 def _decode(keys, verts, faces, intrinsics, row, col, id_bits):
