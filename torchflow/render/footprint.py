@@ -88,32 +88,21 @@ def uniform_footprints(
     reach = 0.5 - 0.5 / supersample
     face = face_id.view(-1).index_select(0, candidates)
     centre = face.clamp(min=0)
-    x = (candidates % width).to(torch.float64) + 0.5
-    y = (candidates // width).to(torch.float64) + 0.5
-    rows = _rows(table, centre)
-    inside = torch.stack([_edge(rows[3:], e, x, y) - reach * rows[6 + 4 * e] for e in range(3)]).amin(0)
+    row, col = candidates // width, candidates % width
+    x, y = col.to(torch.float64) + 0.5, row.to(torch.float64) + 0.5
+    edges = _rows(table[3:], centre)
+    inside = None
+    for e in range(3):
+        margin = _edge(edges, e, x, y) - reach * edges[3 + 4 * e]
+        inside = margin if inside is None else torch.minimum(inside, margin)
     uniform = (face >= 0) & valid.index_select(0, centre) & (inside > EDGE_MARGIN)
     keep = uniform.nonzero().view(-1)
     if keep.numel() == 0:
         return uniform
     x, y, face = x.index_select(0, keep), y.index_select(0, keep), face.index_select(0, keep)
-    centre_iz = _rows(rows[:3], keep)
-
-    # The faces of other surfaces seen in the 3 × 3 neighbourhood, each once per pixel.
-    padded = torch.nn.functional.pad(face_id, (1, 1, 1, 1), value=-1).view(-1)
-    at = candidates.index_select(0, keep)
-    at = (at // width + 1) * (width + 2) + at % width + 1
-    steps = torch.tensor([dy * (width + 2) + dx for dy in (-1, 0, 1) for dx in (-1, 0, 1) if dy or dx],
-                         device=device)  # fmt: skip
-    seen = padded.index_select(0, (at[:, None] + steps).view(-1)).view(-1, 8)
-    surface1 = torch.cat((face_surface.new_full((1,), -1), face_surface))
-    seen_surface = surface1.index_select(0, (seen + 1).view(-1)).view(-1, 8)
-    other = (seen >= 0) & (seen_surface != surface1.index_select(0, face + 1)[:, None])
-    seen = torch.where(other, seen, -1).sort(1).values
-    once = seen[:, 1:] != seen[:, :-1]
-    once = (seen >= 0) & torch.cat((torch.ones_like(once[:, :1]), once), 1)
-    pixel, slot = once.nonzero().unbind(1)
-    neighbour = seen[pixel, slot]
+    centre_iz = _rows(table[:3], face)
+    pixel, neighbour = _other_faces(face_id, row.index_select(0, keep), col.index_select(0, keep), face,
+                                    face_surface)  # fmt: skip
     x, y, centre_iz = x.index_select(0, pixel), y.index_select(0, pixel), _rows(centre_iz, pixel)
 
     # Behind f's plane over the square: 1/z_g - (1 - margin)·1/z_f < 0 at its largest.
@@ -129,16 +118,54 @@ def uniform_footprints(
         u, v = x.index_select(0, test), y.index_select(0, test)
         apart = _outside(_rows(table[3:], near_face), u, v, reach) & valid.index_select(0, near_face)
         go = apart.nonzero().view(-1)
-        member = siblings.to(device).index_select(0, near_face.index_select(0, go)).T.reshape(-1)  # 3 × G
-        known = member.clamp(min=0)
-        u, v = u.index_select(0, go).repeat(3), v.index_select(0, go).repeat(3)
-        away = (_outside(_rows(table[3:], known), u, v, reach) & valid.index_select(0, known)) | (member < 0)
-        apart.index_copy_(0, go, away.view(3, -1).all(0))
+        if go.numel():
+            member = siblings.to(device).index_select(0, near_face.index_select(0, go)).T.reshape(-1)  # 3 × G
+            known = (member >= 0).nonzero().view(-1)  # the edges that have a sibling
+            at = known % go.numel()
+            sibling = member.index_select(0, known)
+            from_go = go.index_select(0, at)
+            away = _outside(_rows(table[3:], sibling), u.index_select(0, from_go), v.index_select(0, from_go),
+                            reach) & valid.index_select(0, sibling)  # fmt: skip
+            beside = torch.zeros(go.numel(), dtype=torch.int32, device=device)  # siblings not apart
+            beside.index_add_(0, at, (~away).to(torch.int32))
+            apart.index_copy_(0, go, beside == 0)
         clear.index_copy_(0, test, apart)
-    blocked = torch.zeros(keep.numel(), dtype=torch.int64, device=device)
-    blocked.index_add_(0, pixel, (~clear).to(torch.int64))
+    blocked = torch.zeros(keep.numel(), dtype=torch.int32, device=device)
+    blocked.index_add_(0, pixel, (~clear).to(torch.int32))
     uniform.index_copy_(0, keep, blocked == 0)
     return uniform
+
+
+def _other_faces(face_id, row, col, face, face_surface):
+    """The faces of other surfaces than `face`'s seen in the 3 × 3 neighbourhoods of N pixels, each once
+    per pixel: (pixel (M,) index among the N, face (M,)).
+
+    A neighbour outside the image is taken at the nearest pixel inside, which is in the neighbourhood
+    too: the set of faces seen stays that of the neighbours inside the image.
+    """
+    height, width = face_id.shape
+    rows = torch.stack(((row - 1).clamp_(min=0), row, (row + 1).clamp_(max=height - 1)), 1) * width
+    cols = torch.stack(((col - 1).clamp_(min=0), col, (col + 1).clamp_(max=width - 1)), 1)
+    seen = face_id.view(-1).index_select(0, (rows[:, :, None] + cols[:, None, :]).view(-1)).view(-1, 9)
+    surface1 = torch.cat((face_surface.new_full((1,), -1), face_surface))
+    seen_surface = surface1.index_select(0, (seen + 1).view(-1)).view(-1, 9)
+    other = (seen >= 0) & (seen_surface != surface1.index_select(0, face + 1)[:, None])
+    seen = torch.where(other, seen, -1)
+    # Each round takes the largest face left at every pixel and clears its copies: a pixel sees a few.
+    pixel = torch.arange(seen.shape[0], device=seen.device)
+    pixels, faces = [], []
+    while True:
+        largest = seen.amax(1)
+        left = (largest >= 0).nonzero().view(-1)
+        if left.numel() == 0:
+            break
+        pixel, largest, seen = (t.index_select(0, left) for t in (pixel, largest, seen))
+        pixels.append(pixel)
+        faces.append(largest)
+        seen = seen.masked_fill_(seen == largest[:, None], -1)
+    if not pixels:
+        return pixel[:0], face[:0]
+    return torch.cat(pixels), torch.cat(faces)
 
 
 def _face_table(verts_cam, faces, intrinsics, near):
