@@ -66,3 +66,38 @@ class TestFlowToColor:
             flow_to_color(torch.zeros(3, 4, 4))
         with pytest.raises(ValueError, match="max_flow"):
             flow_to_color(torch.zeros(2, 4, 4), max_flow=0.0)
+
+
+class TestFloat32EqualsFloat64:
+    """float32 flow is coloured in float32 with float64 for the pixels near a rounding boundary: the uint8
+    result must be that of float64 flow, which is coloured in float64 throughout."""
+
+    @pytest.mark.parametrize("scale", [1e-3, 1.0, 37.0, 1e4])
+    @pytest.mark.parametrize("max_flow", [None, 2.0])
+    def test_random_flow(self, scale, max_flow):
+        generator = torch.Generator().manual_seed(0)
+        flow = torch.randn(2, 2, 96, 128, generator=generator) * scale
+        valid = torch.rand(2, 96, 128, generator=generator) > 0.1
+        expected = flow_to_color(flow.double(), max_flow=max_flow, valid=valid)
+        assert torch.equal(flow_to_color(flow, max_flow=max_flow, valid=valid), expected)
+
+    def test_exact_ties_signed_zeros_and_non_finite_values(self):
+        generator = torch.Generator().manual_seed(1)
+        flow = torch.randint(-8, 9, (2, 64, 80), generator=generator).float() / 2  # many exact ties
+        flow[:, :, ::7] = -0.0
+        flow[0, ::5] = float("nan")
+        flow[1, ::9] = float("inf")
+        for max_flow in (None, 1.0, 4.0):
+            expected = flow_to_color(flow.double(), max_flow=max_flow)
+            assert torch.equal(flow_to_color(flow, max_flow=max_flow), expected)
+            assert torch.equal(flow_to_color(flow.half(), max_flow=max_flow), expected)
+
+    def test_magnitudes_and_max_flow_outside_float32(self):
+        flow = torch.randn(2, 16, 16, generator=torch.Generator().manual_seed(2))
+        for values, max_flow in ((flow * 1e38, None), (flow, 1e-39), (flow, 1e39)):
+            expected = flow_to_color(values.double(), max_flow=max_flow)
+            assert torch.equal(flow_to_color(values, max_flow=max_flow), expected)
+
+    def test_stored_channel_last(self):
+        colours = flow_to_color(torch.randn(2, 8, 9))
+        assert colours.shape == (3, 8, 9) and colours.permute(1, 2, 0).is_contiguous()
