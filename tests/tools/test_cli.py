@@ -239,6 +239,7 @@ class TestMainReports:
                 "--workers -1: must be >= 0",
             ),
             (["bench", "dataset", "--batch-size", "0"], "torchflow bench dataset", "--batch-size 0: must"),
+            (["bench", "dataset", "--clip", "1"], "torchflow bench dataset", "--clip 1: must be >= 2"),
             (["bench", "raster", "--cases", "3.4k,1M"], "torchflow bench raster", "unknown --cases 1M"),
             (["bench", "images", "--blur", "0,wide"], "torchflow bench images", "--blur 0,wide: expected"),
             (["bench", "images", "--all-pairs"], "torchflow bench images", "--all-pairs takes one"),

@@ -71,7 +71,7 @@ def cmd_bench_dataset(args) -> int:
     from torchflow.tools import bench_loader
 
     bench_loader.bench_dataset(args.preset, args.supersample, args.repeats, batch_size=args.batch_size,
-                               workers=args.workers, size=args.size)  # fmt: skip
+                               workers=args.workers, size=args.size, clip=args.clip)  # fmt: skip
     return 0
 
 
@@ -174,7 +174,7 @@ def _add_bench_dataset(sub) -> None:
 
     dataset = _command(
         sub, "dataset", "pairs/s of SyntheticDrivingDataset through a DataLoader and on one thread alone; "
-        f"in the same run at supersample 1, full supersample 2 and in clips of {CLIP} frames",
+        f"in the same run at supersample 1, full supersample 2 and in clips (of {CLIP} frames unless --clip)",
         cmd_bench_dataset,
     )  # fmt: skip
     dataset.add_argument(
@@ -189,6 +189,9 @@ def _add_bench_dataset(sub) -> None:
     _add_repeats(dataset, 20, "timed batches")
     dataset.add_argument("--batch-size", type=int, default=4, metavar="N", help="pairs (or clips) per batch")
     dataset.add_argument("--workers", type=int, default=2, metavar="N", help="DataLoader worker processes")
+    dataset.add_argument(
+        "--clip", type=int, default=CLIP, metavar="N", help="frames of a sample in the clip mode"
+    )
     _add_size(dataset)
 
 
