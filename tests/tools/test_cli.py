@@ -388,7 +388,7 @@ class TestSizeReachesTheLibrary:
         [(_, args, kwargs)] = calls
         default = inspect.signature(dataset_module.SyntheticDrivingDataset).parameters["supersample"].default
         assert args == ("paper", default, 20)
-        assert kwargs == {"batch_size": 4, "workers": 2, "size": (480, 640)}
+        assert kwargs == {"batch_size": 4, "workers": 2, "size": (480, 640), "clip": bench_loader.CLIP}
 
     def test_demo_gets_its_folder_and_device(self, calls, tmp_path):
         assert main(["demo", "--out", str(tmp_path / "d"), "--size", "64x48"]) == 0
