@@ -44,6 +44,20 @@ class TestWriteKittiFlow:
         assert valid.all()
         np.testing.assert_array_equal(flow[0, 0].numpy(), [-512.0, (65535 - 32768) / 64])
 
+    @pytest.mark.parametrize("dtype", [torch.float16, torch.float32, torch.float64])
+    def test_stored_values_are_the_float64_rounding(self, tmp_path, dtype):
+        generator = torch.Generator().manual_seed(0)
+        ties = (torch.randint(-40000, 40000, (2, 5, 60), generator=generator) + 0.5) / 64  # k + 1/2 steps
+        noise = torch.randn(2, 5, 60, generator=generator, dtype=torch.float64) * 300
+        flow = torch.cat((ties, noise), 1).to(dtype)
+        flow[0, 0, :4] = torch.tensor([6e4, -6e4, 511.99, -512.01], dtype=dtype)
+        valid = torch.rand(10, 60, generator=generator) > 0.2
+        write_kitti_flow(tmp_path / "k.png", flow, valid)
+        stored = cv2.imread(str(tmp_path / "k.png"), cv2.IMREAD_UNCHANGED)[:, :, ::-1]  # H×W×(R, G, B)
+        expected = np.clip(np.rint(flow.double().numpy() * 64 + 2**15), 0, 65535) * valid.numpy()
+        np.testing.assert_array_equal(stored[:, :, :2].transpose(2, 0, 1), expected)
+        np.testing.assert_array_equal(stored[:, :, 2], valid.numpy())
+
     def test_exception(self, tmp_path):
         with pytest.raises(ValueError, match=r"flow must have shape \(2, H, W\)"):
             write_kitti_flow(tmp_path / "k.png", torch.zeros(2, 3))

@@ -61,18 +61,24 @@ def write_kitti_flow(path: str | os.PathLike, flow: torch.Tensor, valid: torch.T
         valid: optional (H, W) mask, non-zero where the flow is valid; pixels with non-finite flow are
             written invalid whatever it says. None: valid wherever the flow is finite.
     """
-    array = float_array(flow, "flow", channels=2, dtype=torch.float64)
-    keep = np.isfinite(array).all(axis=0)
+    tensor = torch.as_tensor(flow)
+    # round(64 x) + 2^15 equals round(64 x + 2^15), rounding half to even, and is exact in float32 for
+    # float32 x: float64 only for float64 flow
+    exact = torch.float64 if tensor.dtype == torch.float64 else torch.float32
+    uv = torch.from_numpy(float_array(tensor, "flow", channels=2, dtype=exact))
+    keep = torch.isfinite(uv[0] * 0 + uv[1])  # u * 0 is NaN where u is NaN or infinite, else 0
     if valid is not None:
         mask = torch.as_tensor(valid)
-        if tuple(mask.shape) != keep.shape:
-            raise UserError(f"valid must have shape {keep.shape} (H, W) like flow, got {tuple(mask.shape)}")
-        keep &= mask.detach().cpu().numpy() != 0
-    encoded = np.clip(np.rint(np.where(keep, array, 0.0) * _SCALE + _OFFSET), 0, 65535)
-    image = np.zeros((*keep.shape, 3), np.uint16)  # H×W×3, invalid pixels stay 0, 0, 0
-    image[:, :, :2] = np.where(keep, encoded, 0).transpose(1, 2, 0)
+        if mask.shape != keep.shape:
+            raise UserError(
+                f"valid must have shape {tuple(keep.shape)} (H, W) like flow, got {tuple(mask.shape)}"
+            )
+        keep &= mask.detach().cpu() != 0
+    encoded = (uv * _SCALE).round_().add_(_OFFSET).clamp_(0, 65535).masked_fill_(~keep, 0)
+    image = torch.empty((*keep.shape, 3), dtype=torch.uint16)  # H×W×3, invalid pixels 0, 0, 0
+    image[:, :, :2] = encoded.permute(1, 2, 0)
     image[:, :, 2] = keep
-    write_png(path, image)
+    write_png(path, image.numpy())
 
 
 def read_kitti_disparity(path: str | os.PathLike) -> tuple[torch.Tensor, torch.Tensor]:
