@@ -6,6 +6,7 @@ import pytest
 import torch
 
 from torchflow.io import read_exr, read_exr_depth, read_exr_flow, write_exr, write_exr_depth, write_exr_flow
+from torchflow.io.exr import COMPRESSIONS
 
 
 def _random_float32_bits(shape, seed=0) -> np.ndarray:
@@ -36,6 +37,20 @@ class TestWriteExr:
         assert channel.type() == OpenEXR.FLOAT
         np.testing.assert_array_equal(channel.pixels, depth.cpu().numpy())
 
+    @pytest.mark.parametrize("compression", sorted(COMPRESSIONS))
+    def test_every_compression_round_trips_bit_exact(self, tmp_path, compression):
+        bits = _random_float32_bits((40, 33), 2)
+        write_exr(tmp_path / "a.exr", {"Z": torch.from_numpy(bits)}, compression)
+        header = OpenEXR.File(str(tmp_path / "a.exr")).header()
+        assert header["compression"] == COMPRESSIONS[compression]
+        np.testing.assert_array_equal(_bits(read_exr(tmp_path / "a.exr")["Z"]), bits.view(np.uint32))
+
+    def test_flow_uncompressed_and_depth_zip_by_default(self, tmp_path):
+        write_exr_flow(tmp_path / "f.exr", torch.rand(2, 3, 4))
+        write_exr_depth(tmp_path / "z.exr", torch.rand(3, 4))
+        assert OpenEXR.File(str(tmp_path / "f.exr")).header()["compression"] == OpenEXR.NO_COMPRESSION
+        assert OpenEXR.File(str(tmp_path / "z.exr")).header()["compression"] == OpenEXR.ZIP_COMPRESSION
+
     def test_exception(self, tmp_path):
         with pytest.raises(ValueError, match="at least one channel"):
             write_exr(tmp_path / "a.exr", {})
@@ -45,6 +60,10 @@ class TestWriteExr:
             write_exr(tmp_path / "a.exr", {"Z": torch.zeros(1, 2, 3)})
         with pytest.raises(ValueError, match="non-empty strings"):
             write_exr(tmp_path / "a.exr", {"": torch.zeros(2, 3)})
+        with pytest.raises(
+            ValueError, match="compression must be one of none, rle, zips, zip, piz, got 'b44'"
+        ):
+            write_exr(tmp_path / "a.exr", {"Z": torch.zeros(2, 3)}, "b44")
         assert not (tmp_path / "a.exr").exists()
 
 

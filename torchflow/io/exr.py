@@ -1,6 +1,11 @@
 """OpenEXR files of named float32 channels (flow as "u", "v"; depth as "Z"), through the OpenEXR bindings.
 
-Written single-part, scanline, ZIP-compressed (lossless), so float32 values round-trip bit for bit.
+Written single-part, scanline, with a lossless compression (`COMPRESSIONS`), so float32 values round-trip
+bit for bit: uncompressed for flow, ZIP for depth. Flow's low mantissa bits are noise that ZIP spends its
+time on: on a 640×480 flow of complex-S4T4 ZIP takes 23 ms for 1292 kB (15 ms, 637-762 kB on the plain
+sequences), PIZ 31 ms for 1213 kB, ZIPS 23 ms for 1775 kB, RLE 5 ms and none 2 ms for 2466 kB, the size
+of the .flo file. Depth is smooth: ZIP takes 5 ms for 81 kB, PIZ 11 ms for 335 kB, none 1 ms for 1237 kB.
+ZSTD and HTJ2K, smaller still, need OpenEXR 3.4 or later to read.
 """
 
 from __future__ import annotations
@@ -18,6 +23,15 @@ from torchflow.io._arrays import float_array
 from torchflow.io.atomic import atomic_path
 
 _MAGIC = b"v/1\x01"
+
+COMPRESSIONS = {
+    "none": OpenEXR.NO_COMPRESSION,
+    "rle": OpenEXR.RLE_COMPRESSION,
+    "zips": OpenEXR.ZIPS_COMPRESSION,
+    "zip": OpenEXR.ZIP_COMPRESSION,
+    "piz": OpenEXR.PIZ_COMPRESSION,
+}
+"""The lossless OpenEXR compressions every OpenEXR reader since 1.x decodes, by name."""
 
 
 def read_exr(path: str | os.PathLike) -> dict[str, torch.Tensor]:
@@ -56,17 +70,22 @@ def read_exr(path: str | os.PathLike) -> dict[str, torch.Tensor]:
     return channels
 
 
-def write_exr(path: str | os.PathLike, channels: Mapping[str, torch.Tensor]) -> None:
+def write_exr(
+    path: str | os.PathLike, channels: Mapping[str, torch.Tensor], compression: str = "zip"
+) -> None:
     """Write named (H, W) channels as a float32 OpenEXR file, atomically.
 
     Args:
         path: the file to write.
         channels: channel name -> (H, W) floating-point tensor on any device, all the same shape; cast to
             float32. At least one.
+        compression: a key of `COMPRESSIONS`.
 
     Example:
         >>> write_exr("frame_0001.exr", {"u": flow[0], "v": flow[1], "Z": depth})  # doctest: +SKIP
     """
+    if compression not in COMPRESSIONS:
+        raise UserError(f"compression must be one of {', '.join(COMPRESSIONS)}, got {compression!r}")
     if not channels:
         raise UserError("channels must hold at least one channel")
     arrays = {}
@@ -79,7 +98,7 @@ def write_exr(path: str | os.PathLike, channels: Mapping[str, torch.Tensor]) -> 
         raise UserError(f"channels must all have the same shape (H, W), got {shapes}")
     with atomic_path(path) as tmp:
         # a fresh header each time: OpenEXR.File fills the dict it is given (dataWindow, ...) in place
-        header = {"compression": OpenEXR.ZIP_COMPRESSION, "type": OpenEXR.scanlineimage}
+        header = {"compression": COMPRESSIONS[compression], "type": OpenEXR.scanlineimage}
         OpenEXR.File(header, arrays).write(str(tmp))
 
 
@@ -91,10 +110,11 @@ def read_exr_flow(path: str | os.PathLike) -> torch.Tensor:
     return torch.stack((channels["u"], channels["v"]))
 
 
-def write_exr_flow(path: str | os.PathLike, flow: torch.Tensor) -> None:
-    """Write (2, H, W) flow (channel 0 = u, 1 = v) as OpenEXR channels "u" and "v", float32, atomically."""
+def write_exr_flow(path: str | os.PathLike, flow: torch.Tensor, compression: str = "none") -> None:
+    """Write (2, H, W) flow (channel 0 = u, 1 = v) as OpenEXR channels "u" and "v", float32, atomically;
+    uncompressed unless `compression` names another of `COMPRESSIONS`."""
     array = float_array(flow, "flow", channels=2)
-    write_exr(path, {"u": array[0], "v": array[1]})
+    write_exr(path, {"u": array[0], "v": array[1]}, compression)
 
 
 def read_exr_depth(path: str | os.PathLike) -> torch.Tensor:
@@ -105,6 +125,7 @@ def read_exr_depth(path: str | os.PathLike) -> torch.Tensor:
     return channels["Z"]
 
 
-def write_exr_depth(path: str | os.PathLike, depth: torch.Tensor) -> None:
-    """Write (H, W) depth as OpenEXR channel "Z", float32, atomically."""
-    write_exr(path, {"Z": float_array(depth, "depth")})
+def write_exr_depth(path: str | os.PathLike, depth: torch.Tensor, compression: str = "zip") -> None:
+    """Write (H, W) depth as OpenEXR channel "Z", float32, atomically; ZIP-compressed unless `compression`
+    names another of `COMPRESSIONS`."""
+    write_exr(path, {"Z": float_array(depth, "depth")}, compression)
