@@ -103,10 +103,9 @@ def rasterize_subsamples(
                 for a, b in coverage.budget_slices(trapezoids.rows, max_chunk_spans):
                     _scatter_subsamples(keys, trapezoids.slice(a, b), pixels, k, id_bits, width,
                                         max_chunk_fragments)  # fmt: skip
-    sample = torch.arange(total, device=device)
-    pixel = pixels.index.repeat_interleave(k * k, output_size=total)
-    row = (pixel // width) * k + (sample // k) % k
-    col = (pixel % width) * k + sample % k
+    sample = torch.arange(k * k, device=device)  # row-major in the pixel's block
+    row = ((pixels.row * k)[:, None] + (sample >> (k.bit_length() - 1))).view(-1)
+    col = ((pixels.col * k)[:, None] + (sample & (k - 1))).view(-1)
     face_id, depth, bary = _decode(keys, verts_cam, faces, fine, row, col, id_bits)
     return SubsampleFragments(face_id=face_id, depth=depth, bary=bary, row=row, col=col)
 
@@ -121,16 +120,19 @@ class _Pixels:
         self.index = self.mask.nonzero().view(-1)  # flat index of every wanted pixel, row-major
         self.count = self.index.numel()
         index = self.index
+        self.row = index // width  # int64, of every wanted pixel
+        self.col = index - self.row * width
         # A run starts where the index is not one past the previous one, or at the start of a row.
         starts = torch.ones(self.count, dtype=torch.bool, device=mask.device)
-        starts[1:] = (index[1:] != index[:-1] + 1) | (index[1:] % width == 0)
-        self.run_rank = starts.nonzero().view(-1)  # rank of each run's first pixel among all
-        self.run_start = index.index_select(0, self.run_rank)  # flat 1× index of each run's first pixel
-        lengths = torch.diff(self.run_rank, append=self.run_rank.new_full((1,), self.count))
-        self.run_col = self.run_start % width  # column of each run's first pixel
-        self.run_end_col = self.run_col + lengths  # and one past its last
-        first = torch.zeros(self.mask.numel(), dtype=torch.int32, device=mask.device)
-        self.runs_upto = first.index_fill_(0, self.run_start, 1).cumsum_(0)  # runs starting up to a pixel
+        starts[1:] = (index[1:] != index[:-1] + 1) | (self.col[1:] == 0)
+        run_rank = starts.nonzero().view(-1)
+        lengths = torch.diff(run_rank, append=run_rank.new_full((1,), self.count))
+        # int32 from here on: rank of each run's first pixel among all, its column, one past its last
+        self.run_rank = run_rank.to(torch.int32)
+        self.run_col = self.col.index_select(0, run_rank).to(torch.int32)
+        self.run_end_col = self.run_col + lengths.to(torch.int32)
+        runs = torch.zeros(self.mask.numel(), dtype=torch.int32, device=mask.device)
+        self.runs_upto = runs.index_fill_(0, index.index_select(0, run_rank), 1).cumsum_(0)  # up to a pixel
 
 
 @dataclass(frozen=True)
@@ -209,14 +211,15 @@ def _scatter_subsamples(keys, traps: _Trapezoids, pixels: _Pixels, k: int, id_bi
     in block order); `width` is the 1× width, spans are in the k× image."""
     row, centre, trap, col0, length = coverage.spans(traps.row_start, traps.rows, traps.edge_a, traps.edge_b,
                                                      width * k)  # fmt: skip
-    # The runs each span meets, from the 1× pixels under its first and last subsample.
-    row_base = (row // k) * width
-    first_pixel = row_base + col0.clamp(max=width * k - 1) // k
-    last_pixel = row_base + (col0 + length - 1).clamp_(0, width * k - 1) // k
-    first = (
-        pixels.runs_upto.index_select(0, first_pixel).long() - pixels.mask.index_select(0, first_pixel).long()
-    )
-    count = (pixels.runs_upto.index_select(0, last_pixel).long() - first) * (length > 0)
+    # The runs each span meets, from the 1× pixels under its first and last subsample (int32 from here).
+    shift = k.bit_length() - 1
+    row, col0, length = row.to(torch.int32), col0.to(torch.int32), length.to(torch.int32)
+    row_base = (row >> shift) * width
+    first_pixel = row_base + (col0.clamp(max=width * k - 1) >> shift)
+    last_pixel = row_base + ((col0 + length - 1).clamp_(0, width * k - 1) >> shift)
+    first = pixels.runs_upto.index_select(0, first_pixel)
+    first -= pixels.mask.index_select(0, first_pixel).to(torch.int32)
+    count = (pixels.runs_upto.index_select(0, last_pixel) - first) * (length > 0)
     spans = count.nonzero().view(-1)
     if spans.numel() == 0:
         return
@@ -230,21 +233,20 @@ def _scatter_subsamples(keys, traps: _Trapezoids, pixels: _Pixels, k: int, id_bi
         + traps.inverse_depth[1].index_select(0, trap) * centre.index_select(0, spans)
         + traps.inverse_depth[2].index_select(0, trap)
     )
+    ahead = torch.cumsum(count, 0).sub_(count)  # pieces of the spans before each span
     num_pieces = int(count.sum())
-    span = torch.arange(spans.numel(), device=keys.device).repeat_interleave(count, output_size=num_pieces)
-    run = torch.arange(num_pieces, device=keys.device)
-    run += (first.index_select(0, spans) - torch.cumsum(count, 0) + count).repeat_interleave(
-        count, output_size=num_pieces
-    )
+    span = _owners(ahead, num_pieces)
+    run = torch.arange(num_pieces, dtype=torch.int32, device=keys.device)
+    run += (first.index_select(0, spans) - ahead).index_select(0, span)
     # A piece: the span cut to one run, in subsample columns.
     run_col = pixels.run_col.index_select(0, run) * k
     col_start = col0.index_select(0, span)
     start = torch.maximum(col_start, run_col)
     end = torch.minimum(col_start + length.index_select(0, span), pixels.run_end_col.index_select(0, run) * k)
-    base = pixels.run_rank.index_select(0, run) * (k * k) + (row % k).index_select(0, span) * k
+    base = pixels.run_rank.index_select(0, run) * (k * k) + ((row & (k - 1)) * k).index_select(0, span)
     pieces = _Pieces(end - start, start - col_start, length.index_select(0, span), start - run_col, base,
                      iz0.index_select(0, span), step.index_select(0, span),
-                     traps.low.index_select(0, trap).index_select(0, span))  # fmt: skip
+                     traps.low.index_select(0, trap.index_select(0, span)))  # fmt: skip
     for a, b in coverage.budget_slices(pieces.count, max_fragments):
         _scatter_pieces(keys, pieces.slice(a, b), k, id_bits)
 
