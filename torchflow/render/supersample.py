@@ -30,6 +30,7 @@ from __future__ import annotations
 
 import copy
 import math
+from dataclasses import dataclass
 
 import torch
 
@@ -46,6 +47,8 @@ __all__ = ["adaptive_image", "box_prefiltered", "refined_pixels", "shade_samples
 
 _PREFILTERED = IdentityCache(64)
 _UV_PLANES = IdentityCache(4)  # per view: its two shading passes share them (no gradient flows in them)
+_FACE_TABLES = IdentityCache(8)  # per geometry, atlas, dtype and device: what shading subsamples reads
+_VIEW_LIGHTS = IdentityCache(4)  # per view and light: its two shading passes share them
 
 
 def box_prefiltered(textures: dict, supersample: int) -> dict:
@@ -154,43 +157,35 @@ def shade_samples(face_id, bary, row, col, view, mips: dict, intrinsics, lightin
         view, mips, lighting, mip_bias, materials, shadow_map: as `adaptive_image`'s.
     """
     device, dtype = view.device, bary.dtype
-    geometry = view.geometry
-    face_material = geometry.face_material.to(device)
     atlas = texture_atlas(mips, device)
-    face_slot = atlas.slots_of(face_material, strict=False)
+    tables = _face_tables(view, atlas, dtype)
     face1 = (face_id + 1).to(torch.int32)
-    if face_slot.numel() and int(face_slot.min()) < 0:  # only the visible faces need a texture
-        seen = torch.zeros(face_slot.shape[0] + 1, dtype=torch.bool, device=device)
+    if tables.untextured:  # only the visible faces need a texture
+        seen = torch.zeros(tables.face_slot.shape[0] + 1, dtype=torch.bool, device=device)
         seen.index_fill_(0, face1.long(), True)
         visible = seen[1:].nonzero().view(-1)
-        check_slots(face_slot.index_select(0, visible), face_material.index_select(0, visible))
+        face_material = view.geometry.face_material.to(device)
+        check_slots(tables.face_slot.index_select(0, visible), face_material.index_select(0, visible))
 
-    def per_sample(table: torch.Tensor, empty) -> torch.Tensor:
-        return torch.cat((table.new_full((1,), empty), table)).index_select(0, face1)
-
-    face_uv = geometry.uv.to(device=device, dtype=dtype)[view.faces]  # F × 3 corners × 2
     u = v = None
     for corner in range(3):
-        du, dv = (per_sample(face_uv[:, corner, c], 0.0) * bary[corner] for c in range(2))
+        du, dv = (tables.corner_uv[corner][c].index_select(0, face1) * bary[corner] for c in range(2))
         u, v = (du, dv) if u is None else (u + du, v + dv)
-    slots = per_sample(torch.where(face_slot >= 0, face_slot, 0), 0)
-    level = _mip_levels(face_id, row, col, view, atlas, slots, intrinsics, mip_bias)
+    slots = tables.slot.index_select(0, face1)
+    level = _mip_levels(face_id, face1, row, col, view, tables, intrinsics, mip_bias)
 
     # Flat Lambertian shading per face, with the normal turned towards the camera (as `shade`).
-    normal = face_normals(view.verts, view.faces)
-    sun = torch.as_tensor(lighting.sun_direction, dtype=torch.float64, device=device)
-    camera_T_world = view.camera_T_world
-    sun_cam = camera_T_world[:3, :3].to(device) @ (sun / sun.norm())
+    light = _view_light(view, lighting, dtype)
     materials = Materials() if materials is None else materials
     if materials.on or shadow_map is not None:
         rx = ((col.to(torch.float64) + 0.5 - intrinsics.cx) / intrinsics.fx).to(dtype)
         ry = ((row.to(torch.float64) + 0.5 - intrinsics.cy) / intrinsics.fy).to(dtype)
         texture = atlas.sample_planar(slots, u, v, level.view(-1))
-        colour = factor_colour(texture, face1, bary, rx, ry, view.verts, view.faces, normal, sun_cam,
-                               face_material, lighting, materials, shadow_map)  # fmt: skip
+        colour = factor_colour(texture, face1, bary, rx, ry, view.verts, view.faces, light.normal,
+                               light.sun_cam, view.geometry.face_material.to(device), lighting, materials,
+                               shadow_map)  # fmt: skip
     else:
-        face_light = (lighting.ambient + lighting.sun * (normal @ sun_cam).clamp(min=0)).to(dtype)
-        colour = atlas.sample_planar(slots, u, v, level.view(-1)) * per_sample(face_light, 0.0)
+        colour = atlas.sample_planar(slots, u, v, level.view(-1)) * light.lambert.index_select(0, face1)
     colour = colour.clamp(0, 1)
 
     # The sky of `torchflow.render.sky_image`, at the rays of the subsamples that see it.
@@ -199,7 +194,7 @@ def shade_samples(face_id, bary, row, col, view, mips: dict, intrinsics, lightin
         return colour
     rx = ((col.index_select(0, open_sky).to(torch.float64) + 0.5 - intrinsics.cx) / intrinsics.fx).to(dtype)
     ry = ((row.index_select(0, open_sky).to(torch.float64) + 0.5 - intrinsics.cy) / intrinsics.fy).to(dtype)
-    up = camera_T_world[:3, :3].to(dtype).to(device)[:, 2]
+    up = light.camera_T_world[:3, :3].to(dtype).to(device)[:, 2]
     rise = (up[0] * rx + up[1] * ry).add_(up[2])
     length = (rx**2 + ry**2).add_(1).sqrt_()
     s = rise.div_(length).clamp_(-1, 1).asin_().div_(math.radians(30)).clamp_(0, 1)
@@ -208,7 +203,79 @@ def shade_samples(face_id, bary, row, col, view, mips: dict, intrinsics, lightin
     return colour.index_copy(1, open_sky, ((zenith - horizon) * s).add_(horizon))
 
 
-def _mip_levels(face_id, row, col, view, atlas, slots, intrinsics, mip_bias: float) -> torch.Tensor:
+@dataclass(frozen=True)
+class _FaceTables:
+    """What `shade_samples` reads per face of a scene's geometry with one texture atlas; the tables
+    indexed by face + 1 hold the sky's entry first (face -1).
+
+    Attributes:
+        corner_uv: [corner][u or v] (F + 1,) uv of the face's corner, in the samples' dtype; 0 for the sky.
+        slot: (F + 1,) int64 texture slot, 0 for the sky and for faces without a texture.
+        texels_per_metre: (u, v) (F + 1,) float64 of the face's slot at level 0.
+        face_slot: (F,) int64 texture slot, -1 where the face's material has no texture.
+        untextured: whether some face has none.
+    """
+
+    corner_uv: list
+    slot: torch.Tensor
+    texels_per_metre: tuple
+    face_slot: torch.Tensor
+    untextured: bool
+
+
+def _face_tables(view, atlas, dtype) -> _FaceTables:
+    """The `_FaceTables` of a view's geometry and `atlas`, built once per geometry, atlas and dtype."""
+    key = (dtype, str(view.device))
+    return _FACE_TABLES.get([view.geometry, atlas], key, lambda: _build_face_tables(view, atlas, dtype))
+
+
+def _build_face_tables(view, atlas, dtype) -> _FaceTables:
+    device, faces = view.device, view.faces
+    face_slot = atlas.slots_of(view.geometry.face_material.to(device), strict=False)
+    uv = view.geometry.uv.to(device=device, dtype=dtype)
+
+    def with_sky(table: torch.Tensor, empty) -> torch.Tensor:
+        return torch.cat((table.new_full((1,), empty), table))
+
+    corner_uv = [[with_sky(uv[:, c].index_select(0, faces[:, k]), 0.0) for c in range(2)] for k in range(3)]
+    slot = with_sky(torch.where(face_slot >= 0, face_slot, 0), 0)
+    per_metre = tuple(atlas.texels_per_metre[:, c].index_select(0, slot) for c in range(2))
+    untextured = bool(face_slot.numel()) and int(face_slot.min()) < 0
+    return _FaceTables(corner_uv, slot, per_metre, face_slot, untextured)
+
+
+@dataclass(frozen=True)
+class _ViewLight:
+    """What `shade_samples` reads of a view's light: the (F, 3) float64 face normals turned towards the
+    camera (`face_normals`), the (3,) float64 unit direction towards the sun in camera axes, the (F + 1,)
+    Lambertian term ambient + sun · max(0, n · l) per face + 1 in the samples' dtype (0 for the sky), and
+    camera_T_world."""
+
+    normal: torch.Tensor
+    sun_cam: torch.Tensor
+    lambert: torch.Tensor
+    camera_T_world: torch.Tensor
+
+
+def _view_light(view, lighting: Lighting, dtype) -> _ViewLight:
+    """The `_ViewLight` of a view, kept for the view's next call unless its vertices require grad (then
+    each call builds its own graph, as `FrameView.fragments`)."""
+    if view.verts.requires_grad:
+        return _build_view_light(view, lighting, dtype)
+    return _VIEW_LIGHTS.get([view], (lighting, dtype), lambda: _build_view_light(view, lighting, dtype))
+
+
+def _build_view_light(view, lighting: Lighting, dtype) -> _ViewLight:
+    device = view.device
+    normal = face_normals(view.verts, view.faces)
+    sun = torch.as_tensor(lighting.sun_direction, dtype=torch.float64, device=device)
+    camera_T_world = view.camera_T_world
+    sun_cam = camera_T_world[:3, :3].to(device) @ (sun / sun.norm())
+    lambert = (lighting.ambient + lighting.sun * (normal @ sun_cam).clamp(min=0)).to(dtype)
+    return _ViewLight(normal, sun_cam, torch.cat((lambert.new_zeros(1), lambert)), camera_T_world)
+
+
+def _mip_levels(face_id, face1, row, col, view, tables: _FaceTables, intrinsics, mip_bias) -> torch.Tensor:
     """(N,) mip level of each subsample as `torchflow.render.texturing.mip_level` forms it (log2 of the
     longer uv step in texels, + `mip_bias`, >= 0), with the steps to the next subsample along x and y
     taken on the subsample's own face: its plane and uv continued past its edges. No gradient.
@@ -217,16 +284,15 @@ def _mip_levels(face_id, row, col, view, atlas, slots, intrinsics, mip_bias: flo
     uv(r) = (r · a) / (r · n) with a = Σ uv_c n_c and n = Σ n_c: three dot products per position.
     """
     with torch.no_grad():
-        tables = _UV_PLANES.get([view], None, lambda: _uv_planes(view))
+        planes = _UV_PLANES.get([view], None, lambda: _uv_planes(view))
         visible = face_id.clamp(min=0)
         # per subsample: the x, y and constant coefficient of a_u, a_v and n, one 1-D gather each
-        a_u, a_v, normal = ([t.index_select(0, visible) for t in table] for table in tables)
+        a_u, a_v, normal = ([t.index_select(0, visible) for t in table] for table in planes)
         rx = (col.to(torch.float64) + 0.5 - intrinsics.cx) / intrinsics.fx
         ry = (row.to(torch.float64) + 0.5 - intrinsics.cy) / intrinsics.fy
         dot_u, dot_v, dot_n = (c[0] * rx + c[1] * ry + c[2] for c in (a_u, a_v, normal))
         here_u, here_v = dot_u / dot_n, dot_v / dot_n
-        texels = atlas.texels_per_metre.index_select(0, slots)
-        per_u, per_v = texels[:, 0], texels[:, 1]
+        per_u, per_v = (t.index_select(0, face1) for t in tables.texels_per_metre)
         longest = None
         for axis, step in ((0, 1.0 / intrinsics.fx), (1, 1.0 / intrinsics.fy)):  # one subsample along x, y
             on_n = dot_n + normal[axis] * step
