@@ -17,7 +17,7 @@ import torch
 
 from torchflow.errors import UserError
 from torchflow.io._arrays import float_array
-from torchflow.io.atomic import write_bytes_atomic
+from torchflow.io.atomic import atomic_path
 
 _TAG = b"PIEH"  # == struct.pack("<f", 202021.25)
 _HEADER = struct.Struct("<4sii")
@@ -80,10 +80,16 @@ def write_flo(path: str | os.PathLike, flow: torch.Tensor) -> None:
         path: the file to write.
         flow: (2, H, W) floating-point tensor on any device, channel 0 = u, channel 1 = v; cast to float32.
     """
-    array = float_array(flow, "flow", channels=2).transpose(1, 2, 0)  # H×W×2, (u, v) interleaved
-    array = np.where(np.isfinite(array).all(axis=2, keepdims=True), array, np.float32(UNKNOWN_FLOW))
-    height, width, _ = array.shape
-    write_bytes_atomic(path, _HEADER.pack(_TAG, width, height) + array.astype("<f4").tobytes())
+    array = float_array(flow, "flow", channels=2)
+    _, height, width = array.shape
+    interleaved = np.empty((height, width, 2), "<f4")  # H×W×(u, v), as on disk
+    interleaved[:, :, 0], interleaved[:, :, 1] = array  # faster than one transposing copy
+    finite = np.isfinite(array[0]) & np.isfinite(array[1])
+    if not finite.all():
+        interleaved[~finite] = UNKNOWN_FLOW
+    with atomic_path(path) as tmp, open(tmp, "wb") as file:
+        file.write(_HEADER.pack(_TAG, width, height))
+        file.write(interleaved.data)
 
 
 def _unknown(flow: np.ndarray) -> np.ndarray:
