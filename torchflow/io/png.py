@@ -24,10 +24,12 @@ import numpy as np
 from torchflow.errors import UserError
 from torchflow.io.atomic import atomic_path
 
-COMPRESSION_LEVEL = 2
-"""zlib level of the writer. On complex-S4T4 at 640×480 an image takes ~11 ms for 293 kB, a flow colour
-image ~5 ms for 93 kB, a KITTI flow ~7 ms for 139 kB; level 6 takes 51, 21 and 25 ms for 251, 60 and
-87 kB. In an export the PNGs are ~12 % of the bytes, the .flo and .exr flows most of the rest."""
+COMPRESSION_LEVEL = 1
+"""zlib level of the writer; zlib takes nearly all of the writing time. On complex-S4T4 at 640×480 (CPU
+time): an image 10.0 ms for 302 kB, a flow colour image 4.1 ms for 96 kB, a KITTI flow 6.4 ms for 142 kB;
+level 2 takes 11.6, 4.7 and 6.9 ms for 290, 89 and 134 kB, level 6 51, 21 and 25 ms for 251, 60 and 87 kB.
+With the Sub or Average filter the files are larger than with Up; Paeth's are 5-10 % smaller but it takes
+7-18 ms to compute in numpy. In an export the PNGs are ~12 % of the bytes, the flows most of the rest."""
 
 MAX_DECODED_BYTES = 1 << 30
 """Largest decoded image the reader accepts: 1 GiB, e.g. a 16-bit RGBA image of 16384×8192 pixels."""
