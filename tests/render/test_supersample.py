@@ -11,7 +11,7 @@ import torch.nn.functional as F
 from torchflow.evaluation.validate import backward_warp, nrmse
 from torchflow.render import mip_textures, render_image, shade
 from torchflow.render.footprint import surface_siblings, uniform_footprints
-from torchflow.render.refine import alone_along_an_axis, refine_mask, surface_ids, surface_map
+from torchflow.render.refine import alone_along_an_axis, alone_at, refine_mask, surface_ids, surface_map
 from torchflow.render.run_raster import rasterize_subsamples
 from torchflow.render.supersample import box_prefiltered, refined_pixels, shade_samples
 from torchflow.render.texturing import MipTexture
@@ -116,6 +116,9 @@ class TestRefineMask:
         expected[:, 2] = True
         expected[4, 3:] = True
         assert torch.equal(alone, expected)
+        pixels = torch.tensor([0, 2, 5, 8, 14, 23, 24, 27, 28, 29])  # corners, borders and inside
+        assert torch.equal(alone_at(surface, pixels), expected.view(-1)[pixels])
+        assert alone_at(surface, pixels[:0]).shape == (0,)
 
     def test_marks_every_pixel_beside_another_surface(self):
         view = street()

@@ -20,7 +20,7 @@ import torch
 from torchflow.raster.fragments import Fragments
 from torchflow.render.cache import IdentityCache
 
-__all__ = ["alone_along_an_axis", "marked", "refine_mask", "surface_ids", "surface_map"]
+__all__ = ["alone_along_an_axis", "alone_at", "marked", "refine_mask", "surface_ids", "surface_map"]
 
 # Planes and texture mappings are compared on this grid (metres, and metres of uv per metre): the
 # object-frame geometry is float64, so the faces of one surface agree to ~1e-13 and only a value within
@@ -105,4 +105,21 @@ def alone_along_an_axis(surface: torch.Tensor) -> torch.Tensor:
     own = padded[1:-1, 1:-1]
     alone_x = (padded[1:-1, :-2] != own) & (padded[1:-1, 2:] != own)
     alone_y = (padded[:-2, 1:-1] != own) & (padded[2:, 1:-1] != own)
+    return alone_x | alone_y
+
+
+def alone_at(surface: torch.Tensor, pixels: torch.Tensor) -> torch.Tensor:
+    """(P,) bool: `alone_along_an_axis` of an (H, W) surface map at P flat pixel indices (int64), reading
+    only their four neighbours."""
+    height, width = surface.shape
+    flat = surface.reshape(-1)
+    row = pixels // width
+    col = pixels - row * width
+    own = flat.index_select(0, pixels)
+
+    def differs(step: int, inside: torch.Tensor) -> torch.Tensor:  # a neighbour outside the image differs
+        return ~inside | (flat.index_select(0, torch.where(inside, pixels + step, pixels)) != own)
+
+    alone_x = differs(-1, col > 0) & differs(1, col < width - 1)
+    alone_y = differs(-width, row > 0) & differs(width, row < height - 1)
     return alone_x | alone_y

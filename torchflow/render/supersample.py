@@ -36,7 +36,7 @@ import torch
 
 from torchflow.render.cache import IdentityCache
 from torchflow.render.footprint import surface_siblings, uniform_footprints
-from torchflow.render.refine import alone_along_an_axis, marked, surface_ids, surface_map
+from torchflow.render.refine import alone_at, marked, surface_ids, surface_map
 from torchflow.render.run_raster import rasterize_subsamples
 from torchflow.render.shading import face_normals, factor_colour, shade
 from torchflow.render.texturing import MipTexture, check_slots, texture_atlas
@@ -82,7 +82,8 @@ def refined_pixels(view, supersample: int) -> torch.Tensor:
 
 
 def _refinement(view, k: int):
-    """(refined (H, W) bool, flat indices of the marked pixels proven uniform, the (H, W) surface map)."""
+    """(refined (H, W) bool, flat indices of the marked pixels proven uniform and of the refined ones, the
+    (H, W) surface map)."""
     geometry = view.geometry
     fragments = view.fragments(1)
     surfaces = surface_ids(geometry).to(view.device)
@@ -92,9 +93,10 @@ def _refinement(view, k: int):
     siblings = surface_siblings(geometry.faces, surface_ids(geometry))
     uniform = uniform_footprints(candidates, fragments.face_id[0], view.verts, view.faces, view.intrinsics,
                                  view.near, surfaces, siblings, k)  # fmt: skip
+    refined = candidates.index_select(0, (~uniform).nonzero().view(-1))
     uniform = candidates.index_select(0, uniform.nonzero().view(-1))
     mask.view(-1).index_fill_(0, uniform, False)
-    return mask, uniform, surface
+    return mask, uniform, refined, surface
 
 
 def adaptive_image(view, mips: dict, supersample: int, lighting: Lighting, mip_bias: float,
@@ -121,18 +123,17 @@ def adaptive_image(view, mips: dict, supersample: int, lighting: Lighting, mip_b
     image = shade(fragments, view.verts, view.faces, geometry.uv, geometry.face_material, filtered,
                   view.camera_T_world, view.intrinsics, lighting, face_label=surfaces,
                   mip_bias=mip_bias - math.log2(k), materials=materials, shadow_map=shadow_map)  # fmt: skip
-    mask, uniform, surface = _refinement(view, k)
+    mask, uniform, refined, surface = _refinement(view, k)
     height, width = fragments.size
     image = image.reshape(3, -1)
-    alone = alone_along_an_axis(surface).view(-1)
-    alone = uniform.index_select(0, alone.index_select(0, uniform).nonzero().view(-1))
+    alone = uniform.index_select(0, alone_at(surface, uniform).nonzero().view(-1))
     if alone.numel():  # no step within the surface along an axis: these take the uv steps of their face
         face_id = fragments.face_id.view(-1).index_select(0, alone)
         bary = fragments.bary[0].permute(2, 0, 1).reshape(3, -1).index_select(1, alone)
-        colours = shade_samples(face_id, bary, alone // width, alone % width, view, filtered, view.intrinsics,
+        row = alone // width
+        colours = shade_samples(face_id, bary, row, alone - row * width, view, filtered, view.intrinsics,
                                 lighting, mip_bias - math.log2(k), materials, shadow_map)  # fmt: skip
-        image = image.index_copy(1, alone, colours)
-    refined = mask.view(-1).nonzero().view(-1)
+        image.index_copy_(1, alone, colours)
     if refined.numel() == 0:
         return image.view(3, height, width), mask
     intrinsics = view.intrinsics_at(k)
@@ -141,7 +142,7 @@ def adaptive_image(view, mips: dict, supersample: int, lighting: Lighting, mip_b
     colours = shade_samples(samples.face_id, samples.bary, samples.row, samples.col, view, mips, intrinsics,
                             lighting, mip_bias, materials, shadow_map)  # fmt: skip
     means = colours.view(3, -1, k * k).mean(2)
-    return image.index_copy(1, refined, means).view(3, height, width), mask
+    return image.index_copy_(1, refined, means).view(3, height, width), mask
 
 
 def shade_samples(face_id, bary, row, col, view, mips: dict, intrinsics, lighting: Lighting, mip_bias,
@@ -200,7 +201,7 @@ def shade_samples(face_id, bary, row, col, view, mips: dict, intrinsics, lightin
     s = rise.div_(length).clamp_(-1, 1).asin_().div_(math.radians(30)).clamp_(0, 1)
     horizon = torch.tensor(lighting.sky_horizon, dtype=dtype, device=device)[:, None]
     zenith = torch.tensor(lighting.sky_zenith, dtype=dtype, device=device)[:, None]
-    return colour.index_copy(1, open_sky, ((zenith - horizon) * s).add_(horizon))
+    return colour.index_copy_(1, open_sky, ((zenith - horizon) * s).add_(horizon))
 
 
 @dataclass(frozen=True)
