@@ -88,7 +88,8 @@ def uniform_footprints(
     reach = 0.5 - 0.5 / supersample
     face = face_id.view(-1).index_select(0, candidates)
     centre = face.clamp(min=0)
-    row, col = candidates // width, candidates % width
+    row = candidates // width
+    col = candidates - row * width
     x, y = col.to(torch.float64) + 0.5, row.to(torch.float64) + 0.5
     edges = _rows(table[3:], centre)
     inside = None

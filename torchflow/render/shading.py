@@ -40,6 +40,7 @@ def shade(
     mip_bias: float = 0.0,
     materials: Materials | None = None,
     shadow_map=None,
+    pixel_label: torch.Tensor | None = None,
 ) -> torch.Tensor:
     """Colour one view (B = 1) from its Fragments.
 
@@ -60,6 +61,8 @@ def shade(
         materials: the specular and wet-road factor (`factor_colour`); default off.
         shadow_map: the view's `torchflow.render.shadows.ShadowMap` when the sun casts shadows; default
             none.
+        pixel_label: optional (H, W) integer label of every pixel's face, -1 where no surface (the
+            face_label of the pixels' faces), when at hand; face_label is then not read.
 
     Every pixel is shaded in one dense pass (an empty pixel reads a dummy face 0 of every per-face table,
     shifted by one as in the rasteriser, and gets the sky), so no pixel list is gathered or scattered.
@@ -98,12 +101,13 @@ def shade(
     for k in range(3):
         du, dv = (per_pixel(face_uv[:, k, c], 0.0) * bary[k] for c in range(2))
         u, v = (du, dv) if u is None else (u + du, v + dv)
-    label = on_device if face_label is None else face_label.to(device)
-    same = per_pixel(label, -1).view(height, width)
+    if pixel_label is None:
+        label = on_device if face_label is None else face_label.to(device)
+        pixel_label = per_pixel(label, -1).view(height, width)
     slots = per_pixel(torch.where(face_slot >= 0, face_slot, 0), 0)
     per_metre = atlas.texels_per_metre.to(dtype)
     texels_u, texels_v = (per_metre[:, c].index_select(0, slots).view(height, width) for c in range(2))
-    level = mip_level(u.view(height, width), v.view(height, width), same, texels_u, texels_v, mip_bias)
+    level = mip_level(u.view(height, width), v.view(height, width), pixel_label, texels_u, texels_v, mip_bias)
 
     # Flat Lambertian shading per face, with the normal turned towards the camera.
     normal = face_normals(verts_cam, faces)

@@ -81,13 +81,14 @@ def refined_pixels(view, supersample: int) -> torch.Tensor:
     return _refinement(view, supersample)[0]
 
 
-def _refinement(view, k: int):
+def _refinement(view, k: int, surface: torch.Tensor | None = None):
     """(refined (H, W) bool, flat indices of the marked pixels proven uniform and of the refined ones, the
-    (H, W) surface map)."""
+    (H, W) surface map); `surface`: that map, when at hand."""
     geometry = view.geometry
     fragments = view.fragments(1)
     surfaces = surface_ids(geometry).to(view.device)
-    surface = surface_map(fragments, surfaces)
+    if surface is None:
+        surface = surface_map(fragments, surfaces)
     mask = marked(surface)
     candidates = mask.view(-1).nonzero().view(-1)
     siblings = surface_siblings(geometry.faces, surface_ids(geometry))
@@ -119,11 +120,11 @@ def adaptive_image(view, mips: dict, supersample: int, lighting: Lighting, mip_b
     filtered = box_prefiltered(mips, k)
     # uv steps for the mip level within a surface: by material and object (`label`), a pixel beside a
     # crease between faces of one material and object would read the step across it
-    surfaces = surface_ids(geometry).to(view.device)
+    surface = surface_map(fragments, surface_ids(geometry).to(view.device))
     image = shade(fragments, view.verts, view.faces, geometry.uv, geometry.face_material, filtered,
-                  view.camera_T_world, view.intrinsics, lighting, face_label=surfaces,
-                  mip_bias=mip_bias - math.log2(k), materials=materials, shadow_map=shadow_map)  # fmt: skip
-    mask, uniform, refined, surface = _refinement(view, k)
+                  view.camera_T_world, view.intrinsics, lighting, mip_bias=mip_bias - math.log2(k),
+                  materials=materials, shadow_map=shadow_map, pixel_label=surface)  # fmt: skip
+    mask, uniform, refined, surface = _refinement(view, k, surface)
     height, width = fragments.size
     image = image.reshape(3, -1)
     alone = uniform.index_select(0, alone_at(surface, uniform).nonzero().view(-1))
