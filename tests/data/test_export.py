@@ -71,13 +71,15 @@ def truth() -> dict:
     return result
 
 
-def recording(monkeypatch) -> tuple[list, list]:
+def recording(monkeypatch, asked: list | None = None) -> tuple[list, list]:
     """Patch the export's render_sequence to record its calls, as (sequence, frames, outputs), and every
-    pair it renders, as (sequence, frame)."""
+    pair it renders, as (sequence, frame); the other options of each call go to `asked` where given."""
     calls, renders = [], []
+    asked = [] if asked is None else asked
 
     def recorded(scene, frames, *, outputs, **options):
         calls.append((scene.name, list(frames), set(outputs)))
+        asked.append(options)
         for k, pair in render_sequence(scene, frames, outputs=outputs, **options):
             renders.append((scene.name, k))
             yield k, pair
@@ -140,6 +142,16 @@ class TestLayout:
         assert renders == [(n, k) for n in SEQUENCES for k in range(9)]
         assert views == [(n, k) for n in SEQUENCES for k in range(10)]  # one view (and raster) a frame
         assert not list(tmp_path.glob("*/flow_exr"))
+
+    def test_small_frames_in_one_thread_large_ones_prefetched_same_bytes(self, clean, tmp_path, monkeypatch):
+        asked = []
+        recording(monkeypatch, asked)
+        export(tmp_path / "small")  # WIDTH × HEIGHT is far below PREFETCH_PIXELS
+        monkeypatch.setattr(export_module, "PREFETCH_PIXELS", WIDTH * HEIGHT)
+        export(tmp_path / "large")
+        runs = len(SEQUENCES)
+        assert [options["prefetch"] for options in asked] == [False] * runs + [True] * runs
+        assert tree(tmp_path / "small") == tree(clean) == tree(tmp_path / "large")
 
     def test_same_bytes_as_pairs_rendered_one_by_one(self, clean, tmp_path, monkeypatch):
         def one_by_one(scene, frames, *, outputs, prefetch, **options):

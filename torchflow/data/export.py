@@ -5,7 +5,7 @@ Layout, with k the frame number from 0 and pair k the frames (k, k + step), step
     DIR/<sequence>/image/frame_<k>.png       8-bit RGB of every frame a pair holds (k = 0 .. F - 1 for step 1)
     DIR/<sequence>/flow/frame_<k>.flo        forward flow of pair k, Middlebury .flo (invalid -> unknown)
     DIR/<sequence>/flow_kitti/frame_<k>.png  the same, KITTI 16-bit PNG with its valid channel
-    DIR/<sequence>/flow_exr/frame_<k>.exr    the same, OpenEXR channels u, v (float32, NaN invalid)
+    DIR/<sequence>/flow_exr/frame_<k>.exr    the same, OpenEXR u, v (float32, NaN invalid; not compressed)
     DIR/<sequence>/flow_viz/frame_<k>.png    the same, Middlebury colour wheel (8-bit RGB)
     DIR/<sequence>/depth/frame_<k>.exr       camera z of frame k, OpenEXR channel Z (float32, +inf sky)
     DIR/<sequence>/mask/frame_<k>.png        uint8 mask codes of pair k (`torchflow.truth.flow`, 0 = valid)
@@ -37,9 +37,10 @@ Each frame is rendered once: the pairs to write are walked in frame order, and e
 pairs goes through one `torchflow.truth.render_sequence`, so a frame's rasters and image serve both
 pairs that touch it; the image of frame k is pair k's image1, and that of a frame that starts no pair
 (the last `step` frames) the image2 of the pair that ends on it.
-The files of pair k are written by a background thread while pair k + 1 renders, and the images are
-formed in another, a pair ahead of the ground truth (`render_sequence(prefetch=True)`); torch's
-intra-op threads are halved meanwhile, so that the three share the cores. Pairs are numbered
+The files of pair k are written by a background thread while pair k + 1 renders, and frames of at least
+`PREFETCH_PIXELS` have their images formed in another, a pair ahead of the ground truth
+(`render_sequence(prefetch=True)`); torch's intra-op threads are halved meanwhile, so that the threads
+share the cores. Pairs are numbered
 globally over the chosen sequences (in `PAPER_SEQUENCES` order), and shard I/N exports the pairs whose
 global index % N == I.
 
@@ -116,6 +117,11 @@ SETTINGS_KEYS = ("preset", "width", "height", "supersample", "step", "baseline",
 SETTINGS_DEFAULTS = {"step": 1, "baseline": None, "seed": None}
 """The value of a setting that a folder exported before the setting was recorded was made with."""
 LOCK = ".export.lock"
+PREFETCH_PIXELS = 120_000
+"""Frames of at least this many pixels have their images formed a pair ahead in a second thread. On
+smaller ones Python's global lock, which both threads hold between torch's operations, costs more than
+the second core gives: exporting S4T1 (two threads, best of three) took 0.42 s against 0.28 s in one at
+64×48, 0.60 against 0.58 s at 320×240, 0.94 against 1.02 s at 480×360, 1.20 against 1.40 s at 640×480."""
 
 
 @dataclass(frozen=True)
@@ -282,7 +288,8 @@ def export(
             # alone (the flow always comes with its mask), and a frame's image is made once for both pairs
             wanted = sorted(set().union(*(outputs for *_, outputs in run)))
             frames = [k for _, k, *_, outputs in run if outputs]
-            options = dict(outputs=wanted, supersample=supersample, device=device, step=step, prefetch=True)
+            options = dict(outputs=wanted, supersample=supersample, device=device, step=step,
+                           prefetch=height * width >= PREFETCH_PIXELS)  # fmt: skip
             pairs = render_sequence(scenes[name], frames, **options) if frames else iter(())
             for _, k, files, todo, outputs in run:
                 bar.set_postfix_str(f"{name} pair {k}")

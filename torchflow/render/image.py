@@ -79,7 +79,7 @@ def render_image(
             depth step, another material, normal or texture mapping; not a seam between coplanar faces of
             one surface) and that do not provably hold one surface at every subsample, ~2.7 % of a paper
             view; the others shaded once with textures filtered as their k × k samples would be. A k = 2
-            pair costs ~1.5-1.6× a k = 1 pair against ~3.7× for "full", at the same back-warp NRMSE
+            pair costs ~1.4-1.5× a k = 1 pair against ~3.6× for "full", at the same back-warp NRMSE
             (docs/images.md). "full": the whole view rasterised and shaded at k× resolution. Either is
             the same at k = 1.
         lighting: the light; default the scene's `scene.lighting`.

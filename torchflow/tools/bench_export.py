@@ -5,8 +5,9 @@ Four ways through every pair of a sequence are timed in turn, one run each per r
 - one by one: `render_pair` of each pair with the outputs the export writes for it (flow, mask, valid,
   depth, object ids and both images), nothing written: each inner frame is rendered twice;
 - in order: the same pairs through `render_sequence` in one thread, nothing written;
-- sequence: the same pairs as the export renders them (`render_sequence(prefetch=True)`, the images
-  formed a pair ahead in a second thread, intra-op threads halved), nothing written;
+- sequence: the same pairs as the export renders them (intra-op threads halved, and frames of at least
+  `export.PREFETCH_PIXELS` through `render_sequence(prefetch=True)`, the images formed a pair ahead in a
+  second thread), nothing written;
 - export: `torchflow.data.export.export` of the sequence into a fresh temporary folder.
 
 The best round of each is reported (the one least disturbed by other work on the machine), with the
@@ -78,7 +79,9 @@ def export_case(
 
     def sequence():
         with export_module._shared_cores():
-            for _ in render_sequence(scene, prefetch=True, **options):
+            for _ in render_sequence(
+                scene, prefetch=height * width >= export_module.PREFETCH_PIXELS, **options
+            ):
                 pass
 
     def export():
