@@ -132,23 +132,25 @@ def _colour_float32(
     radius = magnitude / scale
     angle = torch.atan2(0.0 - v, 0.0 - u)  # 0.0 - v: +0.0 for v == -0.0, as in `_levels`
     position = angle.mul_((_WHEEL_SIZE - 1) / (2 * math.pi)).add_((_WHEEL_SIZE - 1) / 2)
-    k0 = position.to(torch.int64)  # position is in [0, 54] up to rounding: truncation is the floor
-    frac = position - k0
+    k0 = position.to(torch.int32).view(-1)  # position is in [0, 54] up to rounding: truncation is the floor
+    frac = position.sub_(k0.view_as(position))
     wheel = 255 * color_wheel(torch.float32, u.device)
-    steps = torch.cat((wheel, wheel.roll(-1, 0) - wheel), 1)  # level of colour k, step to colour k + 1
-    step = steps.index_select(0, k0.flatten()).view(*k0.shape, 6)
+    step = wheel.roll(-1, 0) - wheel  # to colour k + 1
     # level = offset + gain · wheel level: 255 - r (255 - level) inside the unit circle, 0.75 level outside
     inside = ok & (radius <= 1)
     offset = torch.where(inside, torch.rsub(radius, 255, alpha=255), 0.0)
     gain = torch.where(inside, radius, 0.75 * ok)
-    levels = torch.addcmul(offset[..., None], gain[..., None], step[..., :3])
-    levels.addcmul_((gain * frac)[..., None], step[..., 3:])
-    # levels + 1/2 + margin > 0, so conversion (truncation) rounds to nearest where not near a tie
-    levels += 0.5 + _TIE_MARGIN
-    colours = levels.to(torch.uint8)
-    b, i, _ = (torch.frac(levels) < 2 * _TIE_MARGIN).nonzero(as_tuple=True)
-    near_one = ((radius - 1).abs() <= _RADIUS_MARGIN).nonzero(as_tuple=True)
-    b, i = torch.cat((b, near_one[0])), torch.cat((i, near_one[1]))  # a pixel may come twice: same value
+    slope = gain * frac
+    colours = torch.empty(*u.shape, 3, dtype=torch.uint8, device=u.device)
+    again = (radius - 1).abs_() <= _RADIUS_MARGIN
+    for c in range(3):  # one channel at a time: contiguous (B, N) passes
+        level = torch.addcmul(offset, gain, wheel[:, c].index_select(0, k0).view_as(gain))
+        level.addcmul_(slope, step[:, c].index_select(0, k0).view_as(gain))
+        # level + 1/2 + margin > 0, so conversion (truncation) rounds to nearest where not near a tie
+        level += 0.5 + _TIE_MARGIN
+        colours[..., c] = level
+        again |= torch.frac(level) < 2 * _TIE_MARGIN
+    b, i = again.nonzero(as_tuple=True)
     if len(b):
         scale64 = _exact_scale(u, v, magnitude, scale, max_flow)[b]
         u64, v64 = u[b, i].double(), v[b, i].double()
