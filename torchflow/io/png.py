@@ -147,7 +147,8 @@ def read_png(path: str | os.PathLike) -> np.ndarray:
 
 
 def _chunk(tag: bytes, data: bytes) -> bytes:
-    return struct.pack(">I", len(data)) + tag + data + struct.pack(">I", zlib.crc32(tag + data) & 0xFFFFFFFF)
+    crc = zlib.crc32(data, zlib.crc32(tag))  # of tag and data, without joining them
+    return b"".join((struct.pack(">I", len(data)), tag, data, struct.pack(">I", crc & 0xFFFFFFFF)))
 
 
 def encode_png(image: np.ndarray) -> bytes:
@@ -169,7 +170,7 @@ def encode_png(image: np.ndarray) -> bytes:
     np.subtract(rows[1:], rows[:-1], out=scanlines[1:, 1:])  # modulo 256, as the filter is defined
     header = struct.pack(">IIBBBBB", width, height, bit_depth, _COLOUR_TYPES[channels], 0, 0, 0)
     data = zlib.compress(scanlines, COMPRESSION_LEVEL)
-    return _SIGNATURE + _chunk(b"IHDR", header) + _chunk(b"IDAT", data) + _chunk(b"IEND", b"")
+    return b"".join((_SIGNATURE, _chunk(b"IHDR", header), _chunk(b"IDAT", data), _chunk(b"IEND", b"")))
 
 
 def write_png(path: str | os.PathLike, image: np.ndarray) -> None:
