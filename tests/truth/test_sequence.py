@@ -97,6 +97,13 @@ class TestRenderSequence:
         list(render_sequence(scene, [0, 1], outputs=("image1",), supersample=1, prefetch=True))
         assert not image_threads()
 
+    def test_prefetch_raises_the_images_error_and_leaves_no_thread(self):
+        scene = paper_sequence("S4T1", width=32, height=24)
+        for prefetch in (False, True):
+            with pytest.raises(ValueError, match="no MipTexture for material 0"):
+                list(render_sequence(scene, outputs=("flow", "image1"), textures={}, prefetch=prefetch))
+        assert not [t for t in threading.enumerate() if t.name.startswith("torchflow-images")]
+
     def test_bad_options_and_frames(self):
         scene = paper_sequence("S4T1", width=32, height=24)
         with pytest.raises(TypeError, match="supersampel"):
