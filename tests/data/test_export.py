@@ -474,7 +474,8 @@ class TestStep:
     """`--step K`: pair k is frames (k, k + K), its flow and mask from one to the other directly."""
 
     @pytest.fixture(scope="class")
-    def stepped(self, tmp_path_factory) -> Path:
+    @classmethod
+    def stepped(cls, tmp_path_factory) -> Path:
         out = tmp_path_factory.mktemp("step3")
         assert main(["export", "--out", str(out), *ARGS[:1], "S4T1", *ARGS[2:], "--step", "3"]) == 0
         return out

@@ -161,7 +161,8 @@ class TestShadowImage:
 
 class TestPair:
     @pytest.fixture(scope="class")
-    def scene(self):
+    @classmethod
+    def scene(cls):
         return paper_sequence("complex-S4T4", width=96, height=72)
 
     def test_ground_truth_bit_identical(self, scene):
