@@ -153,6 +153,23 @@ class TestLayout:
         assert [options["prefetch"] for options in asked] == [False] * runs + [True] * runs
         assert tree(tmp_path / "small") == tree(clean) == tree(tmp_path / "large")
 
+    def test_an_error_ends_the_image_thread_and_restores_the_threads(self, tmp_path, monkeypatch):
+        threads = torch.get_num_threads()
+        real, written = export_module._write_pair, []
+
+        def failing(*args):
+            written.append(1)
+            if len(written) == 3:
+                raise OSError(28, "No space left on device")
+            return real(*args)
+
+        monkeypatch.setattr(export_module, "PREFETCH_PIXELS", 1)
+        monkeypatch.setattr(export_module, "_write_pair", failing)
+        with pytest.raises(OSError, match="No space left"):
+            export_module.export(tmp_path, ["S4T1"], size=(HEIGHT, WIDTH), supersample=1, progress=False)
+        assert torch.get_num_threads() == threads
+        assert not [t for t in threading.enumerate() if t.name.startswith("torchflow-images")]
+
     def test_same_bytes_as_pairs_rendered_one_by_one(self, clean, tmp_path, monkeypatch):
         def one_by_one(scene, frames, *, outputs, prefetch, **options):
             return ((k, render_pair(scene, k, outputs=outputs, **options)) for k in frames)

@@ -104,6 +104,29 @@ class TestRenderSequence:
                 list(render_sequence(scene, outputs=("flow", "image1"), textures={}, prefetch=prefetch))
         assert not [t for t in threading.enumerate() if t.name.startswith("torchflow-images")]
 
+    @pytest.mark.parametrize("frames", [[0, 1, 9], [0, None, 1], [0, 2, "x"], [0, 1.0], [0, -1]])
+    def test_prefetch_yields_and_refuses_frames_as_without(self, frames):
+        scene = paper_sequence("S4T1", width=32, height=24)  # 10 frames: pairs 0 .. 8
+        outcomes = []
+        for prefetch in (False, True):
+            got = []
+            with pytest.raises(ValueError) as error:
+                for frame, _ in render_sequence(scene, frames, outputs=("flow", "image2"), prefetch=prefetch):
+                    got.append(frame)
+            outcomes.append((got, str(error.value)))
+        assert outcomes[0] == outcomes[1]
+
+    def test_prefetch_rasterises_only_what_is_read(self, monkeypatch):
+        calls = []
+        real = view_module.rasterize
+        monkeypatch.setattr(
+            view_module, "rasterize", lambda *a, **k: calls.append(a[2].width) or real(*a, **k)
+        )
+        scene = paper_sequence("S4T1", width=32, height=24)
+        outputs = ("objects", "image1", "image2")  # no output reads a 1× raster: one 2× raster a frame
+        list(render_sequence(scene, outputs=outputs, supersample=2, supersample_mode="full", prefetch=True))
+        assert calls == [64] * scene.num_frames
+
     def test_bad_options_and_frames(self):
         scene = paper_sequence("S4T1", width=32, height=24)
         with pytest.raises(TypeError, match="supersampel"):

@@ -290,16 +290,18 @@ def export(
             frames = [k for _, k, *_, outputs in run if outputs]
             options = dict(outputs=wanted, supersample=supersample, device=device, step=step,
                            prefetch=height * width >= PREFETCH_PIXELS)  # fmt: skip
-            pairs = render_sequence(scenes[name], frames, **options) if frames else iter(())
-            for _, k, files, todo, outputs in run:
-                bar.set_postfix_str(f"{name} pair {k}")
-                stats["skipped"] += len(files) - len(todo)
-                if todo:
-                    pair = next(pairs)[1] if outputs else {}
-                    write(functools.partial(_write_pair, out, scenes[name], k, todo, pair))
-                    stats["written"] += len(todo)
-                    stats["rendered"] += any(f.kind != "camera" for f in todo)
-                bar.update(1)
+            pairs = render_sequence(scenes[name], frames, **options) if frames else _no_pairs()
+            # closed here, also on an error: its image thread ends before the threads are restored
+            with contextlib.closing(pairs):
+                for _, k, files, todo, outputs in run:
+                    bar.set_postfix_str(f"{name} pair {k}")
+                    stats["skipped"] += len(files) - len(todo)
+                    if todo:
+                        pair = next(pairs)[1] if outputs else {}
+                        write(functools.partial(_write_pair, out, scenes[name], k, todo, pair))
+                        stats["written"] += len(todo)
+                        stats["rendered"] += any(f.kind != "camera" for f in todo)
+                    bar.update(1)
     bar.close()
     stats["manifest"] = str(_write_manifest(out, settings, planned, scenes))
     return stats
@@ -437,15 +439,21 @@ def _writing() -> Iterator[Callable]:
 
 @contextlib.contextmanager
 def _shared_cores() -> Iterator[None]:
-    """Torch's intra-op threads halved while the export runs: its rendering thread and the one that
-    forms the images (`render_sequence(prefetch=True)`) each take half the cores, and the writer the
-    time they leave; with all the cores each they would oversubscribe them."""
+    """Torch's intra-op threads halved while the export runs: its rendering thread and, on frames of at
+    least `PREFETCH_PIXELS`, the one that forms the images (`render_sequence(prefetch=True)`) each take
+    half the cores, and the writer the time they leave; with all the cores each they would oversubscribe
+    them. `torch.set_num_threads` is the process's: other threads rendering meanwhile get half too."""
     threads = torch.get_num_threads()
     torch.set_num_threads(max(1, threads // 2))
     try:
         yield
     finally:
         torch.set_num_threads(threads)
+
+
+def _no_pairs() -> Iterator[tuple[int, dict]]:
+    """The pairs of a run that renders nothing."""
+    yield from ()
 
 
 def _write_pair(out: Path, scene, k: int, todo: list[_File], pair: dict, stop: threading.Event) -> None:

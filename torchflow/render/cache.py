@@ -5,12 +5,11 @@ set of textures, silhouette topology from the packed meshes) that would cost mor
 than to render it. `IdentityCache` holds such values keyed by the identity of the objects they come from
 (never by their contents, and never by private tensor fields), drops an entry as soon as one of its
 objects is garbage-collected, and keeps at most `size` entries, least recently used first out. It may be
-read and filled from several threads at once (a value is then built at most once per thread that misses).
+read and filled from several threads at once (threads that miss the same entry at once each build it).
 """
 
 from __future__ import annotations
 
-import threading
 import weakref
 from collections import OrderedDict
 from collections.abc import Callable, Hashable, Sequence
@@ -27,27 +26,30 @@ class IdentityCache:
             raise ValueError(f"IdentityCache size must be >= 1, got {size}")
         self.size = size
         self._entries: OrderedDict = OrderedDict()
-        self._lock = threading.RLock()  # re-entered by a weakref callback run by a collection in `get`
 
     def get(self, sources: Sequence[Any], extra: Hashable, build: Callable[[], Any]) -> Any:
         """The value derived from `sources` (compared by identity) and `extra`, built on first use."""
         key = (tuple(id(s) for s in sources), extra)
-        with self._lock:
-            entry = self._entries.get(key)
-            if entry is not None and all(ref() is s for ref, s in zip(entry[0], sources, strict=True)):
+        # No lock: each step on the dict is one operation under the global interpreter lock, and a step
+        # that finds its entry gone (evicted by another thread, or popped by a weakref callback) lets it
+        # go. A lock would let a collection that runs a finaliser inside `get` wait on another thread
+        # that waits on the lock.
+        entry = self._entries.get(key)
+        if entry is not None and all(ref() is s for ref, s in zip(entry[0], sources, strict=True)):
+            try:
                 self._entries.move_to_end(key)
-                return entry[1]
-        value = build()  # outside the lock: builds of other entries go on meanwhile
-        refs = tuple(weakref.ref(s, lambda _ref, key=key: self._forget(key)) for s in sources)
-        with self._lock:
-            self._entries[key] = (refs, value)
-            while len(self._entries) > self.size:
+            except KeyError:
+                pass
+            return entry[1]
+        value = build()
+        refs = tuple(weakref.ref(s, lambda _ref, key=key: self._entries.pop(key, None)) for s in sources)
+        self._entries[key] = (refs, value)
+        while len(self._entries) > self.size:
+            try:
                 self._entries.popitem(last=False)
+            except KeyError:
+                break
         return value
-
-    def _forget(self, key) -> None:
-        with self._lock:
-            self._entries.pop(key, None)
 
     def __len__(self) -> int:
         return len(self._entries)

@@ -16,6 +16,7 @@ scene with motion blur on (`torchflow.scene.factors.MotionBlur`) are averaged ov
 
 from __future__ import annotations
 
+import threading
 from collections.abc import Iterator
 from concurrent.futures import ThreadPoolExecutor
 
@@ -101,11 +102,18 @@ _IMAGES = (
     ("image_right2", 1, "right"),
 )
 _IMAGE_OUTPUTS = frozenset(key + suffix for key, _, _ in _IMAGES for suffix in ("", "_linear"))
+_PREFETCH_THREAD = "torchflow-images"
+_END = object()  # the end of the frames
 # flow, mask, valid, scene flow, disparity of the moved point; source and destination (0: t, 1: t + step)
 _DIRECTIONS = (
     ("flow", "mask", "valid", "scene_flow", "disparity_next", 0, 1),
     ("flow_backward", "mask_backward", "valid_backward", "scene_flow_backward", None, 1, 0),
 )
+# the outputs that read the 1× raster of a left view, and of a right view
+_VIEW_RASTERS = {
+    "left": OUTPUTS - _IMAGE_OUTPUTS - {"objects"},
+    "right": frozenset({"disparity_mask", "disparity_valid"}),
+}
 
 
 def render_pair(
@@ -213,9 +221,12 @@ def render_sequence(
             supersample_mode, blur_sigma, textures, lighting).
         prefetch: form the images in a background thread, the next pair's while this pair's ground truth
             is computed (and while the caller works on the pair it was given), so that two cores share
-            a sequence's work. Results are the same. Torch's intra-op threads then serve two threads at
-            once: with few cores, `torch.set_num_threads` of about half the cores each avoids
-            oversubscribing them (`torchflow.data.export` does so).
+            a sequence's work. The pairs are the same, and a bad frame raises at its own pair as
+            without; `frames` is read one frame ahead of the pair handed out. Torch's intra-op threads
+            then serve two threads at once: with few cores, `torch.set_num_threads` of about half the
+            cores each avoids oversubscribing them (`torchflow.data.export` does so). On small frames
+            (about 320 × 240 and below) one thread is as fast or faster: the two wait on Python's
+            global lock.
 
     Yields:
         (frame, pair) with pair exactly `render_pair(scene, frame, step=step, outputs=outputs,
@@ -237,19 +248,21 @@ def render_sequence(
         for frame in frames:
             yield frame, cache.pair(frame)
         return
-    with ThreadPoolExecutor(1, thread_name_prefix="torchflow-images") as pool:
-        cache.pool = pool
-        try:
-            frames = iter(frames)
-            upcoming = next(frames, None)
-            while upcoming is not None:
-                frame, upcoming = upcoming, next(frames, None)
-                cache.prefetch(frame)
-                if upcoming is not None:
-                    cache.prefetch(upcoming)
-                yield frame, cache.pair(frame)
-        finally:
-            cache.cancel()
+    pool = ThreadPoolExecutor(1, thread_name_prefix=_PREFETCH_THREAD)
+    cache.pool = pool
+    try:
+        frames = iter(frames)
+        upcoming = next(frames, _END)
+        while upcoming is not _END:
+            frame, upcoming = upcoming, next(frames, _END)
+            cache.prefetch(frame)
+            if upcoming is not _END:
+                cache.prefetch(upcoming)
+            yield frame, cache.pair(frame)
+    finally:
+        cache.cancel()
+        # a collection in the image thread itself may finalise this generator: it cannot wait for itself
+        pool.shutdown(wait=not threading.current_thread().name.startswith(_PREFETCH_THREAD))
 
 
 class _Frames:
@@ -315,15 +328,20 @@ class _Frames:
         # fog, light, exposure and sensor (displayed, linear); the image itself twice when all are off
         return factor_images(image, view, lighting=self.image_options["lighting"])
 
-    def prefetch(self, frame: int) -> None:
+    def prefetch(self, frame) -> None:
         """Start forming, in `pool`, the images that `pair(frame)` will ask for and that are neither held
-        nor started. The views are made here (the calling thread's tables only change here); so is the
-        1× raster of a view that the ground truth also reads, so that the pair does not wait for it."""
+        nor started; nothing for a frame that `pair` would refuse (it raises there). The views are made
+        here (the calling thread's tables only change here); so is the 1× raster of a view that the
+        ground truth also reads, so that the pair does not wait for it."""
+        try:
+            _check_frame(self.scene, frame, self.step)
+        except UserError:
+            return
         for key in self._image_keys(frame):
             if key in self.images or key in self.pending:
                 continue
             view, shadow_map = self._image_inputs(*key)
-            if self.dtype == torch.float32 and self.outputs - _IMAGE_OUTPUTS:
+            if self.dtype == torch.float32 and self.outputs & _VIEW_RASTERS[key[1]]:
                 view.fragments()
             self.pending[key] = self.pool.submit(self._form, view, shadow_map)
 
