@@ -227,7 +227,7 @@ class TestWriterThread:
                 yield k, pair
 
         def writing(path, file, k, *args):
-            writers.add(threading.current_thread().name)
+            writers.add((threading.current_thread().name, k))
             if k == 0 and file.kind == "image":  # pair 1 renders while pair 0's first file waits for it
                 overlapped.append(rendered_1.wait(timeout=30))
             write_file(path, file, k, *args)
@@ -238,7 +238,10 @@ class TestWriterThread:
             tmp_path, ["S4T1"], formats=["flo"], size=(12, 16), supersample=1, progress=False
         )
         assert overlapped == [True]
-        assert len(writers) == 1 and threading.current_thread().name not in writers
+        # one writer thread; the calling thread helps with the last pair's files only, once nothing renders
+        main = threading.current_thread().name
+        assert len({name for name, _ in writers} - {main}) == 1
+        assert {k for name, k in writers if name == main} <= {8}
 
     def test_a_failed_write_ends_the_export_with_its_error(self, clean, tmp_path, monkeypatch):
         write_file = export_module._write_file

@@ -60,6 +60,7 @@ import functools
 import json
 import os
 import threading
+from collections import deque
 from collections.abc import Callable, Iterator, Sequence
 from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass
@@ -298,7 +299,7 @@ def export(
                     stats["skipped"] += len(files) - len(todo)
                     if todo:
                         pair = next(pairs)[1] if outputs else {}
-                        write(functools.partial(_write_pair, out, scenes[name], k, todo, pair))
+                        write(functools.partial(_write_pair, out, scenes[name], k, deque(todo), pair))
                         stats["written"] += len(todo)
                         stats["rendered"] += any(f.kind != "camera" for f in todo)
                     bar.update(1)
@@ -414,23 +415,26 @@ def _writing() -> Iterator[Callable]:
     so that the files of pair k are encoded and written while pair k + 1 renders.
 
     One job at a time: handing over the next first waits for the one before and raises its error, so
-    files are written in plan order and the first failure ends the export. Leaving waits for the last
-    job; leaving on an error (Ctrl-C included) sets the stop event, and the job in flight stops after
-    the file it is writing (complete, the writes being atomic).
+    pairs are written in plan order and the first failure ends the export. Leaving, the calling thread
+    runs the last job too, beside the writer (a job takes its files one at a time, so two threads share
+    them), and waits for it; leaving on an error (Ctrl-C included) sets the stop event, and the job in
+    flight stops after the file it is writing (complete, the writes being atomic).
     """
     stop = threading.Event()
     pending: Future | None = None
+    last: Callable | None = None
 
     def write(job: Callable) -> None:
-        nonlocal pending
+        nonlocal pending, last
         if pending is not None:
             pending.result()
-        pending = pool.submit(job, stop)
+        pending, last = pool.submit(job, stop), job
 
     with ThreadPoolExecutor(1, thread_name_prefix="torchflow-export") as pool:
         try:
             yield write
             if pending is not None:
+                last(stop)  # nothing renders any more: the last pair's files are shared with the writer
                 pending.result()
         except BaseException:
             stop.set()
@@ -456,10 +460,13 @@ def _no_pairs() -> Iterator[tuple[int, dict]]:
     yield from ()
 
 
-def _write_pair(out: Path, scene, k: int, todo: list[_File], pair: dict, stop: threading.Event) -> None:
-    """Write the files `todo` of pair k from its rendered `pair`, in order, until `stop` is set."""
-    for file in todo:
-        if stop.is_set():
+def _write_pair(out: Path, scene, k: int, todo: deque, pair: dict, stop: threading.Event) -> None:
+    """Write the files `todo` of pair k from its rendered `pair`, taking them from the left one at a
+    time (so that several threads may share them), until none is left or `stop` is set."""
+    while not stop.is_set():
+        try:
+            file = todo.popleft()
+        except IndexError:
             return
         path = out / file.relpath
         path.parent.mkdir(parents=True, exist_ok=True)
