@@ -441,17 +441,17 @@ class TestTemporaries:
 
     def test_only_this_exports_own_leftovers_are_removed(self, clean, tmp_path, capsys):
         shutil.copytree(clean, tmp_path, dirs_exist_ok=True)
-        (tmp_path / "S4T1/flow/frame_0003.flo").unlink()
-        ours = tmp_path / "S4T1/flow/.frame_0003.flo.torchflow-12345678.tmp"
+        (tmp_path / "complex-S4T1/flow/frame_0003.flo").unlink()
+        ours = tmp_path / "complex-S4T1/flow/.frame_0003.flo.torchflow-12345678.tmp"
         other_shard = tmp_path / "S4T1/flow/.frame_0004.flo.torchflow-12345678.tmp"
-        foreign = tmp_path / "S4T1/flow/.frame_0003.flo.0badc0de.tmp"
+        foreign = tmp_path / "complex-S4T1/flow/.frame_0003.flo.0badc0de.tmp"
         for path in (ours, other_shard, foreign):
             path.write_bytes(b"half")
-        # shard 1/2 holds S4T1's odd pairs: frame 3's files are its own, frame 4's another shard's
+        # shard 1/2 holds the second half of the 18 pairs, complex-S4T1's: S4T1's are another shard's
         assert main(["export", "--out", str(tmp_path), *ARGS, "--shard", "1/2", "--resume"]) == 0
         assert "removed 1 temporary files of a killed export" in capsys.readouterr().out
         assert not ours.exists() and other_shard.exists() and foreign.exists()
-        frame = "S4T1/flow/frame_0003.flo"
+        frame = "complex-S4T1/flow/frame_0003.flo"
         assert (tmp_path / frame).read_bytes() == (clean / frame).read_bytes()
 
 
@@ -480,12 +480,18 @@ class TestLock:
 
 
 class TestShards:
+    def test_a_shard_renders_consecutive_pairs_in_one_run(self, tmp_path, monkeypatch):
+        calls, renders = recording(monkeypatch)
+        export(tmp_path, "--shard", "1/4", "--formats", "flo")  # pairs 4 .. 8 of the 18
+        assert [(n, frames) for n, frames, _ in calls] == [("S4T1", [4, 5, 6, 7, 8])]
+        assert renders == [("S4T1", k) for k in range(4, 9)]
+
     def test_two_shards_equal_a_full_export(self, clean, tmp_path):
         export(tmp_path, "--shard", "1/2")
         first = json.loads((tmp_path / "manifest.json").read_text())
         frames = {(e["sequence"], e["frame"]) for e in first["files"] if e["kind"] == "flow"}
-        odd = {(n, k) for g, (n, k) in enumerate((n, k) for n in SEQUENCES for k in range(9)) if g % 2}
-        assert frames == odd
+        pairs = [(n, k) for n in SEQUENCES for k in range(9)]
+        assert frames == set(pairs[9:])  # the second of two runs of 9 consecutive pairs
         export(tmp_path, "--shard", "0/2")
         assert tree(tmp_path) == tree(clean)  # manifest.json too
 
@@ -575,9 +581,9 @@ class TestProgress:
     def test_lines_without_tqdm(self, tmp_path, monkeypatch, capsys):
         monkeypatch.setitem(sys.modules, "tqdm", None)  # import tqdm raises ImportError
         args = ["--sequences", "S4T1", "--size", "16x12", "--supersample", "1", "--formats", "flo"]
-        assert main(["export", "--out", str(tmp_path), *args, "--shard", "0/5"]) == 0
+        assert main(["export", "--out", str(tmp_path), *args, "--shard", "0/4"]) == 0
         lines = capsys.readouterr().err.splitlines()
-        assert lines == ["export: 1/2 S4T1 pair 0", "export: 2/2 S4T1 pair 5"]
+        assert lines == ["export: 1/2 S4T1 pair 0", "export: 2/2 S4T1 pair 1"]
 
 
 class TestBenchExport:
@@ -637,13 +643,14 @@ class TestFlowFolderDataset:
 
     def test_pairs_need_both_images(self, tmp_path):
         args = ["--sequences", "S4T1", "--size", "16x12", "--supersample", "1", "--no-progress"]
-        assert main(["export", "--out", str(tmp_path), *args, "--formats", "flo", "--shard", "0/3"]) == 0
-        # pairs 0, 3, 6 have their flow but frames 1, 4, 7 belong to the other shards; pair 8 is not here
-        with pytest.raises(ValueError, match="no image pairs with flow"):
-            FlowFolderDataset(tmp_path)
-        assert main(["export", "--out", str(tmp_path), *args, "--formats", "flo", "--shard", "1/3"]) == 0
+        # shard k/9 is pair k: its flow and image k; image k + 1 belongs to the next shard
+        for shard in ("0/9", "2/9"):
+            assert main(["export", "--out", str(tmp_path), *args, "--formats", "flo", "--shard", shard]) == 0
+            with pytest.raises(ValueError, match="no image pairs with flow"):
+                FlowFolderDataset(tmp_path)
+        assert main(["export", "--out", str(tmp_path), *args, "--formats", "flo", "--shard", "1/9"]) == 0
         data = FlowFolderDataset(tmp_path)
-        assert [item["meta"]["frame"] for item in data] == [0, 3, 6]
+        assert [item["meta"]["frame"] for item in data] == [0, 1]  # pair 2 still lacks image 3
 
     def test_mixed_sizes_named(self, tmp_path):
         args = ["--sequences", "S4T1", "--size", "16x12", "--supersample", "1", "--no-progress"]

@@ -41,8 +41,9 @@ The files of pair k are written by a background thread while pair k + 1 renders,
 `PREFETCH_PIXELS` have their images formed in another, a pair ahead of the ground truth
 (`render_sequence(prefetch=True)`); torch's intra-op threads are halved meanwhile, so that the threads
 share the cores. Pairs are numbered
-globally over the chosen sequences (in `PAPER_SEQUENCES` order), and shard I/N exports the pairs whose
-global index % N == I.
+globally over the chosen sequences (in `PAPER_SEQUENCES` order), and shard I/N of P pairs exports the
+consecutive ones numbered floor(I·P/N) to floor((I + 1)·P/N) - 1, so that a shard too renders each of its
+frames once (a frame at the border of two shards is rendered by both).
 
 settings.json is written before any other file, and every later export into DIR (another shard, a
 resume, more sequences) must have the same settings or is refused, so that one folder never mixes
@@ -204,7 +205,7 @@ def export(
         sequences: preset "paper" only: names from `PAPER_SEQUENCES` (default all 32).
         formats: flow formats from `FLOW_FORMATS` (images, depth, mask, ids and camera are always written).
         size: (height, width) in pixels.
-        shard: (I, N): export only the pairs whose global index % N == I.
+        shard: (I, N): export only the I-th of N equal runs of consecutive pairs (module docstring).
         resume: skip files that already exist (complete, thanks to atomic writes); render the pairs that
             miss any file and write only the missing ones.
         supersample: image supersampling factor passed to `render_sequence` (1, 2 or 4).
@@ -258,7 +259,9 @@ def export(
     else:
         raise UserError(f"preset must be 'paper' or 'random', got {preset!r}")
     plan, started = [], set()
-    for name, k in (job for g, job in enumerate(jobs) if g % count_of_shards == index):
+    # shard I holds the I-th of N runs of consecutive pairs, so that its frames are rendered once each
+    first, end = index * len(jobs) // count_of_shards, (index + 1) * len(jobs) // count_of_shards
+    for name, k in jobs[first:end]:
         files = _pair_files(name, k, scenes[name].num_frames, formats, step, outputs)
         if name not in started:  # camera.json comes with the sequence's first pair in this shard
             started.add(name)

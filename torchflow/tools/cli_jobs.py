@@ -507,7 +507,10 @@ def _add_export(sub) -> None:
     )  # fmt: skip
     _add_size(export)
     export.add_argument(
-        "--shard", default="0/1", metavar="I/N", help="export only the pairs whose global index %% N == I"
+        "--shard",
+        default="0/1",
+        metavar="I/N",
+        help="export only the I-th of N equal runs of consecutive pairs",
     )
     export.add_argument("--resume", action="store_true", help="skip files that already exist (complete)")
     export.add_argument(
