@@ -200,17 +200,44 @@ def _fragments_from_keys(keys, verts, faces, face_corners, cam, face_object, id_
         corners.append(flat_verts.index_select(0, vid).to(torch.float64).unbind(1))
     # Plane coefficients of the visible faces after the dummy plane, one contiguous 1-D table per number
     # so that every per-pixel gather and operation runs over contiguous rows.
-    n0, n1, n2, normal, d = ray_plane_coefficients(*corners)
-    one = torch.ones(1, dtype=torch.float64, device=device)
-    zero = torch.zeros(1, dtype=torch.float64, device=device)
     pix_slot = slot.index_select(0, tri1).to(torch.int32)
     shape = (batch, height, width)
+    # Ray through each pixel centre, r = (rx, ry, 1), broadcast over rows and columns.
+    rx, ry = _ray_tables(cam, batch, device, dtype)
+    depth, e = plane_hits(ray_plane_coefficients(*corners), pix_slot, rx, ry, covered.view(shape), dtype)
+    bary = torch.stack(e, 0).permute(1, 2, 3, 0)  # B×H×W×3 view of planar storage
+    if face_object is not None:
+        object_table = torch.cat((face_object.new_full((1,), -1), face_object))
+        object_id = object_table.index_select(0, face1)
+    else:
+        object_id = covered.to(torch.int64) - 1
+    return Fragments(face_id=(face1 - 1).view(shape), object_id=object_id.view(shape), depth=depth, bary=bary)
+
+
+def plane_hits(coefficients, pix_slot, rx, ry, covered, dtype):
+    """Depth and barycentrics where the rays r = (rx, ry, 1) of pixels meet the planes of their faces.
+
+    Args:
+        coefficients: `ray_plane_coefficients` of the visible faces, each a float64 table.
+        pix_slot: int32 per pixel (as many as `covered` holds), 1 + the row of its face in those
+            tables, 0 where no surface (which reads a dummy plane: e = (0, 0, 1), depth +inf, so every
+            number stays finite and no gradient reaches the vertices from it).
+        rx, ry: the rays' x and y in `dtype`, broadcastable to the pixels' shape.
+        covered: bool, the pixels with a surface, in the shape the rays broadcast to.
+        dtype: of the results.
+
+    Returns:
+        depth in the shape of `covered`, and [b0, b1, b2] the barycentrics (0 where not covered), with
+        e_k = r · n_k and b_k = e_k / Σ e, formed in this order by every caller (bit for bit alike).
+    """
+    n0, n1, n2, normal, d = coefficients
+    one = torch.ones(1, dtype=torch.float64, device=pix_slot.device)
+    zero = torch.zeros(1, dtype=torch.float64, device=pix_slot.device)
+    shape = covered.shape
 
     def per_pixel(values, empty):
         return torch.cat((empty, values)).to(dtype).index_select(0, pix_slot).view(shape)
 
-    # Ray through each pixel centre, r = (rx, ry, 1), broadcast over rows and columns; e_k = r · n_k.
-    rx, ry = _ray_tables(cam, batch, device, dtype)
     e = []
     for k, n in enumerate((n0, n1, n2)):
         ek = per_pixel(n[0], zero) * rx
@@ -219,14 +246,8 @@ def _fragments_from_keys(keys, verts, faces, face_corners, cam, face_object, id_
     along_normal = per_pixel(normal[0], zero) * rx
     along_normal.add_(per_pixel(normal[2], one)).addcmul_(per_pixel(normal[1], zero), ry)
     depth = per_pixel(d, one * float("inf")) / along_normal
-    inv = covered.view(shape) / (e[0] + e[1] + e[2])
-    bary = torch.stack([ek * inv for ek in e], 0).permute(1, 2, 3, 0)  # B×H×W×3 view of planar storage
-    if face_object is not None:
-        object_table = torch.cat((face_object.new_full((1,), -1), face_object))
-        object_id = object_table.index_select(0, face1)
-    else:
-        object_id = covered.to(torch.int64) - 1
-    return Fragments(face_id=(face1 - 1).view(shape), object_id=object_id.view(shape), depth=depth, bary=bary)
+    inv = covered / (e[0] + e[1] + e[2])
+    return depth, [ek * inv for ek in e]
 
 
 def ray_plane_coefficients(p0, p1, p2):

@@ -27,7 +27,7 @@ import torch
 from torchflow.camera import Intrinsics
 from torchflow.errors import UserError
 from torchflow.raster import coverage
-from torchflow.raster.rasterize import ray_plane_coefficients
+from torchflow.raster.rasterize import plane_hits, ray_plane_coefficients
 from torchflow.raster.resolve import face_plane
 
 __all__ = ["SubsampleFragments", "rasterize_subsamples"]
@@ -319,7 +319,7 @@ def _owners(ahead: torch.Tensor, total: int) -> torch.Tensor:
 
 def _decode(keys, verts, faces, intrinsics, row, col, id_bits):
     """Face, depth and barycentrics of every run pixel from its key, with `rasterize`'s per-pixel arithmetic
-    (its `_fragments_from_keys`), differentiable in the vertices."""
+    (`torchflow.raster.rasterize.plane_hits`), differentiable in the vertices."""
     device, dtype = verts.device, verts.dtype
     num_faces = faces.shape[0]
     id_mask = (1 << id_bits) - 1
@@ -334,24 +334,8 @@ def _decode(keys, verts, faces, intrinsics, row, col, id_bits):
         verts.index_select(0, faces[:, k].index_select(0, vis_face)).to(torch.float64).unbind(1)
         for k in range(3)
     ]
-    n0, n1, n2, normal, d = ray_plane_coefficients(*corners)
-    one = torch.ones(1, dtype=torch.float64, device=device)
-    zero = torch.zeros(1, dtype=torch.float64, device=device)
     pix_slot = slot.index_select(0, face1).to(torch.int32)
-
-    def per_pixel(values, empty):
-        return torch.cat((empty, values)).to(dtype).index_select(0, pix_slot)
-
     rx = ((col.to(torch.float64) + 0.5 - intrinsics.cx) / intrinsics.fx).to(dtype)
     ry = ((row.to(torch.float64) + 0.5 - intrinsics.cy) / intrinsics.fy).to(dtype)
-    e = []
-    for k, n in enumerate((n0, n1, n2)):
-        ek = per_pixel(n[0], zero) * rx
-        ek.add_(per_pixel(n[2], one if k == 2 else zero)).addcmul_(per_pixel(n[1], zero), ry)
-        e.append(ek)
-    along_normal = per_pixel(normal[0], zero) * rx
-    along_normal.add_(per_pixel(normal[2], one)).addcmul_(per_pixel(normal[1], zero), ry)
-    depth = per_pixel(d, one * float("inf")) / along_normal
-    inv = covered / (e[0] + e[1] + e[2])
-    bary = torch.stack([ek * inv for ek in e], 0)
-    return face1 - 1, depth, bary
+    depth, bary = plane_hits(ray_plane_coefficients(*corners), pix_slot, rx, ry, covered, dtype)
+    return face1 - 1, depth, torch.stack(bary, 0)
