@@ -47,6 +47,7 @@ import torch
 
 from torchflow.camera import Intrinsics
 from torchflow.raster import coverage
+from torchflow.raster.resolve import face_plane
 from torchflow.truth.planes import MARGIN, FacePlanes
 
 __all__ = ["EPS", "NOT_OWNED", "SLACK", "TILE", "candidate_pairs", "solid_back_faces"]
@@ -191,15 +192,8 @@ def solid_back_faces(xyz, corners, face_solid: torch.Tensor | None, near: float)
     clipped = torch.zeros(top + 2, dtype=torch.bool, device=face_solid.device)
     clipped.index_fill_(0, solid1.masked_select(clipped_face), True)
     face = ((face_solid >= 0) & ~clipped.index_select(0, solid1)).nonzero().view(-1)
-    (x0, y0, z0), (x1, y1, z1), (x2, y2, z2) = (
-        tuple(t.index_select(0, c.index_select(0, face)) for t in xyz) for c in corners
-    )
-    e1 = (x1 - x0, y1 - y0, z1 - z0)
-    e2 = (x2 - x0, y2 - y0, z2 - z0)
-    nx = e1[1] * e2[2] - e1[2] * e2[1]
-    ny = e1[2] * e2[0] - e1[0] * e2[2]
-    nz = e1[0] * e2[1] - e1[1] * e2[0]
-    d = x0 * nx + y0 * ny + z0 * nz
+    ids = [c.index_select(0, face) for c in corners]
+    *_, d = face_plane(*(tuple(t.index_select(0, i) for i in ids) for t in xyz))
     back = torch.zeros(face_solid.shape[0], dtype=torch.bool, device=face_solid.device)
     return back.index_fill_(0, face.masked_select(d > 0), True)
 

@@ -19,6 +19,7 @@ from __future__ import annotations
 import torch
 
 from torchflow.camera import Intrinsics
+from torchflow.raster.resolve import face_plane
 
 __all__ = ["MARGIN", "FacePlanes"]
 
@@ -46,17 +47,11 @@ class FacePlanes:
     """
 
     def __init__(self, xyz, corners, cam: Intrinsics):
-        p = [tuple(t.index_select(0, i) for t in xyz) for i in corners]
-        (x0, y0, z0), (x1, y1, z1), (x2, y2, z2) = p
-        e1 = (x1 - x0, y1 - y0, z1 - z0)
-        e2 = (x2 - x0, y2 - y0, z2 - z0)
-        nx = e1[1] * e2[2] - e1[2] * e2[1]
-        ny = e1[2] * e2[0] - e1[0] * e2[2]
-        nz = e1[0] * e2[1] - e1[1] * e2[0]
-        d = x0 * nx + y0 * ny + z0 * nz
+        px, py, pz = (tuple(t.index_select(0, i) for i in corners) for t in xyz)
+        nx, ny, nz, d = face_plane(px, py, pz)
+        x0, y0, z0 = px[0], py[0], pz[0]
         n_size = nx.abs() + ny.abs() + nz.abs()
-        e1_size = e1[0].abs() + e1[1].abs() + e1[2].abs()
-        e2_size = e2[0].abs() + e2[1].abs() + e2[2].abs()
+        e1_size, e2_size = ((px[k] - x0).abs() + (py[k] - y0).abs() + (pz[k] - z0).abs() for k in (1, 2))
         conditioned = (d.abs() > CONDITIONED * (x0.abs() + y0.abs() + z0.abs()) * n_size) & (
             n_size > CONDITIONED * e1_size * e2_size
         )
