@@ -23,6 +23,17 @@ _OFFSET = 2.0**15
 _DISPARITY_SCALE = 256.0
 
 
+def _read_16_bit(path, colour_type: int, expected: str) -> np.ndarray:
+    """The pixels of a 16-bit PNG of `colour_type` (0 grey, 2 RGB), or a UserError naming the file, what a
+    KITTI file of its kind is (`expected`) and what it is."""
+    path = Path(path)
+    data = path.read_bytes()
+    header = png_header(data, path)
+    if header.bit_depth != 16 or header.colour_type != colour_type:
+        raise UserError(f"{path}: a KITTI {expected}, this one is {header.describe()}")
+    return decode_png(data, path)
+
+
 def read_kitti_flow(path: str | os.PathLike) -> tuple[torch.Tensor, torch.Tensor]:
     """Read a KITTI flow PNG.
 
@@ -37,12 +48,7 @@ def read_kitti_flow(path: str | os.PathLike) -> tuple[torch.Tensor, torch.Tensor
     Example:
         >>> flow, valid = read_kitti_flow("000000_10.png")  # doctest: +SKIP
     """
-    path = Path(path)
-    data = path.read_bytes()
-    header = png_header(data, path)
-    if header.bit_depth != 16 or header.colour_type != 2:
-        raise UserError(f"{path}: a KITTI flow PNG is 16-bit RGB, this one is {header.describe()}")
-    image = decode_png(data, path).astype(np.float32)  # H×W×3 (R, G, B) as on disk
+    image = _read_16_bit(path, 2, "flow PNG is 16-bit RGB").astype(np.float32)  # H×W×3 (R, G, B) as on disk
     valid = image[:, :, 2] > 0
     flow = (image[:, :, :2].transpose(2, 0, 1) - _OFFSET) / _SCALE  # exact in float32
     flow[:, ~valid] = 0.0
@@ -94,12 +100,7 @@ def read_kitti_disparity(path: str | os.PathLike) -> tuple[torch.Tensor, torch.T
     Example:
         >>> disparity, valid = read_kitti_disparity("disp_occ_0/000000_10.png")  # doctest: +SKIP
     """
-    path = Path(path)
-    data = path.read_bytes()
-    header = png_header(data, path)
-    if header.bit_depth != 16 or header.colour_type != 0:
-        raise UserError(f"{path}: a KITTI disparity PNG is 16-bit grey, this one is {header.describe()}")
-    stored = decode_png(data, path)
+    stored = _read_16_bit(path, 0, "disparity PNG is 16-bit grey")
     disparity = stored.astype(np.float32) / np.float32(_DISPARITY_SCALE)  # exact in float32
     return torch.from_numpy(disparity), torch.from_numpy(stored > 0)
 
