@@ -101,6 +101,13 @@ def _check_outputs(outputs) -> tuple[str, ...]:
     return names
 
 
+def _pair_outputs(names) -> set[str]:
+    """The `render_pair` outputs behind sample keys `names`: each key's source, and the validity that
+    zeroes a flow where it is not valid."""
+    wanted = {_SOURCES[n] for n in names if _SOURCES[n] is not None}
+    return wanted | {_VALIDITY[n] for n in names if n in _VALIDITY}
+
+
 def render_sample(
     scene: Scene,
     frame: int,
@@ -118,8 +125,7 @@ def render_sample(
     Only the render_pair outputs behind `outputs` are computed; `meta` is copied into the sample.
     """
     names = _check_outputs(outputs)
-    wanted = {_SOURCES[n] for n in names if _SOURCES[n] is not None}
-    wanted |= {_VALIDITY[n] for n in names if n in _VALIDITY}
+    wanted = _pair_outputs(names)
     pair = render_pair(scene, frame, step=step, outputs=tuple(sorted(wanted)), dtype=dtype, device=device,
                        supersample=supersample, supersample_mode=supersample_mode)  # fmt: skip
     sample = {}
@@ -159,8 +165,7 @@ def render_clip(
     "image2" gives "images", every frame of the clip; `meta` is copied into the sample.
     """
     names = _check_outputs(outputs)
-    wanted = {_SOURCES[n] for n in names if _SOURCES[n] is not None}
-    wanted |= {_VALIDITY[n] for n in names if n in _VALIDITY}
+    wanted = _pair_outputs(names)
     if wanted & {"image1", "image2"}:
         wanted |= {"image1", "image2"}
     frames = range(frame, frame + (clip - 1) * step, step)
