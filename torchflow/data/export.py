@@ -293,7 +293,7 @@ def export(
             wanted = sorted(set().union(*(outputs for *_, outputs in run)))
             frames = [k for _, k, *_, outputs in run if outputs]
             options = dict(outputs=wanted, supersample=supersample, device=device, step=step,
-                           prefetch=height * width >= PREFETCH_PIXELS)  # fmt: skip
+                           prefetch=prefetches((height, width)))  # fmt: skip
             pairs = render_sequence(scenes[name], frames, **options) if frames else _no_pairs()
             # closed here, also on an error: its image thread ends before the threads are restored
             with contextlib.closing(pairs):
@@ -410,6 +410,12 @@ def _outputs(k: int, todo: list[_File], step: int = 1) -> set[str]:
         if k + step in frames:
             outputs.add(second)
     return outputs
+
+
+def prefetches(size: tuple[int, int]) -> bool:
+    """Whether the export forms the images of frames of `size` (H, W) in a second thread: frames of at
+    least `PREFETCH_PIXELS`."""
+    return size[0] * size[1] >= PREFETCH_PIXELS
 
 
 @contextlib.contextmanager

@@ -5,8 +5,8 @@ Four ways through every pair of a sequence are timed in turn, one run each per r
 - one by one: `render_pair` of each pair with the outputs the export writes for it (flow, mask, valid,
   depth, object ids and both images), nothing written: each inner frame is rendered twice;
 - in order: the same pairs through `render_sequence` in one thread, nothing written;
-- sequence: the same pairs as the export renders them (intra-op threads halved, and frames of at least
-  `export.PREFETCH_PIXELS` through `render_sequence(prefetch=True)`, the images formed a pair ahead in a
+- sequence: the same pairs as the export renders them (intra-op threads halved, and the frames that
+  `export.prefetches` through `render_sequence(prefetch=True)`, the images formed a pair ahead in a
   second thread), nothing written;
 - export: `torchflow.data.export.export` of the sequence into a fresh temporary folder.
 
@@ -79,9 +79,7 @@ def export_case(
 
     def sequence():
         with export_module._shared_cores():
-            for _ in render_sequence(
-                scene, prefetch=height * width >= export_module.PREFETCH_PIXELS, **options
-            ):
+            for _ in render_sequence(scene, prefetch=export_module.prefetches(size), **options):
                 pass
 
     def export():

@@ -101,7 +101,8 @@ _IMAGES = (
     ("image_right1", 0, "right"),
     ("image_right2", 1, "right"),
 )
-_IMAGE_OUTPUTS = frozenset(key + suffix for key, _, _ in _IMAGES for suffix in ("", "_linear"))
+_LINEAR_IMAGES = tuple((key + "_linear", k, camera) for key, k, camera in _IMAGES)
+_IMAGE_OUTPUTS = frozenset(key for key, _, _ in _IMAGES + _LINEAR_IMAGES)
 _PREFETCH_THREAD = "torchflow-images"
 _END = object()  # the end of the frames
 # flow, mask, valid, scene flow, disparity of the moved point; source and destination (0: t, 1: t + step)
@@ -393,8 +394,7 @@ class _Frames:
                 poses = (self.scene.object_poses(frame), self.scene.object_poses(last))
                 objects["world_T_object"] = torch.stack(poses, 1)
             result["objects"] = objects
-        images = _IMAGES + tuple((key + "_linear", k, camera) for key, k, camera in _IMAGES)
-        for key, k, camera in images:
+        for key, k, camera in _IMAGES + _LINEAR_IMAGES:
             if key in self.outputs:
                 image = self.image(frame + k * self.step, camera, linear=key.endswith("_linear"))
                 result[key] = image.clone() if self.shared else image
