@@ -59,7 +59,6 @@ class FrameView:
     near: float = 0.05
     camera: str = "left"
     _fragments: dict = field(default_factory=dict, repr=False)
-    _lock: threading.Lock = field(default_factory=threading.Lock, repr=False)
     _locks: dict = field(default_factory=dict, repr=False)
 
     @classmethod
@@ -160,9 +159,9 @@ class FrameView:
         """
         if self.verts.requires_grad:
             return self._rasterize(supersample)
-        with self._lock:  # one lock per resolution: a raster at one never waits for one at another
-            lock = self._locks.setdefault(supersample, threading.Lock())
-        with lock:
+        # one lock per resolution, so a raster at one never waits for one at another; setdefault is one
+        # step under the interpreter's lock, so threads asking at once get the same one
+        with self._locks.setdefault(supersample, threading.Lock()):
             held = self._fragments.get(supersample)
             if held is None:
                 held = self._fragments[supersample] = self._rasterize(supersample)
