@@ -11,7 +11,7 @@ import torch.nn.functional as F
 from torchflow.evaluation.validate import backward_warp, nrmse
 from torchflow.render import mip_textures, render_image, shade
 from torchflow.render.footprint import surface_siblings, uniform_footprints
-from torchflow.render.refine import alone_along_an_axis, alone_at, refine_mask, surface_ids, surface_map
+from torchflow.render.refine import alone_at, refine_mask, surface_ids, surface_map
 from torchflow.render.run_raster import rasterize_subsamples
 from torchflow.render.supersample import box_prefiltered, refined_pixels, shade_samples
 from torchflow.render.texturing import MipTexture
@@ -24,6 +24,15 @@ from torchflow.scene.textures import default_textures
 from torchflow.scene.trajectory import OnboardCamera, Static
 from torchflow.truth import render_pair
 from torchflow.view import FrameView
+
+
+def alone_along_an_axis(surface: torch.Tensor) -> torch.Tensor:
+    """Reference of `alone_at` over a whole (H, W) surface map: the map padded with a surface of its own."""
+    padded = torch.nn.functional.pad(surface, (1, 1, 1, 1), value=-2)
+    own = padded[1:-1, 1:-1]
+    alone_x = (padded[1:-1, :-2] != own) & (padded[1:-1, 2:] != own)
+    alone_y = (padded[:-2, 1:-1] != own) & (padded[2:, 1:-1] != own)
+    return alone_x | alone_y
 
 
 def street(size=(120, 160), frame: int = 2, name: str = "complex-S4T4", **options) -> FrameView:

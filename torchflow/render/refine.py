@@ -20,7 +20,7 @@ import torch
 from torchflow.raster.fragments import Fragments
 from torchflow.render.cache import IdentityCache
 
-__all__ = ["alone_along_an_axis", "alone_at", "marked", "refine_mask", "surface_ids", "surface_map"]
+__all__ = ["alone_at", "marked", "refine_mask", "surface_ids", "surface_map"]
 
 # Planes and texture mappings are compared on this grid (metres, and metres of uv per metre): the
 # object-frame geometry is float64, so the faces of one surface agree to ~1e-13 and only a value within
@@ -98,19 +98,10 @@ def marked(surface: torch.Tensor) -> torch.Tensor:
     return mask
 
 
-def alone_along_an_axis(surface: torch.Tensor) -> torch.Tensor:
-    """(H, W) bool: pixels of a surface map with neither neighbour along x, or neither along y, on their
-    own surface (a surface one pixel thin there, or a pixel at the image border beside another)."""
-    padded = torch.nn.functional.pad(surface, (1, 1, 1, 1), value=-2)
-    own = padded[1:-1, 1:-1]
-    alone_x = (padded[1:-1, :-2] != own) & (padded[1:-1, 2:] != own)
-    alone_y = (padded[:-2, 1:-1] != own) & (padded[2:, 1:-1] != own)
-    return alone_x | alone_y
-
-
 def alone_at(surface: torch.Tensor, pixels: torch.Tensor) -> torch.Tensor:
-    """(P,) bool: `alone_along_an_axis` of an (H, W) surface map at P flat pixel indices (int64), reading
-    only their four neighbours."""
+    """(P,) bool: whether each of P pixels (flat int64 indices) of an (H, W) surface map has neither
+    neighbour along x, or neither along y, on its own surface (a surface one pixel thin there, or a pixel
+    at the image border beside another); reads only their four neighbours."""
     height, width = surface.shape
     flat = surface.reshape(-1)
     row = pixels // width
