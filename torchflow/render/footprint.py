@@ -25,7 +25,7 @@ from __future__ import annotations
 
 import torch
 
-from torchflow.render.cache import IdentityCache
+from torchflow.caches import IdentityCache
 
 __all__ = ["surface_siblings", "uniform_footprints"]
 

@@ -20,11 +20,11 @@ from __future__ import annotations
 import torch
 import torch.nn.functional as F
 
+from torchflow.caches import IdentityCache
 from torchflow.errors import UserError
 from torchflow.raster import antialias as raster_antialias
 from torchflow.raster import edge_topology
 from torchflow.render.blur import optical_blur
-from torchflow.render.cache import IdentityCache
 from torchflow.render.shading import shade
 from torchflow.render.shadows import sun_shadow_map
 from torchflow.render.supersample import adaptive_image

@@ -17,8 +17,8 @@ from __future__ import annotations
 
 import torch
 
+from torchflow.caches import IdentityCache
 from torchflow.raster.fragments import Fragments
-from torchflow.render.cache import IdentityCache
 
 __all__ = ["alone_at", "marked", "refine_mask", "surface_ids", "surface_map"]
 

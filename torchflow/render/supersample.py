@@ -34,7 +34,7 @@ from dataclasses import dataclass
 
 import torch
 
-from torchflow.render.cache import IdentityCache
+from torchflow.caches import IdentityCache
 from torchflow.render.footprint import surface_siblings, uniform_footprints
 from torchflow.render.refine import alone_at, marked, surface_ids, surface_map
 from torchflow.render.run_raster import rasterize_subsamples

@@ -15,8 +15,8 @@ from dataclasses import dataclass, field
 import torch
 import torch.nn.functional as F
 
+from torchflow.caches import IdentityCache
 from torchflow.errors import UserError
-from torchflow.render.cache import IdentityCache
 
 SAMPLE_BLOCK = 1 << 17  # points per block of texture sampling (see TextureAtlas.sample_planar)
 
@@ -260,7 +260,7 @@ _MIPS = IdentityCache(64)  # textures of those sets
 def texture_atlas(textures: dict, device=None) -> TextureAtlas:
     """The `TextureAtlas` of {material id: MipTexture}, built once per texture set and device.
 
-    The set is recognised by the identity of its MipTexture objects (`torchflow.render.cache`), so every
+    The set is recognised by the identity of its MipTexture objects (`torchflow.caches`), so every
     frame of a scene, whose textures `mip_textures` maps to the same MipTexture objects, reuses one atlas.
     """
     device = torch.device("cpu") if device is None else torch.device(device)

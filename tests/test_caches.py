@@ -6,7 +6,7 @@ import gc
 import sys
 import threading
 
-from torchflow.render.cache import IdentityCache
+from torchflow.caches import IdentityCache
 
 
 class Source:
@@ -63,3 +63,22 @@ def test_threads_filling_and_dropping_at_once_see_their_own_values():
         sys.setswitchinterval(interval)
     assert errors == []
     assert len(cache) <= 3
+
+
+def test_clear_caches_empties_every_registered_cache():
+    from torchflow.caches import clear_caches, memoize
+
+    calls = []
+
+    @memoize(maxsize=4)
+    def square(x):
+        calls.append(x)
+        return x * x
+
+    cache = IdentityCache(4)
+    source = Source()
+    cache.get([source], "k", lambda: 1)
+    assert square(3) == 9 and square(3) == 9 and calls == [3]
+    clear_caches()
+    assert len(cache) == 0
+    assert square(3) == 9 and calls == [3, 3]
