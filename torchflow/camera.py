@@ -124,9 +124,8 @@ class Intrinsics:
             raise UserError(f"uv must have shape (..., 2), got {tuple(uv.shape)}")
         if depth.shape != uv.shape[:-1]:
             raise UserError(f"depth must have shape {tuple(uv.shape[:-1])}, got {tuple(depth.shape)}")
-        x = (uv[..., 0] - self.cx) / self.fx * depth
-        y = (uv[..., 1] - self.cy) / self.fy * depth
-        return torch.stack((x, y, depth), dim=-1)
+        rx, ry = self.ray(uv[..., 0], uv[..., 1])
+        return torch.stack((rx * depth, ry * depth, depth), dim=-1)
 
     def pixel_rays(self, dtype: torch.dtype = torch.float32, device: torch.device | str | None = None):
         """Ray directions through every pixel centre, normalised to z = 1.
@@ -137,4 +136,41 @@ class Intrinsics:
         """
         cols = torch.arange(self.width, dtype=torch.float64, device=device) + 0.5
         rows = torch.arange(self.height, dtype=torch.float64, device=device) + 0.5
-        return ((cols - self.cx) / self.fx).to(dtype), ((rows - self.cy) / self.fy).to(dtype)
+        rx, ry = self.ray(cols, rows)
+        return rx.to(dtype), ry.to(dtype)
+
+    def ray(self, u, v):
+        """The ray through continuous pixel coordinates (u, v), normalised to z = 1 (`normalised_ray`).
+
+        Args:
+            u, v: tensors (or numbers) of one shape, or broadcastable.
+
+        Returns:
+            (rx, ry) = ((u - cx) / fx, (v - cy) / fy): the ray is (rx, ry, 1).
+        """
+        return normalised_ray(u, v, self.fx, self.fy, self.cx, self.cy)
+
+    def centre_rays(self, row: torch.Tensor, col: torch.Tensor, dtype: torch.dtype = torch.float32):
+        """The rays through the centres of pixels (row, col), normalised to z = 1.
+
+        Args:
+            row, col: (N,) integer tensors, pixel rows and columns.
+            dtype: of the result; the rays are formed in float64 and then cast, so they equal the
+                entries of `pixel_rays` bit for bit.
+
+        Returns:
+            (rx, ry), each (N,).
+        """
+        rx, ry = self.ray(col.to(torch.float64) + 0.5, row.to(torch.float64) + 0.5)
+        return rx.to(dtype), ry.to(dtype)
+
+
+def normalised_ray(u, v, fx, fy, cx, cy):
+    """(rx, ry) = ((u - cx) / fx, (v - cy) / fy): the ray (rx, ry, 1) through continuous pixel
+    coordinates (u, v) of a camera with focal lengths fx, fy and principal point (cx, cy).
+
+    The one place the pixel-ray formula is written (`Intrinsics.ray`, `pixel_rays`, `centre_rays` and
+    `unproject` call it; the rasteriser calls it with per-item tensors of a batch of cameras), so every
+    ray in torchflow is formed in the same order of operations, bit for bit alike.
+    """
+    return (u - cx) / fx, (v - cy) / fy

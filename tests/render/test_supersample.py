@@ -9,10 +9,10 @@ import torch
 import torch.nn.functional as F
 
 from torchflow.evaluation.validate import backward_warp, nrmse
+from torchflow.raster import rasterize_subsamples
 from torchflow.render import mip_textures, render_image, shade
 from torchflow.render.footprint import surface_siblings, uniform_footprints
 from torchflow.render.refine import alone_at, refine_mask, surface_ids, surface_map
-from torchflow.render.run_raster import rasterize_subsamples
 from torchflow.render.supersample import box_prefiltered, refined_pixels, shade_samples
 from torchflow.render.texturing import MipTexture
 from torchflow.scene.materials import Material

@@ -37,9 +37,12 @@ from dataclasses import dataclass
 
 import torch
 
+from torchflow.arguments import NEAR
 from torchflow.camera import Intrinsics
 from torchflow.errors import UserError
 from torchflow.raster.fragments import Fragments
+
+__all__ = ["EdgeTopology", "antialias", "edge_topology"]
 
 
 @dataclass(frozen=True)
@@ -109,7 +112,7 @@ def antialias(
     intrinsics: Intrinsics | Sequence[Intrinsics],
     *,
     topology: EdgeTopology | None = None,
-    near: float = 0.05,
+    near: float = NEAR,
 ) -> torch.Tensor:
     """Blend colours across silhouette edges by their sub-pixel position (see the module docstring).
 

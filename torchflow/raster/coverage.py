@@ -41,6 +41,24 @@ import torch
 
 from torchflow.camera import Intrinsics
 
+__all__ = [
+    "BOTTOM",
+    "LEFT",
+    "NEAR",
+    "RIGHT",
+    "TIE_MANTISSA_BITS",
+    "TOP",
+    "CameraBatch",
+    "VertexCodes",
+    "budget_slices",
+    "clip_near",
+    "scatter_fragments",
+    "sort_by_v",
+    "spans",
+    "trapezoids",
+    "unclipped_solid_faces",
+]
+
 NEAR, LEFT, RIGHT, TOP, BOTTOM = 1, 2, 4, 8, 16
 
 # Mantissa bits of 1/z kept in a fragment's key: depths that agree to ~2^-30 (1e-9) relative tie, so

@@ -6,6 +6,8 @@ from dataclasses import dataclass
 
 import torch
 
+__all__ = ["Fragments"]
+
 
 @dataclass(frozen=True)
 class Fragments:

@@ -7,6 +7,8 @@ import torch
 from torchflow.errors import UserError
 from torchflow.raster.fragments import Fragments
 
+__all__ = ["interpolate"]
+
 
 def interpolate(attr: torch.Tensor, fragments: Fragments, faces: torch.Tensor) -> torch.Tensor:
     """Interpolate per-vertex attributes at every pixel with the visible face's barycentrics.

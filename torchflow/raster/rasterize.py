@@ -6,10 +6,14 @@ from collections.abc import Sequence
 
 import torch
 
-from torchflow.camera import Intrinsics
+from torchflow.arguments import NEAR
+from torchflow.camera import Intrinsics, normalised_ray
 from torchflow.errors import UserError
 from torchflow.raster import coverage, resolve
 from torchflow.raster.fragments import Fragments
+from torchflow.raster.planes import plane_hits, ray_plane_coefficients
+
+__all__ = ["MIN_NEAR", "rasterize"]
 
 # Clipped vertices project to ~ x / near pixels; below this the float64 screen set-up loses coverage.
 MIN_NEAR = 1e-9
@@ -20,7 +24,7 @@ def rasterize(
     faces: torch.Tensor,
     intrinsics: Intrinsics | Sequence[Intrinsics],
     *,
-    near: float = 0.05,
+    near: float = NEAR,
     face_object: torch.Tensor | None = None,
     face_solid: torch.Tensor | None = None,
     cull_backfaces: bool = False,
@@ -214,74 +218,10 @@ def _fragments_from_keys(keys, verts, faces, face_corners, cam, face_object, id_
     return Fragments(face_id=(face1 - 1).view(shape), object_id=object_id.view(shape), depth=depth, bary=bary)
 
 
-def plane_hits(coefficients, pix_slot, rx, ry, covered, dtype):
-    """Depth and barycentrics where the rays r = (rx, ry, 1) of pixels meet the planes of their faces.
-
-    Args:
-        coefficients: `ray_plane_coefficients` of the visible faces, each a float64 table.
-        pix_slot: int32 per pixel (as many as `covered` holds), 1 + the row of its face in those
-            tables, 0 where no surface (which reads a dummy plane: e = (0, 0, 1), depth +inf, so every
-            number stays finite and no gradient reaches the vertices from it).
-        rx, ry: the rays' x and y in `dtype`, broadcastable to the pixels' shape.
-        covered: bool, the pixels with a surface, in the shape the rays broadcast to.
-        dtype: of the results.
-
-    Returns:
-        depth in the shape of `covered`, and [b0, b1, b2] the barycentrics (0 where not covered), with
-        e_k = r · n_k and b_k = e_k / Σ e, formed in this order by every caller (bit for bit alike).
-    """
-    n0, n1, n2, normal, d = coefficients
-    one = torch.ones(1, dtype=torch.float64, device=pix_slot.device)
-    zero = torch.zeros(1, dtype=torch.float64, device=pix_slot.device)
-    shape = covered.shape
-
-    def per_pixel(values, empty):
-        return torch.cat((empty, values)).to(dtype).index_select(0, pix_slot).view(shape)
-
-    e = []
-    for k, n in enumerate((n0, n1, n2)):
-        ek = per_pixel(n[0], zero) * rx
-        ek.add_(per_pixel(n[2], one if k == 2 else zero)).addcmul_(per_pixel(n[1], zero), ry)
-        e.append(ek)
-    along_normal = per_pixel(normal[0], zero) * rx
-    along_normal.add_(per_pixel(normal[2], one)).addcmul_(per_pixel(normal[1], zero), ry)
-    depth = per_pixel(d, one * float("inf")) / along_normal
-    inv = covered / (e[0] + e[1] + e[2])
-    return depth, [ek * inv for ek in e]
-
-
-def ray_plane_coefficients(p0, p1, p2):
-    """Per face, the vectors n_k with barycentric_k(r) ∝ r · n_k, and D with depth = D / (r · Σ n_k).
-
-    For a ray r = (rx, ry, 1) from the camera centre, the hit point t·r on the plane of (p0, p1, p2)
-    has barycentrics det(r, p_j, p_k) / Σ and depth t = det(p0, p1, p2) / Σ, where
-    n_0 = p1 × p2, n_1 = p2 × p0, n_2 = p0 × p1 and Σ = r · (n_0 + n_1 + n_2). Σ n_k equals the normal
-    N = (p1 - p0) × (p2 - p0), which is also returned, formed from the edges in float64: the depth
-    D / (r · N) then does not suffer from the cancellation of the three large terms r · n_k of a sliver.
-    All numbers are scaled by one positive factor per face (the results do not change) so float32
-    neither under- nor overflows.
-
-    Returns:
-        (n0, n1, n2, normal, d): n_k and the normal as (x, y, z) tuples of (F,) tensors, d (F,).
-    """
-
-    def cross(a, b):
-        return (a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0])
-
-    n = (cross(p1, p2), cross(p2, p0), cross(p0, p1))
-    normal = cross(
-        tuple(a - b for a, b in zip(p1, p0, strict=True)), tuple(a - b for a, b in zip(p2, p0, strict=True))
-    )
-    d = p0[0] * normal[0] + p0[1] * normal[1] + p0[2] * normal[2]
-    scale = torch.stack([c.detach().abs() for nk in n for c in nk], 0).amax(0)
-    scale = 1.0 / torch.where(scale > 0, scale, torch.ones_like(scale))
-    return (*(tuple(c * scale for c in nk) for nk in (*n, normal)), d * scale)
-
-
 def _ray_tables(cam, batch, device, dtype):
     """(rx, ry): normalised ray coordinates of the pixel columns (…, 1, W) and rows (…, H, 1)."""
     cols = torch.arange(cam.width, dtype=torch.float64, device=device) + 0.5
     rows = torch.arange(cam.height, dtype=torch.float64, device=device) + 0.5
-    rx = ((cols - cam.cx) / cam.fx).to(dtype)  # (W,) or (B, W)
-    ry = ((rows - cam.cy) / cam.fy).to(dtype)
+    rx, ry = normalised_ray(cols, rows, cam.fx, cam.fy, cam.cx, cam.cy)  # (W,) or (B, W), (H,) or (B, H)
+    rx, ry = rx.to(dtype), ry.to(dtype)
     return rx[..., None, :], ry[..., :, None]  # broadcast to (B, H, W) and (3, B, H, W)

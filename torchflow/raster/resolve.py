@@ -13,8 +13,9 @@ from dataclasses import dataclass
 import torch
 
 from torchflow.raster import coverage
+from torchflow.raster.planes import face_plane, inverse_depth_plane
 
-__all__ = ["face_plane", "resolve_depth"]
+__all__ = ["resolve_depth"]
 
 
 def resolve_depth(
@@ -126,18 +127,6 @@ def _cull_faces(points: _ProjectedVertices, t0: int, t1: int) -> _FaceSet | None
     )
 
 
-def face_plane(px, py, pz):
-    """(nx, ny, nz, d) of each face's plane from its corners' coordinates (three (N,) tensors each):
-    N = (v1 - v0) × (v2 - v0), D = v0 · N, so 1/z along a ray r is (r · N) / D. Evaluated in this order,
-    so every caller's planes agree bit for bit with the rasteriser's."""
-    e1 = (px[1] - px[0], py[1] - py[0], pz[1] - pz[0])
-    e2 = (px[2] - px[0], py[2] - py[0], pz[2] - pz[0])
-    nx = e1[1] * e2[2] - e1[2] * e2[1]
-    ny = e1[2] * e2[0] - e1[0] * e2[2]
-    nz = e1[0] * e2[1] - e1[1] * e2[0]
-    return nx, ny, nz, px[0] * nx + py[0] * ny + pz[0] * nz
-
-
 def _face_planes(faces: _FaceSet, cam, cull_backfaces: bool) -> _FacePlanes | None:
     """Stage 1, per plane, and the depth set-up: drop faces seen edge-on, culled back faces and back faces
     of solids, and give the rest their 1/z as a linear function of the pixel position; None if none left."""
@@ -153,11 +142,7 @@ def _face_planes(faces: _FaceSet, cam, cull_backfaces: bool) -> _FacePlanes | No
     if sel.numel() < good.numel():
         faces = faces.select(sel)
         nx, ny, nz, d = (t.index_select(0, sel) for t in (nx, ny, nz, d))
-    fx, fy, cx, cy = cam.per_item(faces.item)
-    iz_u = nx / (fx * d)
-    iz_v = ny / (fy * d)
-    iz_0 = (nz - nx * cx / fx - ny * cy / fy) / d
-    return _FacePlanes(faces, (iz_u, iz_v, iz_0))
+    return _FacePlanes(faces, inverse_depth_plane(nx, ny, nz, d, *cam.per_item(faces.item)))
 
 
 def _screen_triangles(faces: _FaceSet, points: _ProjectedVertices, cam, near: float):

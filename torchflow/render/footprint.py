@@ -26,6 +26,7 @@ from __future__ import annotations
 import torch
 
 from torchflow.caches import IdentityCache
+from torchflow.raster import inverse_depth_plane
 
 __all__ = ["surface_siblings", "uniform_footprints"]
 
@@ -187,8 +188,7 @@ def _face_table(verts_cam, faces, intrinsics, near):
     area = (pu[:, 1] - pu[:, 0]) * (pw[:, 2] - pw[:, 0]) - (pu[:, 2] - pu[:, 0]) * (pw[:, 1] - pw[:, 0])
     valid = in_front.index_select(0, corner).view(-1, 3).all(1) & (d != 0) & (area != 0)
     d = torch.where(d != 0, d, torch.ones_like(d))
-    constant = (normal[:, 2] - normal[:, 0] * cx / fx - normal[:, 1] * cy / fy) / d
-    inverse_depth = torch.stack((normal[:, 0] / (fx * d), normal[:, 1] / (fy * d), constant))
+    inverse_depth = torch.stack(inverse_depth_plane(*normal.unbind(1), d, fx, fy, cx, cy))
     # edge i runs from corner i to corner i + 1
     a, b = pw - pw.roll(-1, 1), pu.roll(-1, 1) - pu
     scale = torch.sign(area)[:, None] / torch.sqrt(a * a + b * b).clamp(min=1e-300)

@@ -7,7 +7,7 @@
   of those to hold one surface at every subsample all the same (the boundary crosses the footprint of
   one of the two neighbours only). The rest are refined (~2.7 %).
 - A refined pixel is the mean of its k × k subsamples, shaded from the k× raster at those subsamples
-  alone (`torchflow.render.run_raster.rasterize_subsamples`: the face, depth and barycentrics of the
+  alone (`torchflow.raster.rasterize_subsamples`: the face, depth and barycentrics of the
   full k× raster there, bit for bit). A subsample's mip level is formed from the uv steps to the next
   subsample along x and y on its own face (`shade` takes them from the neighbouring subsamples).
 - Every other pixel shows one surface over its footprint, whose k × k samples would differ only in the
@@ -35,9 +35,9 @@ from dataclasses import dataclass
 import torch
 
 from torchflow.caches import IdentityCache
+from torchflow.raster import rasterize_subsamples
 from torchflow.render.footprint import surface_siblings, uniform_footprints
 from torchflow.render.refine import alone_at, marked, surface_ids, surface_map
-from torchflow.render.run_raster import rasterize_subsamples
 from torchflow.render.shading import face_normals, factor_colour, shade
 from torchflow.render.texturing import MipTexture, check_slots, texture_atlas
 from torchflow.scene.factors import Materials
@@ -180,8 +180,7 @@ def shade_samples(face_id, bary, row, col, view, mips: dict, intrinsics, lightin
     light = _view_light(view, lighting, dtype)
     materials = Materials() if materials is None else materials
     if materials.on or shadow_map is not None:
-        rx = ((col.to(torch.float64) + 0.5 - intrinsics.cx) / intrinsics.fx).to(dtype)
-        ry = ((row.to(torch.float64) + 0.5 - intrinsics.cy) / intrinsics.fy).to(dtype)
+        rx, ry = intrinsics.centre_rays(row, col, dtype)
         texture = atlas.sample_planar(slots, u, v, level.view(-1))
         colour = factor_colour(texture, face1, bary, rx, ry, view.verts, view.faces, light.normal,
                                light.sun_cam, view.geometry.face_material.to(device), lighting, materials,
@@ -194,8 +193,7 @@ def shade_samples(face_id, bary, row, col, view, mips: dict, intrinsics, lightin
     open_sky = (face_id < 0).nonzero().view(-1)
     if open_sky.numel() == 0:
         return colour
-    rx = ((col.index_select(0, open_sky).to(torch.float64) + 0.5 - intrinsics.cx) / intrinsics.fx).to(dtype)
-    ry = ((row.index_select(0, open_sky).to(torch.float64) + 0.5 - intrinsics.cy) / intrinsics.fy).to(dtype)
+    rx, ry = intrinsics.centre_rays(row.index_select(0, open_sky), col.index_select(0, open_sky), dtype)
     up = light.camera_T_world[:3, :3].to(dtype).to(device)[:, 2]
     rise = (up[0] * rx + up[1] * ry).add_(up[2])
     length = (rx**2 + ry**2).add_(1).sqrt_()
@@ -290,8 +288,7 @@ def _mip_levels(face_id, face1, row, col, view, tables: _FaceTables, intrinsics,
         visible = face_id.clamp(min=0)
         # per subsample: the x, y and constant coefficient of a_u, a_v and n, one 1-D gather each
         a_u, a_v, normal = ([t.index_select(0, visible) for t in table] for table in planes)
-        rx = (col.to(torch.float64) + 0.5 - intrinsics.cx) / intrinsics.fx
-        ry = (row.to(torch.float64) + 0.5 - intrinsics.cy) / intrinsics.fy
+        rx, ry = intrinsics.centre_rays(row, col, torch.float64)
         dot_u, dot_v, dot_n = (c[0] * rx + c[1] * ry + c[2] for c in (a_u, a_v, normal))
         here_u, here_v = dot_u / dot_n, dot_v / dot_n
         per_u, per_v = (t.index_select(0, face1) for t in tables.texels_per_metre)

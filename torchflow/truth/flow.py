@@ -27,7 +27,7 @@ from __future__ import annotations
 
 import torch
 
-from torchflow.raster.fragments import Fragments
+from torchflow.raster import Fragments
 from torchflow.scene import transforms
 from torchflow.truth.occlusion import occluded
 

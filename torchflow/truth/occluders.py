@@ -46,8 +46,7 @@ from collections.abc import Iterator
 import torch
 
 from torchflow.camera import Intrinsics
-from torchflow.raster import coverage
-from torchflow.raster.resolve import face_plane
+from torchflow.raster import CameraBatch, budget_slices, clip_near, face_plane, sort_by_v
 from torchflow.truth.planes import MARGIN, FacePlanes
 
 __all__ = ["EPS", "NOT_OWNED", "SLACK", "TILE", "candidate_pairs", "solid_back_faces"]
@@ -234,11 +233,11 @@ class _Triangles:
             corners_xyz = [tuple(t.index_select(0, clip) for t in corner) for corner in p]
             corners_uv = [(us[k].index_select(0, clip), vs[k].index_select(0, clip)) for k in range(3)]
             inside = (~behind).index_select(0, clip)
-            batch = coverage.CameraBatch([cam], clip.device)
-            *clipped, clip_source = coverage.clip_near(corners_xyz, corners_uv, inside, batch, None, near)
+            batch = CameraBatch([cam], clip.device)
+            *clipped, clip_source = clip_near(corners_xyz, corners_uv, inside, batch, None, near)
             screen = [torch.cat((s, t)) for s, t in zip(screen, clipped, strict=True)]
             source = torch.cat((source, clip.index_select(0, clip_source)))
-        u0, v0, u1, v1, u2, v2 = coverage.sort_by_v(*screen)
+        u0, v0, u1, v1, u2, v2 = sort_by_v(*screen)
         col0 = _cell(torch.minimum(torch.minimum(u0, u1), u2) - EPS, cam.width).clamp_(min=0)
         col1 = _cell(torch.maximum(torch.maximum(u0, u1), u2) + EPS, cam.width).clamp_(max=cam.width - 1)
         row0 = _cell(v0 - EPS, cam.height).clamp_(min=0)
@@ -388,7 +387,7 @@ def _pixels(tris, grid, tri, row, top, col0, length, max_items):
 def _expand(counts: torch.Tensor, budget: int) -> Iterator[tuple[int, torch.Tensor, torch.Tensor]]:
     """Slices of items with about `budget` children in all: (first item a, each child's item relative
     to a, and its rank among its item's children)."""
-    for a, b in coverage.budget_slices(counts, budget):
+    for a, b in budget_slices(counts, budget):
         part = counts[a:b]
         total = int(part.sum())
         if total == 0:

@@ -42,7 +42,8 @@ from __future__ import annotations
 
 import torch
 
-from torchflow.raster.coverage import budget_slices
+from torchflow.arguments import NEAR
+from torchflow.raster import budget_slices
 from torchflow.truth.occluders import NOT_OWNED, SLACK, candidate_pairs, solid_back_faces
 from torchflow.truth.planes import FacePlanes
 
@@ -68,7 +69,7 @@ def occluded(
     candidates,
     tolerance,
     *,
-    near: float = 0.05,
+    near: float = NEAR,
     face_solid: torch.Tensor | None = None,
     max_faces: int = 1 << 16,
     max_pairs: int = 1 << 17,
@@ -229,8 +230,7 @@ def _ray_hits(xyz, corners, face_id, u, v, intrinsics, margin: float = 0.0):
     """`ray_triangle` with the vertices' coordinates and the faces' corners as contiguous columns; with
     `margin` > 0 a ray counts as inside only where every barycentric coordinate is at least `margin`."""
     p = [tuple(t.index_select(0, c.index_select(0, face_id)) for t in xyz) for c in corners]
-    rx = (u - intrinsics.cx) / intrinsics.fx
-    ry = (v - intrinsics.cy) / intrinsics.fy
+    rx, ry = intrinsics.ray(u, v)
 
     def det_ray(a, b):  # r · (a × b) with r = (rx, ry, 1)
         return (

@@ -1,9 +1,10 @@
 """The planes of a view's faces as depth functions of the pixel, and faces grouped by plane.
 
 Along the plane of a face, 1/z is affine in the continuous pixel coordinates (u, v):
-iz(u, v) = a·u + b·v + c (with the ray r = ((u - cx)/fx, (v - cy)/fy, 1) and the plane N·X = D,
-iz = r·N / D). The occlusion search bounds depths with it (`torchflow.truth.occluders`) and proves
-faces harmless where they lie on or behind a plane whose points are the only ones in a region.
+iz(u, v) = a·u + b·v + c (`torchflow.raster.inverse_depth_plane`: with the ray
+r = ((u - cx)/fx, (v - cy)/fy, 1) and the plane N·X = D, iz = r·N / D). The occlusion search bounds
+depths with it (`torchflow.truth.occluders`) and proves faces harmless where they lie on or behind a
+plane whose points are the only ones in a region.
 
 Faces are grouped by plane (their unit normal to ~1e-3 and their distance from the camera to ~4 mm):
 a planar surface made of many triangles (a road, a facade) is one group. The grouping is only a hint:
@@ -19,7 +20,7 @@ from __future__ import annotations
 import torch
 
 from torchflow.camera import Intrinsics
-from torchflow.raster.resolve import face_plane
+from torchflow.raster import face_plane, inverse_depth_plane
 
 __all__ = ["MARGIN", "FacePlanes"]
 
@@ -56,11 +57,10 @@ class FacePlanes:
             n_size > CONDITIONED * e1_size * e2_size
         )
         safe_d = torch.where(conditioned, d, 1.0)
-        self.a = torch.where(conditioned, nx / (cam.fx * safe_d), 0.0)
-        self.b = torch.where(conditioned, ny / (cam.fy * safe_d), 0.0)
-        self.c = torch.where(
-            conditioned, (nz - nx * cam.cx / cam.fx - ny * cam.cy / cam.fy) / safe_d, float("inf")
-        )
+        a, b, c = inverse_depth_plane(nx, ny, nz, safe_d, cam.fx, cam.fy, cam.cx, cam.cy)
+        self.a = torch.where(conditioned, a, 0.0)
+        self.b = torch.where(conditioned, b, 0.0)
+        self.c = torch.where(conditioned, c, float("inf"))
         self.slack = (self.a.abs() * cam.width + self.b.abs() * cam.height + self.c.abs()) * MARGIN
 
         # Group key: the unit normal (oriented by the sign of D) and the plane's distance, quantised and

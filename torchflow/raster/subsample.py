@@ -24,11 +24,11 @@ from dataclasses import dataclass
 
 import torch
 
+from torchflow.arguments import NEAR
 from torchflow.camera import Intrinsics
 from torchflow.errors import UserError
 from torchflow.raster import coverage
-from torchflow.raster.rasterize import plane_hits, ray_plane_coefficients
-from torchflow.raster.resolve import face_plane
+from torchflow.raster.planes import face_plane, inverse_depth_plane, plane_hits, ray_plane_coefficients
 
 __all__ = ["SubsampleFragments", "rasterize_subsamples"]
 
@@ -60,7 +60,7 @@ def rasterize_subsamples(
     mask: torch.Tensor,
     supersample: int,
     *,
-    near: float = 0.05,
+    near: float = NEAR,
     face_solid: torch.Tensor | None = None,
     max_chunk_spans: int = 1 << 16,
     max_chunk_fragments: int = 1 << 17,
@@ -182,8 +182,7 @@ def _trapezoids(verts, faces, intrinsics, near, face_solid, id_bits) -> _Trapezo
     face, crosses, nx, ny, nz, d = (t.index_select(0, sel) for t in (face, crosses, nx, ny, nz, d))
     vid = [i.index_select(0, sel) for i in vid]
     px, py, pz = ([t.index_select(0, sel) for t in p] for p in (px, py, pz))
-    fx, fy, cx, cy = cam.per_item(None)
-    iz = (nx / (fx * d), ny / (fy * d), (nz - nx * cx / fx - ny * cy / fy) / d)
+    iz = inverse_depth_plane(nx, ny, nz, d, *cam.per_item(None))
 
     # Screen triangles: faces wholly in front as they are, faces crossing the near plane clipped.
     front = (~crosses).nonzero().view(-1)
@@ -319,7 +318,7 @@ def _owners(ahead: torch.Tensor, total: int) -> torch.Tensor:
 
 def _decode(keys, verts, faces, intrinsics, row, col, id_bits):
     """Face, depth and barycentrics of every run pixel from its key, with `rasterize`'s per-pixel arithmetic
-    (`torchflow.raster.rasterize.plane_hits`), differentiable in the vertices."""
+    (`torchflow.raster.planes.plane_hits`), differentiable in the vertices."""
     device, dtype = verts.device, verts.dtype
     num_faces = faces.shape[0]
     id_mask = (1 << id_bits) - 1
@@ -335,7 +334,6 @@ def _decode(keys, verts, faces, intrinsics, row, col, id_bits):
         for k in range(3)
     ]
     pix_slot = slot.index_select(0, face1).to(torch.int32)
-    rx = ((col.to(torch.float64) + 0.5 - intrinsics.cx) / intrinsics.fx).to(dtype)
-    ry = ((row.to(torch.float64) + 0.5 - intrinsics.cy) / intrinsics.fy).to(dtype)
+    rx, ry = intrinsics.centre_rays(row, col, dtype)
     depth, bary = plane_hits(ray_plane_coefficients(*corners), pix_slot, rx, ry, covered, dtype)
     return face1 - 1, depth, torch.stack(bary, 0)
