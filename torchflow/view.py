@@ -5,6 +5,8 @@ camera-space vertices once; ground truth, images, the benchmarks and the demo al
 Fragments are rasterised on first use and kept, so a frame is rasterised once however many stages read
 it. A supersampled image asks for `fragments(k)`, the same triangles through the camera scaled k times.
 The right camera of a stereo rig is a view of its own, `FrameView.of(scene, frame, camera="right")`.
+A view is the one camera-space model of a frame: whatever needs a frame's camera-space triangles (ground
+truth, images, benchmarks, tests) reads `FrameView.of(scene, frame).verts`.
 A frame may be real-valued: `FrameView.of(scene, 2.5)` sees every object and the camera where their
 trajectories put them at time 2.5 / fps, between frames 2 and 3 (a sub-frame sample of a blurred image).
 """
@@ -16,14 +18,44 @@ from dataclasses import dataclass, field
 
 import torch
 
+from torchflow.arguments import NEAR
 from torchflow.camera import Intrinsics
 from torchflow.errors import UserError
-from torchflow.raster import rasterize
-from torchflow.raster.fragments import Fragments
+from torchflow.raster import Fragments, rasterize
 from torchflow.scene import transforms
 from torchflow.scene.scene import Scene, SceneGeometry
 
-__all__ = ["FrameView"]
+__all__ = ["FrameView", "RasterCache"]
+
+
+class RasterCache:
+    """What a view has rasterised of itself: its Fragments per supersampling factor, made on first use.
+
+    A `FrameView` is frozen in what it shows (its scene, frame, vertices, camera); this is its one mutable
+    part, and it only ever holds values that follow from the frozen fields, so a view reads the same
+    whatever its cache holds. Threads that ask for the same factor at once share one raster; a raster at
+    one factor never waits for one at another.
+    """
+
+    def __init__(self):
+        self._fragments: dict[int, Fragments] = {}
+        self._locks: dict[int, threading.Lock] = {}
+
+    def get(self, supersample: int, build) -> Fragments:
+        """The Fragments at `supersample`, from `build()` on first use."""
+        # setdefault is one step under the interpreter's lock, so threads asking at once get the same lock
+        with self._locks.setdefault(supersample, threading.Lock()):
+            held = self._fragments.get(supersample)
+            if held is None:
+                held = self._fragments[supersample] = build()
+            return held
+
+    def __contains__(self, supersample: int) -> bool:
+        return supersample in self._fragments
+
+    def clear(self) -> None:
+        """Drop every raster (the next `FrameView.fragments` call rasterises again, to the same bits)."""
+        self._fragments.clear()
 
 
 @dataclass(frozen=True, eq=False)
@@ -36,8 +68,9 @@ class FrameView:
         verts: (V, 3) camera-space vertices in the view's dtype and device, composed in float64 and then
             cast; differentiable in `world_T_camera` when that requires grad.
         faces: (F, 3) int64 on the view's device.
-        face_slot: (F,) int64 index of each face's object in `scene.objects`; the rasteriser copies it
-            into `Fragments.object_id`.
+        face_slot: (F,) int64 index of each face's object in `scene.objects` (which motion moves it).
+        face_object: (F,) int64 object id of each face (`SceneObject.object_id`); the rasteriser copies it
+            into `Fragments.object_id`, so the view's Fragments hold object ids, as every Fragments do.
         face_solid: (F,) int64 closed-surface id per face (-1 open, and for objects whose transform
             mirrors), for the rasteriser's back-face skipping.
         world_T_camera: (4, 4) float64 camera pose (OpenCV camera axes).
@@ -45,6 +78,7 @@ class FrameView:
         intrinsics: the camera at the final image size.
         near: near plane of the camera.
         camera: "left" (the camera of a mono rig) or "right" (a stereo rig's right camera).
+        rasters: the view's `RasterCache` (the Fragments it has rasterised; not part of what it shows).
     """
 
     scene: Scene
@@ -52,14 +86,14 @@ class FrameView:
     verts: torch.Tensor
     faces: torch.Tensor
     face_slot: torch.Tensor
+    face_object: torch.Tensor
     face_solid: torch.Tensor
     world_T_camera: torch.Tensor
     camera_T_objects: torch.Tensor
     intrinsics: Intrinsics
-    near: float = 0.05
+    near: float = NEAR
     camera: str = "left"
-    _fragments: dict = field(default_factory=dict, repr=False)
-    _locks: dict = field(default_factory=dict, repr=False)
+    rasters: RasterCache = field(default_factory=RasterCache, init=False, repr=False)
 
     @classmethod
     def of(
@@ -69,7 +103,7 @@ class FrameView:
         *,
         dtype: torch.dtype = torch.float32,
         device=None,
-        near: float = 0.05,
+        near: float = NEAR,
         camera_pose: torch.Tensor | None = None,
         camera: str = "left",
     ) -> FrameView:
@@ -118,6 +152,7 @@ class FrameView:
             verts=geometry.to_camera(camera_T_objects).to(dtype=dtype, device=device),
             faces=geometry.faces.to(device),
             face_slot=geometry.face_slot.to(device),
+            face_object=geometry.face_object.to(device),
             face_solid=geometry.solids(camera_T_objects.detach()).to(device),
             world_T_camera=world_T_camera,
             camera_T_objects=camera_T_objects,
@@ -154,18 +189,19 @@ class FrameView:
     def fragments(self, supersample: int = 1) -> Fragments:
         """The view's Fragments at `supersample` times the final resolution, rasterised on first use.
 
-        Fragments of a view whose vertices require grad are not kept (each call builds its own graph).
-        Threads that ask for the same Fragments at once share one raster.
+        Their `object_id` holds the object ids of `face_object`. Fragments of a view whose vertices
+        require grad are not kept (each call builds its own graph); the others are kept in `rasters`.
         """
         if self.verts.requires_grad:
             return self._rasterize(supersample)
-        # one lock per resolution, so a raster at one never waits for one at another; setdefault is one
-        # step under the interpreter's lock, so threads asking at once get the same one
-        with self._locks.setdefault(supersample, threading.Lock()):
-            held = self._fragments.get(supersample)
-            if held is None:
-                held = self._fragments[supersample] = self._rasterize(supersample)
-            return held
+        return self.rasters.get(supersample, lambda: self._rasterize(supersample))
+
+    def object_slots(self, supersample: int = 1) -> torch.Tensor:
+        """(H, W) int64 index into `scene.objects` of the object seen at each pixel centre of
+        `fragments(supersample)`, -1 where no surface (the slot of `face_slot`, for object motion)."""
+        face_id = self.fragments(supersample).face_id[0]
+        table = torch.cat((self.face_slot.new_full((1,), -1), self.face_slot))
+        return table.index_select(0, (face_id + 1).view(-1)).view(face_id.shape)
 
     def _rasterize(self, supersample: int) -> Fragments:
         return rasterize(
@@ -173,7 +209,7 @@ class FrameView:
             self.faces,
             self.intrinsics_at(supersample),
             near=self.near,
-            face_object=self.face_slot,
+            face_object=self.face_object,
             face_solid=self.face_solid,
         )
 

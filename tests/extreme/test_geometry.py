@@ -24,6 +24,7 @@ from torchflow import rasterize
 from torchflow.scene import primitives, transforms
 from torchflow.scene.scene import SceneObject
 from torchflow.truth import render_pair
+from torchflow.view import FrameView
 
 DTYPES = [torch.float32, torch.float64]
 
@@ -122,7 +123,7 @@ class TestHugeAndFarGeometry:
     def test_10km_ground_plane_depth_is_the_closed_form(self, dtype, tol):
         road = primitives.grid((-5000.0, -5000.0, 0.0), (10000.0, 0, 0), (0, 10000.0, 0), 1, 1)
         scene = scene_of(two_poses(camera_pose(), camera_pose()), [SceneObject("road", road, 0)])
-        frags = rasterize(scene.camera_triangles(0, dtype=dtype), scene.geometry.faces, SMALL)
+        frags = rasterize(FrameView.of(scene, 0, dtype=dtype).verts, scene.geometry.faces, SMALL)
         assert_finite_fragments(frags)
         _, vv = pixel_centres(SMALL)
         ry = (vv - SMALL.cy) / SMALL.fy

@@ -27,6 +27,7 @@ from torchflow.scene import primitives, transforms
 from torchflow.scene.scene import SceneObject
 from torchflow.scene.trajectory import ConstantVelocity
 from torchflow.truth import MASK_BEHIND, MASK_SKY, MASK_VALID, render_pair
+from torchflow.view import FrameView
 
 NEAR = 0.05
 
@@ -138,7 +139,7 @@ class TestCameraUnderTheRoad:
     @pytest.mark.parametrize("dtype,tol", [(torch.float64, 1e-12), (torch.float32, 1e-5)])
     def test_road_is_visible_from_below_at_the_closed_form_depth(self, dtype, tol):
         scene = self.scene()
-        verts = scene.camera_triangles(0, dtype=dtype)
+        verts = FrameView.of(scene, 0, dtype=dtype).verts
         frags = rasterize(verts, scene.geometry.faces, SMALL, near=NEAR)
         _, vv = pixel_centres(SMALL)
         ry = (vv - SMALL.cy) / SMALL.fy
@@ -151,7 +152,7 @@ class TestCameraUnderTheRoad:
     def test_road_front_face_up_is_culled_from_below(self):
         scene = self.scene()
         frags = rasterize(
-            scene.camera_triangles(0), scene.geometry.faces, SMALL, near=NEAR, cull_backfaces=True
+            FrameView.of(scene, 0).verts, scene.geometry.faces, SMALL, near=NEAR, cull_backfaces=True
         )
         assert not bool(frags.covered.any())
 
@@ -232,7 +233,7 @@ def test_reference_sees_the_same_near_plane_clip_as_render_pair():
         fixed_camera((0.0, 0.0, 0.0)),
         [SceneObject("b", box, 0, ConstantVelocity((0.5, -0.3, 0.1), (0, 0, 0)))],
     )
-    verts = scene.camera_triangles(0, dtype=torch.float64)
+    verts = FrameView.of(scene, 0, dtype=torch.float64).verts
     assert bool((verts[:, 2] < NEAR).any() and (verts[:, 2] > NEAR).any())
     frags = rasterize(verts, scene.geometry.faces, SMALL, near=NEAR)
     ref = assert_matches_reference(frags, 0, verts, scene.geometry.faces, SMALL, near=NEAR)

@@ -147,7 +147,7 @@ class TestMotionBlurredImage:
         assert torch.equal(motion_blurred_image(view), render_image(view))
 
     @pytest.mark.parametrize(
-        ("options", "tolerance"), [(dict(supersample=1, blur_sigma=0.0), 1e-3), ({}, 1e-3)]
+        ("options", "tolerance"), [(dict(supersample=1, filter_sigma=0.0), 1e-3), ({}, 1e-3)]
     )
     def test_translating_plane_is_the_box_filtered_shift(self, options, tolerance):
         shutter, displacement = 0.5, 19.5

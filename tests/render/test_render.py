@@ -12,16 +12,18 @@ import torch.nn.functional as F
 from torchflow.evaluation.validate import backward_warp, nrmse
 from torchflow.raster import rasterize
 from torchflow.render import (
+    DEFAULT_FILTER_SIGMA,
     MipTexture,
     TextureAtlas,
+    gaussian_filter,
     mip_textures,
-    optical_blur,
     render_image,
     shade,
     sky_image,
     texture_atlas,
     texturing,
 )
+from torchflow.render import image as image_module
 from torchflow.scene import transforms
 from torchflow.scene.lighting import Lighting
 from torchflow.scene.materials import Material
@@ -198,17 +200,43 @@ class TestTextureAtlas:
         assert torch.all(uv.grad[:, 1] == 0)
 
 
-class TestAntialias:
+class TestFilter:
     def test_zero_sigma_is_identity_and_constants_stay(self):
         image = torch.rand(3, 10, 12)
-        assert torch.equal(optical_blur(image, 0.0), image)
+        assert torch.equal(gaussian_filter(image, 0.0), image)
         torch.testing.assert_close(
-            optical_blur(torch.full((3, 10, 12), 0.4), 0.8), torch.full((3, 10, 12), 0.4)
+            gaussian_filter(torch.full((3, 10, 12), 0.4), 0.8), torch.full((3, 10, 12), 0.4)
         )
 
     def test_negative_sigma(self):
-        with pytest.raises(ValueError, match="blur_sigma"):
-            optical_blur(torch.rand(3, 4, 4), -1.0)
+        with pytest.raises(ValueError, match="sigma"):
+            gaussian_filter(torch.rand(3, 4, 4), -1.0)
+
+    @pytest.mark.parametrize("sigma", [-1.0, float("nan"), float("inf"), "1"])
+    def test_render_image_names_filter_sigma_before_rendering(self, sigma, monkeypatch):
+        scene = paper_sequence("S1T1", width=32, height=24)
+        monkeypatch.setattr(image_module, "shade", None)  # nothing may be shaded first
+        with pytest.raises(ValueError, match="filter_sigma"):
+            render_image(FrameView.of(scene, 0), supersample=1, filter_sigma=sigma)
+
+    def test_render_image_takes_the_old_blur_sigma_with_a_warning(self):
+        scene = paper_sequence("S1T1", width=32, height=24)
+        view = FrameView.of(scene, 0)
+        expected = render_image(view, supersample=1, filter_sigma=2.0)
+        with pytest.warns(DeprecationWarning, match="filter_sigma"):
+            old = render_image(view, supersample=1, blur_sigma=2.0)
+        assert torch.equal(old, expected)
+        assert not torch.equal(expected, render_image(view, supersample=1))
+        with pytest.warns(DeprecationWarning), pytest.raises(ValueError, match="not both"):
+            render_image(view, supersample=1, blur_sigma=2.0, filter_sigma=0.5)
+
+    def test_default_filter_sigma_is_the_default(self):
+        scene = paper_sequence("S1T1", width=32, height=24)
+        view = FrameView.of(scene, 0)
+        assert torch.equal(
+            render_image(view, supersample=1),
+            render_image(view, supersample=1, filter_sigma=DEFAULT_FILTER_SIGMA),
+        )
 
     def test_equals_a_two_dimensional_gaussian(self):
         image, sigma = torch.rand(3, 12, 15, dtype=torch.float64), 0.8
@@ -217,7 +245,7 @@ class TestAntialias:
         kernel = torch.exp(-(x[:, None] ** 2 + x[None, :] ** 2) / (2 * sigma**2))
         padded = F.pad(image[None], (radius,) * 4, mode="reflect").transpose(0, 1)
         expected = F.conv2d(padded, (kernel / kernel.sum())[None, None])[:, 0]
-        torch.testing.assert_close(optical_blur(image, sigma), expected, rtol=0, atol=1e-12)
+        torch.testing.assert_close(gaussian_filter(image, sigma), expected, rtol=0, atol=1e-12)
 
 
 class TestRenderedImages:
@@ -311,7 +339,7 @@ class TestShadingPaths:
         # pixel is exactly the full-image sky, every covered one the shaded surface.
         scene = paper_sequence("S2T1", width=64, height=48)
         mips = mip_textures(scene.textures, "cpu")
-        verts = scene.camera_triangles(3)
+        verts = FrameView.of(scene, 3).verts
         faces = scene.geometry.faces
         frags = rasterize(verts, faces, scene.intrinsics)
         camera_T_world = transforms.inverse(scene.camera_pose(3))
@@ -392,8 +420,9 @@ class TestGradients:
     def test_view_is_all_wall(self):
         image = self.shade_wall(torch.zeros(3, dtype=torch.float64))
         assert image.dtype == torch.float64 and image.shape == (3, 24, 32)
-        fragments = rasterize(wall_scene().camera_triangles(0, torch.float64), wall_scene().geometry.faces,
-                              wall_scene().intrinsics)  # fmt: skip
+        scene = wall_scene()
+        verts = FrameView.of(scene, 0, dtype=torch.float64).verts
+        fragments = rasterize(verts, scene.geometry.faces, scene.intrinsics)
         assert bool(fragments.covered.all())
 
     def test_gradcheck_pose_of_the_vertices(self, monkeypatch):
@@ -453,14 +482,14 @@ class TestCameraPose:
         scene = wall_scene(size=(24, 32))
         mips = mip_textures(scene.textures, "cpu")
         target = render_image(
-            FrameView.of(scene, 0, dtype=torch.float64), mips, supersample=1, blur_sigma=2.0
+            FrameView.of(scene, 0, dtype=torch.float64), mips, supersample=1, filter_sigma=2.0
         )
         offset = torch.tensor([0.0, 0.03, -0.02], dtype=torch.float64, requires_grad=True)
         optimiser = torch.optim.Adam([offset], lr=2e-3)
         for _ in range(40):
             pose = scene.camera_pose(0) + F.pad(offset[:, None], (3, 0, 0, 1))
             view = FrameView.of(scene, 0, camera_pose=pose, dtype=torch.float64)
-            image = render_image(view, mips, supersample=1, blur_sigma=2.0)
+            image = render_image(view, mips, supersample=1, filter_sigma=2.0)
             optimiser.zero_grad()
             ((image - target) ** 2).mean().backward()
             optimiser.step()
@@ -492,7 +521,9 @@ class TestSilhouettes:
             shift = torch.cat((torch.zeros(1, dtype=offset.dtype), offset))
             pose = scene.camera_pose(0) + F.pad(shift[:, None], (3, 0, 0, 1))
             view = FrameView.of(scene, 0, camera_pose=pose, dtype=torch.float64)
-            image = render_image(view, mips, supersample=1, mip_bias=-8.0, blur_sigma=0.0, silhouettes=blend)
+            image = render_image(
+                view, mips, supersample=1, mip_bias=-8.0, filter_sigma=0.0, silhouettes=blend
+            )
             return (image * weights).sum()
 
         offset = torch.tensor([0.0123, -0.0071], dtype=torch.float64, requires_grad=True)
@@ -513,7 +544,9 @@ class TestSilhouettes:
     def test_off_by_default_and_same_colours_inside(self):
         scene = self.scene()
         mips = mip_textures(scene.textures, "cpu")
-        plain = render_image(FrameView.of(scene, 0), mips, supersample=1, blur_sigma=0.0)
-        blended = render_image(FrameView.of(scene, 0), mips, supersample=1, blur_sigma=0.0, silhouettes=True)
+        plain = render_image(FrameView.of(scene, 0), mips, supersample=1, filter_sigma=0.0)
+        blended = render_image(
+            FrameView.of(scene, 0), mips, supersample=1, filter_sigma=0.0, silhouettes=True
+        )
         changed = (plain != blended).any(0)
         assert 0 < int(changed.sum()) < 0.25 * changed.numel()  # only along the panel's outline

@@ -27,7 +27,7 @@ HEIGHT = 4.0  # m, the occluder over the plane
 SUN = (0.6, 0.0, 0.8)  # the shadow falls HEIGHT · 0.6 / 0.8 = 3 m towards -x
 SPEED = 12.0  # m/s of the moving occluder along +y: 1 m a frame at 12 fps
 FPS = 12.0
-SHARP = dict(supersample=1, blur_sigma=0.0)
+SHARP = dict(supersample=1, filter_sigma=0.0)
 TRUTH = tuple(sorted(n for n in OUTPUTS - STEREO_OUTPUTS if not n.startswith("image")))
 
 

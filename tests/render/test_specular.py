@@ -23,7 +23,7 @@ from torchflow.truth import OUTPUTS, STEREO_OUTPUTS, render_pair
 from torchflow.view import FrameView
 
 SIZE = dict(width=96, height=72)
-SHARP = dict(supersample=1, blur_sigma=0.0)
+SHARP = dict(supersample=1, filter_sigma=0.0)
 TRUTH = tuple(sorted(n for n in OUTPUTS - STEREO_OUTPUTS if not n.startswith("image")))
 
 

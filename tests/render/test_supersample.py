@@ -271,7 +271,7 @@ class TestAdaptiveImage:
         scene, geometry = view.scene, view.geometry
         mips = mip_textures(scene.textures)
         filtered = box_prefiltered(mips, k)
-        image = render_image(view, mips, supersample=k, blur_sigma=0.0)
+        image = render_image(view, mips, supersample=k, filter_sigma=0.0)
         surfaces = surface_ids(geometry)
         one = shade(view.fragments(1), view.verts, view.faces, geometry.uv, geometry.face_material, filtered,
                     view.camera_T_world, view.intrinsics, scene.lighting, face_label=surfaces,
@@ -307,14 +307,14 @@ class TestAdaptiveImage:
 
     def test_close_to_full_supersampling(self):
         view = street(frame=3)
-        adaptive = render_image(view, supersample=2, blur_sigma=0.0)
-        full = render_image(view, supersample=2, supersample_mode="full", blur_sigma=0.0)
+        adaptive = render_image(view, supersample=2, filter_sigma=0.0)
+        full = render_image(view, supersample=2, supersample_mode="full", filter_sigma=0.0)
         refined = refined_pixels(view, 2)
         assert float((adaptive - full).abs().mean()) < 0.01
         # on a silhouette the two differ only by the subsamples' mip levels
         outline = FrameView.of(one_object_scene(panel()), 0)
         a, f = (
-            render_image(outline, supersample=2, supersample_mode=m, blur_sigma=0.0)
+            render_image(outline, supersample=2, supersample_mode=m, filter_sigma=0.0)
             for m in ("adaptive", "full")
         )
         on = refined_pixels(outline, 2)
@@ -354,7 +354,7 @@ class TestGradients:
     def pose_loss(self, scene, offset, weights):
         pose = scene.camera_pose(0) + F.pad(offset[:, None], (3, 0, 0, 1))
         view = FrameView.of(scene, 0, camera_pose=pose, dtype=torch.float64)
-        image = render_image(view, supersample=2, mip_bias=-8.0, blur_sigma=0.0)
+        image = render_image(view, supersample=2, mip_bias=-8.0, filter_sigma=0.0)
         return (image * weights).sum()
 
     @pytest.mark.parametrize(

@@ -1,5 +1,5 @@
 """`render_image`: the image of one frame view, supersampled, shaded, optionally silhouette-antialiased and
-optically blurred.
+band-limited by the anti-aliasing filter.
 
 Images can be supersampled k × k (k in 1, 2, 4). In the default "adaptive" mode only the pixels whose
 footprint meets a change of surface get their k × k samples, from a k× raster of those subsamples alone,
@@ -17,14 +17,19 @@ gradient, nor does which face covers it (unless `silhouettes`).
 
 from __future__ import annotations
 
+import math
+import numbers
+import warnings
+
 import torch
 import torch.nn.functional as F
 
+from torchflow.arguments import DEFAULT_SUPERSAMPLE, check_supersample
 from torchflow.caches import IdentityCache
 from torchflow.errors import UserError
 from torchflow.raster import antialias as raster_antialias
 from torchflow.raster import edge_topology
-from torchflow.render.blur import optical_blur
+from torchflow.render.filter import gaussian_filter
 from torchflow.render.shading import shade
 from torchflow.render.shadows import sun_shadow_map
 from torchflow.render.supersample import adaptive_image
@@ -33,7 +38,7 @@ from torchflow.scene.lighting import Lighting
 from torchflow.view import FrameView
 
 __all__ = [
-    "DEFAULT_BLUR_SIGMA",
+    "DEFAULT_FILTER_SIGMA",
     "DEFAULT_MIP_BIAS",
     "DEFAULT_SUPERSAMPLE",
     "DEFAULT_SUPERSAMPLE_MODE",
@@ -41,12 +46,11 @@ __all__ = [
     "render_image",
 ]
 
-DEFAULT_SUPERSAMPLE = 2
 DEFAULT_SUPERSAMPLE_MODE = "adaptive"
 SUPERSAMPLE_MODES = ("adaptive", "full")
-DEFAULT_BLUR_SIGMA = 1.0
+DEFAULT_FILTER_SIGMA = 1.0
+"""Standard deviation in final pixels of the images' Gaussian anti-aliasing filter."""
 DEFAULT_MIP_BIAS = 0.0
-SUPERSAMPLES = (1, 2, 4)
 
 _TOPOLOGIES = IdentityCache(4)  # silhouette topology of the scenes' packed meshes
 
@@ -58,10 +62,11 @@ def render_image(
     supersample: int = DEFAULT_SUPERSAMPLE,
     supersample_mode: str = DEFAULT_SUPERSAMPLE_MODE,
     lighting: Lighting | None = None,
-    blur_sigma: float = DEFAULT_BLUR_SIGMA,
+    filter_sigma: float = DEFAULT_FILTER_SIGMA,
     mip_bias: float = DEFAULT_MIP_BIAS,
     silhouettes: bool = False,
     shadow_map=None,
+    blur_sigma: float | None = None,
 ) -> torch.Tensor:
     """(3, H, W) image of one frame view, differentiable in the view's vertices.
 
@@ -83,9 +88,10 @@ def render_image(
             (docs/images.md). "full": the whole view rasterised and shaded at k× resolution. Either is
             the same at k = 1.
         lighting: the light; default the scene's `scene.lighting`.
-        blur_sigma: standard deviation in final pixels of a Gaussian applied after the k × k box
-            average (0 for none), like a camera's optical blur; it band-limits the image so that
-            sub-pixel motion resamples well (docs/images.md: NRMSE against run time).
+        filter_sigma: standard deviation in final pixels of the Gaussian anti-aliasing filter applied
+            after the k × k box average (0 for none; `torchflow.render.filter.gaussian_filter`), like a
+            camera's optical low-pass; it band-limits the image so that sub-pixel motion resamples well
+            (docs/images.md: NRMSE against run time).
         mip_bias: added to every texture mip level (> 0 is blurrier texture, less aliasing).
         silhouettes: blend colours across silhouette edges by their sub-pixel position
             (`torchflow.raster.antialias`, at the k× resolution, before the box filter), so the image is
@@ -94,6 +100,8 @@ def render_image(
             It needs the dense k× raster, so an image with silhouettes is supersampled in "full" mode.
         shadow_map: the frame's `torchflow.render.shadows.ShadowMap` when the scene's Shadows are on (made
             from the view when not given; a stereo pair's two cameras share the left one's).
+        blur_sigma: the old name of `filter_sigma`, deprecated (a DeprecationWarning); it goes in the
+            next release.
 
     Returns:
         (3, H, W) in the view's dtype, in [0, 1].
@@ -103,26 +111,53 @@ def render_image(
         >>> image = render_image(FrameView.of(scene, 0, camera_pose=pose))
         >>> ((image - target) ** 2).mean().backward()  # pose.grad: (4, 4)
     """
-    if supersample not in SUPERSAMPLES:
-        raise UserError(f"supersample must be 1, 2 or 4, got {supersample!r}")
+    check_supersample(supersample)
     if supersample_mode not in SUPERSAMPLE_MODES:
         raise UserError(f"supersample_mode must be 'adaptive' or 'full', got {supersample_mode!r}")
-    scene, device = view.scene, view.device
-    mips = mip_textures(scene.textures if textures is None else textures, device)
+    filter_sigma = _filter_sigma(filter_sigma, blur_sigma)
+    scene = view.scene
+    mips = mip_textures(scene.textures if textures is None else textures, view.device)
     light = scene.lighting if lighting is None else lighting
-    geometry = view.geometry
-    materials = scene.factors.materials
-    if not scene.factors.shadows.on:
-        shadow_map = None
-    else:
-        shadow_map = (
-            sun_shadow_map(view, lighting=light)
-            if shadow_map is None
-            else shadow_map.seen_from(view.world_T_camera)
-        )
+    shadow_map = _frame_shadow_map(view, light, shadow_map)
     if supersample > 1 and supersample_mode == "adaptive" and not silhouettes:
+        materials = scene.factors.materials
         image, _ = adaptive_image(view, mips, supersample, light, mip_bias, materials, shadow_map)
-        return optical_blur(image, blur_sigma)
+    else:
+        image = _full_image(view, mips, supersample, light, mip_bias, silhouettes, shadow_map)
+    return gaussian_filter(image, filter_sigma)
+
+
+def _filter_sigma(filter_sigma, blur_sigma) -> float:
+    """`filter_sigma`, or the deprecated `blur_sigma` when given; checked before anything is rendered."""
+    if blur_sigma is not None:
+        warnings.warn(
+            "render_image(blur_sigma=...) is deprecated: the anti-aliasing filter's width is filter_sigma",
+            DeprecationWarning,
+            stacklevel=3,
+        )
+        if filter_sigma != DEFAULT_FILTER_SIGMA:
+            raise UserError(f"give filter_sigma or the deprecated blur_sigma, not both (got {blur_sigma!r})")
+        filter_sigma = blur_sigma
+    if not isinstance(filter_sigma, numbers.Real) or not (math.isfinite(filter_sigma) and filter_sigma >= 0):
+        raise UserError(f"filter_sigma must be a finite number >= 0, got {filter_sigma!r}")
+    return filter_sigma
+
+
+def _frame_shadow_map(view: FrameView, light: Lighting, shadow_map):
+    """The view's shadow map where the scene's Shadows are on (None where off): `shadow_map` seen from the
+    view's camera, or the view's own."""
+    if not view.scene.factors.shadows.on:
+        return None
+    if shadow_map is None:
+        return sun_shadow_map(view, lighting=light)
+    return shadow_map.seen_from(view.world_T_camera)
+
+
+def _full_image(view: FrameView, mips: dict, supersample: int, light: Lighting, mip_bias: float,
+                silhouettes: bool, shadow_map) -> torch.Tensor:  # fmt: skip
+    """The (3, H, W) image before the filter from the dense raster at k = `supersample` (k = 1, "full"
+    mode, or silhouettes), each k × k block averaged."""
+    geometry = view.geometry
     # Surfaces are told apart for the uv differences by material and object together.
     label = geometry.face_material * (int(geometry.face_slot.max()) + 1 if geometry.face_slot.numel() else 1)
     label = label + geometry.face_slot
@@ -130,8 +165,9 @@ def render_image(
     intrinsics = view.intrinsics_at(supersample)
     image = shade(fragments, view.verts, view.faces, geometry.uv, geometry.face_material, mips,
                   view.camera_T_world, intrinsics, light, face_label=label, mip_bias=mip_bias,
-                  materials=materials, shadow_map=shadow_map)  # fmt: skip
+                  materials=view.scene.factors.materials, shadow_map=shadow_map)  # fmt: skip
     if silhouettes:
+        device = view.device
         topology = _TOPOLOGIES.get(
             [geometry],
             str(device),
@@ -142,4 +178,4 @@ def render_image(
         image = blended.permute(2, 0, 1)
     if supersample > 1:
         image = F.avg_pool2d(image[None], supersample)[0]
-    return optical_blur(image, blur_sigma)
+    return image

@@ -61,7 +61,7 @@ def motion_blurred_image(
             exactly `render(view, textures, **image_options)`.
         render: the function that renders each sub-frame view (`render_image` or one with the same
             arguments).
-        image_options: keyword arguments of `render` (supersample, lighting, blur_sigma, ...), the same
+        image_options: keyword arguments of `render` (supersample, lighting, filter_sigma, ...), the same
             for every sub-frame.
 
     Returns:
@@ -109,8 +109,7 @@ def shutter_displacement(view: FrameView, shutter: float) -> float:
             f"shutter must be a number in [0, 1], a fraction of the frame period, got {shutter!r}"
         )
     fragments = view.fragments()
-    slot = fragments.object_id[0]
-    surface = slot >= 0
+    surface = fragments.covered[0]
     if shutter == 0 or not bool(surface.any()):
         return 0.0
     depth = fragments.depth[0].detach()  # a count, not a differentiable value
@@ -120,9 +119,9 @@ def shutter_displacement(view: FrameView, shutter: float) -> float:
     z = depth.reshape(-1).index_select(0, pixels)
     points = (rx.repeat(cam.height).index_select(0, pixels) * z,
               ry.repeat_interleave(cam.width).index_select(0, pixels) * z, z)  # fmt: skip
-    slots = slot.reshape(-1).index_select(0, pixels)
     # one motion for every point when no object moves of its own
     groups = range(len(view.scene.objects)) if view.scene.moving_objects else (None,)
+    slots = view.object_slots().reshape(-1).index_select(0, pixels) if view.scene.moving_objects else None
     u0, v0 = _project(points, cam)
     path = torch.zeros_like(z)
     for end in (-shutter / 2, shutter / 2):

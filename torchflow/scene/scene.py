@@ -1,9 +1,9 @@
 """The scene model: rigid objects on trajectories, a camera rig, frame rate, textures and light.
 
 A scene describes what exists and how it moves; it holds no rasterisation code. The renderer reads it
-at a frame through `camera_triangles`, which composes every transform in float64 relative to the
-camera before anything is cast to the render dtype, so a scene 100 km from the origin renders as well
-as one at the origin.
+at a frame through `torchflow.view.FrameView.of`, which composes every transform in float64 relative to
+the camera before anything is cast to the render dtype, so a scene 100 km from the origin renders as
+well as one at the origin.
 """
 
 from __future__ import annotations
@@ -195,10 +195,6 @@ class Scene:
         """(O, 4, 4) float64 camera_T_object of every object at a frame (real-valued too), in float64."""
         camera_T_world = transforms.inverse(self.camera_pose(frame))
         return camera_T_world @ self.object_poses(frame)
-
-    def camera_triangles(self, frame: float, dtype=torch.float32, device=None) -> torch.Tensor:
-        """(V, 3) camera-space vertices of the whole scene at a frame, composed in float64 then cast."""
-        return self.geometry.to_camera(self.camera_T_objects(frame)).to(dtype=dtype, device=device)
 
     def world_triangles(self, frame: float):
         """World-space geometry at a frame (real-valued too, `time`), as plain tensors for checking with

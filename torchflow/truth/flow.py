@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import torch
 
+from torchflow.errors import UserError
 from torchflow.raster import Fragments
 from torchflow.scene import transforms
 from torchflow.truth.occlusion import occluded
@@ -71,11 +72,12 @@ def point_flow(
     *,
     moved: bool = False,
     face_solid: torch.Tensor | None = None,
+    face_slot: torch.Tensor | None = None,
 ):
     """Flow of the visible points of one view under rigid motions, with the occlusion mask.
 
     Args:
-        fragments: Fragments of the source view (B = 1), whose `object_id` holds each pixel's object slot.
+        fragments: Fragments of the source view (B = 1).
         motion: (O, 4, 4) float64 camera_dst_T_camera_src per object slot, or (1, 4, 4) for all.
         intrinsics: the camera (same for both views).
         near: near plane; moved points with z < near are "behind the camera", and only surfaces in front
@@ -86,46 +88,22 @@ def point_flow(
         moved: also return the moved points X' (for scene flow and disparity at the destination).
         face_solid: (F,) int64 closed-surface ids of the destination view's faces (`FrameView.face_solid`),
             or None; the occlusion test then skips the back faces it proves hide nothing (same mask).
+        face_slot: (F,) int64 object slot of each face of the source view (`FrameView.face_slot`): which
+            entry of `motion` moves it; needed when `motion` has more than one entry.
 
     Returns:
         (flow (2, H, W), mask (H, W) uint8 or None), and with `moved` a third entry (x', y', z'), the
         moved points' destination-camera coordinates, each (H, W) (meaningless where no surface).
     """
-    depth = fragments.depth[0]
-    dtype, device = depth.dtype, depth.device
-    height, width = depth.shape
-    slot = fragments.object_id[0]
-    surface = slot >= 0
-    rx, ry = intrinsics.pixel_rays(dtype, device)
-    z = torch.where(surface, depth, 1.0)
-    point = (rx[None, :] * z, ry[:, None] * z, z)  # x, y, z each H×W
-
-    x1, y1, z1 = _apply_rigid(motion[0].to(dtype=dtype, device=device), point)
-    if motion.shape[0] > 1:
-        flat_slot = slot.reshape(-1)
-        flat_point = [p.reshape(-1) for p in point]
-        for k in range(1, motion.shape[0]):
-            pixels = (flat_slot == k).nonzero().view(-1)
-            if pixels.numel():
-                part = _apply_rigid(
-                    motion[k].to(dtype=dtype, device=device), [p.index_select(0, pixels) for p in flat_point]
-                )
-                for whole, values in zip((x1, y1, z1), part, strict=True):
-                    whole.view(-1).index_copy_(0, pixels, values)
-
+    if motion.shape[0] > 1 and face_slot is None:
+        raise UserError(f"face_slot is needed to move points by one of {motion.shape[0]} object motions")
+    surface = fragments.face_id[0] >= 0
+    point = _visible_points(fragments.depth[0], surface, intrinsics)
+    slot = _pixel_slots(fragments, face_slot) if motion.shape[0] > 1 else None
+    x1, y1, z1 = _moved_points(point, motion, slot)
     behind = surface & (z1 < near)
-    safe_z1 = torch.where(behind | ~surface, 1.0, z1)
-    # fx · x / z + cx, evaluated in this order, in place (each pass over H×W is memory-bound).
-    u1 = torch.mul(x1, intrinsics.fx).div_(safe_z1).add_(intrinsics.cx)
-    v1 = torch.mul(y1, intrinsics.fy).div_(safe_z1).add_(intrinsics.cy)
-    # Subtract the projection of the unmoved point rather than the pixel centre: the two differ only by
-    # the rounding of X, which then cancels, and an identity motion gives exactly zero flow.
-    u0 = torch.mul(point[0], intrinsics.fx).div_(point[2]).add_(intrinsics.cx)
-    v0 = torch.mul(point[1], intrinsics.fy).div_(point[2]).add_(intrinsics.cy)
-    flow = torch.empty((2, height, width), dtype=dtype, device=device)
-    torch.sub(u1, u0, out=flow[0])
-    torch.sub(v1, v0, out=flow[1])
-
+    u1, v1, flow = _projected_flow(point, (x1, y1, z1), surface, behind, intrinsics)
+    height, width = surface.shape
     inside = (u1 >= 0) & (u1 < width) & (v1 >= 0) & (v1 < height)
     extra = ((x1, y1, z1),) if moved else ()
     if fragments_dst is None:
@@ -146,6 +124,62 @@ def point_flow(
         near=near,
         face_solid=face_solid,
     )
+    mask = _mask_codes(surface, behind, inside, hidden)
+    return flow.masked_fill_(mask != MASK_VALID, float("nan")), mask, *extra
+
+
+def _visible_points(depth: torch.Tensor, surface: torch.Tensor, intrinsics):
+    """(x, y, z), each (H, W): the visible point z · (rx, ry, 1) of every pixel centre (z = 1 on sky)."""
+    rx, ry = intrinsics.pixel_rays(depth.dtype, depth.device)
+    z = torch.where(surface, depth, 1.0)
+    return (rx[None, :] * z, ry[:, None] * z, z)
+
+
+def _pixel_slots(fragments: Fragments, face_slot: torch.Tensor) -> torch.Tensor:
+    """(H, W) int64 object slot of the face seen at each pixel centre, -1 where no surface."""
+    face_id = fragments.face_id[0]
+    table = torch.cat((face_slot.new_full((1,), -1), face_slot.to(face_id.device)))
+    return table.index_select(0, (face_id + 1).view(-1)).view(face_id.shape)
+
+
+def _moved_points(point, motion: torch.Tensor, slot: torch.Tensor | None):
+    """The points (x, y, z) moved by motion[0], or by motion[slot] per pixel where `slot` is given."""
+    dtype, device = point[2].dtype, point[2].device
+    x1, y1, z1 = _apply_rigid(motion[0].to(dtype=dtype, device=device), point)
+    if slot is not None:
+        flat_slot = slot.reshape(-1)
+        flat_point = [p.reshape(-1) for p in point]
+        for k in range(1, motion.shape[0]):
+            pixels = (flat_slot == k).nonzero().view(-1)
+            if pixels.numel():
+                part = _apply_rigid(
+                    motion[k].to(dtype=dtype, device=device), [p.index_select(0, pixels) for p in flat_point]
+                )
+                for whole, values in zip((x1, y1, z1), part, strict=True):
+                    whole.view(-1).index_copy_(0, pixels, values)
+    return x1, y1, z1
+
+
+def _projected_flow(point, moved, surface, behind, intrinsics):
+    """(u', v', flow (2, H, W)): the projection of the moved points and its difference to the projection
+    of the unmoved ones."""
+    x1, y1, z1 = moved
+    safe_z1 = torch.where(behind | ~surface, 1.0, z1)
+    # fx · x / z + cx, evaluated in this order, in place (each pass over H×W is memory-bound).
+    u1 = torch.mul(x1, intrinsics.fx).div_(safe_z1).add_(intrinsics.cx)
+    v1 = torch.mul(y1, intrinsics.fy).div_(safe_z1).add_(intrinsics.cy)
+    # Subtract the projection of the unmoved point rather than the pixel centre: the two differ only by
+    # the rounding of X, which then cancels, and an identity motion gives exactly zero flow.
+    u0 = torch.mul(point[0], intrinsics.fx).div_(point[2]).add_(intrinsics.cx)
+    v0 = torch.mul(point[1], intrinsics.fy).div_(point[2]).add_(intrinsics.cy)
+    flow = torch.empty((2, *surface.shape), dtype=u1.dtype, device=u1.device)
+    torch.sub(u1, u0, out=flow[0])
+    torch.sub(v1, v0, out=flow[1])
+    return u1, v1, flow
+
+
+def _mask_codes(surface, behind, inside, hidden) -> torch.Tensor:
+    """(H, W) uint8 mask codes (the module docstring) from the four disjoint cases."""
     # The four cases are disjoint (occluded points are candidates), so the codes add up; uint8
     # arithmetic on the bool masks is much cheaper than masked writes.
     sky = ~surface
@@ -154,7 +188,7 @@ def point_flow(
     mask.add_(leaves.view(torch.uint8), alpha=MASK_LEAVES)
     mask.add_(hidden.view(torch.uint8), alpha=MASK_OCCLUDED)
     mask.add_(behind.view(torch.uint8), alpha=MASK_BEHIND)
-    return flow.masked_fill_(mask != MASK_VALID, float("nan")), mask, *extra
+    return mask
 
 
 def _apply_rigid(pose: torch.Tensor, points) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:

@@ -1,4 +1,7 @@
-"""The optical blur of image formation (and of augmentation's blur): a separable Gaussian low-pass."""
+"""The anti-aliasing filter of image formation: a separable Gaussian low-pass (also augmentation's).
+
+"Filter" here is the band-limiting of an image, like a camera's optical low-pass; "blur" in torchflow
+means only the shutter's motion blur (`torchflow.render.motion_blur`)."""
 
 from __future__ import annotations
 
@@ -9,19 +12,19 @@ import torch.nn.functional as F
 
 from torchflow.errors import UserError
 
-__all__ = ["optical_blur"]
+__all__ = ["gaussian_filter"]
 
 
-def optical_blur(image: torch.Tensor, sigma: float, border: str = "reflect") -> torch.Tensor:
+def gaussian_filter(image: torch.Tensor, sigma: float, border: str = "reflect") -> torch.Tensor:
     """Gaussian low-pass of a (C, H, W) image with standard deviation `sigma` pixels, radius ceil(3 sigma).
 
     Separable; the taps are summed as shifted slices (one multiply-add per tap), several times faster on
-    CPU than a depthwise conv2d at these sizes. `border` is "reflect" (the image formation's optical blur)
-    or "replicate" (augmentation's, which also works on images smaller than the kernel); sigma = 0
-    returns the image.
+    CPU than a depthwise conv2d at these sizes. `border` is "reflect" (the image formation's filter) or
+    "replicate" (augmentation's, which also works on images smaller than the kernel); sigma = 0 returns
+    the image.
     """
     if sigma < 0 or not math.isfinite(sigma):
-        raise UserError(f"blur_sigma must be a finite number >= 0, got {sigma!r}")
+        raise UserError(f"sigma must be a finite number >= 0, got {sigma!r}")
     if border not in ("reflect", "replicate"):
         raise UserError(f"border must be 'reflect' or 'replicate', got {border!r}")
     if sigma == 0:
