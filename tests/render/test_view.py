@@ -113,12 +113,22 @@ class TestRasterCache:
 
 def test_clearing_every_cache_between_two_renders_changes_no_result():
     """Textures, atlases, mip pyramids, prefiltered textures, surfaces, siblings, topology and shading tables
-    are all rebuilt after `clear_caches()`: a pair renders to the same bits."""
-    scene = paper_sequence("complex-S1T1", width=64, height=48)
+    are all rebuilt after `clear_caches()`: a pair renders to the same bits, of the same scene and of the
+    same scene built again (its procedural textures and meshes made anew)."""
+    scene = paper_sequence("complex-S1T1", width=48, height=36)
     outputs = ("flow", "mask", "image1", "image2", "depth", "object_id", "flow_backward")
     first = render_pair(scene, 2, outputs=outputs)
     clear_caches()
     second = render_pair(scene, 2, outputs=outputs)
+    clear_caches()
+    rebuilt = paper_sequence("complex-S1T1", width=48, height=36)
+    assert all(rebuilt.textures[m] is not t for m, t in scene.textures.items())  # the memo was emptied
+    third = render_pair(rebuilt, 2, outputs=outputs)
+    assert_same(first, second, outputs)
+    assert_same(first, third, outputs)
+
+
+def assert_same(first: dict, second: dict, outputs) -> None:
     for name in outputs:
         a, b = first[name], second[name]
         assert a.dtype == b.dtype and a.shape == b.shape

@@ -26,12 +26,12 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from functools import lru_cache
 from numbers import Integral
 
 import torch
 import torch.nn.functional as F
 
+from torchflow.caches import memoize
 from torchflow.errors import UserError
 from torchflow.scene.materials import FACADES, PAINTS, Material
 from torchflow.scene.procedural import (
@@ -143,7 +143,7 @@ def road_texture(level: int, seed: int = 0, *, markings: bool = True) -> Texture
     return _road(_check_level(level), seed, bool(markings))
 
 
-@lru_cache(maxsize=8, typed=True)
+@memoize(maxsize=8, typed=True)
 def _road(level: int, seed: int, markings: bool) -> Texture:
     relief, tint, paint = _road_layers(seed)
     value = _ASPHALT + relief * _ROAD_GAIN[level]
@@ -153,7 +153,7 @@ def _road(level: int, seed: int, markings: bool) -> Texture:
     return _finish(image, (ROAD_TILE_LENGTH, ROAD_WIDTH))
 
 
-@lru_cache(maxsize=2, typed=True)
+@memoize(maxsize=2, typed=True)
 def _road_layers(seed: int) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
     """What T1-T4 share, (H, W) each: zero-mean asphalt relief, red/blue tint, lane-marking paint cover."""
     size = (1024, 1024)  # rows across the road, columns along it
@@ -179,7 +179,7 @@ def road_contrasts(seed: int = 0, *, markings: bool = True) -> list[float]:
     return [rms_contrast(road_texture(level, seed, markings=markings).image) for level in ROAD_LEVELS]
 
 
-@lru_cache(maxsize=8, typed=True)
+@memoize(maxsize=8, typed=True)
 def sidewalk_texture(seed: int = 0) -> Texture:
     """Concrete paving slabs of 0.5 m × 0.5 m with 1.2 cm dark joints, each slab of its own shade, with
     stains and grain; 512 × 512 texels over 4 m × 4 m (7.8 mm texels)."""
@@ -196,7 +196,7 @@ def sidewalk_texture(seed: int = 0) -> Texture:
     return _finish(blend(image, (0.30, 0.29, 0.27), joints * 0.9), (metres, metres))
 
 
-@lru_cache(maxsize=8, typed=True)
+@memoize(maxsize=8, typed=True)
 def kerb_texture(seed: int = 0) -> Texture:
     """Speckled grey granite kerbstones 1 m long with mortar joints; 512 × 64 texels over 2 m × 0.25 m.
 
@@ -236,7 +236,7 @@ _WINDOWS = (  # glass reflecting sky, dark glass, lit rooms, curtains
 )
 
 
-@lru_cache(maxsize=32, typed=True)
+@memoize(maxsize=32, typed=True)
 def facade_texture(seed: int = 0, variant: int = 0) -> Texture:
     """A building facade: a 4 × 4 grid of framed windows with sills in a plaster or brick wall.
 
@@ -311,7 +311,7 @@ _PAINTS = (
 )
 
 
-@lru_cache(maxsize=16, typed=True)
+@memoize(maxsize=16, typed=True)
 def paint_texture(seed: int = 0, variant: int = 0) -> Texture:
     """Car paint: a solid colour (by variant) with soft horizontal reflection streaks, road dirt and
     metallic flake; 256 × 128 texels over 2 m × 1 m."""
@@ -323,7 +323,7 @@ def paint_texture(seed: int = 0, variant: int = 0) -> Texture:
     return _finish(image, (2.0, 1.0))
 
 
-@lru_cache(maxsize=8, typed=True)
+@memoize(maxsize=8, typed=True)
 def glass_texture(seed: int = 0) -> Texture:
     """Tinted car glass: dark blue-grey, lighter towards the top (sky reflection) over the first metre
     of uv[1] and darker again over the second (so the tile wraps without a step), with diagonal
@@ -341,7 +341,7 @@ def glass_texture(seed: int = 0) -> Texture:
     return _finish(tinted_grey(value, (0.16, 0.2, 0.25)), metres)
 
 
-@lru_cache(maxsize=1, typed=True)
+@memoize(maxsize=1, typed=True)
 def tyre_texture() -> Texture:
     """Tyre rubber, one constant colour: the wheels (`primitives.prism`) carry no uv, so any pattern
     would be sampled at uv = 0 anyway. 4 × 4 texels over 1 m × 1 m."""

@@ -9,10 +9,10 @@ y in [-3.5, 0], the opposite lane y in [0, 3.5].
 from __future__ import annotations
 
 from dataclasses import dataclass
-from functools import lru_cache
 
 import torch
 
+from torchflow.caches import memoize
 from torchflow.errors import UserError
 from torchflow.scene import primitives
 from torchflow.scene.classes import SemanticClass
@@ -108,7 +108,7 @@ def street(layout: StreetLayout = StreetLayout(), seed: int = 0) -> Mesh:
 _GROUND_PARTS = 11  # road, 2 × 2 × (sidewalk, kerb), 2 cross-road halves
 
 
-@lru_cache(maxsize=8)
+@memoize(maxsize=8)
 def _ground(lay: StreetLayout) -> Mesh:
     """The road, sidewalks, kerbs and cross road of a layout (the same for every building seed)."""
     x_start, x_end = -5.0, lay.length - 5.0
