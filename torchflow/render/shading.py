@@ -82,32 +82,8 @@ def shade(
             return sky_image(intrinsics, camera_T_world, lighting, device, dtype)
     face1 = (fragments.face_id[0] + 1).view(-1).to(torch.int32)  # 0: no surface
     bary = fragments.bary[0].permute(2, 0, 1).reshape(3, -1)  # the rasteriser's planar storage; 0 if empty
-    on_device = face_material.to(device)
-    atlas = texture_atlas(textures, device)
-    face_slot = atlas.slots_of(on_device, strict=False)
-    if face_slot.numel() and int(face_slot.min()) < 0:  # only the visible faces need a texture
-        seen = torch.zeros(face_slot.shape[0] + 1, dtype=torch.bool, device=device)
-        seen.index_fill_(0, face1.long(), True)
-        visible = seen[1:].nonzero().view(-1)
-        check_slots(face_slot.index_select(0, visible), on_device.index_select(0, visible))
-
-    def per_pixel(table: torch.Tensor, empty) -> torch.Tensor:
-        """(P,) values of a per-face (F,) table at every pixel, `empty` where no surface."""
-        return torch.cat((table.new_full((1,), empty), table)).index_select(0, face1)
-
-    # uv at every pixel, differentiable in the vertices through the barycentrics
-    face_uv = uv.to(device=device, dtype=dtype)[faces]  # F × 3 corners × 2
-    u = v = None
-    for k in range(3):
-        du, dv = (per_pixel(face_uv[:, k, c], 0.0) * bary[k] for c in range(2))
-        u, v = (du, dv) if u is None else (u + du, v + dv)
-    if pixel_label is None:
-        label = on_device if face_label is None else face_label.to(device)
-        pixel_label = per_pixel(label, -1).view(height, width)
-    slots = per_pixel(torch.where(face_slot >= 0, face_slot, 0), 0)
-    per_metre = atlas.texels_per_metre.to(dtype)
-    texels_u, texels_v = (per_metre[:, c].index_select(0, slots).view(height, width) for c in range(2))
-    level = mip_level(u.view(height, width), v.view(height, width), pixel_label, texels_u, texels_v, mip_bias)
+    pixels = _PixelFaces(face1, bary, (height, width))
+    texture = _texture_colour(pixels, uv, faces, face_material, textures, face_label, pixel_label, mip_bias)
 
     # Flat Lambertian shading per face, with the normal turned towards the camera.
     normal = face_normals(verts_cam, faces)
@@ -117,18 +93,59 @@ def shade(
     if materials.on or shadow_map is not None:
         rx, ry = intrinsics.pixel_rays(dtype, device)
         rx, ry = rx.expand(height, width).reshape(-1), ry[:, None].expand(height, width).reshape(-1)
-        texture = atlas.sample_planar(slots, u, v, level.view(-1))
         colour = factor_colour(texture, face1, bary, rx, ry, verts_cam, faces, normal, sun_cam, face_material,
                                lighting, materials, shadow_map)  # fmt: skip
     else:
         face_light = (lighting.ambient + lighting.sun * (normal @ sun_cam).clamp(min=0)).to(dtype)
-        colour = atlas.sample_planar(slots, u, v, level.view(-1)) * per_pixel(face_light, 0.0)
+        colour = texture * pixels.per_pixel(face_light, 0.0)
     image = colour.clamp_(0, 1).view(3, height, width)
     if open_rows.numel():  # the sky, computed only over the rows that show some
         r0, r1 = int(open_rows[0]), int(open_rows[-1]) + 1
         sky = sky_image(intrinsics, camera_T_world, lighting, device, dtype, rows=(r0, r1))
         image[:, r0:r1] = torch.where(covered[r0:r1], image[:, r0:r1], sky)
     return image
+
+
+class _PixelFaces:
+    """The visible face of every pixel of one view, as `shade` reads it: face1 (P,) int32 face + 1 (0: no
+    surface), bary (3, P) its barycentrics (0 where none), and the image size (H, W)."""
+
+    def __init__(self, face1: torch.Tensor, bary: torch.Tensor, size: tuple[int, int]):
+        self.face1, self.bary, self.size = face1, bary, size
+
+    def per_pixel(self, table: torch.Tensor, empty) -> torch.Tensor:
+        """(P,) values of a per-face (F,) table at every pixel, `empty` where no surface."""
+        return torch.cat((table.new_full((1,), empty), table)).index_select(0, self.face1)
+
+
+def _texture_colour(pixels: _PixelFaces, uv, faces, face_material, textures: dict, face_label, pixel_label,
+                    mip_bias: float) -> torch.Tensor:  # fmt: skip
+    """(3, P) texture colour of every pixel: uv from the barycentrics, a mip level from the uv steps to the
+    neighbouring pixels on the same surface (`mip_level`), trilinear lookups in the atlas."""
+    device, dtype = pixels.bary.device, pixels.bary.dtype
+    height, width = pixels.size
+    on_device = face_material.to(device)
+    atlas = texture_atlas(textures, device)
+    face_slot = atlas.slots_of(on_device, strict=False)
+    if face_slot.numel() and int(face_slot.min()) < 0:  # only the visible faces need a texture
+        seen = torch.zeros(face_slot.shape[0] + 1, dtype=torch.bool, device=device)
+        seen.index_fill_(0, pixels.face1.long(), True)
+        visible = seen[1:].nonzero().view(-1)
+        check_slots(face_slot.index_select(0, visible), on_device.index_select(0, visible))
+    # uv at every pixel, differentiable in the vertices through the barycentrics
+    face_uv = uv.to(device=device, dtype=dtype)[faces]  # F × 3 corners × 2
+    u = v = None
+    for k in range(3):
+        du, dv = (pixels.per_pixel(face_uv[:, k, c], 0.0) * pixels.bary[k] for c in range(2))
+        u, v = (du, dv) if u is None else (u + du, v + dv)
+    if pixel_label is None:
+        label = on_device if face_label is None else face_label.to(device)
+        pixel_label = pixels.per_pixel(label, -1).view(height, width)
+    slots = pixels.per_pixel(torch.where(face_slot >= 0, face_slot, 0), 0)
+    per_metre = atlas.texels_per_metre.to(dtype)
+    texels_u, texels_v = (per_metre[:, c].index_select(0, slots).view(height, width) for c in range(2))
+    level = mip_level(u.view(height, width), v.view(height, width), pixel_label, texels_u, texels_v, mip_bias)
+    return atlas.sample_planar(slots, u, v, level.view(-1))
 
 
 def face_normals(verts_cam: torch.Tensor, faces: torch.Tensor) -> torch.Tensor:

@@ -18,6 +18,8 @@ import torch.nn.functional as F
 from torchflow.caches import IdentityCache
 from torchflow.errors import UserError
 
+__all__ = ["MipTexture", "TextureAtlas", "check_slots", "mip_level", "mip_textures", "texture_atlas"]
+
 SAMPLE_BLOCK = 1 << 17  # points per block of texture sampling (see TextureAtlas.sample_planar)
 
 

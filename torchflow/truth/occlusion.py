@@ -98,24 +98,42 @@ def occluded(
         (H, W) bool, False outside `candidates`.
     """
     height, width = fragments_dst.face_id.shape[1:]
-    size = height * width
     candidates = candidates.reshape(-1)
-    u, v, z, own = (t.reshape(-1) for t in (u, v, z, face_src))
+    points = tuple(t.reshape(-1) for t in (u, v, z))
+    own = face_src.reshape(-1)
     xyz = tuple(verts_dst.detach()[:, k].to(torch.float64).contiguous() for k in range(3))
     corners = tuple(faces[:, k].contiguous() for k in range(3))
-    planes = FacePlanes(xyz, corners, intrinsics)
     # For candidates (0 <= u < W, 0 <= v < H) truncation is floor; other pixels only need a safe index.
-    pixel = v.int().clamp_(0, height - 1).mul_(width).add_(u.int().clamp_(0, width - 1))
-    owner = _owners(planes, fragments_dst.face_id[0].reshape(-1), pixel, u, v, z, candidates, tolerance)
+    pixel = points[1].int().clamp_(0, height - 1).mul_(width).add_(points[0].int().clamp_(0, width - 1))
+    seen = fragments_dst.face_id[0]
+    pairs = _searched_pairs(xyz, corners, intrinsics, seen, pixel, points, candidates, tolerance, near,
+                            face_solid, max_faces, max_pairs)  # fmt: skip
+    hidden = torch.zeros(height * width, dtype=torch.bool, device=z.device)
+    for face, pair_pixel, *bound in _gathered(pairs, max_pairs):
+        for pair, point in _points_of(pair_pixel.long(), pixel, candidates, max_pairs):
+            _hide(hidden, face.index_select(0, pair), [t.index_select(0, pair) for t in bound], point, points,
+                  own, xyz, corners, intrinsics, tolerance, near)  # fmt: skip
+    return hidden.view(height, width)
+
+
+def _searched_pairs(xyz, corners, intrinsics, seen, pixel, points, candidates, tolerance, near, face_solid,
+                    max_faces, max_pairs):  # fmt: skip
+    """The (face, pixel) pairs of `occluders.candidate_pairs` in which a face may hide a point: the
+    pixels' depth limits and plane owners from the points landing in them, and the search; `seen`: the
+    (H, W) face ids of the destination view."""
+    u, v, z = points
+    planes = FacePlanes(xyz, corners, intrinsics)
+    owner = _owners(planes, seen.reshape(-1), pixel, u, v, z, candidates, tolerance)
     # The depth limit z (1 - tolerance) of the farthest point of each pixel (0 where none).
-    limit = torch.zeros(size, dtype=z.dtype, device=z.device)
+    limit = torch.zeros(seen.numel(), dtype=z.dtype, device=z.device)
     limit.scatter_reduce_(0, pixel, z * candidates, "amax").mul_(1 - tolerance)
     # A point not behind its plane by more than tolerance / 4 is hidden by nothing whose 1/z is at most
     # `behind` times its plane's: (1 - tolerance / 4) over the rule's (1 - tolerance).
     behind = (1 - tolerance / 4) / (1 - tolerance)
-    grid = (limit.view(height, width), owner.view(height, width))
+    shape = seen.shape
+    grid = (limit.view(shape), owner.view(shape))
     skip = solid_back_faces(xyz, corners, face_solid, near)
-    pairs = candidate_pairs(
+    return candidate_pairs(
         xyz,
         corners,
         planes,
@@ -128,27 +146,24 @@ def occluded(
         max_items=max_pairs,
     )
 
-    hidden = torch.zeros(size, dtype=torch.bool, device=z.device)
-    for face, pair_pixel, *bound in _gathered(pairs, max_pairs):
-        for pair, point in _points_of(pair_pixel.long(), pixel, candidates, max_pairs):
-            # The face's depth bound at the point itself ends most pairs (a face beside the point's own
-            # in its plane) without a ray test.
-            pu, pv, pz = (t.index_select(0, point).to(torch.float64) for t in (u, v, z))
-            a, b, c, cap = (t.index_select(0, pair) for t in bound)
-            pair_face = face.index_select(0, pair)
-            keep = torch.minimum(a.mul_(pu).add_(b.mul_(pv)).add_(c), cap).mul_(pz) > (1 - SLACK) / (
-                1 - tolerance
-            )
-            keep &= (pair_face != own.index_select(0, point)) & ~hidden.index_select(0, point)
-            keep = keep.nonzero().view(-1)
-            if keep.numel() == 0:
-                continue
-            point, pair_face = point.index_select(0, keep), pair_face.index_select(0, keep)
-            pu, pv, pz = (t.index_select(0, keep) for t in (pu, pv, pz))
-            depth, inside = _ray_hits(xyz, corners, pair_face, pu, pv, intrinsics, margin=EDGE_MARGIN)
-            hit = inside & (depth >= near) & (depth < pz * (1 - tolerance))
-            hidden.index_fill_(0, point.masked_select(hit), True)
-    return hidden.view(height, width)
+
+def _hide(hidden, pair_face, bound, point, points, own, xyz, corners, intrinsics, tolerance, near) -> None:
+    """Mark in `hidden` the points that the faces `pair_face` of their (face, point) pairs hide (the rule of
+    the module docstring), with `bound` (a, b, c, cap) each face's depth bound over the point's pixel."""
+    # The face's depth bound at the point itself ends most pairs (a face beside the point's own in its
+    # plane) without a ray test.
+    pu, pv, pz = (t.index_select(0, point).to(torch.float64) for t in points)
+    a, b, c, cap = bound
+    keep = torch.minimum(a.mul_(pu).add_(b.mul_(pv)).add_(c), cap).mul_(pz) > (1 - SLACK) / (1 - tolerance)
+    keep &= (pair_face != own.index_select(0, point)) & ~hidden.index_select(0, point)
+    keep = keep.nonzero().view(-1)
+    if keep.numel() == 0:
+        return
+    point, pair_face = point.index_select(0, keep), pair_face.index_select(0, keep)
+    pu, pv, pz = (t.index_select(0, keep) for t in (pu, pv, pz))
+    depth, inside = _ray_hits(xyz, corners, pair_face, pu, pv, intrinsics, margin=EDGE_MARGIN)
+    hit = inside & (depth >= near) & (depth < pz * (1 - tolerance))
+    hidden.index_fill_(0, point.masked_select(hit), True)
 
 
 def _owners(planes: FacePlanes, seen, pixel, u, v, z, candidates, tolerance) -> torch.Tensor:
