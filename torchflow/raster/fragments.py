@@ -19,8 +19,10 @@ class Fragments:
     Attributes:
         face_id: (B, H, W) int64. face_id[b, j, i] = f, the index into `faces` of the face visible at the
             pixel centre; -1 where no surface covers the centre.
-        object_id: (B, H, W) int64. The visible face's entry of `face_object`; 0 on every covered pixel
-            when no `face_object` was given; -1 where no surface.
+        object_id: (B, H, W) int64. The object id of the visible face: its entry of `rasterize`'s
+            `face_object` (a `torchflow.view.FrameView` passes the scene's `SceneObject.object_id`s, so
+            a view's Fragments hold object ids, never slots); 0 on every covered pixel when no
+            `face_object` was given; -1 where no surface.
         depth: (B, H, W), the dtype of the vertices. Camera-space z of the visible point (not the distance
             along the ray); +inf where no surface. Differentiable in the vertices.
         bary: (B, H, W, 3), the dtype of the vertices. Perspective-correct barycentric coordinates of the
