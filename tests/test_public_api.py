@@ -29,6 +29,12 @@ SCENE_MODEL = (
     "Keyframes", "CameraAxes", "Trajectory", "load_scene", "SceneFileError",
 )  # fmt: skip
 
+# The names of torchflow.truth: the table of outputs and its sets are those of torchflow.truth.outputs.
+TRUTH = (
+    "DEFAULT_OUTPUTS", "IMAGE_OUTPUTS", "MOTION_3D_OUTPUTS", "OUTPUTS", "STEREO_OUTPUTS", "TABLE", "Output",
+    "PairOptions", "check_outputs", "render_pair", "render_sequence",
+)  # fmt: skip
+
 
 @pytest.mark.parametrize("name", NAMES)
 def test_name_is_exported(name):
@@ -50,6 +56,15 @@ def test_submodules_are_attributes_after_a_bare_import(module, member):
 @pytest.mark.parametrize("name", SCENE_MODEL)
 def test_scene_exports_its_model(name):
     assert name in torchflow.scene.__all__ and hasattr(torchflow.scene, name)
+
+
+@pytest.mark.parametrize("name", TRUTH)
+def test_truth_exports_its_names(name):
+    from torchflow.truth import outputs
+
+    assert name in torchflow.truth.__all__ and hasattr(torchflow.truth, name)
+    if hasattr(outputs, name):
+        assert getattr(torchflow.truth, name) is getattr(outputs, name)
 
 
 def test_version_is_the_package_metadata():

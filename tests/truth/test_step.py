@@ -150,9 +150,10 @@ class TestStep:
 
     def test_step_past_the_last_frame(self):
         scene = paper_sequence("S4T1", width=32, height=24)  # 10 frames
-        with pytest.raises(UserError, match="step 10 passes the last frame 9"):
+        message = r"step 10 passes the last frame \(10 frames of scene 'S4T1'.*choose step <= 9"
+        with pytest.raises(UserError, match=message):
             render_pair(scene, 0, step=10)
-        with pytest.raises(UserError, match=r"frame must be an int in \[0, 6\] .* step 3, got 7"):
+        with pytest.raises(UserError, match=r"frame must be an int in \[0, 6\] .* step 3\), got 7"):
             render_pair(scene, 7, step=3)
         render_pair(scene, 6, step=3, outputs=("flow",))
         with pytest.raises(UserError, match="step"):

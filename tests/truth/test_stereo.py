@@ -126,7 +126,7 @@ class TestDisparity:
             0,
             outputs=("image1", "image_right1", "disparity", "disparity_valid"),
             supersample=1,
-            blur_sigma=0.0,
+            filter_sigma=0.0,
         )
         d = CAM.fx * BASELINE / 6.0  # 10 px: an integer shift of the texture between the two cameras
         shift = round(d)

@@ -11,17 +11,21 @@ from torchflow.truth.flow import (
     point_flow,
 )
 from torchflow.truth.occlusion import occluded, ray_triangle
-from torchflow.truth.pair import (
-    DEFAULT_OUTPUTS,
+from torchflow.truth.outputs import (
+    IMAGE_OUTPUTS,
     MOTION_3D_OUTPUTS,
     OUTPUTS,
     STEREO_OUTPUTS,
-    render_pair,
-    render_sequence,
+    TABLE,
+    Output,
+    check_outputs,
 )
+from torchflow.truth.pair import DEFAULT_OUTPUTS, render_pair, render_sequence
+from torchflow.truth.request import PairOptions
 
 __all__ = [
     "DEFAULT_OUTPUTS",
+    "IMAGE_OUTPUTS",
     "MOTION_3D_OUTPUTS",
     "MASK_BEHIND",
     "MASK_LEAVES",
@@ -30,6 +34,10 @@ __all__ = [
     "MASK_VALID",
     "OUTPUTS",
     "STEREO_OUTPUTS",
+    "TABLE",
+    "Output",
+    "PairOptions",
+    "check_outputs",
     "object_motions",
     "occluded",
     "point_flow",

@@ -14,6 +14,9 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from torchflow.arguments import check_names
+from torchflow.errors import UserError
+
 __all__ = [
     "CLIP_KEYS",
     "IMAGE_OUTPUTS",
@@ -22,6 +25,7 @@ __all__ = [
     "STEREO_OUTPUTS",
     "TABLE",
     "Output",
+    "check_outputs",
     "stereo_outputs",
 ]
 
@@ -131,3 +135,34 @@ def stereo_outputs(names) -> list[str]:
     """The names among `names` that need a stereo rig, in table order (for the one message saying so)."""
     wanted = set(names)
     return [row.name for row in TABLE if row.name in wanted and "stereo" in row.needs]
+
+
+def check_outputs(
+    names, baseline: float | None, name: str = "outputs", *, scene: str | None = None
+) -> frozenset:
+    """`names` checked against the table: a non-empty sequence of output names (did-you-mean for a near
+    miss, `torchflow.arguments.check_names`), whose stereo outputs have a stereo rig to come from.
+
+    Args:
+        names: the requested output names.
+        baseline: the stereo baseline of the scenes they are asked of (`CameraRig.baseline`, metres), None
+            for a mono rig.
+        name: the argument's name in the caller's messages.
+        scene: the scene's name, for the message (None: no name to give).
+
+    Returns:
+        The names as a frozenset.
+
+    Raises:
+        UserError: `names` is empty, a string, holds a name not in the table, or asks for stereo outputs
+            of a mono rig.
+    """
+    names = frozenset(check_names(names, name, OUTPUTS))
+    stereo = stereo_outputs(names)
+    if stereo and baseline is None:
+        of = f"scene {scene!r} is" if scene is not None else "the scenes are"
+        raise UserError(
+            f"{name} {stereo} need a stereo camera, but {of} mono (a CameraRig.baseline of None; e.g. "
+            "presets.paper_sequence(name, baseline=0.54))"
+        )
+    return names

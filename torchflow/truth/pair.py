@@ -12,6 +12,10 @@ one-frame flows, so the flow of a step carries no error accumulated over the fra
 scene with motion blur on (`torchflow.scene.factors.MotionBlur`) are averaged over the shutter
 (`torchflow.render.motion_blur`), then pass through the light's colour, fog, exposure and sensor
 (`torchflow.render.formation`); the ground truth is the same with any of them on or off.
+
+The names of the outputs and what each needs are the table of `torchflow.truth.outputs`; the options
+of a request and its step and frame rules are `torchflow.truth.request`'s; the frames' views and images
+are kept, and prefetched, by `torchflow.truth.frames.FrameCache`. This module assembles a pair's outputs.
 """
 
 from __future__ import annotations
@@ -22,87 +26,19 @@ from concurrent.futures import ThreadPoolExecutor
 
 import torch
 
-from torchflow.errors import UserError
-from torchflow.render import DEFAULT_BLUR_SIGMA, DEFAULT_SUPERSAMPLE, DEFAULT_SUPERSAMPLE_MODE, render_image
-from torchflow.render.formation import factor_images
-from torchflow.render.motion_blur import motion_blurred_image
-from torchflow.render.shadows import sun_shadow_map
-from torchflow.scene.lighting import Lighting
 from torchflow.scene.scene import Scene
 from torchflow.truth import stereo
 from torchflow.truth.flow import object_motions, point_flow
+from torchflow.truth.frames import IMAGE_SOURCES, FrameCache
+from torchflow.truth.outputs import check_outputs
+from torchflow.truth.request import PairOptions, check_pair_frame, check_pair_step
 from torchflow.truth.semantics import class_map, object_metadata
 from torchflow.view import FrameView
 
-__all__ = [
-    "DEFAULT_OUTPUTS",
-    "MOTION_3D_OUTPUTS",
-    "OUTPUTS",
-    "STEREO_OUTPUTS",
-    "render_pair",
-    "render_sequence",
-]
+__all__ = ["DEFAULT_OUTPUTS", "render_pair", "render_sequence"]
 
-STEREO_OUTPUTS = frozenset(
-    {
-        "disparity",
-        "disparity_next",
-        "disparity_mask",
-        "disparity_valid",
-        "image_right1",
-        "image_right2",
-        "image_right1_linear",
-        "image_right2_linear",
-    }
-)
-"""The outputs that need the right camera of a stereo rig."""
-MOTION_3D_OUTPUTS = frozenset(
-    {"depth_next", "points", "scene_flow", "scene_flow_backward", "class_id", "objects"}
-)
-"""3D motion, classes and object metadata: outputs of one camera beyond the flow and its masks."""
-OUTPUTS = (
-    frozenset(
-        {
-            "flow",
-            "mask",
-            "valid",
-            "flow_backward",
-            "mask_backward",
-            "valid_backward",
-            "depth",
-            "object_id",
-            "face_id",
-            "image1",
-            "image2",
-            "image1_linear",
-            "image2_linear",
-        }
-    )
-    | MOTION_3D_OUTPUTS
-    | STEREO_OUTPUTS
-)
 DEFAULT_OUTPUTS = ("flow", "mask", "valid")
-_DEFAULTS = dict(
-    dtype=torch.float32,
-    device=None,
-    near=0.05,
-    occlusion_tolerance=1e-3,
-    supersample=DEFAULT_SUPERSAMPLE,
-    supersample_mode=DEFAULT_SUPERSAMPLE_MODE,
-    blur_sigma=None,
-    textures=None,
-    lighting=None,
-)
-_OPTIONS = frozenset(_DEFAULTS)
-# image outputs: the frame (0: t, 1: t + step) and camera of each
-_IMAGES = (
-    ("image1", 0, "left"),
-    ("image2", 1, "left"),
-    ("image_right1", 0, "right"),
-    ("image_right2", 1, "right"),
-)
-_LINEAR_IMAGES = tuple((key + "_linear", k, camera) for key, k, camera in _IMAGES)
-_IMAGE_OUTPUTS = frozenset(key for key, _, _ in _IMAGES + _LINEAR_IMAGES)
+"""What `render_pair` computes unless asked for other outputs."""
 _PREFETCH_THREAD = "torchflow-images"
 _END = object()  # the end of the frames
 # flow, mask, valid, scene flow, disparity of the moved point; source and destination (0: t, 1: t + step)
@@ -110,29 +46,9 @@ _DIRECTIONS = (
     ("flow", "mask", "valid", "scene_flow", "disparity_next", 0, 1),
     ("flow_backward", "mask_backward", "valid_backward", "scene_flow_backward", None, 1, 0),
 )
-# the outputs that read the 1× raster of a left view, and of a right view
-_VIEW_RASTERS = {
-    "left": OUTPUTS - _IMAGE_OUTPUTS - {"objects"},
-    "right": frozenset({"disparity_mask", "disparity_valid"}),
-}
 
 
-def render_pair(
-    scene: Scene,
-    frame: int,
-    *,
-    step: int = 1,
-    outputs=DEFAULT_OUTPUTS,
-    dtype: torch.dtype = torch.float32,
-    device=None,
-    near: float = 0.05,
-    occlusion_tolerance: float = 1e-3,
-    supersample: int = DEFAULT_SUPERSAMPLE,
-    supersample_mode: str = DEFAULT_SUPERSAMPLE_MODE,
-    blur_sigma: float | None = None,
-    textures: dict | None = None,
-    lighting: Lighting | None = None,
-) -> dict:
+def render_pair(scene: Scene, frame: int, *, step: int = 1, outputs=DEFAULT_OUTPUTS, **options) -> dict:
     """Ground truth between `frame` and `frame + step` of a scene.
 
     Args:
@@ -140,21 +56,12 @@ def render_pair(
         frame: first frame of the pair, in [0, num_frames - 1 - step].
         step: the pair's second frame is `frame + step` (an int >= 1; default 1, consecutive frames);
             every output goes from one frame to the other directly (module docstring).
-        outputs: names to compute, from `torchflow.truth.OUTPUTS`; only these are computed.
-        dtype: float32 or float64 for every floating output except the images (float32).
-        device: where to render (default CPU).
-        near: near plane of the camera.
-        occlusion_tolerance: relative depth margin of the occlusion test (`torchflow.truth.occlusion`).
-        supersample: images only: k in (1, 2, 4), rendered at k× resolution and box-filtered
-            (`torchflow.render`); the flow stays at the final pixel centres. Default 2: with the
-            default blur it keeps the back-warp NRMSE of every paper pair below the paper's.
-        supersample_mode: images only: "adaptive" (the default: k × k samples only where a pixel's
-            footprint changes surface) or "full" (the whole frame at k×); see `torchflow.render`.
-        blur_sigma: images only: Gaussian anti-aliasing filter in pixels (default
-            `torchflow.render.DEFAULT_BLUR_SIGMA`; 0 for none).
-        textures: images only: {material id: Texture or MipTexture}; default the scene's own textures.
-        lighting: images only: a `torchflow.scene.lighting.Lighting`; default the scene's.
-
+        outputs: names to compute, from `torchflow.truth.OUTPUTS` (the table of
+            `torchflow.truth.outputs`); only these are computed.
+        **options: the `torchflow.truth.request.PairOptions` fields, each defaulting to PairOptions's:
+            dtype, device, near, occlusion_tolerance, supersample, supersample_mode, filter_sigma (the
+            anti-aliasing filter; `blur_sigma=`, its old name, is taken for one release with a
+            DeprecationWarning), textures and lighting.
     Without "mask", "valid" or "scene_flow" (or their backward twins) no second raster is made and
     occlusion is not tested: "flow" is then NaN on sky, behind the camera and leaving the image, and
     carries the true motion of points that are hidden at the other frame. The outputs of
@@ -203,9 +110,7 @@ def render_pair(
         (2, 4, 4) float64, the poses of `frame` and `frame + step` (of the left camera; the right one's is
         `scene.camera_pose(frame, "right")`).
     """
-    frames = _Frames(scene, outputs, dtype, device, near, occlusion_tolerance, supersample, blur_sigma,
-                     textures, lighting, step=step, supersample_mode=supersample_mode)  # fmt: skip
-    return frames.pair(frame)
+    return _pair(_frame_cache(scene, outputs, PairOptions.of(options, "render_pair"), step), frame)
 
 
 def render_sequence(
@@ -218,8 +123,7 @@ def render_sequence(
         frames: first frames of the pairs, each in [0, num_frames - 1 - step] (default every pair, in
             order).
         step: as `render_pair`: each pair is (frame, frame + step).
-        outputs, options: as `render_pair` (dtype, device, near, occlusion_tolerance, supersample,
-            supersample_mode, blur_sigma, textures, lighting).
+        outputs, options: as `render_pair` (the `torchflow.truth.request.PairOptions` fields).
         prefetch: form the images in a background thread, the next pair's while this pair's ground truth
             is computed (and while the caller works on the pair it was given), so that two cores share
             a sequence's work. The pairs are the same, and a bad frame raises at its own pair as
@@ -239,15 +143,11 @@ def render_sequence(
         >>> for frame, pair in render_sequence(scene, outputs=("flow", "valid", "image1", "image2")):
         ...     pass
     """
-    unknown = set(options) - _OPTIONS
-    if unknown:
-        raise TypeError(f"render_sequence got unknown options {sorted(unknown)}")
-    _check_step(scene, step)
-    frames = range(scene.num_frames - step) if frames is None else frames
-    cache = _Frames(scene, outputs, **{**_DEFAULTS, **options}, step=step, shared=True)
+    cache = _frame_cache(scene, outputs, PairOptions.of(options, "render_sequence"), step, shared=True)
+    frames = range(scene.num_frames - cache.step) if frames is None else frames
     if not prefetch:
         for frame in frames:
-            yield frame, cache.pair(frame)
+            yield frame, _pair(cache, frame)
         return
     pool = ThreadPoolExecutor(1, thread_name_prefix=_PREFETCH_THREAD)
     cache.pool = pool
@@ -259,191 +159,48 @@ def render_sequence(
             cache.prefetch(frame)
             if upcoming is not _END:
                 cache.prefetch(upcoming)
-            yield frame, cache.pair(frame)
+            yield frame, _pair(cache, frame)
     finally:
         cache.cancel()
         # a collection in the image thread itself may finalise this generator: it cannot wait for itself
         pool.shutdown(wait=not threading.current_thread().name.startswith(_PREFETCH_THREAD))
 
 
-class _Frames:
-    """The frame views of one request and their images, made on first use; those of the last few frames
-    are kept (step + 2 of them: pairs in frame order reach back `step` frames for their first frame)."""
-
-    def __init__(self, scene, outputs, dtype, device, near, occlusion_tolerance, supersample, blur_sigma,
-                 textures, lighting, step=1, shared=False,
-                 supersample_mode=DEFAULT_SUPERSAMPLE_MODE):  # fmt: skip
-        self.scene = scene
-        self.step = _check_step(scene, step)
-        self.keep = step + 2
-        self.shared = shared  # frames serve several pairs: hand out copies of what is kept
-        self.outputs = _check_request(scene, outputs, dtype, occlusion_tolerance)
-        self.dtype, self.device, self.near, self.tolerance = dtype, device, near, occlusion_tolerance
-        self.image_options = dict(
-            supersample=supersample,
-            supersample_mode=supersample_mode,
-            lighting=lighting,
-            blur_sigma=DEFAULT_BLUR_SIGMA if blur_sigma is None else blur_sigma,
-        )
-        self.textures = textures
-        self.cameras = 2 if self.outputs & STEREO_OUTPUTS else 1
-        self.views: dict = {}
-        self.images: dict = {}
-        self.shadow_maps: dict = {}
-        self.pool: ThreadPoolExecutor | None = None  # where `prefetch` forms images
-        self.pending: dict = {}  # (frame, camera) -> Future of the images being formed
-
-    def view(self, frame: int, dtype=None, camera: str = "left") -> FrameView:
-        key = (frame, dtype or self.dtype, camera)
-        if key not in self.views:
-            self.views[key] = FrameView.of(
-                self.scene, frame, dtype=key[1], device=self.device, near=self.near, camera=camera
-            )
-            _forget_oldest(self.views, self.keep * 2 * self.cameras)
-        return self.views[key]
-
-    def image(self, frame: int, camera: str = "left", linear: bool = False) -> torch.Tensor:
-        key = (frame, camera)
-        if key not in self.images:
-            pending = self.pending.pop(key, None)
-            if pending is not None:
-                self.images[key] = pending.result()
-            else:
-                self.images[key] = self._form(*self._image_inputs(frame, camera))
-            _forget_oldest(self.images, self.keep * self.cameras)
-        return self.images[key][linear]
-
-    def _image_inputs(self, frame: int, camera: str) -> tuple:
-        """What `_form` takes for the image of a frame: its view (images are float32 whatever the ground
-        truth's dtype) and the frame's shadow map where the scene's shadows are on (else None)."""
-        shadows = self.scene.factors.shadows.on and not self.scene.factors.motion_blur.on
-        return self.view(frame, torch.float32, camera), self.shadow_map(frame) if shadows else None
-
-    def _form(self, view: FrameView, shadow_map) -> tuple:
-        """The (displayed, linear) image of a view; reads nothing else of this object that changes, so
-        it may run in a background thread."""
-        if self.scene.factors.motion_blur.on:
-            image = motion_blurred_image(view, self.textures, render=render_image, **self.image_options)
-        else:
-            image = render_image(view, self.textures, shadow_map=shadow_map, **self.image_options)
-        # fog, light, exposure and sensor (displayed, linear); the image itself twice when all are off
-        return factor_images(image, view, lighting=self.image_options["lighting"])
-
-    def prefetch(self, frame) -> None:
-        """Start forming, in `pool`, the images that `pair(frame)` will ask for and that are neither held
-        nor started; nothing for a frame that `pair` would refuse (it raises there). The views are made
-        here (the calling thread's tables only change here); so is the 1× raster of a view that the
-        ground truth also reads, so that the pair does not wait for it."""
-        try:
-            _check_frame(self.scene, frame, self.step)
-        except UserError:
-            return
-        for key in self._image_keys(frame):
-            if key in self.images or key in self.pending:
-                continue
-            view, shadow_map = self._image_inputs(*key)
-            if self.dtype == torch.float32 and self.outputs & _VIEW_RASTERS[key[1]]:
-                view.fragments()
-            self.pending[key] = self.pool.submit(self._form, view, shadow_map)
-
-    def cancel(self) -> None:
-        """Drop the images started and not yet taken (those running finish first)."""
-        for pending in self.pending.values():
-            pending.cancel()
-        self.pending.clear()
-        self.pool = None
-
-    def _image_keys(self, frame: int) -> list[tuple[int, str]]:
-        """(frame, camera) of every image `pair(frame)` asks for."""
-        keys = []
-        for key, k, camera in _IMAGES:
-            wanted = {key, key + "_linear"} & self.outputs
-            if wanted and (frame + k * self.step, camera) not in keys:
-                keys.append((frame + k * self.step, camera))
-        return keys
-
-    def shadow_map(self, frame: int):
-        """The sun's shadow map of a frame, rasterised once from its left view for both cameras."""
-        if frame not in self.shadow_maps:
-            view = self.view(frame, torch.float32)
-            self.shadow_maps[frame] = sun_shadow_map(view, lighting=self.image_options["lighting"])
-            _forget_oldest(self.shadow_maps, self.keep)
-        return self.shadow_maps[frame]
-
-    def pair(self, frame: int) -> dict:
-        _check_frame(self.scene, frame, self.step)
-        last = frame + self.step
-        views = (self.view(frame), self.view(last))
-        result = {
-            "intrinsics": self.scene.intrinsics.K,
-            "world_T_camera": torch.stack([view.world_T_camera for view in views]),
-        }
-        result.update(_flows(views, self.outputs, self.scene.moving_objects, self.tolerance))
-        kept = _first_frame(views[0], self.outputs)
-        if "depth_next" in self.outputs:
-            kept["depth_next"] = views[1].fragments().depth[0]
-        result.update({key: value.clone() for key, value in kept.items()} if self.shared else kept)
-        result.update(_computed(views[0], self.outputs))
-        if self.outputs & {"disparity_mask", "disparity_valid"}:
-            mask = stereo.right_mask(views[0], self.view(frame, camera="right"), self.tolerance)
-            values = {"disparity_mask": mask, "disparity_valid": mask == 0}
-            result.update({key: values[key] for key in self.outputs & set(values)})
-        if "objects" in self.outputs:
-            objects = object_metadata(self.scene, frame, views[0].camera_T_objects)
-            if self.step != 1:
-                poses = (self.scene.object_poses(frame), self.scene.object_poses(last))
-                objects["world_T_object"] = torch.stack(poses, 1)
-            result["objects"] = objects
-        for key, k, camera in _IMAGES + _LINEAR_IMAGES:
-            if key in self.outputs:
-                image = self.image(frame + k * self.step, camera, linear=key.endswith("_linear"))
-                result[key] = image.clone() if self.shared else image
-        return result
+def _frame_cache(scene: Scene, outputs, options: PairOptions, step, shared: bool = False) -> FrameCache:
+    """The frame cache of a request, after checking its step and outputs."""
+    step = check_pair_step(scene, step)
+    outputs = check_outputs(outputs, scene.baseline, scene=scene.name)
+    return FrameCache(scene, outputs, options, step, shared=shared)
 
 
-def _forget_oldest(held: dict, keep: int) -> None:
-    while len(held) > keep:
-        del held[next(iter(held))]
-
-
-def _check_request(scene: Scene, outputs, dtype, occlusion_tolerance) -> set:
-    """The requested output names as a set, after checking the arguments of a request."""
-    outputs = set(outputs)
-    unknown = outputs - OUTPUTS
-    if unknown:
-        raise UserError(f"outputs has unknown names {sorted(unknown)}; choose from {sorted(OUTPUTS)}")
-    if dtype not in (torch.float32, torch.float64):
-        raise UserError(f"dtype must be torch.float32 or torch.float64, got {dtype}")
-    if not (occlusion_tolerance >= 0 and occlusion_tolerance < 1):
-        raise UserError(f"occlusion_tolerance must be in [0, 1), got {occlusion_tolerance!r}")
-    if outputs & STEREO_OUTPUTS and scene.baseline is None:
-        raise UserError(
-            f"outputs {sorted(outputs & STEREO_OUTPUTS)} need a stereo camera, but scene {scene.name!r} is "
-            "mono (its CameraRig.baseline is None; e.g. presets.paper_sequence(name, baseline=0.54))"
-        )
-    return outputs
-
-
-def _check_step(scene: Scene, step) -> int:
-    """`step` checked: an int in [1, num_frames - 1], or a UserError naming it."""
-    if not isinstance(step, int) or isinstance(step, bool) or step < 1:
-        raise UserError(f"step must be an int >= 1 (the pair is frame, frame + step), got {step!r}")
-    if step > scene.num_frames - 1:
-        raise UserError(
-            f"step {step} passes the last frame {scene.num_frames - 1} of scene {scene.name!r} from every "
-            f"frame; choose step <= {scene.num_frames - 1}"
-        )
-    return step
-
-
-def _check_frame(scene: Scene, frame, step: int = 1) -> None:
-    last = scene.num_frames - 1 - step
-    if not isinstance(frame, int) or isinstance(frame, bool) or not 0 <= frame <= last:
-        raise UserError(
-            f"frame must be an int in [0, {last}] (the pair's first frame, so that frame + step <= "
-            f"{scene.num_frames - 1}) for scene {scene.name!r} with {scene.num_frames} frames and step "
-            f"{step}, got {frame!r}"
-        )
+def _pair(cache: FrameCache, frame: int) -> dict:
+    """The requested outputs of the pair (frame, frame + step), read from and made by `cache`."""
+    scene, outputs, step = cache.scene, cache.outputs, cache.step
+    check_pair_frame(scene, frame, step)
+    last = frame + step
+    views = (cache.view(frame), cache.view(last))
+    result = {
+        "intrinsics": scene.intrinsics.K,
+        "world_T_camera": torch.stack([view.world_T_camera for view in views]),
+    }
+    tolerance = cache.options.occlusion_tolerance
+    result.update(_flows(views, outputs, scene.moving_objects, tolerance))
+    kept = _first_frame(views[0], outputs)
+    if "depth_next" in outputs:
+        kept["depth_next"] = views[1].fragments().depth[0]
+    result.update({key: value.clone() for key, value in kept.items()} if cache.shared else kept)
+    result.update(_computed(views[0], outputs))
+    if outputs & {"disparity_mask", "disparity_valid"}:
+        mask = stereo.right_mask(views[0], cache.view(frame, camera="right"), tolerance)
+        values = {"disparity_mask": mask, "disparity_valid": mask == 0}
+        result.update({key: values[key] for key in outputs & set(values)})
+    if "objects" in outputs:
+        result["objects"] = object_metadata(scene, frame, views[0].camera_T_objects, step)
+    for key, (k, camera, linear) in IMAGE_SOURCES.items():
+        if key in outputs:
+            image = cache.image(frame + k * step, camera, linear=linear)
+            result[key] = image.clone() if cache.shared else image
+    return result
 
 
 def _flows(views, outputs: set, moving: bool, tolerance: float) -> dict:

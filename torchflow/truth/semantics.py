@@ -37,17 +37,19 @@ def class_map(view) -> torch.Tensor:
     return classes.view(fragments.face_id.shape[1:])
 
 
-def object_metadata(scene, frame: int, camera_T_objects: torch.Tensor) -> dict:
-    """Each object's id, name, class, poses at `frame` and `frame + 1` and 3D box in the camera of `frame`.
+def object_metadata(scene, frame: int, camera_T_objects: torch.Tensor, step: int = 1) -> dict:
+    """Each object's id, name, class, poses at `frame` and `frame + step` and 3D box in the camera of
+    `frame`.
 
     Args:
         scene: the scene.
         frame: the pair's first frame.
         camera_T_objects: (O, 4, 4) float64 camera_T_object of every object at `frame` (the view's).
+        step: the pair's second frame is `frame + step`.
 
     Returns:
         {"id": (O,) int64, "name": list of O str, "class_id": (O,) int64 (the class most of the object's
-        faces carry), "world_T_object": (O, 2, 4, 4) float64 at `frame` and `frame + 1`, "camera_T_box":
+        faces carry), "world_T_object": (O, 2, 4, 4) float64 at `frame` and `frame + step`, "camera_T_box":
         (O, 4, 4) float64 the box frame (the object's axes, origin at the centre of its mesh's bounding box
         in its own frame) in the camera of `frame`, "box_size": (O, 3) float64 the box's extent along those
         axes, "box_corners": (O, 8, 3) float64 its corners in the camera of `frame`, in the order of
@@ -75,7 +77,7 @@ def object_metadata(scene, frame: int, camera_T_objects: torch.Tensor) -> dict:
         "id": torch.tensor([o.object_id for o in objects], dtype=torch.int64),
         "name": [o.name for o in objects],
         "class_id": classes,
-        "world_T_object": torch.stack((scene.object_poses(frame), scene.object_poses(frame + 1)), 1),
+        "world_T_object": torch.stack((scene.object_poses(frame), scene.object_poses(frame + step)), 1),
         "camera_T_box": camera_T_box,
         "box_size": size,
         "box_corners": corners,
