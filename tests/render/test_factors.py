@@ -18,8 +18,8 @@ from torchflow.view import FrameView
 
 SIZE = dict(width=64, height=48)
 IMAGES = ("image1", "image2")
-SHARP = dict(supersample=1, blur_sigma=0.0)
-TRUTH = tuple(sorted(n for n in OUTPUTS - STEREO_OUTPUTS if not n.startswith("image")))
+SHARP = dict(supersample=1, filter_sigma=0.0)
+TRUTH = tuple(sorted(n for n in OUTPUTS.keys() - STEREO_OUTPUTS if not n.startswith("image")))
 
 
 @pytest.fixture(scope="module")

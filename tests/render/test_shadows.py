@@ -19,7 +19,7 @@ from torchflow.scene.scene import CameraRig, Scene, SceneObject
 from torchflow.scene.textures import Texture
 from torchflow.scene.trajectory import ConstantVelocity, OnboardCamera, Static
 from torchflow.truth import OUTPUTS, STEREO_OUTPUTS, render_pair
-from torchflow.truth import pair as pair_module
+from torchflow.truth import frames as frames_module
 from torchflow.view import FrameView
 
 CAM = Intrinsics(fx=100.0, fy=100.0, cx=80.0, cy=60.0, width=160, height=120)
@@ -28,7 +28,7 @@ SUN = (0.6, 0.0, 0.8)  # the shadow falls HEIGHT · 0.6 / 0.8 = 3 m towards -x
 SPEED = 12.0  # m/s of the moving occluder along +y: 1 m a frame at 12 fps
 FPS = 12.0
 SHARP = dict(supersample=1, filter_sigma=0.0)
-TRUTH = tuple(sorted(n for n in OUTPUTS - STEREO_OUTPUTS if not n.startswith("image")))
+TRUTH = tuple(sorted(n for n in OUTPUTS.keys() - STEREO_OUTPUTS if not n.startswith("image")))
 
 
 def occluder_scene(darkness: float = 0.0, speed: float = 0.0) -> Scene:
@@ -184,7 +184,7 @@ class TestPair:
             calls.append(view.frame)
             return real(view, *args, **kwargs)
 
-        monkeypatch.setattr(pair_module, "sun_shadow_map", counted)
+        monkeypatch.setattr(frames_module, "sun_shadow_map", counted)
         stereo = paper_sequence("complex-S4T4", width=96, height=72, baseline=0.5)
         on = stereo.with_factors(shadows=Shadows(enabled=True))
         render_pair(on, 0, outputs=("image1", "image2", "image_right1", "image_right2"))

@@ -24,7 +24,7 @@ from torchflow.view import FrameView
 
 SIZE = dict(width=96, height=72)
 SHARP = dict(supersample=1, filter_sigma=0.0)
-TRUTH = tuple(sorted(n for n in OUTPUTS - STEREO_OUTPUTS if not n.startswith("image")))
+TRUTH = tuple(sorted(n for n in OUTPUTS.keys() - STEREO_OUTPUTS if not n.startswith("image")))
 
 
 @pytest.fixture(scope="module")

@@ -387,7 +387,7 @@ def _moved_back(mesh: Mesh) -> Mesh:
 class TestImagesBenchmark:
     def test_rows_per_mode_and_the_image_function_restored(self, capsys):
         from torchflow.tools import bench
-        from torchflow.truth import pair
+        from torchflow.truth import frames as pair
 
         held = pair.render_image
         rows = bench.bench_images(["S1T1"], [1, 2], [1.0], 1, "cpu", size=(48, 64))

@@ -325,7 +325,9 @@ class TestPointFlowReference:
         verts = geometry.to_camera(cams[0]).float()
         fragments = rasterize(verts, geometry.faces, scene.intrinsics, face_object=geometry.face_slot)
         motion = flow_module.object_motions(cams[0], cams[1], True)
-        flow, mask = flow_module.point_flow(fragments, motion, scene.intrinsics, 0.05)
+        flow, mask = flow_module.point_flow(
+            fragments, motion, scene.intrinsics, 0.05, face_slot=geometry.face_slot
+        )
         slot = fragments.object_id[0]
         assert mask is None and {0, 1, 2} <= set(slot.unique().tolist())
         rx, ry = scene.intrinsics.pixel_rays()

@@ -124,7 +124,9 @@ class TestStep:
         )
         # backward flow of frame + step equals the flow of a pair from frame + step back (frame's poses)
         motion = object_motions(later.camera_T_objects, FrameView.of(scene, 3).camera_T_objects, True)
-        flow, _ = point_flow(later.fragments(), motion, later.intrinsics, later.near)
+        flow, _ = point_flow(
+            later.fragments(), motion, later.intrinsics, later.near, face_slot=later.face_slot
+        )
         agree = backward["valid_backward"]
         assert torch.equal(backward["flow_backward"][:, agree], flow[:, agree])
         assert torch.equal(pair["image2"], render_image(later, supersample=1))
@@ -189,7 +191,9 @@ class TestRealValuedTime:
         # the plane (20 m/s, 40 px a frame) has moved 100 px from frame 0 at frame 2.5
         motion = object_motions(FrameView.of(scene, 0).camera_T_objects, view.camera_T_objects, True)
         start = FrameView.of(scene, 0)
-        flow, _ = point_flow(start.fragments(), motion, start.intrinsics, start.near)
+        flow, _ = point_flow(
+            start.fragments(), motion, start.intrinsics, start.near, face_slot=start.face_slot
+        )
         finite = torch.isfinite(flow[0])
         torch.testing.assert_close(
             flow[0][finite], torch.full_like(flow[0][finite], -100.0), atol=1e-3, rtol=0

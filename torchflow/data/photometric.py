@@ -9,7 +9,7 @@ from typing import Protocol
 import torch
 
 from torchflow.errors import UserError
-from torchflow.render.blur import optical_blur
+from torchflow.render.filter import gaussian_filter
 
 
 class PhotometricDraws(Protocol):
@@ -52,10 +52,10 @@ def hue_matrix(degrees: float) -> torch.Tensor:
 def gaussian_blur(image: torch.Tensor, sigma: float) -> torch.Tensor:
     """(C, H, W) image convolved with a separable Gaussian of standard deviation `sigma` pixels,
     radius ceil(3 sigma), with replicated borders; sigma = 0 returns the image
-    (`torchflow.render.optical_blur` with border "replicate")."""
+    (`torchflow.render.gaussian_filter` with border "replicate")."""
     if sigma < 0 or not math.isfinite(sigma):
         raise UserError(f"sigma must be a finite number >= 0, got {sigma!r}")
-    return optical_blur(image, sigma, border="replicate")
+    return gaussian_filter(image, sigma, border="replicate")
 
 
 def colour_matrix(

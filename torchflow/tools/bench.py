@@ -241,11 +241,12 @@ def silhouettes_case(name: str, repeats: int, device: str, size: tuple[int, int]
     gradients)."""
     from torchflow.raster import antialias, edge_topology, interpolate, rasterize
     from torchflow.scene.presets import paper_sequence
+    from torchflow.view import FrameView
 
     scene = paper_sequence(name, width=size[1], height=size[0])
     geometry = scene.geometry
     faces = geometry.faces.to(device)
-    base = scene.camera_triangles(0, device=device)
+    base = FrameView.of(scene, 0, device=device).verts
     colours = torch.rand(base.shape[0], 3, device=device, generator=torch.Generator(device).manual_seed(0))
     topology_ms = _median_ms(lambda: edge_topology(faces, base, geometry.vert_slot.to(device)), repeats, 2)
     topology = edge_topology(faces, base, geometry.vert_slot.to(device))

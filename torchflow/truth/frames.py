@@ -13,7 +13,7 @@ from concurrent.futures import ThreadPoolExecutor
 import torch
 
 from torchflow.errors import UserError
-from torchflow.render import DEFAULT_BLUR_SIGMA, render_image
+from torchflow.render import DEFAULT_FILTER_SIGMA, render_image
 from torchflow.render.formation import factor_images
 from torchflow.render.motion_blur import motion_blurred_image
 from torchflow.render.shadows import sun_shadow_map
@@ -68,7 +68,7 @@ class FrameCache:
             supersample=options.supersample,
             supersample_mode=options.supersample_mode,
             lighting=options.lighting,
-            blur_sigma=DEFAULT_BLUR_SIGMA if options.filter_sigma is None else options.filter_sigma,
+            filter_sigma=DEFAULT_FILTER_SIGMA if options.filter_sigma is None else options.filter_sigma,
         )
         self.cameras = 2 if any("right view" in OUTPUTS[name].needs for name in outputs) else 1
         self.views: dict = {}

@@ -225,6 +225,7 @@ def _flows(views, outputs: set, moving: bool, tolerance: float) -> dict:
             tolerance,
             moved=True,
             face_solid=target.face_solid,
+            face_slot=source.face_slot,
         )
         values = {flow_key: flow, mask_key: mask, valid_key: None if mask is None else mask == 0}
         if scene_key in wanted:
@@ -262,8 +263,5 @@ def _first_frame(view: FrameView, outputs: set) -> dict:
     if "face_id" in outputs:
         result["face_id"] = fragments.face_id[0]
     if "object_id" in outputs:
-        slot = fragments.object_id[0]
-        slot_ids = view.geometry.slot_ids.to(view.device)
-        table = torch.cat((slot_ids.new_full((1,), -1), slot_ids))  # entry 0: sky
-        result["object_id"] = table.index_select(0, (slot + 1).view(-1)).view(slot.shape)
+        result["object_id"] = fragments.object_id[0]
     return result
