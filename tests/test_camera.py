@@ -9,6 +9,7 @@ import pytest
 import torch
 
 from torchflow import Intrinsics
+from torchflow.arguments import PAPER_SIZE
 
 CAM = Intrinsics(fx=500.0, fy=480.0, cx=320.5, cy=239.25, width=640, height=480)
 
@@ -21,7 +22,7 @@ class TestIntrinsics:
 
     def test_from_focal_length(self):
         # The paper's camera: 35 mm lens, 640×480; a 36 mm wide film back.
-        cam = Intrinsics.from_focal_length(35.0, 36.0, width=640, height=480)
+        cam = Intrinsics.from_focal_length(35.0, 36.0, size=PAPER_SIZE)
         assert cam.fx == pytest.approx(622.2222222222222, rel=1e-15) and cam.fy == cam.fx
         assert (cam.cx, cam.cy, cam.width, cam.height) == (320.0, 240.0, 640, 480)
 
@@ -72,7 +73,7 @@ class TestIntrinsics:
         torch.testing.assert_close(CAM.project(rays), centres)
 
     def test_scaled(self):
-        half = CAM.scaled(240, 320)
+        half = CAM.scaled((240, 320))
         assert (half.fx, half.fy, half.cx, half.cy, half.width, half.height) == (
             250.0,
             240.0,
@@ -84,7 +85,7 @@ class TestIntrinsics:
         # A point keeps its place relative to the image: u / width is unchanged.
         point = torch.tensor([0.3, -0.2, 2.0], dtype=torch.float64)
         torch.testing.assert_close(half.project(point), CAM.project(point) / 2)
-        assert CAM.scaled(480, 640) == CAM
+        assert CAM.scaled((480, 640)) == CAM
 
     def test_gradcheck_project_unproject(self):
         torch.manual_seed(0)
@@ -133,23 +134,55 @@ class TestIntrinsicsExceptions:
             ((math.nan, 36.0, 640, 480), "focal_mm"),
             ((35.0, 0.0, 640, 480), "sensor_width_mm"),
             ((35.0, math.inf, 640, 480), "sensor_width_mm"),
-            ((35.0, 36.0, 640, 0), "height"),
-            ((35.0, 36.0, 640, -480), "height"),
+            ((35.0, 36.0, 0, 640), "size"),
+            ((35.0, 36.0, -480, 640), "size"),
+            ((35.0, 36.0, 480, 0), "size"),
+            ((35.0, 36.0, 480, 640.0), "size"),
         ],
     )
     def test_from_focal_length_bad_value_names_argument(self, args, name):
         with pytest.raises(ValueError, match=name):
-            Intrinsics.from_focal_length(*args[:2], width=args[2], height=args[3])
+            Intrinsics.from_focal_length(*args[:2], size=args[2:])
 
-    @pytest.mark.parametrize("width", [0, -640])
-    def test_from_focal_length_bad_width_names_width(self, width):
-        with pytest.raises(ValueError, match="width"):
-            Intrinsics.from_focal_length(35.0, 36.0, width=width, height=480)
+    @pytest.mark.parametrize("size", [(0, 640), (480, 0), (480,), 640, "480x640", (480, True)])
+    def test_scaled_bad_size_names_it(self, size):
+        with pytest.raises(ValueError, match="size"):
+            CAM.scaled(size)
 
-    @pytest.mark.parametrize("size, name", [((0, 640), "height"), ((480, 0), "width")])
-    def test_scaled_bad_size_names_it(self, size, name):
-        with pytest.raises(ValueError, match=name):
-            CAM.scaled(*size)
+    def test_size_is_required(self):
+        with pytest.raises(ValueError, match="size"):
+            Intrinsics.from_focal_length(35.0, 36.0)
+        with pytest.raises(ValueError, match="not size and the deprecated"):
+            Intrinsics.from_focal_length(35.0, 36.0, size=(480, 640), width=640)
+
+
+class TestDeprecatedSizeKeywords:
+    """The former width=, height= keywords (and scaled(height, width)) work for one release, warning."""
+
+    def test_from_focal_length_width_height(self):
+        with pytest.deprecated_call(match=r"from_focal_length\(width=..., height=...\).*size=\(H, W\)"):
+            old = Intrinsics.from_focal_length(35.0, 36.0, width=640, height=480)
+        assert old == Intrinsics.from_focal_length(35.0, 36.0, size=(480, 640))
+        with pytest.deprecated_call(), pytest.raises(ValueError, match="height"):
+            Intrinsics.from_focal_length(35.0, 36.0, width=640)
+        with pytest.deprecated_call(), pytest.raises(ValueError, match="height, width"):
+            Intrinsics.from_focal_length(35.0, 36.0, width=640, height=0)
+
+    def test_scaled_height_width(self):
+        with pytest.deprecated_call(match=r"scaled\(height, width\)"):
+            half = CAM.scaled(240, 320)
+        assert half == CAM.scaled((240, 320))
+        with pytest.deprecated_call(), pytest.raises(ValueError, match="height, width"):
+            CAM.scaled(0, 640)
+
+    def test_the_warning_points_at_the_caller(self):
+        with pytest.deprecated_call() as record:
+            Intrinsics.from_focal_length(35.0, 36.0, width=640, height=480)
+        assert record[0].filename == __file__
+
+    def test_the_new_keywords_do_not_warn(self, recwarn):
+        Intrinsics.from_focal_length(35.0, 36.0, size=(480, 640)).scaled((240, 320))
+        assert not [w for w in recwarn if issubclass(w.category, DeprecationWarning)]
 
     def test_project_unproject_shapes(self):
         with pytest.raises(ValueError, match="points"):

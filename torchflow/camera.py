@@ -13,17 +13,49 @@ Conventions, stated once here and used everywhere in torchflow:
 from __future__ import annotations
 
 import math
+import warnings
 from dataclasses import dataclass
 
 import torch
 
+from torchflow.arguments import check_size
 from torchflow.errors import UserError
 
 
-def _check_size(width, height) -> None:
-    for name, value in (("width", width), ("height", height)):
-        if isinstance(value, bool) or not isinstance(value, int) or value <= 0:
-            raise UserError(f"Intrinsics {name} must be a positive int, got {value!r}")
+def size_argument(
+    size, width=None, height=None, *, caller: str, default=None, old: str = "width=..., height=..."
+) -> tuple[int, int]:
+    """The (H, W) of a function taking `size=(H, W)` and, for one release, the deprecated `width=` and
+    `height=` keywords (a DeprecationWarning names `caller`; one left out takes `default`'s).
+
+    Args:
+        size: (H, W), or None for `default` (or for the deprecated keywords).
+        width, height: the deprecated keywords, None where not given.
+        caller: the function's name, for the messages.
+        default: (H, W) when nothing is given; None: `size` is required.
+        old: the deprecated call's arguments, for the warning.
+
+    Returns:
+        (H, W) checked by `torchflow.arguments.check_size`.
+    """
+    if width is None and height is None:
+        if size is None and default is None:
+            raise UserError(f"{caller} needs size=(H, W) in pixels")
+        return check_size(default if size is None else size)
+    if size is not None:
+        raise UserError(f"{caller}: give size=(H, W), not size and the deprecated width=/height= too")
+    warnings.warn(
+        f"{caller}({old}) is deprecated; pass size=(H, W) (height first, torch's order)",
+        DeprecationWarning,
+        stacklevel=3,
+    )
+    default_height, default_width = (None, None) if default is None else default
+    height = default_height if height is None else height
+    width = default_width if width is None else width
+    if height is None or width is None:
+        missing = "height" if height is None else "width"
+        raise UserError(f"{caller} needs {missing} too (better: size=(H, W))")
+    return check_size((height, width), f"(height, width) of {caller}")
 
 
 @dataclass(frozen=True)
@@ -53,21 +85,33 @@ class Intrinsics:
                 raise UserError(f"Intrinsics.{name} must be a finite number, got {value!r}")
         if self.fx <= 0 or self.fy <= 0:
             raise UserError(f"Intrinsics focal lengths must be positive, got fx={self.fx}, fy={self.fy}")
-        _check_size(self.width, self.height)
+        check_size((self.height, self.width), "Intrinsics (height, width)")
 
     @classmethod
     def from_focal_length(
-        cls, focal_mm: float, sensor_width_mm: float, *, width: int, height: int
+        cls,
+        focal_mm: float,
+        sensor_width_mm: float,
+        *,
+        size: tuple[int, int] | None = None,
+        width: int | None = None,
+        height: int | None = None,
     ) -> Intrinsics:
         """Intrinsics of a lens of focal length `focal_mm` on a sensor `sensor_width_mm` wide.
 
         Pixels are square (fy = fx) and the principal point is the image centre.
 
+        Args:
+            focal_mm: the focal length in mm (> 0).
+            sensor_width_mm: the sensor's (film back's) width in mm (> 0).
+            size: (H, W) of the image in pixels.
+            width, height: deprecated (one release): use `size=(H, W)`.
+
         Example:
-            >>> Intrinsics.from_focal_length(35.0, 36.0, width=640, height=480).fx
-            622.2222222222222
+            >>> Intrinsics.from_focal_length(35.0, 36.0, size=(240, 320)).fx
+            311.1111111111111
         """
-        _check_size(width, height)
+        height, width = size_argument(size, width, height, caller="Intrinsics.from_focal_length")
         if not (math.isfinite(focal_mm) and focal_mm > 0):
             raise UserError(f"focal_mm must be a positive finite number, got {focal_mm!r}")
         if not (math.isfinite(sensor_width_mm) and sensor_width_mm > 0):
@@ -87,9 +131,24 @@ class Intrinsics:
             [[self.fx, 0.0, self.cx], [0.0, self.fy, self.cy], [0.0, 0.0, 1.0]], dtype=torch.float64
         )
 
-    def scaled(self, height: int, width: int) -> Intrinsics:
-        """The same camera rendering at (height, width): focal lengths and principal point scale with it."""
-        _check_size(width, height)
+    def scaled(
+        self,
+        size: tuple[int, int] | int | None = None,
+        width: int | None = None,
+        *,
+        height: int | None = None,
+    ) -> Intrinsics:
+        """The same camera rendering at `size` (H, W): focal lengths and principal point scale with it.
+
+        The former `scaled(height, width)` still works for one release, with a DeprecationWarning.
+        """
+        if width is None and height is None:
+            height, width = check_size(size)
+        else:
+            height = size if height is None else height
+            height, width = size_argument(
+                None, width, height, caller="Intrinsics.scaled", old="height, width"
+            )
         sx, sy = width / self.width, height / self.height
         return Intrinsics(self.fx * sx, self.fy * sy, self.cx * sx, self.cy * sy, width, height)
 

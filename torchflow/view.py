@@ -149,7 +149,7 @@ class FrameView:
         if supersample == 1:
             return self.intrinsics
         cam = self.intrinsics
-        return cam.scaled(cam.height * supersample, cam.width * supersample)
+        return cam.scaled((cam.height * supersample, cam.width * supersample))
 
     def fragments(self, supersample: int = 1) -> Fragments:
         """The view's Fragments at `supersample` times the final resolution, rasterised on first use.

@@ -78,7 +78,7 @@ def fit(
     the distant road makes the loss rough at the sub-millimetre scale, and S1T1 stalls at 2.4 %.
     """
     height, width = size
-    scene = presets.paper_sequence(sequence, width=width, height=height)
+    scene = presets.paper_sequence(sequence, size=(height, width))
     textures = mip_textures(scene.textures, "cpu")
     origin, _, _ = parameters_from_pose(scene.camera_pose(frame))
     true_position, true_yaw, true_pitch = parameters_from_pose(scene.camera_pose(frame + 1))

@@ -45,7 +45,7 @@ class PoseRenderer:
 
     def __init__(self, size=(120, 160), silhouette: bool = True, dtype=torch.float64):
         height, width = size
-        self.intrinsics = tf.Intrinsics.from_focal_length(35.0, 36.0, width=width, height=height)
+        self.intrinsics = tf.Intrinsics.from_focal_length(35.0, 36.0, size=(height, width))
         mesh = vehicle()
         self.verts = mesh.verts.to(dtype)
         self.faces = mesh.faces

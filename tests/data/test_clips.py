@@ -137,7 +137,7 @@ class TestClipSamples:
         calls = []
         real = view_module.rasterize
         monkeypatch.setattr(view_module, "rasterize", lambda *a, **k: calls.append(1) or real(*a, **k))
-        scene = presets.paper_sequence("S4T1", width=SIZE[1], height=SIZE[0])
+        scene = presets.paper_sequence("S4T1", size=SIZE)
         meta = {"sequence": "S4T1", "frame": 2}
         outputs = ("image1", "image2", "flow", "valid", "flow_backward", "valid_backward")
         sample = render_clip(scene, 2, 5, outputs, meta, supersample=1)

@@ -102,7 +102,7 @@ class TestSyntheticDrivingDataset:
     def test_flow_is_render_pair_with_zero_where_invalid(self, dataset):
         sample = dataset[PROBES[1]]
         name, frame = dataset.locate(PROBES[1])
-        pair = render_pair(presets.paper_sequence(name, width=SIZE[1], height=SIZE[0]), frame)
+        pair = render_pair(presets.paper_sequence(name, size=SIZE), frame)
         assert torch.equal(sample["valid"], pair["valid"])
         assert torch.isfinite(sample["flow"]).all()
         assert (sample["flow"][:, ~sample["valid"]] == 0).all()
@@ -132,7 +132,7 @@ class TestSyntheticDrivingDataset:
         assert torch.isfinite(sample["flow_backward"]).all()
         assert (sample["flow_backward"][:, ~sample["valid_backward"]] == 0).all()
         assert sample["intrinsics"].shape == (3, 3) and sample["intrinsics"][0, 2] == SIZE[1] / 2
-        scene = presets.paper_sequence("complex-S2T2", width=SIZE[1], height=SIZE[0])
+        scene = presets.paper_sequence("complex-S2T2", size=SIZE)
         assert torch.equal(sample["poses"], torch.stack((scene.camera_pose(3), scene.camera_pose(4))))
 
     def test_deterministic_across_instances(self, dataset):
@@ -312,7 +312,7 @@ class TestStereo:
         data = SyntheticDrivingDataset(sequences=["complex-S2T2"], outputs=outputs, size=SIZE, baseline=0.54)
         sample = data[2]
         assert set(sample) == {*outputs, "meta"} and sample["meta"]["baseline"] == 0.54
-        scene = presets.paper_sequence("complex-S2T2", width=SIZE[1], height=SIZE[0], baseline=0.54)
+        scene = presets.paper_sequence("complex-S2T2", size=SIZE, baseline=0.54)
         pair = render_pair(scene, 2, outputs=(*outputs, "valid"))
         for name in ("disparity", "disparity_next", "points", "scene_flow"):
             assert torch.equal(sample[name], pair[name].nan_to_num(nan=0.0)), name

@@ -65,7 +65,7 @@ def truth() -> dict:
     """render_pair of every pair of SEQUENCES, as the export renders them."""
     result = {}
     for name in SEQUENCES:
-        scene = paper_sequence(name, width=WIDTH, height=HEIGHT)
+        scene = paper_sequence(name, size=(HEIGHT, WIDTH))
         for k in range(scene.num_frames - 1):
             result[name, k] = render_pair(scene, k, outputs=OUTPUTS, supersample=1)
     return result
@@ -120,7 +120,7 @@ class TestLayout:
         assert read_png(clean / "S4T1/object_id/frame_0000.png").dtype == np.uint16
 
     def test_camera_json(self, clean):
-        scene = paper_sequence("complex-S4T1", width=WIDTH, height=HEIGHT)
+        scene = paper_sequence("complex-S4T1", size=(HEIGHT, WIDTH))
         camera = json.loads((clean / "complex-S4T1/camera.json").read_text())
         assert (camera["width"], camera["height"], camera["fps"]) == (WIDTH, HEIGHT, scene.fps)
         assert torch.equal(torch.tensor(camera["K"], dtype=torch.float64), scene.intrinsics.K)
@@ -507,7 +507,7 @@ class TestStep:
         return out
 
     def test_files_are_the_pairs_of_the_step(self, stepped):
-        scene = paper_sequence("S4T1", width=WIDTH, height=HEIGHT)
+        scene = paper_sequence("S4T1", size=(HEIGHT, WIDTH))
         files = tree(stepped)
         assert json.loads(files["settings.json"])["step"] == 3
         manifest = json.loads(files["manifest.json"])

@@ -96,7 +96,7 @@ class TestEvaluateCommand:
             (r["method"], r["pair"]): r for r in read_csv(report[1] / "pairs.csv") if r["sequence"] == "S1T1"
         }
         table = {r["method"]: r for r in read_csv(report[1] / "table3.csv")}
-        scene = paper_sequence("S1T1", width=SIZE[1], height=SIZE[0])
+        scene = paper_sequence("S1T1", size=SIZE)
         means = []
         for k in (0, 1):
             pair = render_pair(scene, k, outputs=("flow", "valid"))
@@ -282,7 +282,7 @@ class TestEvaluateApi:
             (s, k) for s in ("S1T1", "complex-S4T4") for k in range(3)
         ]
         for row in rows:
-            scene = paper_sequence(row["sequence"], width=SIZE[1], height=SIZE[0])
+            scene = paper_sequence(row["sequence"], size=SIZE)
             pair = render_pair(scene, row["pair"], outputs=evaluate.OUTPUTS)
             moving = tuple(obj.object_id for obj in scene.objects if obj.trajectory.moving)
             truth = (pair["flow"], pair["valid"], pair["object_id"], moving, pair["mask"])

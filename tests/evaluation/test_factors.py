@@ -47,7 +47,7 @@ class TestFactorStudy:
             (f, s, m) for f in ("fog", "exposure") for s in (0.0, 0.05 if f == "fog" else 0.5)
             for m in ("zero-study", "brightness-study")
         }  # fmt: skip
-        plain = render_pair(paper_sequence("S4T4", width=40, height=30), 0, outputs=("flow", "valid"))
+        plain = render_pair(paper_sequence("S4T4", size=(30, 40)), 0, outputs=("flow", "valid"))
         zero_epe = float(epe(torch.zeros_like(plain["flow"]), plain["flow"], plain["valid"]))
         for row in rows:
             assert not row["error"] and row["sequence"] == "S4T4" and row["pair"] == 0
@@ -102,7 +102,7 @@ class TestFactorStudy:
         assert [(e["factor"], e["strength"]) for e in summary] == [("noise", 0.0), ("noise", 0.05)]
 
     def test_every_studied_factor_changes_the_images(self):
-        scene = paper_sequence("complex-S4T4", width=40, height=30)
+        scene = paper_sequence("complex-S4T4", size=(30, 40))
         plain = render_pair(scene, 0, outputs=("image1", "image2"))
         for factor, strengths in study.FACTOR_STUDY.items():
             assert strengths[0] == 0.0 and list(strengths) == sorted(strengths), factor

@@ -140,7 +140,7 @@ class TestBadIntrinsics:
     @pytest.mark.parametrize("args", [(NAN, 36.0), (35.0, INF), (-35.0, 36.0), (35.0, 0.0)])
     def test_from_focal_length_raises(self, args):
         with pytest.raises(ValueError):
-            Intrinsics.from_focal_length(*args, width=64, height=48)
+            Intrinsics.from_focal_length(*args, size=(48, 64))
 
 
 def assert_empty_result(out, shape=(48, 64)):

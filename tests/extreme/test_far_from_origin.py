@@ -37,7 +37,7 @@ def compare(reference, far):
 
 
 def paper_scene(name):
-    return paper_sequence(name, width=MEDIUM.width, height=MEDIUM.height)
+    return paper_sequence(name, size=MEDIUM.size)
 
 
 @lru_cache(maxsize=4)

@@ -33,7 +33,7 @@ OUTPUTS = ("flow", "mask", "valid", "depth", "object_id")
 
 
 def street(name="S4T1", camera=None, intrinsics=MEDIUM):
-    scene = paper_sequence(name, width=intrinsics.width, height=intrinsics.height)
+    scene = paper_sequence(name, size=intrinsics.size)
     return scene if camera is None else replace(scene, camera=CameraRig(scene.intrinsics, camera))
 
 

@@ -32,7 +32,7 @@ def test_float32_matches_float64(name, frame):
     float32 moves such an edge across the centre. Those pixels are left out of the flow bound and counted
     in the mask agreement.
     """
-    scene = paper_sequence(name, width=160, height=120)
+    scene = paper_sequence(name, size=(120, 160))
     f32 = render_pair(scene, frame, outputs=OUTPUTS, dtype=torch.float32)
     f64 = render_pair(scene, frame, outputs=OUTPUTS, dtype=torch.float64)
     for flow_key, mask_key, source in (

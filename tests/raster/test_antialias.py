@@ -181,7 +181,7 @@ class TestShapes:
         with pytest.raises(ValueError, match="verts_cam"):
             antialias(color, fragments, verts[:, :2], faces, CAM)
         with pytest.raises(ValueError, match="intrinsics"):
-            antialias(color, fragments, verts, faces, CAM.scaled(24, 32))
+            antialias(color, fragments, verts, faces, CAM.scaled((24, 32)))
         with pytest.raises(ValueError, match="topology"):
             antialias(color, fragments, verts, faces, CAM, topology=edge_topology(faces[:1]))
         with pytest.raises(ValueError, match="faces"):

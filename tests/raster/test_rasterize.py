@@ -188,7 +188,7 @@ class TestRasterize:
     @pytest.mark.parametrize("height", [1.5, 0.3])
     def test_road_plane(self, device, dtype, height):
         # The road y = height (y down) from z = -5 (behind the camera) to z = 80, |x| <= 20.
-        cam = Intrinsics.from_focal_length(35.0, 36.0, width=64, height=48)
+        cam = Intrinsics.from_focal_length(35.0, 36.0, size=(48, 64))
         verts = torch.tensor(
             [[-20.0, height, -5.0], [20.0, height, -5.0], [20.0, height, 80.0], [-20.0, height, 80.0]],
             device=device,

@@ -98,7 +98,7 @@ class TestSolids:
 
     @pytest.mark.parametrize(("name", "frame"), [("S1T1", 0), ("S4T2", 5), ("complex-S4T4", 8)])
     def test_street_views_look_the_same_with_fewer_fragments(self, name, frame, monkeypatch):
-        scene = paper_sequence(name, width=160, height=120)
+        scene = paper_sequence(name, size=(120, 160))
         geometry = scene.geometry
         cams = scene.camera_T_objects(frame)
         verts = geometry.to_camera(cams).to(torch.float32)
@@ -118,7 +118,7 @@ class TestSolids:
         assert counted[1] < 0.75 * counted[0]  # the buildings' far walls make ~40 % of the fragments
 
     def test_mirrored_objects_lose_their_solids(self):
-        scene = paper_sequence("complex-S1T1", width=32, height=24)
+        scene = paper_sequence("complex-S1T1", size=(24, 32))
         cams = scene.camera_T_objects(0)
         solids = scene.geometry.solids(cams)
         assert torch.equal(solids, scene.geometry.face_solid) and int(solids.max()) >= 0

@@ -16,7 +16,7 @@ from torchflow.scene.presets import paper_sequence
 from torchflow.truth import OUTPUTS, STEREO_OUTPUTS, render_pair
 from torchflow.view import FrameView
 
-SIZE = dict(width=64, height=48)
+SIZE = dict(size=(48, 64))
 IMAGES = ("image1", "image2")
 SHARP = dict(supersample=1, blur_sigma=0.0)
 TRUTH = tuple(sorted(n for n in OUTPUTS - STEREO_OUTPUTS if not n.startswith("image")))

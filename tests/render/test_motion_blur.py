@@ -108,7 +108,7 @@ class TestShutterDisplacement:
         assert blur_samples(view) == 1
 
     def test_camera_motion_counts(self):
-        view = FrameView.of(paper_sequence("S4T1", width=160, height=120), 1)
+        view = FrameView.of(paper_sequence("S4T1", size=(120, 160)), 1)
         full = shutter_displacement(view, 1.0)
         half = shutter_displacement(view, 0.5)
         assert 0 < half < full
@@ -133,7 +133,7 @@ class TestShutterDisplacement:
 
 class TestMotionBlurredImage:
     def test_exposure_zero_is_exactly_the_sharp_image(self):
-        scene = paper_sequence("complex-S4T4", width=64, height=48)
+        scene = paper_sequence("complex-S4T4", size=(48, 64))
         closed = scene.with_factors(motion_blur=MotionBlur(shutter=0.0))
         view = FrameView.of(closed, 2)
         assert torch.equal(motion_blurred_image(view), render_image(view))
@@ -168,7 +168,7 @@ class TestMotionBlurredImage:
 
     @pytest.mark.parametrize("camera", ["left", "right"])
     def test_mean_of_the_sub_frame_renders(self, camera):
-        scene = paper_sequence("complex-S4T4", width=64, height=48, baseline=0.54)
+        scene = paper_sequence("complex-S4T4", size=(48, 64), baseline=0.54)
         path = shutter_displacement(FrameView.of(scene, 3, camera=camera), 0.5)
         scene = scene.with_factors(motion_blur=MotionBlur(shutter=0.5, max_step_px=path / 4.5))
         view = FrameView.of(scene, 3, camera=camera)
@@ -190,7 +190,7 @@ class TestMotionBlurredImage:
         torch.testing.assert_close(blurred, expected / count, atol=1e-6, rtol=0)
 
     def test_render_pair_blurs_its_images(self):
-        scene = paper_sequence("S4T1", width=64, height=48).with_factors(motion_blur=MotionBlur(shutter=0.5))
+        scene = paper_sequence("S4T1", size=(48, 64)).with_factors(motion_blur=MotionBlur(shutter=0.5))
         pair = render_pair(scene, 1, outputs=("image1", "image2"), supersample=1)
         for key, frame in (("image1", 1), ("image2", 2)):
             expected = motion_blurred_image(FrameView.of(scene, frame), supersample=1)
@@ -199,7 +199,7 @@ class TestMotionBlurredImage:
         assert pair["image1"].dtype == torch.float32
 
     def test_a_camera_pose_of_its_own_is_blurred_and_differentiable(self):
-        scene = paper_sequence("S4T1", width=48, height=36).with_factors(motion_blur=MotionBlur(shutter=0.5))
+        scene = paper_sequence("S4T1", size=(36, 48)).with_factors(motion_blur=MotionBlur(shutter=0.5))
         plain = motion_blurred_image(FrameView.of(scene, 1), supersample=1)
         pose = scene.camera_pose(1).clone().requires_grad_(True)
         image = motion_blurred_image(FrameView.of(scene, 1, camera_pose=pose), supersample=1)

@@ -222,7 +222,7 @@ class TestAntialias:
 
 class TestRenderedImages:
     def test_images_shape_range_and_reproducibility(self):
-        scene = paper_sequence("complex-S2T3", width=160, height=120)
+        scene = paper_sequence("complex-S2T3", size=(120, 160))
         a = render_pair(scene, 1, outputs=("image1", "image2"))
         b = render_pair(scene, 1, outputs=("image1", "image2"))
         for key in ("image1", "image2"):
@@ -232,14 +232,14 @@ class TestRenderedImages:
         assert not torch.equal(a["image1"], a["image2"])
 
     def test_texture_changes_images_not_flow(self):
-        t1 = render_pair(paper_sequence("S2T1", width=160, height=120), 0, outputs=("flow", "image1"))
-        t4 = render_pair(paper_sequence("S2T4", width=160, height=120), 0, outputs=("flow", "image1"))
+        t1 = render_pair(paper_sequence("S2T1", size=(120, 160)), 0, outputs=("flow", "image1"))
+        t4 = render_pair(paper_sequence("S2T4", size=(120, 160)), 0, outputs=("flow", "image1"))
         assert torch.equal(torch.nan_to_num(t1["flow"]), torch.nan_to_num(t4["flow"]))
         assert not torch.equal(t1["image1"], t4["image1"])
 
     def test_bad_supersample(self):
         with pytest.raises(ValueError, match="supersample"):
-            render_pair(paper_sequence("S1T1", width=80, height=60), 0, outputs=("image1",), supersample=3)
+            render_pair(paper_sequence("S1T1", size=(60, 80)), 0, outputs=("image1",), supersample=3)
 
     @pytest.mark.parametrize("name", sorted(PAPER_NRMSE))
     def test_back_warp_beats_the_paper(self, name):
@@ -266,7 +266,7 @@ class TestAgainstTheReferenceSampler:
 
 class TestShadingPaths:
     def test_same_image_with_and_without_autograd(self):
-        scene = paper_sequence("complex-S2T3", width=160, height=120)
+        scene = paper_sequence("complex-S2T3", size=(120, 160))
         mips = mip_textures(scene.textures, "cpu")
         pose = scene.camera_pose(2).clone().requires_grad_(True)
         with_grad = render_image(FrameView.of(scene, 2, camera_pose=pose), mips, supersample=1)
@@ -298,7 +298,7 @@ class TestShadingPaths:
         torch.testing.assert_close(image, expected, rtol=0, atol=1e-6)
 
     def test_a_view_of_sky_only_needs_no_texture(self):
-        cam = paper_intrinsics(width=32, height=24)
+        cam = paper_intrinsics(size=(24, 32))
         verts = torch.tensor([[0.0, 0.0, -1.0], [1.0, 0.0, -1.0], [0.0, 1.0, -1.0]])  # behind the camera
         faces = torch.tensor([[0, 1, 2]])
         camera_T_world = torch.eye(4, dtype=torch.float64)
@@ -309,7 +309,7 @@ class TestShadingPaths:
     def test_sky_only_over_the_rows_that_show_some_is_the_whole_sky(self):
         # Street view with the sky on top, and a hole through a wall in the middle rows: every uncovered
         # pixel is exactly the full-image sky, every covered one the shaded surface.
-        scene = paper_sequence("S2T1", width=64, height=48)
+        scene = paper_sequence("S2T1", size=(48, 64))
         mips = mip_textures(scene.textures, "cpu")
         verts = scene.camera_triangles(3)
         faces = scene.geometry.faces
@@ -333,7 +333,7 @@ class TestShadingPaths:
         assert torch.equal(image[:, covered], whole[:, covered])
 
     def test_sampling_in_blocks_changes_nothing(self, monkeypatch):
-        scene = paper_sequence("complex-S2T3", width=160, height=120)
+        scene = paper_sequence("complex-S2T3", size=(120, 160))
         mips = mip_textures(scene.textures, "cpu")
         whole = render_image(FrameView.of(scene, 2), mips, supersample=1)
         monkeypatch.setattr(texturing, "SAMPLE_BLOCK", 977)  # ~20 blocks with a short last one
@@ -363,7 +363,7 @@ def wall_scene(size=(24, 32), distance: float = 3.0) -> Scene:
     return Scene(
         objects=(SceneObject("wall", wall, 0, Static()),),
         camera=CameraRig(
-            paper_intrinsics(width=size[1], height=size[0]), OnboardCamera(start=(0.0, 0.0, 1.5))
+            paper_intrinsics(size=size), OnboardCamera(start=(0.0, 0.0, 1.5))
         ),
         num_frames=1,
         meta={"texture": 2},
@@ -430,7 +430,7 @@ class TestGradients:
 
 class TestCameraPose:
     def test_scene_pose_gives_the_same_image(self):
-        scene = paper_sequence("complex-S2T3", width=80, height=60)
+        scene = paper_sequence("complex-S2T3", size=(60, 80))
         mips = mip_textures(scene.textures, "cpu")
         default = render_image(FrameView.of(scene, 3), mips, supersample=1)
         given = render_image(FrameView.of(scene, 3, camera_pose=scene.camera_pose(3)), mips, supersample=1)
@@ -475,7 +475,7 @@ class TestSilhouettes:
         panel = grid((3.0, 1.0, 0.5), (0.0, -2.0, 0.0), (0.0, 0.0, 2.0), 1, 1, Material.ROAD)
         return Scene(
             objects=(SceneObject("panel", panel, 0, Static()),),
-            camera=CameraRig(paper_intrinsics(width=32, height=24), OnboardCamera(start=(0.0, 0.0, 1.5))),
+            camera=CameraRig(paper_intrinsics(size=(24, 32)), OnboardCamera(start=(0.0, 0.0, 1.5))),
             num_frames=1,
             meta={"texture": 2},
             textures=default_textures(2),

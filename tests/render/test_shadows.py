@@ -148,7 +148,7 @@ class TestShadowImage:
 
     @pytest.mark.parametrize("supersample", (2,))
     def test_every_supersampling_path(self, supersample):
-        scene = paper_sequence("complex-S4T4", width=96, height=72)
+        scene = paper_sequence("complex-S4T4", size=(72, 96))
         on = scene.with_factors(shadows=Shadows(enabled=True))
         change = {}
         for mode in ("adaptive", "full"):
@@ -163,7 +163,7 @@ class TestPair:
     @pytest.fixture(scope="class")
     @classmethod
     def scene(cls):
-        return paper_sequence("complex-S4T4", width=96, height=72)
+        return paper_sequence("complex-S4T4", size=(72, 96))
 
     def test_ground_truth_bit_identical(self, scene):
         on = scene.with_factors(shadows=Shadows(enabled=True))
@@ -185,7 +185,7 @@ class TestPair:
             return real(view, *args, **kwargs)
 
         monkeypatch.setattr(pair_module, "sun_shadow_map", counted)
-        stereo = paper_sequence("complex-S4T4", width=96, height=72, baseline=0.5)
+        stereo = paper_sequence("complex-S4T4", size=(72, 96), baseline=0.5)
         on = stereo.with_factors(shadows=Shadows(enabled=True))
         render_pair(on, 0, outputs=("image1", "image2", "image_right1", "image_right2"))
         assert sorted(calls) == [0, 1]

@@ -29,7 +29,7 @@ TRUTH = tuple(sorted(n for n in OUTPUTS - STEREO_OUTPUTS if not n.startswith("im
 
 @pytest.fixture(scope="module")
 def scene():
-    return paper_sequence("complex-S4T4", **SIZE)
+    return paper_sequence("complex-S4T4", size=(SIZE["height"], SIZE["width"]))
 
 
 def _same(a: dict, b: dict) -> bool:

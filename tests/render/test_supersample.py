@@ -36,7 +36,7 @@ def alone_along_an_axis(surface: torch.Tensor) -> torch.Tensor:
 
 
 def street(size=(120, 160), frame: int = 2, name: str = "complex-S4T4", **options) -> FrameView:
-    return FrameView.of(paper_sequence(name, width=size[1], height=size[0]), frame, **options)
+    return FrameView.of(paper_sequence(name, size=size), frame, **options)
 
 
 def one_object_scene(*meshes, size=(24, 32)) -> Scene:
@@ -44,7 +44,7 @@ def one_object_scene(*meshes, size=(24, 32)) -> Scene:
     return Scene(
         objects=(SceneObject("thing", Mesh.concatenate(list(meshes)), 0, Static()),),
         camera=CameraRig(
-            paper_intrinsics(width=size[1], height=size[0]), OnboardCamera(start=(0.0, 0.0, 1.5))
+            paper_intrinsics(size=size), OnboardCamera(start=(0.0, 0.0, 1.5))
         ),
         num_frames=1,
         meta={"texture": 2},
@@ -225,7 +225,7 @@ class TestRasterizeSubsamples:
             )
 
     def test_gradcheck_depth_and_barycentrics(self):
-        cam = paper_intrinsics(width=12, height=8)
+        cam = paper_intrinsics(size=(8, 12))
         verts = torch.tensor([[-0.4, -0.3, 2.0], [0.5, -0.2, 2.2], [0.1, 0.4, 1.9]], dtype=torch.float64)
         faces = torch.tensor([[0, 1, 2]])
         mask = torch.zeros(8, 12, dtype=torch.bool)
@@ -322,7 +322,7 @@ class TestAdaptiveImage:
         assert int(refined.sum()) > 0
 
     def test_back_warp_no_worse_than_full_supersampling(self):
-        scene = paper_sequence("complex-S4T4", width=160, height=120)
+        scene = paper_sequence("complex-S4T4", size=(120, 160))
         pair = render_pair(scene, 0, outputs=("flow", "valid"))
         scores = {}
         for mode in ("adaptive", "full"):

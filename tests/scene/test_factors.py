@@ -11,7 +11,7 @@ from torchflow.scene.presets import paper_sequence
 
 
 def test_default_is_off():
-    assert Factors().on == () and paper_sequence("S1T1", width=32, height=24).factors == Factors()
+    assert Factors().on == () and paper_sequence("S1T1", size=(24, 32)).factors == Factors()
 
 
 @pytest.mark.parametrize(
@@ -36,7 +36,7 @@ def test_bad_values_name_the_field(build, name):
 
 
 def test_with_factors_replaces_by_name():
-    scene = paper_sequence("S1T1", width=32, height=24)
+    scene = paper_sequence("S1T1", size=(24, 32))
     fogged = scene.with_factors(fog=Fog(density=0.02), sensor=Sensor(read=0.01))
     assert fogged.factors.on == ("fog", "sensor") and scene.factors.on == ()
     assert fogged.objects is scene.objects

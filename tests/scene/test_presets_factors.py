@@ -11,15 +11,15 @@ import torch
 from torchflow import render_pair
 from torchflow.scene.lighting import Lighting
 from torchflow.scene.presets import (
+    DUSK,
     FACTOR_SEQUENCES,
     FACTOR_STRENGTHS,
     PAPER_SEQUENCES,
-    daylight,
     paper_sequence,
 )
 from torchflow.truth import OUTPUTS
 
-SIZE = dict(width=40, height=30)
+SIZE = dict(size=(30, 40))
 TRUTH = sorted(o for o in OUTPUTS if "image" not in o and "disparity" not in o)
 IMAGES = ("image1", "image2")
 
@@ -88,14 +88,26 @@ class TestStrengths:
         assert paper_sequence("S1T1", dusk=0, **SIZE).lighting == plain.lighting
 
     def test_dusk_and_hour_set_the_lighting(self):
-        blended, dusk = paper_sequence("S1T1", dusk=1.0, **SIZE).lighting, daylight(18.0)
+        blended = paper_sequence("S1T1", dusk=1.0, **SIZE).lighting
         for name in ("sun_direction", "sun", "ambient", "sky_horizon", "sky_zenith", "colour"):
-            assert getattr(blended, name) == pytest.approx(getattr(dusk, name), abs=1e-12), name
-        noon = daylight(12.0)
-        assert noon.sun_direction[2] > 0.9 and 0.1 < dusk.sun_direction[2] < 0.2
-        assert dusk.sun < noon.sun and dusk.colour[2] < noon.colour[2] <= 1.0
-        assert paper_sequence("S1T1", hour=9.0, **SIZE).lighting == daylight(9.0)
-        assert isinstance(daylight(5.5), Lighting) and daylight(5.5).sun == 0.0
+            assert getattr(blended, name) == pytest.approx(getattr(DUSK, name), abs=1e-12), name
+        half = paper_sequence("S1T1", dusk=0.5, **SIZE).lighting
+        assert half.sun == pytest.approx((Lighting().sun + DUSK.sun) / 2, abs=1e-15)
+        noon = paper_sequence("S1T1", hour=12.0, **SIZE).lighting
+        assert noon == Lighting.at(12.0) and paper_sequence("S1T1", hour=9.0, **SIZE).lighting == Lighting.at(
+            9.0
+        )
+        assert DUSK.sun < noon.sun and DUSK.colour[2] < noon.colour[2] <= 1.0
+        assert paper_sequence("S1T1", hour=0.0, **SIZE).lighting.sun == 0.0  # the sun below the horizon
+
+    def test_dusk_is_the_light_it_has_rendered_with(self):
+        """DUSK keeps the values S4T4+dusk has rendered with since the factor came: a sun 7.8° up to the
+        left of the road, dim and orange, under a darkened, warmed sky."""
+        assert DUSK.sun_direction == (0.11941147362065095, 0.9834419637346119, 0.13631875855345355)
+        assert (DUSK.sun, DUSK.ambient) == (0.11566847570746336, 0.1772637517106907)
+        assert DUSK.colour == (1.0, 0.8135136782933381, 0.5897300922453438)
+        elevation = math.degrees(math.asin(DUSK.sun_direction[2] / math.hypot(*DUSK.sun_direction)))
+        assert elevation == pytest.approx(7.83, abs=0.01)
 
     @pytest.mark.parametrize(
         ("kwargs", "match"),
@@ -105,7 +117,8 @@ class TestStrengths:
             ({"fog": math.nan}, "fog"),
             ({"blur": 1.5}, "blur"),
             ({"shadows": True}, "shadows"),
-            ({"hour": 3.0}, "hour"),
+            ({"hour": 25.0}, "hour"),
+            ({"hour": -1.0}, "hour"),
             ({"dusk": 0.5, "hour": 12.0}, "dusk"),
         ],
     )
@@ -117,4 +130,4 @@ class TestStrengths:
         with pytest.raises(ValueError, match="S4T4\\+rain"):
             paper_sequence("S4T4+rain")
         with pytest.raises(ValueError, match="hour"):
-            daylight(20.0)
+            paper_sequence("S4T4", hour=24.5)

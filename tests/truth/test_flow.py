@@ -176,7 +176,7 @@ def box_square_dilated(u, v, y0, step, cam, margin_px=1.0):
 
 class TestRenderPairConsistency:
     def test_backward_flow_at_the_target_cancels_forward_flow(self):
-        scene = paper_sequence("complex-S2T1", width=160, height=120)
+        scene = paper_sequence("complex-S2T1", size=(120, 160))
         out = render_pair(scene, 0, outputs=("flow", "valid", "flow_backward", "valid_backward"))
         fwd, bwd = out["flow"], out["flow_backward"]
         valid = out["valid"]
@@ -196,13 +196,13 @@ class TestRenderPairConsistency:
         assert float(torch.quantile(residual, 0.99)) < 0.2
 
     def test_flow_does_not_depend_on_texture(self):
-        a = render_pair(paper_sequence("S1T1", width=160, height=120), 3)
-        b = render_pair(paper_sequence("S1T4", width=160, height=120), 3)
+        a = render_pair(paper_sequence("S1T1", size=(120, 160)), 3)
+        b = render_pair(paper_sequence("S1T4", size=(120, 160)), 3)
         assert torch.equal(a["mask"], b["mask"])
         assert torch.equal(torch.nan_to_num(a["flow"]), torch.nan_to_num(b["flow"]))
 
     def test_far_from_the_origin_float32_matches(self):
-        scene = paper_sequence("complex-S3T1", width=160, height=120)
+        scene = paper_sequence("complex-S3T1", size=(120, 160))
         near_origin = render_pair(scene, 2)
         far = render_pair(scene.translated((1e5, -1e5, 0.0)), 2)
         assert (near_origin["mask"] != far["mask"]).float().mean() < 1e-3
@@ -243,7 +243,7 @@ class TestRenderPairRequests:
         calls = []
         real = view_module.rasterize
         monkeypatch.setattr(view_module, "rasterize", lambda *a, **k: calls.append(1) or real(*a, **k))
-        scene = paper_sequence("S1T1", width=80, height=60)
+        scene = paper_sequence("S1T1", size=(60, 80))
         out = render_pair(scene, 0, outputs=("flow",))
         assert len(calls) == 1 and set(out) == {"flow", "intrinsics", "world_T_camera"}
         render_pair(scene, 0, outputs=("flow", "mask"))
@@ -255,12 +255,12 @@ class TestRenderPairRequests:
         monkeypatch.setattr(
             pair_module, "object_motions", lambda *a: seen.append(real(*a).shape[0]) or real(*a)
         )
-        render_pair(paper_sequence("S2T2", width=80, height=60), 0)
-        render_pair(paper_sequence("complex-S2T2", width=80, height=60), 0)
+        render_pair(paper_sequence("S2T2", size=(60, 80)), 0)
+        render_pair(paper_sequence("complex-S2T2", size=(60, 80)), 0)
         assert seen == [1, 3]
 
     def test_requested_outputs_shapes_and_dtypes(self):
-        scene = paper_sequence("complex-S1T2", width=80, height=60)
+        scene = paper_sequence("complex-S1T2", size=(60, 80))
         names = ("flow", "mask", "valid", "flow_backward", "mask_backward", "depth", "object_id", "face_id")
         out = render_pair(scene, 1, outputs=names, dtype=torch.float64)
         assert out["flow"].shape == (2, 60, 80) and out["flow"].dtype == torch.float64
@@ -277,7 +277,7 @@ class TestRenderPairErrors:
             paper_sequence("S5T1")
 
     def test_frame_out_of_range(self):
-        scene = paper_sequence("S4T1", width=80, height=60)
+        scene = paper_sequence("S4T1", size=(60, 80))
         with pytest.raises(ValueError, match="frame"):
             render_pair(scene, scene.num_frames - 1)
         with pytest.raises(ValueError, match="frame"):
@@ -285,7 +285,7 @@ class TestRenderPairErrors:
 
     def test_unknown_output(self):
         with pytest.raises(ValueError, match="outputs"):
-            render_pair(paper_sequence("S4T1", width=80, height=60), 0, outputs=("flow", "image9"))
+            render_pair(paper_sequence("S4T1", size=(60, 80)), 0, outputs=("flow", "image9"))
 
     def test_negative_speed(self):
         with pytest.raises(ValueError, match="speed"):
@@ -302,7 +302,7 @@ class TestPointFlowReference:
     def test_occlusion_matches_every_face_reference(self, monkeypatch, name, frame):
         """The mask's occluded pixels are those whose moved point a ray test against every face (float64,
         tests/truth/test_occlusion.py) finds hidden: also behind faces no pixel centre sees."""
-        scene = paper_sequence(name, width=64, height=48)
+        scene = paper_sequence(name, size=(48, 64))
         seen = []
         real = flow_module.occluded
 
@@ -319,7 +319,7 @@ class TestPointFlowReference:
         assert any(bool(occluded.any()) for _, occluded in seen)
 
     def test_each_object_moves_with_its_own_motion(self):
-        scene = paper_sequence("complex-S2T3", width=160, height=120)
+        scene = paper_sequence("complex-S2T3", size=(120, 160))
         geometry = scene.geometry
         cams = (scene.camera_T_objects(1), scene.camera_T_objects(2))
         verts = geometry.to_camera(cams[0]).float()

@@ -364,7 +364,7 @@ class TestPaperPairs:
         ("name", "frame"), [("complex-S4T4", 0), ("complex-S1T1", 3), ("complex-S2T3", 7), ("S4T1", 8)]
     )
     def test_small_pairs_against_every_face(self, name, frame):
-        scene = paper_sequence(name, width=64, height=48)
+        scene = paper_sequence(name, size=(48, 64))
         out, captured = render_capturing(scene, frame, ("mask", "mask_backward"))
         assert len(captured) == 2
         for (args, hidden), key in zip(captured, ("mask", "mask_backward"), strict=True):

@@ -28,7 +28,7 @@ class TestRenderSequence:
     @pytest.mark.parametrize("prefetch", [False, True])
     @pytest.mark.parametrize(("name", "supersample"), [("complex-S4T2", 1), ("S4T1", 2)])
     def test_pairs_equal_render_pair_bit_for_bit(self, name, supersample, prefetch):
-        scene = paper_sequence(name, width=48, height=36, baseline=0.54)  # every output, stereo ones too
+        scene = paper_sequence(name, size=(36, 48), baseline=0.54)  # every output, stereo ones too
         frames = [0, 1, 2, 5]
         got = dict(render_sequence(scene, frames, outputs=ALL, supersample=supersample, prefetch=prefetch))
         assert list(got) == frames
@@ -43,7 +43,7 @@ class TestRenderSequence:
         calls = []
         real = view_module.rasterize
         monkeypatch.setattr(view_module, "rasterize", lambda *a, **k: calls.append(1) or real(*a, **k))
-        scene = paper_sequence("S4T1", width=32, height=24)
+        scene = paper_sequence("S4T1", size=(24, 32))
         outputs = ("flow", "valid", "flow_backward", "image1", "image2")
         pairs = list(render_sequence(scene, outputs=outputs, supersample=1, prefetch=prefetch))
         assert len(pairs) == scene.num_frames - 1 and len(calls) == scene.num_frames
@@ -57,14 +57,14 @@ class TestRenderSequence:
         calls = []
         real = view_module.rasterize
         monkeypatch.setattr(view_module, "rasterize", lambda *a, **k: calls.append(1) or real(*a, **k))
-        scene = paper_sequence("S4T1", width=32, height=24, baseline=0.54)
+        scene = paper_sequence("S4T1", size=(24, 32), baseline=0.54)
         outputs = ("flow", "valid", "disparity_valid", "image1", "image2", "image_right1", "image_right2")
         pairs = list(render_sequence(scene, outputs=outputs, supersample=1, prefetch=prefetch))
         assert len(pairs) == scene.num_frames - 1 and len(calls) == 2 * scene.num_frames
 
     @pytest.mark.parametrize("prefetch", [False, True])
     def test_changing_an_output_in_place_changes_no_other_pair(self, prefetch):
-        scene = paper_sequence("S4T1", width=32, height=24)
+        scene = paper_sequence("S4T1", size=(24, 32))
         outputs = ("flow", "depth", "image1", "image2", "depth_next")
         expected = render_pair(scene, 1, outputs=outputs, supersample=1)
         for frame, pair in render_sequence(scene, [0, 1], outputs=outputs, supersample=1, prefetch=prefetch):
@@ -78,7 +78,7 @@ class TestRenderSequence:
     def test_prefetch_with_shadows_motion_blur_and_steps(self):
         outputs = ("flow", "valid", "image1", "image2", "image1_linear")
         for strengths, step, frames in (({"shadows": 1.0}, 1, [0, 1, 2]), ({"blur": 0.5}, 2, [3, 0, 1])):
-            scene = paper_sequence("S4T1", width=40, height=30, **strengths)
+            scene = paper_sequence("S4T1", size=(30, 40), **strengths)
             got = dict(render_sequence(scene, frames, step=step, outputs=outputs, prefetch=True))
             for frame in frames:
                 expected = render_pair(scene, frame, step=step, outputs=outputs)
@@ -88,7 +88,7 @@ class TestRenderSequence:
         def image_threads():
             return [t for t in threading.enumerate() if t.name.startswith("torchflow-images")]
 
-        scene = paper_sequence("S4T1", width=32, height=24)
+        scene = paper_sequence("S4T1", size=(24, 32))
         pairs = render_sequence(scene, outputs=("image1", "image2"), supersample=1, prefetch=True)
         next(pairs)
         assert image_threads()
@@ -98,7 +98,7 @@ class TestRenderSequence:
         assert not image_threads()
 
     def test_prefetch_raises_the_images_error_and_leaves_no_thread(self):
-        scene = paper_sequence("S4T1", width=32, height=24)
+        scene = paper_sequence("S4T1", size=(24, 32))
         for prefetch in (False, True):
             with pytest.raises(ValueError, match="no MipTexture for material 0"):
                 list(render_sequence(scene, outputs=("flow", "image1"), textures={}, prefetch=prefetch))
@@ -106,7 +106,7 @@ class TestRenderSequence:
 
     @pytest.mark.parametrize("frames", [[0, 1, 9], [0, None, 1], [0, 2, "x"], [0, 1.0], [0, -1]])
     def test_prefetch_yields_and_refuses_frames_as_without(self, frames):
-        scene = paper_sequence("S4T1", width=32, height=24)  # 10 frames: pairs 0 .. 8
+        scene = paper_sequence("S4T1", size=(24, 32))  # 10 frames: pairs 0 .. 8
         outcomes = []
         for prefetch in (False, True):
             got = []
@@ -122,13 +122,13 @@ class TestRenderSequence:
         monkeypatch.setattr(
             view_module, "rasterize", lambda *a, **k: calls.append(a[2].width) or real(*a, **k)
         )
-        scene = paper_sequence("S4T1", width=32, height=24)
+        scene = paper_sequence("S4T1", size=(24, 32))
         outputs = ("objects", "image1", "image2")  # no output reads a 1× raster: one 2× raster a frame
         list(render_sequence(scene, outputs=outputs, supersample=2, supersample_mode="full", prefetch=True))
         assert calls == [64] * scene.num_frames
 
     def test_bad_options_and_frames(self):
-        scene = paper_sequence("S4T1", width=32, height=24)
+        scene = paper_sequence("S4T1", size=(24, 32))
         with pytest.raises(TypeError, match="supersampel"):
             next(render_sequence(scene, supersampel=2))
         with pytest.raises(ValueError, match="frame must be"):

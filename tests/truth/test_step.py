@@ -64,7 +64,7 @@ def plane_scene(speed: float = 20.0, num_frames: int = 6) -> Scene:
 class TestStep:
     @pytest.mark.parametrize(("name", "frame", "step"), [("complex-S4T4", 1, 3), ("S2T1", 4, 7)])
     def test_flow_is_the_reprojection_of_frame_plus_step(self, name, frame, step):
-        scene = paper_sequence(name, width=96, height=72)
+        scene = paper_sequence(name, size=(72, 96))
         outputs = ("flow", "valid", "depth", "object_id", "depth_next")
         pair = render_pair(scene, frame, step=step, outputs=outputs, dtype=torch.float64)
         expected, moved_depth = reprojected_flow(scene, frame, step, pair["depth"], pair["object_id"])
@@ -85,16 +85,16 @@ class TestStep:
     def test_a_slow_sequence_stepped_is_the_fast_one(self, slow, step):
         # the paper's speeds: S4 moves 4x (S2 2x) as far as S1 a frame, along the same road, and flow does
         # not depend on the texture, so S1's pair (4 j, 4 j + 4) is S4's pair (j, j + 1)
-        fast = paper_sequence("S4T2", width=96, height=72)
+        fast = paper_sequence("S4T2", size=(72, 96))
         for j in (0, 2):
             got = render_pair(
-                paper_sequence(slow, width=96, height=72), step * j, step=step, outputs=("flow", "mask")
+                paper_sequence(slow, size=(72, 96)), step * j, step=step, outputs=("flow", "mask")
             )
             expected = render_pair(fast, j, outputs=("flow", "mask"))
             assert same(got["flow"], expected["flow"]) and torch.equal(got["mask"], expected["mask"])
 
     def test_float32_agrees_with_float64(self):
-        scene = paper_sequence("complex-S4T4", width=96, height=72)
+        scene = paper_sequence("complex-S4T4", size=(72, 96))
         low = render_pair(scene, 0, step=4, outputs=("flow", "valid"))
         high = render_pair(scene, 0, step=4, outputs=("flow", "valid"), dtype=torch.float64)
         both = low["valid"] & high["valid"]
@@ -111,7 +111,7 @@ class TestStep:
         assert torch.equal(three["valid"].any(0), torch.arange(160) >= 120)  # the rest leaves the image
 
     def test_backward_and_3d_outputs_go_between_the_same_frames(self):
-        scene = paper_sequence("complex-S4T4", width=64, height=48, baseline=0.54)
+        scene = paper_sequence("complex-S4T4", size=(48, 64), baseline=0.54)
         step = 2
         pair = render_pair(scene, 3, step=step, outputs=ALL, supersample=1)
         assert torch.equal(pair["world_T_camera"][1], scene.camera_pose(3 + step))
@@ -137,19 +137,19 @@ class TestStep:
         )
 
     def test_step_one_is_the_default(self):
-        scene = paper_sequence("complex-S4T2", width=48, height=36)
+        scene = paper_sequence("complex-S4T2", size=(36, 48))
         outputs = ("flow", "mask", "flow_backward", "objects", "image2")
         default, one = render_pair(scene, 2, outputs=outputs), render_pair(scene, 2, step=1, outputs=outputs)
         assert all(same(default[key], one[key]) for key in default)
 
     @pytest.mark.parametrize("bad", [0, -1, 1.5, True, "2"])
     def test_bad_step(self, bad):
-        scene = paper_sequence("S4T1", width=32, height=24)
+        scene = paper_sequence("S4T1", size=(24, 32))
         with pytest.raises(UserError, match="step must be an int >= 1"):
             render_pair(scene, 0, step=bad)
 
     def test_step_past_the_last_frame(self):
-        scene = paper_sequence("S4T1", width=32, height=24)  # 10 frames
+        scene = paper_sequence("S4T1", size=(24, 32))  # 10 frames
         with pytest.raises(UserError, match="step 10 passes the last frame 9"):
             render_pair(scene, 0, step=10)
         with pytest.raises(UserError, match=r"frame must be an int in \[0, 6\] .* step 3, got 7"):
@@ -161,7 +161,7 @@ class TestStep:
 
 class TestSequenceWithStep:
     def test_pairs_equal_render_pair_bit_for_bit(self):
-        scene = paper_sequence("complex-S4T2", width=48, height=36, baseline=0.54)
+        scene = paper_sequence("complex-S4T2", size=(36, 48), baseline=0.54)
         got = dict(render_sequence(scene, step=3, outputs=ALL, supersample=1))
         assert list(got) == list(range(scene.num_frames - 3))
         for frame in (0, 3, 6):
@@ -173,7 +173,7 @@ class TestSequenceWithStep:
         calls = []
         real = view_module.rasterize
         monkeypatch.setattr(view_module, "rasterize", lambda *a, **k: calls.append(1) or real(*a, **k))
-        scene = paper_sequence("S4T1", width=32, height=24)
+        scene = paper_sequence("S4T1", size=(24, 32))
         outputs = ("flow", "valid", "flow_backward", "image1", "image2")
         pairs = list(render_sequence(scene, step=step, outputs=outputs, supersample=1))
         assert len(pairs) == scene.num_frames - step and len(calls) == scene.num_frames
@@ -210,7 +210,7 @@ class TestRealValuedTime:
 class TestTruthUnderMotionBlur:
     @pytest.mark.parametrize("step", [1, 2])
     def test_ground_truth_is_bit_identical_with_blur_on_and_off(self, step):
-        sharp = paper_sequence("complex-S4T4", width=48, height=36, baseline=0.54)
+        sharp = paper_sequence("complex-S4T4", size=(36, 48), baseline=0.54)
         blurred = sharp.with_factors(motion_blur=MotionBlur(shutter=0.8, max_step_px=0.5))
         on = render_pair(blurred, 2, step=step, outputs=ALL, supersample=1)
         off = render_pair(sharp, 2, step=step, outputs=ALL, supersample=1)
@@ -222,7 +222,7 @@ class TestTruthUnderMotionBlur:
         assert STEREO_OUTPUTS & set(on)
 
     def test_sequence_with_blur_equals_its_pairs(self):
-        scene = paper_sequence("S4T1", width=32, height=24).with_factors(motion_blur=MotionBlur(0.5))
+        scene = paper_sequence("S4T1", size=(24, 32)).with_factors(motion_blur=MotionBlur(0.5))
         outputs = ("flow", "valid", "image1", "image2")
         got = dict(render_sequence(scene, [0, 1, 2], outputs=outputs, supersample=1))
         for frame, pair in got.items():

@@ -52,7 +52,7 @@ def pixel_centres(intrinsics, dtype=torch.float64):
 
 
 def street_scene(width=64, height=48, name="complex-S4T4"):
-    return paper_sequence(name, width=width, height=height, baseline=0.54)
+    return paper_sequence(name, size=(height, width), baseline=0.54)
 
 
 class TestCameraRig:
@@ -79,7 +79,7 @@ class TestCameraRig:
         given = FrameView.of(scene, 2, camera="right", camera_pose=pose)
         assert torch.equal(given.verts, view.verts)
         with pytest.raises(UserError, match="stereo"):
-            FrameView.of(paper_sequence("S1T1", width=32, height=24), 0, camera="right")
+            FrameView.of(paper_sequence("S1T1", size=(24, 32)), 0, camera="right")
         with pytest.raises(UserError, match="camera"):
             FrameView.of(scene, 0, camera="middle")
 
@@ -338,7 +338,7 @@ class TestRasterCounts:
 
 class TestRequests:
     def test_stereo_outputs_need_a_stereo_scene(self):
-        scene = paper_sequence("S4T1", width=32, height=24)
+        scene = paper_sequence("S4T1", size=(24, 32))
         for name in STEREO_OUTPUTS:
             with pytest.raises(UserError, match=f"{name}.*stereo camera"):
                 render_pair(scene, 0, outputs=("flow", name))
@@ -419,7 +419,7 @@ class TestClassMap:
         assert torch.equal(out["class_id"], expected)
 
     def test_paper_pair_has_every_street_class(self):
-        scene = paper_sequence("complex-S1T1", width=160, height=120)
+        scene = paper_sequence("complex-S1T1", size=(120, 160))
         out = render_pair(scene, 0, outputs=("class_id", "object_id", "image1"), supersample=1)
         classes = out["class_id"]
         names = {SemanticClass(c).name for c in classes.unique().tolist()}

@@ -440,7 +440,7 @@ class SyntheticDrivingDataset(torch.utils.data.Dataset):
         if name not in self._scenes:
             height, width = self._size()
             self._scenes[name] = presets.paper_sequence(
-                name, width=width, height=height, baseline=self.baseline
+                name, size=(height, width), baseline=self.baseline
             )
         return self._scenes[name]
 

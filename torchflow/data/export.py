@@ -250,7 +250,7 @@ def export(
         if count is not None or seed != 0:
             raise UserError("count and seed apply only to preset 'random'")
         names = parse_sequences(sequences)
-        scenes = {name: paper_sequence(name, width=width, height=height, baseline=baseline) for name in names}
+        scenes = {name: paper_sequence(name, size=(height, width), baseline=baseline) for name in names}
         _check_step(step, scenes)
         jobs = [(name, k) for name in names for k in range(scenes[name].num_frames - step)]
     elif preset == "random":

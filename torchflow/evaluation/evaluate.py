@@ -155,7 +155,7 @@ def evaluate(
     if pairs_per_sequence < 1:
         raise UserError(f"pairs_per_sequence must be >= 1, got {pairs_per_sequence}")
     height, width = _check_size(size)
-    scenes = [paper_sequence(name, width=width, height=height) for name in sequences]
+    scenes = [paper_sequence(name, size=(height, width)) for name in sequences]
     jobs = [(scene, k) for scene in scenes for k in range(min(pairs_per_sequence, scene.num_frames - 1))]
     jobs = jobs if limit is None else jobs[:limit]
     bar = _progress(len(jobs) * len(resolved), progress)

@@ -108,7 +108,7 @@ def factor_study(
         raise UserError(f"pairs_per_sequence must be an int >= 1, got {pairs_per_sequence!r}")
     height, width = _check_size(size)
     cases = [(factor, s) for factor, strengths in study.items() for s in strengths]
-    scenes = [paper_sequence(name, width=width, height=height) for name in sequences]
+    scenes = [paper_sequence(name, size=(height, width)) for name in sequences]
     jobs = [(scene, k) for scene in scenes for k in range(min(pairs_per_sequence, scene.num_frames - 1))]
     bar = _progress(len(jobs) * len(cases) * len(resolved), progress)
     warm: set[str] = set()

@@ -110,7 +110,7 @@ def evaluate_stereo(
         raise UserError(f"pairs_per_sequence must be >= 1, got {pairs_per_sequence}")
     height, width = _check_size(size)
     scenes = [
-        paper_sequence(name, width=width, height=height, baseline=float(baseline)) for name in sequences
+        paper_sequence(name, size=(height, width), baseline=float(baseline)) for name in sequences
     ]
     jobs = [(scene, k) for scene in scenes for k in range(min(pairs_per_sequence, scene.num_frames - 1))]
     jobs = jobs if limit is None else jobs[:limit]

@@ -65,7 +65,7 @@ def rasterize_subsamples(
     max_chunk_spans: int = 1 << 16,
     max_chunk_fragments: int = 1 << 17,
 ) -> SubsampleFragments:
-    """`rasterize(verts_cam, faces, intrinsics.scaled(k·H, k·W), near=near, face_solid=face_solid)` at the
+    """`rasterize(verts_cam, faces, intrinsics.scaled((k·H, k·W)), near=near, face_solid=face_solid)` at the
     k × k subsamples of the pixels of `mask` only: the same face ids, depth and barycentrics.
 
     Args:
@@ -90,7 +90,7 @@ def rasterize_subsamples(
             f"mask must be a ({height}, {width}) bool tensor, got {getattr(mask, 'shape', mask)!r}"
         )
     device = verts_cam.device
-    fine = intrinsics.scaled(height * k, width * k)
+    fine = intrinsics.scaled((height * k, width * k))
     pixels = _Pixels(mask)
     total = pixels.count * k * k
     num_faces = faces.shape[0]

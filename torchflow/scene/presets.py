@@ -18,12 +18,12 @@
 
 from __future__ import annotations
 
-import math
 import re
 from collections.abc import Callable
 from dataclasses import dataclass, replace
 
-from torchflow.camera import Intrinsics
+from torchflow.arguments import PAPER_SIZE
+from torchflow.camera import Intrinsics, size_argument
 from torchflow.errors import UserError
 from torchflow.scene.lighting import Lighting
 from torchflow.scene.materials import Material
@@ -32,7 +32,31 @@ from torchflow.scene.textures import default_textures
 from torchflow.scene.trajectory import ConstantVelocity, OnboardCamera
 from torchflow.scene.urban import street, vehicle
 
+__all__ = [
+    "CAMERA_HEIGHT",
+    "COMPLEX_FRAMES",
+    "DUSK",
+    "FACTOR_SEQUENCES",
+    "FACTOR_STRENGTHS",
+    "FILM_BACK_MM",
+    "FOCAL_MM",
+    "FPS",
+    "FRAMES",
+    "FactorStrength",
+    "KITTI_BASELINE",
+    "PAPER_NRMSE",
+    "PAPER_SEQUENCES",
+    "PERTURBATION_DEG",
+    "PERTURBATION_PERIOD_FRAMES",
+    "S1_SPEED",
+    "apply_strengths",
+    "paper_intrinsics",
+    "paper_sequence",
+]
+
 FPS = 24.0
+FOCAL_MM = 35.0  # the paper's lens
+FILM_BACK_MM = 36.0  # the paper does not state its sensor: a 36 mm wide film back
 S1_SPEED = 1.8  # m/s: 0.075 m per frame; gives the paper's 8.3 px maximum displacement at S1
 FRAMES = {1: 40, 2: 20, 3: 13, 4: 10}
 COMPLEX_FRAMES = 10
@@ -52,40 +76,18 @@ PAPER_SEQUENCES: tuple[str, ...] = tuple(
 _NAME = re.compile(r"^(complex-)?S([1-4])T([1-4])$")
 
 
-DUSK_HOUR = 18.0  # the time of day of dusk=1: the sun ~8° above the horizon (`daylight`)
-
-
-def daylight(hour: float) -> Lighting:
-    """The lighting at `hour` (local solar time, 5.5-18.5) of a simple day over the street.
-
-    The sun rises in the east (world -y) at 5.5 h, culminates at 65° elevation at 12 h and sets in the
-    west (+y) at 18.5 h: elevation e = 65° · sin(π (hour - 5.5) / 13), azimuth swinging from -y through
-    +x (down the road) to +y. With s = sin e: sun = 0.65 · min(1, s / sin 50°), ambient = 0.15 + 0.2 · s,
-    the light's colour warms as the sun lowers (G 1 - 0.25 (1 - s)², B 1 - 0.55 (1 - s)²) and the sky
-    darkens from the default gradient towards a dusk one.
-    """
-    if isinstance(hour, bool) or not isinstance(hour, (int, float)) or not 5.5 <= hour <= 18.5:
-        raise UserError(f"hour must be a number of hours in [5.5, 18.5], got {hour!r}")
-    phase = (hour - 5.5) / 13.0
-    elevation = math.radians(65.0) * math.sin(math.pi * phase)
-    azimuth = math.pi * (phase - 0.5)  # 0 at noon: the sun down the road (+x)
-    s = math.sin(elevation)
-    direction = (
-        math.cos(elevation) * math.cos(azimuth),
-        math.cos(elevation) * math.sin(azimuth),
-        max(s, 1e-3),
-    )
-    low = (1.0 - s) ** 2
-    default = Lighting()
-    dusk_horizon, dusk_zenith = (0.85, 0.55, 0.35), (0.25, 0.3, 0.5)
-    return Lighting(
-        sun_direction=direction,
-        sun=0.65 * min(1.0, s / math.sin(math.radians(50.0))),
-        ambient=0.15 + 0.2 * s,
-        sky_horizon=_lerp(default.sky_horizon, dusk_horizon, low),
-        sky_zenith=_lerp(default.sky_zenith, dusk_zenith, low),
-        colour=(1.0, 1.0 - 0.25 * low, 1.0 - 0.55 * low),
-    )
+DUSK = Lighting(
+    sun_direction=(0.11941147362065095, 0.9834419637346119, 0.13631875855345355),
+    sun=0.11566847570746336,
+    ambient=0.1772637517106907,
+    sky_horizon=(0.8322161700778653, 0.6262164139520058, 0.49735173364054436),
+    sky_zenith=(0.2931893012394699, 0.37621641395200567, 0.5889191496106734),
+    colour=(1.0, 0.8135136782933381, 0.5897300922453438),
+)
+"""The light of dusk=1: a low sun 7.8° above the horizon to the left of the road (towards +y), dim,
+orange light and a darkened, warmed sky. Its values are kept to the bit: S4T4+dusk and the random
+preset's dusk range have rendered with them since the factor came (they were the 18 h light of a simple
+day model, which `Lighting.at`, the one model of the sun by the hour, replaced)."""
 
 
 def _lerp(a, b, w: float):
@@ -95,12 +97,12 @@ def _lerp(a, b, w: float):
 
 
 def _dusk(scene: Scene, level: float) -> Scene:
-    """The scene's lighting blended towards `daylight(DUSK_HOUR)` by `level` (0: unchanged, 1: dusk)."""
+    """The scene's lighting blended towards `DUSK` by `level` (0: unchanged, 1: dusk)."""
     if level == 0:
         return scene
-    light, dusk = scene.lighting, daylight(DUSK_HOUR)
+    light = scene.lighting
     blended = {
-        name: _lerp(getattr(light, name), getattr(dusk, name), level)
+        name: _lerp(getattr(light, name), getattr(DUSK, name), level)
         for name in ("sun_direction", "sun", "ambient", "sky_horizon", "sky_zenith", "colour")
     }
     return replace(scene, lighting=Lighting(**blended))
@@ -154,9 +156,9 @@ FACTOR_STRENGTHS: dict[str, FactorStrength] = {
     "wet": FactorStrength("Materials.wet_road (0 dry .. 1 wet)", 0.0, 1.0, _set("materials", wet_road=float)),
     "shadows": FactorStrength("Shadows.enabled = shadows > 0, Shadows.darkness = 1 - shadows", 0.0, 1.0,
                               _shadows),
-    "dusk": FactorStrength("Lighting, blended from the scene's towards daylight(DUSK_HOUR)", 0.0, 1.0, _dusk),
-    "hour": FactorStrength("Lighting = daylight(hour), the time of day in hours", 5.5, 18.5,
-                           lambda scene, hour: replace(scene, lighting=daylight(hour))),
+    "dusk": FactorStrength("Lighting, blended from the scene's towards DUSK", 0.0, 1.0, _dusk),
+    "hour": FactorStrength("Lighting = Lighting.at(hour), the solar time in hours (45° N, June solstice)",
+                           0.0, 24.0, lambda scene, hour: replace(scene, lighting=Lighting.at(hour))),
 }  # fmt: skip
 """Keyword strengths of `paper_sequence`: name -> what it sets and the values it takes."""
 
@@ -203,18 +205,23 @@ def apply_strengths(scene: Scene, strengths: dict[str, float]) -> Scene:
     return scene
 
 
-def paper_intrinsics(*, width: int = 640, height: int = 480) -> Intrinsics:
-    """The paper's camera: 35 mm focal length on a 36 mm film back, at the given image size."""
-    return Intrinsics.from_focal_length(35.0, 36.0, width=width, height=height)
+def paper_intrinsics(
+    size: tuple[int, int] | None = None, *, width: int | None = None, height: int | None = None
+) -> Intrinsics:
+    """The paper's camera: 35 mm focal length on a 36 mm film back, at image size `size` (H, W; default
+    `torchflow.arguments.PAPER_SIZE`); `width=`, `height=` are deprecated (one release)."""
+    size = size_argument(size, width, height, caller="paper_intrinsics", default=PAPER_SIZE)
+    return Intrinsics.from_focal_length(FOCAL_MM, FILM_BACK_MM, size=size)
 
 
 def paper_sequence(
     name: str,
     *,
-    width: int = 640,
-    height: int = 480,
+    size: tuple[int, int] | None = None,
     seed: int = 0,
     baseline: float | None = None,
+    width: int | None = None,
+    height: int | None = None,
     **strengths: float,
 ) -> Scene:
     """The scene of one of the paper's sequences, e.g. "S1T1" or "complex-S4T4" (see PAPER_SEQUENCES),
@@ -222,13 +229,15 @@ def paper_sequence(
 
     Args:
         name: the sequence.
-        width, height: the image size (the paper's lens and film back at that size).
+        size: (H, W) of the images (the paper's lens and film back at that size; default
+            `torchflow.arguments.PAPER_SIZE`, the paper's 640×480).
         seed: draws the buildings.
         baseline: None for the paper's mono camera, else a stereo rig of this baseline in metres (> 0).
         strengths: factor strengths by keyword (`FACTOR_STRENGTHS`), over a factor sequence's own:
             fog -> Fog.density, blur -> MotionBlur.shutter, noise -> Sensor.read (and shot = 2 noise²),
             exposure -> LightChange.exposure_per_frame, specular -> Materials.specular,
             wet -> Materials.wet_road, shadows -> Shadows.enabled / darkness, dusk / hour -> Lighting.
+        width, height: deprecated (one release): use `size=(H, W)`.
 
     The ground truth of every factor sequence and strength is the base sequence's, bit for bit.
 
@@ -237,6 +246,7 @@ def paper_sequence(
         >>> scene.factors.fog.density, scene.factors.light_change.exposure_per_frame
         (0.02, 0.5)
     """
+    size = size_argument(size, width, height, caller="paper_sequence", default=PAPER_SIZE)
     levels = FACTOR_SEQUENCES.get(name, {}) if isinstance(name, str) else {}
     base = name.split("+", 1)[0] if levels else name
     match = _NAME.match(base) if isinstance(base, str) else None
@@ -277,7 +287,7 @@ def paper_sequence(
         meta["factors"] = dict(strengths)
     scene = Scene(
         objects=tuple(objects),
-        camera=CameraRig(paper_intrinsics(width=width, height=height), camera, baseline),
+        camera=CameraRig(paper_intrinsics(size), camera, baseline),
         num_frames=COMPLEX_FRAMES if complex_ else FRAMES[speed],
         fps=FPS,
         name=name,

@@ -56,7 +56,7 @@ def _ground_scene(height: int, width: int) -> Scene:
     plane = primitives.grid((-100.0, 200.0, 0.0), (400.0, 0, 0), (0, -400.0, 0), 8, 8)
     rotation = transforms.rotation_zyx(0.0, -8.0) @ transforms.WORLD_R_CAMERA
     poses = [transforms.rigid(rotation, (0.0, 0.0, 1.5)), transforms.rigid(rotation, (0.3, 0.05, 1.5))]
-    camera = CameraRig(paper_intrinsics(width=width, height=height), Keyframes([0.0, 1.0 / 24], poses))
+    camera = CameraRig(paper_intrinsics(size=(height, width)), Keyframes([0.0, 1.0 / 24], poses))
     return Scene(
         (SceneObject("ground", plane, 0),),
         camera,
@@ -123,7 +123,7 @@ def accuracy_report(
         dtype = torch.float64 if setting["dtype"] == "float64" else torch.float32
         scores = {"epe_vs_float64": [], "nrmse": [], "mask_disagreement": [], "ms_per_pair": []}
         for name in sequences:
-            scene = paper_sequence(name, width=width, height=height)
+            scene = paper_sequence(name, size=(height, width))
             key = (name, setting["size"])
             if key not in references:
                 references[key] = render_pair(

@@ -45,7 +45,7 @@ def raster_case(
 ) -> dict:
     """Time one case in this process at `size` (H, W); returns a dict of figures."""
     from torchflow.raster import rasterize
-    from torchflow.scene.demo import demo_scene
+    from torchflow.scene.demo_street import demo_scene
     from torchflow.view import FrameView
 
     view = FrameView.of(demo_scene(size=size, subdivide=subdivision), 0, device=device)
@@ -166,7 +166,7 @@ def flow_case(
     from torchflow.truth import render_pair
     from torchflow.view import FrameView
 
-    scene = paper_sequence(name, width=size[1], height=size[0])
+    scene = paper_sequence(name, size=size)
     stereo_scene = scene.with_baseline(baseline)
     faces = scene.geometry.faces
 
@@ -242,7 +242,7 @@ def silhouettes_case(name: str, repeats: int, device: str, size: tuple[int, int]
     from torchflow.raster import antialias, edge_topology, interpolate, rasterize
     from torchflow.scene.presets import paper_sequence
 
-    scene = paper_sequence(name, width=size[1], height=size[0])
+    scene = paper_sequence(name, size=size)
     geometry = scene.geometry
     faces = geometry.faces.to(device)
     base = scene.camera_triangles(0, device=device)
@@ -353,7 +353,7 @@ def bench_images(
     settings = [(k, mode, sigma) for k, mode in _image_settings(supersamples, modes) for sigma in sigmas]
     results = []
     for name in cases:
-        scene = paper_sequence(name, width=size[1], height=size[0])
+        scene = paper_sequence(name, size=size)
 
         def pair(k, mode, sigma, scene=scene):
             return render_pair(scene, 0, outputs=IMAGE_OUTPUTS, supersample=k, supersample_mode=mode,
@@ -416,7 +416,7 @@ def bench_images_all_pairs(
 
     results = []
     for name in cases:
-        scene = paper_sequence(name, width=size[1], height=size[0])
+        scene = paper_sequence(name, size=size)
         for k, mode in _image_settings([supersample], list(modes)):
             scores = []
             start = time.perf_counter()

@@ -64,7 +64,7 @@ def export_case(
 ) -> dict:
     """Time one sequence at `size` (H, W) the four ways (module docstring); returns a dict of figures."""
     height, width = size
-    scene = paper_sequence(name, width=width, height=height)
+    scene = paper_sequence(name, size=(height, width))
     pairs = scene.num_frames - 1
     options = dict(outputs=PAIR_OUTPUTS, supersample=supersample, device=device)
     render_pair(scene, 0, **options)  # warm-up: textures, mip maps, first-call set-up

@@ -60,7 +60,7 @@ def bench_factors(
     of `cases` at `size` (H, W); one row a sequence and factor."""
     rows = []
     for name in cases:
-        plain = paper_sequence(name, width=size[1], height=size[0])
+        plain = paper_sequence(name, size=size)
         scenes = {"plain": plain, **{f: with_factor(plain, FACTORS[f]) for f in factors}}
 
         def pair(scene):

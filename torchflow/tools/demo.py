@@ -48,7 +48,7 @@ def write_demo(out: Path, size: tuple[int, int] = (480, 640), device: str = "cpu
     """
     height, width = size
     from torchflow.io.png import write_png
-    from torchflow.scene.demo import demo_scene
+    from torchflow.scene.demo_street import demo_scene
     from torchflow.view import FrameView
 
     out.mkdir(parents=True, exist_ok=True)
@@ -92,7 +92,7 @@ def _demo_flow(out: Path, width: int, height: int, device: str) -> None:
     def rgb(image):
         return (image.clamp(0, 1) * 255).round().to(torch.uint8).permute(1, 2, 0).cpu().numpy()
 
-    scene = paper_sequence("complex-S4T4", width=width, height=height)
+    scene = paper_sequence("complex-S4T4", size=(height, width))
     outputs = ("flow", "mask", "valid", "image1", "image2")
     render_pair(scene, 0, outputs=outputs, device=device)  # builds and caches the textures
     start = time.perf_counter()
@@ -146,7 +146,7 @@ def _demo_stereo(out: Path, width: int, height: int, device: str) -> None:
     from torchflow.scene.presets import KITTI_BASELINE, paper_sequence
     from torchflow.truth import render_pair
 
-    scene = paper_sequence("complex-S4T4", width=width, height=height, baseline=KITTI_BASELINE)
+    scene = paper_sequence("complex-S4T4", size=(height, width), baseline=KITTI_BASELINE)
     outputs = ("image_right1", "disparity", "disparity_mask", "class_id")
     start = time.perf_counter()
     pair = render_pair(scene, 0, outputs=outputs, device=device)
