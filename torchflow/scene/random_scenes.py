@@ -10,10 +10,11 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, fields, replace
-from functools import lru_cache
 
 import torch
 
+from torchflow.arguments import SEED_LIMIT, check_seed
+from torchflow.caches import memoize
 from torchflow.camera import Intrinsics
 from torchflow.errors import UserError
 from torchflow.scene import presets
@@ -25,13 +26,25 @@ from torchflow.scene.textures import default_textures
 from torchflow.scene.trajectory import ConstantVelocity, OnboardCamera, Static
 from torchflow.scene.urban import StreetLayout, street, vehicle
 
+__all__ = [
+    "LANE",
+    "MAX_VEHICLES",
+    "MOTIONS",
+    "RANDOM_FACTORS",
+    "PairDraws",
+    "RandomRanges",
+    "make_pair_scene",
+    "random_pair",
+]
+
 MOTIONS = ("forward", "rotation", "static")
 MAX_VEHICLES = 6
 RANDOM_FACTORS = ("fog", "blur", "noise", "exposure", "specular", "wet", "shadows", "dusk")
 """The factor strengths (`presets.FACTOR_STRENGTHS`) the random preset draws, each from the RandomRanges
 field of its name, in the order of their uniforms (a new factor is appended, after a field of its name)."""
 _WORLD_UNIFORMS = 4 + 2 * MAX_VEHICLES + 2 * (MAX_VEHICLES - 2)  # sun, camera, size and paint, movers
-_FILM_BACK_MM = 36.0
+LANE = StreetLayout().half_road / 2
+"""The distance of each lane's centre from the road's centre line, metres."""
 
 
 @dataclass(frozen=True)
@@ -87,7 +100,7 @@ class RandomRanges:
     dusk: tuple[float, float] = (0.0, 0.0)
 
     def __post_init__(self):
-        limits = {"texture": (1, 4), "vehicles": (0, MAX_VEHICLES), "building_seed": (0, 2**31 - 1)}
+        limits = {"texture": (1, 4), "vehicles": (0, MAX_VEHICLES), "building_seed": (0, SEED_LIMIT - 1)}
         spans = {
             "speed_mps": (0.0, math.inf), "yaw_amplitude_deg": (0.0, math.inf),
             "pitch_amplitude_deg": (0.0, math.inf), "camera_height": (0.3, 10.0), "fov_deg": (10.0, 150.0),
@@ -138,14 +151,95 @@ def _is_baseline_range(value) -> bool:
     )
 
 
-@lru_cache(maxsize=32)
+@memoize(maxsize=32)
 def _street(seed: int):
     return street(seed=seed)
 
 
-@lru_cache(maxsize=16)
+@memoize(maxsize=16)
 def _vehicle(paint: int, scale: float = 1.0):
     return vehicle(4.2 * scale, 1.8 * scale, 1.5 * scale, paint=paint)
+
+
+@dataclass(frozen=True)
+class PairDraws:
+    """The uniforms in [0, 1) of one random pair, named by what each decides.
+
+    `take` draws them from a torch.Generator seeded by (seed, index) as four fixed-length vectors, in
+    this order, so that no parameter's draw depends on another's value and a new draw is appended
+    without moving the old ones: the paper's world (speed .. crossing_speed, 12), the baseline (1, drawn
+    whether used or not), the rest of the world (sun .. movers) and the factors (`RANDOM_FACTORS`).
+
+    Attributes:
+        speed, texture, vehicles, yaw, pitch: the camera's speed, the road texture, the number of
+            vehicles and the perturbation's yaw and pitch amplitudes.
+        buildings, start_x, phase: the building seed, the camera's start along the road and the frame
+            (the phase of the perturbation) the pair starts at.
+        oncoming_ahead, oncoming_speed: where ahead of the camera the oncoming car starts, its speed.
+        crossing_side, crossing_speed: how far out on the cross road the crossing car starts, its speed.
+        baseline: the stereo baseline, within `RandomRanges.baseline`.
+        sun_elevation, sun_azimuth, camera_height, fov: the sun, the camera's height and field of view.
+        vehicle_scales, vehicle_paints: the size and the paint of each vehicle (MAX_VEHICLES each).
+        movers: two per vehicle 3 .. MAX_VEHICLES: where it starts and its speed (`_more_movers`).
+        factors: one per factor strength of `RANDOM_FACTORS`, in that order.
+    """
+
+    speed: float
+    texture: float
+    vehicles: float
+    yaw: float
+    pitch: float
+    buildings: float
+    start_x: float
+    phase: float
+    oncoming_ahead: float
+    oncoming_speed: float
+    crossing_side: float
+    crossing_speed: float
+    baseline: float
+    sun_elevation: float
+    sun_azimuth: float
+    camera_height: float
+    fov: float
+    vehicle_scales: tuple[float, ...]
+    vehicle_paints: tuple[float, ...]
+    movers: tuple[float, ...]
+    factors: tuple[float, ...]
+
+    @classmethod
+    def take(cls, seed: int, index: int) -> PairDraws:
+        """The draws of pair `index` of `seed`.
+
+        torch's CPU generator keeps only 32 bits of its seed, so the two are folded into
+        index + seed · 0x9E3779B1 (mod 2**32): within one seed every index < 2**32 has its own stream;
+        seeds s and s' share streams only at indices offset by (s' - s) · 0x9E3779B1 mod 2**32
+        (for s' = s + 1, ~2.65e9).
+        """
+        gen = torch.Generator().manual_seed((index + seed * 0x9E3779B1) % 2**32)
+        paper = torch.rand(12, generator=gen, dtype=torch.float64).tolist()
+        baseline = float(torch.rand(1, generator=gen, dtype=torch.float64))
+        world = torch.rand(_WORLD_UNIFORMS, generator=gen, dtype=torch.float64).tolist()
+        factors = torch.rand(len(RANDOM_FACTORS), generator=gen, dtype=torch.float64).tolist()
+        n = MAX_VEHICLES
+        return cls(
+            *paper,
+            baseline,
+            *world[:4],
+            vehicle_scales=tuple(world[4 : 4 + n]),
+            vehicle_paints=tuple(world[4 + n : 4 + 2 * n]),
+            movers=tuple(world[4 + 2 * n :]),
+            factors=tuple(factors),
+        )
+
+
+def _uniform(bounds, x: float) -> float:
+    """The number at `x` in [0, 1) of the inclusive range `bounds` (min, max)."""
+    return bounds[0] + (bounds[1] - bounds[0]) * x
+
+
+def _integer(bounds, x: float) -> int:
+    """The int at `x` in [0, 1) of the inclusive range `bounds` (min, max), each equally likely."""
+    return min(bounds[0] + int(x * (bounds[1] - bounds[0] + 1)), bounds[1])
 
 
 def random_pair(
@@ -159,82 +253,46 @@ def random_pair(
     """(scene, frame, meta) of pair `index` of the random preset: a function of (seed, index) alone.
 
     The camera is mono unless `baseline` (metres) is given or `ranges.baseline` draws one (not both); a
-    drawn baseline is the next uniform after the vector of the other draws, which it leaves as they were.
+    drawn baseline is its own uniform after the paper's world's, which it leaves as they were.
 
     The scene holds `frames` frames from `frame` on (num_frames = frame + frames): 2 for a pair, N for
     a clip of N frames; the draws do not depend on it, so sample `index` of every clip length starts
     with the same pair.
 
-    Every draw comes from fixed-length vectors of uniforms from a torch.Generator seeded by
-    (seed, index), so no parameter's draw depends on another's value: the paper's world (12), the
-    baseline (1, drawn whether used or not), then the rest of the world (sun, camera height and field of
-    view, each vehicle's size and paint, the movers of vehicles 3-6) and the factors (`RANDOM_FACTORS`).
-    A range at its default leaves the scene as it was before that range existed.
+    Every draw is a named uniform of `PairDraws.take(seed, index)`. A range at its default leaves the
+    scene as it was before that range existed.
 
-    torch's CPU generator keeps only 32 bits of its seed, so the two are folded into
-    index + seed · 0x9E3779B1 (mod 2**32): within one seed every index < 2**32 has its own stream;
-    seeds s and s' share streams only at indices offset by (s' - s) · 0x9E3779B1 mod 2**32
-    (for s' = s + 1, ~2.65e9).
+    Args:
+        seed: an int in [0, 2**31) (`torchflow.arguments.check_seed`).
+        index: the pair, an int >= 0.
+        ranges: what is drawn, and from where.
+        size: (H, W) of the images.
+        frames: frames of the scene from `frame` on, an int >= 2.
+        baseline: a fixed stereo baseline in metres, or None.
     """
+    check_seed(seed)
     if type(frames) is not int or frames < 2:
         raise UserError(f"frames must be an int >= 2, got {frames!r}")
-    gen = torch.Generator().manual_seed((index + seed * 0x9E3779B1) % 2**32)
-    u = torch.rand(12, generator=gen, dtype=torch.float64).tolist()
-    drawn_baseline = float(torch.rand(1, generator=gen, dtype=torch.float64))
-    world = torch.rand(_WORLD_UNIFORMS, generator=gen, dtype=torch.float64).tolist()
-    factor_u = torch.rand(len(RANDOM_FACTORS), generator=gen, dtype=torch.float64).tolist()
+    draws = PairDraws.take(seed, index)
     if ranges.baseline is not None:
         if baseline is not None:
             raise UserError(
                 "give either baseline or RandomRanges.baseline (a range to draw it from), not both"
             )
-        low, high = ranges.baseline
-        baseline = low + (high - low) * drawn_baseline
-
-    def uniform(bounds, x):
-        return bounds[0] + (bounds[1] - bounds[0]) * x
-
-    def integer(bounds, x):
-        return min(bounds[0] + int(x * (bounds[1] - bounds[0] + 1)), bounds[1])
-
-    speed = uniform(ranges.speed_mps, u[0])
-    texture, vehicles = integer(ranges.texture, u[1]), integer(ranges.vehicles, u[2])
-    yaw, pitch = uniform(ranges.yaw_amplitude_deg, u[3]), uniform(ranges.pitch_amplitude_deg, u[4])
-    buildings, start_x = integer(ranges.building_seed, u[5]), uniform(ranges.start_x, u[6])
-    frame = integer((0, presets.PERTURBATION_PERIOD_FRAMES - 1), u[7])  # phase of the perturbation
-    lane = StreetLayout().half_road / 2
-    objects = [SceneObject("street", _street(buildings), 0)]
-    movers = [
-        ConstantVelocity(
-            start=(start_x + uniform((15.0, 40.0), u[8]), lane, 0.0),
-            velocity=(-uniform((3.0, 10.0), u[9]), 0.0, 0.0),
-            yaw_deg=180.0,
-        ),
-        ConstantVelocity(
-            start=(StreetLayout().cross_x - 2.0, uniform((5.0, 12.0), u[10]), 0.0),
-            velocity=(0.0, -uniform((2.0, 6.0), u[11]), 0.0),
-            yaw_deg=-90.0,
-        ),
-    ]
-    movers += _more_movers(start_x, lane, world[4 + 2 * MAX_VEHICLES :], uniform)
-    scales, paints = world[4 : 4 + MAX_VEHICLES], world[4 + MAX_VEHICLES : 4 + 2 * MAX_VEHICLES]
-    for k in range(vehicles):
-        name = ("oncoming", "crossing")[k] if k < 2 else f"vehicle-{k + 1}"
-        paint = (
-            PAINTS[min(int(paints[k] * len(PAINTS)), len(PAINTS) - 1)]
-            if ranges.vehicle_colours
-            else PAINTS[k % 2]
-        )
-        mesh = _vehicle(int(paint), uniform(ranges.vehicle_scale, scales[k]))
-        objects.append(SceneObject(name, mesh, k + 1, movers[k]))
+        baseline = _uniform(ranges.baseline, draws.baseline)
+    speed = _uniform(ranges.speed_mps, draws.speed)
+    texture, vehicles = _integer(ranges.texture, draws.texture), _integer(ranges.vehicles, draws.vehicles)
+    start_x = _uniform(ranges.start_x, draws.start_x)
+    frame = _integer((0, presets.PERTURBATION_PERIOD_FRAMES - 1), draws.phase)  # phase of the perturbation
+    objects = [SceneObject("street", _street(_integer(ranges.building_seed, draws.buildings)), 0)]
+    objects += _vehicles(draws, ranges, start_x, vehicles)
     camera = OnboardCamera(
-        start=(start_x, -lane, uniform(ranges.camera_height, world[2])),
+        start=(start_x, -LANE, _uniform(ranges.camera_height, draws.camera_height)),
         speed=speed,
-        yaw_amplitude_deg=yaw,
-        pitch_amplitude_deg=pitch,
+        yaw_amplitude_deg=_uniform(ranges.yaw_amplitude_deg, draws.yaw),
+        pitch_amplitude_deg=_uniform(ranges.pitch_amplitude_deg, draws.pitch),
         period_s=presets.PERTURBATION_PERIOD_FRAMES / presets.FPS,
     )
-    height, width = size
     meta = {
         "sequence": f"random-{seed}-{index}",
         "frame": frame,
@@ -244,15 +302,9 @@ def random_pair(
     }
     if baseline is not None:
         meta["baseline"] = float(baseline)
-    if ranges.fov_deg is None:
-        intrinsics = presets.paper_intrinsics(width=width, height=height)
-    else:
-        fov = math.radians(uniform(ranges.fov_deg, world[3]))
-        focal_mm = _FILM_BACK_MM / 2 / math.tan(fov / 2)
-        intrinsics = Intrinsics.from_focal_length(focal_mm, _FILM_BACK_MM, width=width, height=height)
     strengths = {
-        name: uniform(getattr(ranges, name), x)
-        for name, x in zip(RANDOM_FACTORS, factor_u, strict=True)
+        name: _uniform(getattr(ranges, name), x)
+        for name, x in zip(RANDOM_FACTORS, draws.factors, strict=True)
         if getattr(ranges, name) != (0.0, 0.0)
     }
     scene_meta = {"speed": meta["speed"], "texture": texture, "complex": vehicles > 0, "speed_mps": speed}
@@ -260,18 +312,55 @@ def random_pair(
         meta["factors"] = scene_meta["factors"] = dict(strengths)
     scene = Scene(
         objects=tuple(objects),
-        camera=CameraRig(intrinsics, camera, baseline),
+        camera=CameraRig(_intrinsics(ranges, draws, size), camera, baseline),
         num_frames=frame + frames,
         fps=presets.FPS,
         name=meta["sequence"],
         meta=scene_meta,
         textures=default_textures(texture),
-        lighting=_sun(ranges, world[0], world[1], uniform),
+        lighting=_sun(ranges, draws),
     )
     return presets.apply_strengths(scene, strengths), frame, meta
 
 
-def _sun(ranges: RandomRanges, x_elevation: float, x_azimuth: float, uniform) -> Lighting:
+def _vehicles(draws: PairDraws, ranges: RandomRanges, start_x: float, count: int) -> list[SceneObject]:
+    """The first `count` vehicles: the oncoming car, the crossing car, then `_more_movers`' ones."""
+    movers = [
+        ConstantVelocity(
+            start=(start_x + _uniform((15.0, 40.0), draws.oncoming_ahead), LANE, 0.0),
+            velocity=(-_uniform((3.0, 10.0), draws.oncoming_speed), 0.0, 0.0),
+            yaw_deg=180.0,
+        ),
+        ConstantVelocity(
+            start=(StreetLayout().cross_x - 2.0, _uniform((5.0, 12.0), draws.crossing_side), 0.0),
+            velocity=(0.0, -_uniform((2.0, 6.0), draws.crossing_speed), 0.0),
+            yaw_deg=-90.0,
+        ),
+    ]
+    movers += _more_movers(start_x, draws.movers)
+    objects = []
+    for k in range(count):
+        name = ("oncoming", "crossing")[k] if k < 2 else f"vehicle-{k + 1}"
+        paint = (
+            PAINTS[min(int(draws.vehicle_paints[k] * len(PAINTS)), len(PAINTS) - 1)]
+            if ranges.vehicle_colours
+            else PAINTS[k % 2]
+        )
+        mesh = _vehicle(int(paint), _uniform(ranges.vehicle_scale, draws.vehicle_scales[k]))
+        objects.append(SceneObject(name, mesh, k + 1, movers[k]))
+    return objects
+
+
+def _intrinsics(ranges: RandomRanges, draws: PairDraws, size: tuple[int, int]) -> Intrinsics:
+    """The paper's camera, or a lens on the paper's film back giving the drawn field of view."""
+    if ranges.fov_deg is None:
+        return presets.paper_intrinsics(size)
+    fov = math.radians(_uniform(ranges.fov_deg, draws.fov))
+    focal_mm = presets.FILM_BACK_MM / 2 / math.tan(fov / 2)
+    return Intrinsics.from_focal_length(focal_mm, presets.FILM_BACK_MM, size=size)
+
+
+def _sun(ranges: RandomRanges, draws: PairDraws) -> Lighting:
     """The default lighting, with the sun drawn where RandomRanges gives its elevation or azimuth."""
     default = Lighting()
     if ranges.sun_elevation_deg is None and ranges.sun_azimuth_deg is None:
@@ -279,9 +368,9 @@ def _sun(ranges: RandomRanges, x_elevation: float, x_azimuth: float, uniform) ->
     x, y, z = default.sun_direction
     elevation, azimuth = math.atan2(z, math.hypot(x, y)), math.atan2(y, x)
     if ranges.sun_elevation_deg is not None:
-        elevation = math.radians(uniform(ranges.sun_elevation_deg, x_elevation))
+        elevation = math.radians(_uniform(ranges.sun_elevation_deg, draws.sun_elevation))
     if ranges.sun_azimuth_deg is not None:
-        azimuth = math.radians(uniform(ranges.sun_azimuth_deg, x_azimuth))
+        azimuth = math.radians(_uniform(ranges.sun_azimuth_deg, draws.sun_azimuth))
     direction = (
         math.cos(elevation) * math.cos(azimuth),
         math.cos(elevation) * math.sin(azimuth),
@@ -290,20 +379,20 @@ def _sun(ranges: RandomRanges, x_elevation: float, x_azimuth: float, uniform) ->
     return replace(default, sun_direction=direction)
 
 
-def _more_movers(start_x: float, lane: float, u: list[float], uniform) -> list[ConstantVelocity]:
+def _more_movers(start_x: float, u: tuple[float, ...]) -> list[ConstantVelocity]:
     """The trajectories of vehicles 3 .. MAX_VEHICLES: even ones oncoming in the far lane beyond the first
     oncoming car's range, odd ones ahead in the camera's lane driving away; 12 m apart in each lane."""
     movers = []
     for j in range(MAX_VEHICLES - 2):
         slot, a, b = j // 2, u[2 * j], u[2 * j + 1]
         if j % 2 == 0:
-            start = (start_x + 45.0 + 12.0 * slot + uniform((0.0, 8.0), a), lane, 0.0)
+            start = (start_x + 45.0 + 12.0 * slot + _uniform((0.0, 8.0), a), LANE, 0.0)
             movers.append(
-                ConstantVelocity(start=start, velocity=(-uniform((3.0, 10.0), b), 0.0, 0.0), yaw_deg=180.0)
+                ConstantVelocity(start=start, velocity=(-_uniform((3.0, 10.0), b), 0.0, 0.0), yaw_deg=180.0)
             )
         else:
-            start = (start_x + 10.0 + 12.0 * slot + uniform((0.0, 8.0), a), -lane, 0.0)
-            movers.append(ConstantVelocity(start=start, velocity=(uniform((2.0, 8.0), b), 0.0, 0.0)))
+            start = (start_x + 10.0 + 12.0 * slot + _uniform((0.0, 8.0), a), -LANE, 0.0)
+            movers.append(ConstantVelocity(start=start, velocity=(_uniform((2.0, 8.0), b), 0.0, 0.0)))
     return movers
 
 
@@ -319,7 +408,6 @@ def make_pair_scene(size: tuple[int, int] = (64, 64), motion: str = "forward", s
     """
     if motion not in MOTIONS:
         raise UserError(f"motion must be one of {MOTIONS}, got {motion!r}")
-    height, width = size
     gen = torch.Generator().manual_seed(seed)
     ahead, side = (torch.rand(2, generator=gen, dtype=torch.float64) * torch.tensor([3.0, 2.0])).tolist()
     ground = grid((-2.0, -20.0, 0.0), (60.0, 0.0, 0.0), (0.0, 40.0, 0.0), 4, 4, Material.ROAD)
@@ -336,7 +424,7 @@ def make_pair_scene(size: tuple[int, int] = (64, 64), motion: str = "forward", s
     )
     return Scene(
         objects=(SceneObject("ground", ground, 0, Static()), SceneObject("box", cube, 1, Static())),
-        camera=CameraRig(presets.paper_intrinsics(width=width, height=height), camera),
+        camera=CameraRig(presets.paper_intrinsics(size), camera),
         num_frames=2,
         fps=fps,
         name=f"make_pair-{motion}",
