@@ -19,6 +19,7 @@ from torchflow.scene.trajectory import (
     Keyframes,
     OnboardCamera,
     Static,
+    Trajectory,
     rigid_pose,
 )
 
@@ -114,6 +115,59 @@ class TestKeyframes:
     def test_times_and_poses_counts(self):
         with pytest.raises(ValueError, match="as many times as poses"):
             Keyframes([0.0, 1.0], [pose()])
+
+
+class FixedPose(Trajectory):
+    """A user's trajectory that always gives one pose (the library does not check what it returns)."""
+
+    def __init__(self, value):
+        self.value = value
+
+    def pose(self, t: float) -> torch.Tensor:
+        return self.value.clone()
+
+
+CAM = Intrinsics(fx=100.0, fy=100.0, cx=32.0, cy=24.0, width=64, height=48)
+
+
+class TestPosesEnteringAScene:
+    """A trajectory is checked once, where it enters a scene (CameraRig, SceneObject): rigid poses only."""
+
+    @pytest.mark.parametrize("bad", BAD_POSES.values(), ids=BAD_POSES.keys())
+    def test_camera_pose_must_be_rigid(self, bad):
+        value, message = bad
+        with pytest.raises(ValueError, match=r"^CameraRig.trajectory.pose\(0\) must be " + message):
+            CameraRig(CAM, FixedPose(value))
+
+    @pytest.mark.parametrize("bad", BAD_POSES.values(), ids=BAD_POSES.keys())
+    def test_object_pose_must_be_rigid(self, bad):
+        value, message = bad
+        with pytest.raises(
+            ValueError, match=r"^SceneObject 'crate': trajectory.pose\(0\) must be " + message
+        ):
+            SceneObject("crate", primitives.box((0.0, 0.0, 0.5), (1.0, 1.0, 1.0)), 1, FixedPose(value))
+
+    def test_zero_and_scaled_camera_rotations(self):
+        zero = transforms.rigid(torch.zeros(3, 3), (0.0, 0.0, 1.5))
+        scaled_camera = transforms.rigid(transforms.WORLD_R_CAMERA * 2.0, (0.0, 0.0, 1.5))
+        for value in (zero, scaled_camera):
+            with pytest.raises(UserError, match="orthonormal rotation"):
+                CameraRig(CAM, FixedPose(value))
+            with pytest.raises(UserError, match="orthonormal rotation"):
+                CameraRig(CAM, CameraAxes(FixedPose(value)))
+
+    def test_rigid_user_trajectories_enter(self):
+        rig = CameraRig(CAM, FixedPose(pose(10.0, at=(0.0, 0.0, 1.5))))
+        box = SceneObject("box", primitives.box((0.0, 0.0, 0.5), (1.0, 1.0, 1.0)), 0, FixedPose(pose(5.0)))
+        scene = Scene((box,), rig, num_frames=2)
+        assert torch.equal(scene.camera_pose(1), pose(10.0, at=(0.0, 0.0, 1.5)))
+        assert torch.equal(
+            scene.translated((1.0, 0.0, 0.0)).object_poses(0)[0], pose(5.0, at=(1.0, 0.0, 0.0))
+        )
+
+    def test_not_a_trajectory(self):
+        with pytest.raises(UserError, match=r"CameraRig.trajectory must be a Trajectory \(with a pose\(t\)"):
+            CameraRig(CAM, torch.eye(4))
 
 
 class TestContinuousTime:

@@ -21,7 +21,28 @@ from torchflow.scene import transforms
 from torchflow.scene.factors import Factors
 from torchflow.scene.lighting import Lighting
 from torchflow.scene.mesh import Mesh
-from torchflow.scene.trajectory import Static, Trajectory
+from torchflow.scene.trajectory import Static, Trajectory, rigid_pose
+
+__all__ = ["CAMERAS", "CameraRig", "Scene", "SceneGeometry", "SceneObject", "check_trajectory"]
+
+
+def check_trajectory(trajectory, name: str) -> Trajectory:
+    """`trajectory` after checking, once where it enters a scene, that it gives a rigid pose.
+
+    A pose with a scaled, sheared, mirrored or zero rotation would render a wrong image and wrong flow
+    without a word; `rigid_pose` (orthonormal with det +1 within `RIGID_TOLERANCE`) checks the pose at
+    t = 0. (`Keyframes` checks each of its poses when it is made; the library's other trajectories are
+    rigid by construction.)
+
+    Args:
+        trajectory: anything with a `pose(t)` giving world_T_object (4, 4).
+        name: how errors name it, e.g. "CameraRig.trajectory".
+    """
+    if not callable(getattr(trajectory, "pose", None)):
+        raise UserError(f"{name} must be a Trajectory (with a pose(t) method), got {trajectory!r}")
+    pose = trajectory.pose(0.0)
+    rigid_pose(pose.detach() if isinstance(pose, torch.Tensor) else pose, f"{name}.pose(0)")
+    return trajectory
 
 
 @dataclass(frozen=True)
@@ -45,6 +66,7 @@ class SceneObject:
             raise UserError(
                 f"SceneObject {self.name!r}: object_id must be an int >= 0, got {self.object_id!r}"
             )
+        check_trajectory(self.trajectory, f"SceneObject {self.name!r}: trajectory")
 
 
 CAMERAS = ("left", "right")
@@ -66,6 +88,7 @@ class CameraRig:
     baseline: float | None = None
 
     def __post_init__(self):
+        check_trajectory(self.trajectory, "CameraRig.trajectory")
         value = self.baseline
         if value is None:
             return
