@@ -12,6 +12,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field, fields, replace
 
+from torchflow.arguments import check_seed
 from torchflow.errors import UserError
 
 __all__ = ["Factors", "Fog", "LightChange", "Materials", "MotionBlur", "Sensor", "Shadows"]
@@ -203,8 +204,7 @@ class Sensor:
         _number("Sensor", "gain", self.gain, 1e-6)
         _number("Sensor", "vignetting", self.vignetting, 0.0, 1.0)
         _number("Sensor", "gamma", self.gamma, 0.1, 10.0)
-        if isinstance(self.seed, bool) or not isinstance(self.seed, int) or not 0 <= self.seed < 2**31:
-            raise UserError(f"Sensor.seed must be an int in [0, 2**31), got {self.seed!r}")
+        check_seed(self.seed, "Sensor.seed")
 
     @property
     def on(self) -> bool:

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 from enum import IntEnum
 
+__all__ = ["FACADES", "PAINTS", "Material"]
+
 
 class Material(IntEnum):
     """Surface kinds of the urban scenario."""

@@ -9,6 +9,8 @@ import torch
 from torchflow.errors import UserError
 from torchflow.scene.classes import check_classes, material_classes
 
+__all__ = ["Mesh"]
+
 
 @dataclass(frozen=True)
 class Mesh:

@@ -14,6 +14,8 @@ import torch
 from torchflow.errors import UserError
 from torchflow.scene.mesh import Mesh
 
+__all__ = ["BOX_CORNER_SIGNS", "box", "boxes", "grid", "prism", "subdivide"]
+
 
 def grid(corner, edge_u, edge_v, nu: int, nv: int, material: int = 0) -> Mesh:
     """A planar parallelogram split into nu × nv quads (2·nu·nv triangles).

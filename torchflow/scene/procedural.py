@@ -14,6 +14,20 @@ import torch
 
 from torchflow.errors import UserError
 
+__all__ = [
+    "SALT",
+    "blend",
+    "box_band",
+    "draw_generator",
+    "fbm",
+    "pick_palette",
+    "smooth_axis",
+    "texel_centres",
+    "tinted_grey",
+    "uniform",
+    "value_noise",
+]
+
 # Salts keep the streams of different texture kinds apart for the same seed.
 SALT = {"road": 1, "sidewalk": 2, "kerb": 3, "facade": 4, "paint": 5, "glass": 6, "palette": 7}
 

@@ -18,6 +18,18 @@ import torch
 from torchflow.errors import UserError
 from torchflow.scene import transforms
 
+__all__ = [
+    "RIGID_TOLERANCE",
+    "CameraAxes",
+    "ConstantVelocity",
+    "Keyframes",
+    "OnboardCamera",
+    "Static",
+    "Trajectory",
+    "check_time",
+    "rigid_pose",
+]
+
 
 def _vector3(value, name: str) -> tuple[float, float, float]:
     values = tuple(float(v) for v in value)

@@ -10,6 +10,17 @@ import math
 
 import torch
 
+__all__ = [
+    "WORLD_R_CAMERA",
+    "apply",
+    "inverse",
+    "matrix_from_quaternion",
+    "quaternion_from_matrix",
+    "rigid",
+    "rotation_zyx",
+    "slerp",
+]
+
 # camera axes (x right, y down, z forward) expressed in the world/vehicle frame (x forward, y left, z up)
 WORLD_R_CAMERA = torch.tensor([[0.0, 0.0, 1.0], [-1.0, 0.0, 0.0], [0.0, -1.0, 0.0]], dtype=torch.float64)
 
