@@ -282,7 +282,36 @@ ERRORS = [
         "objects[1].colour",
         "unknown key",
     ),
-    ("missing key", edited("num_frames = 3", ""), "scene.num_frames", "missing key"),
+    ("missing key", edited("num_frames = 3", ""), "scene.num_frames", "missing key; expected"),
+    (
+        "misspelt required key",
+        edited("num_frames = 3", "num_frame = 3"),
+        "scene.num_frames",
+        "missing key ('num_frame' is given: did you mean 'num_frames'?)",
+    ),
+    (
+        "misspelt required camera key",
+        edited("width = 64", "widht = 64"),
+        "camera.width",
+        "missing key ('widht' is given: did you mean 'width'?)",
+    ),
+    ("zero width", edited("width = 64", "width = 0"), "camera.width", "an integer >= 1"),
+    (
+        "huge image",
+        edited("width = 64\nheight = 48", "width = 100000\nheight = 100000"),
+        "camera.width",
+        "GiB of working memory",
+    ),
+    ("factor strength out of range", BASE + "\n[factors]\nfog = -0.1\n", "factors.fog", "fog must be"),
+    ("unknown factor", BASE + "\n[factors]\nfgo = 0.1\n", "factors.fgo", "did you mean 'fog'"),
+    ("factor field", BASE + "\n[factors.fog]\ndensty = 0.1\n", "factors.fog.densty", "'density'"),
+    (
+        "factor record value",
+        BASE + "\n[factors.motion_blur]\nshutter = 2.0\n",
+        "factors.motion_blur",
+        "MotionBlur.shutter must be",
+    ),
+    ("dusk and hour", BASE + "\n[factors]\ndusk = 0.5\nhour = 12.0\n", "factors.hour", "not both"),
     ("missing geometry", edited('kind = "box"', ""), "objects[1].kind", "missing key"),
     ("negative speed", edited("speed = 1.0", "speed = -2.0"), "camera.trajectory.speed", "m/s >= 0"),
     ("zero fps", edited("fps = 24.0", "fps = 0"), "scene.fps", "> 0"),
@@ -360,6 +389,19 @@ class TestErrors:
         with pytest.raises(FileNotFoundError, match="absent.toml"):
             load_scene(tmp_path / "absent.toml")
 
+    def test_a_folder_is_not_a_scene_file(self, tmp_path):
+        with pytest.raises(ValueError, match=r"is a folder, not a scene file .*; it holds no \.toml file"):
+            load_scene(tmp_path)
+        with pytest.raises(ValueError, match=r"is a folder, not a scene file .*: crate\.toml, urban\.toml$"):
+            load_scene(SCENES)
+
+    def test_the_size_ceiling_is_a_rough_kib_a_pixel(self, tmp_path):
+        assert files.BYTES_PER_PIXEL == 1024
+        with pytest.raises(
+            ValueError, match=r"camera\.width: .*100000x100000 \(H x W\) needs about 9536\.7 GiB"
+        ):
+            load_scene(write(tmp_path, edited("width = 64\nheight = 48", "width = 100000\nheight = 100000")))
+
     @pytest.mark.parametrize(
         ("text", "key_path", "expected"), [e[1:] for e in ERRORS], ids=[e[0] for e in ERRORS]
     )
@@ -418,6 +460,10 @@ class TestTextureFiles:
         with pytest.raises(ValueError, match=r"scene\.road_texture"):
             load_scene(path)
 
+    def test_lighting_colour(self, tmp_path):
+        scene = load_scene(self.write_scene(tmp_path, "[lighting]\ncolour = [1.0, 0.8, 0.6]\n"))
+        assert scene.lighting == Lighting(colour=(1.0, 0.8, 0.6))
+
     def test_missing_image_and_unknown_material(self, tmp_path):
         path = self.write_scene(tmp_path, '[textures.facade]\nimage = "nope.png"\nmetres = [3.0, 2.0]\n')
         with pytest.raises(
@@ -427,3 +473,142 @@ class TestTextureFiles:
         path = self.write_scene(tmp_path, '[textures.marble]\nimage = "nope.png"\nmetres = [3.0, 2.0]\n')
         with pytest.raises(ValueError, match=r"textures\.marble: unknown material"):
             load_scene(path)
+
+
+class TestFactors:
+    """[factors]: the strengths of presets.apply_strengths by name, and the factor records by table."""
+
+    def test_strengths_as_apply_strengths_sets_them(self, tmp_path):
+        from torchflow.scene.presets import apply_strengths
+
+        text = BASE + "\n[factors]\nfog = 0.02\nblur = 0.5\nnoise = 0.01\nexposure = -0.5\nspecular = 0.3\n"
+        text += "wet = 0.7\nshadows = 0.8\ndusk = 0.5\n"
+        scene = load_scene(write(tmp_path, text, "factors.toml"))
+        plain = load_scene(write(tmp_path, BASE, "plain.toml"))
+        strengths = dict(fog=0.02, blur=0.5, noise=0.01, exposure=-0.5, specular=0.3, wet=0.7, shadows=0.8)
+        expected = apply_strengths(plain, {**strengths, "dusk": 0.5})
+        assert scene.factors == expected.factors and scene.lighting == expected.lighting
+        assert scene.factors.on == ("motion_blur", "fog", "materials", "shadows", "light_change", "sensor")
+
+    def test_hour(self, tmp_path):
+        scene = load_scene(write(tmp_path, BASE + "\n[factors]\nhour = 19.0\n", "hour.toml"))
+        assert scene.lighting == Lighting.at(19.0)
+
+    def test_every_record_and_field(self, tmp_path):
+        from torchflow.scene.factors import Fog, LightChange, Materials, MotionBlur, Sensor, Shadows
+
+        text = (
+            BASE
+            + """
+[factors.motion_blur]
+shutter = 0.5
+max_step_px = 2.0
+max_samples = 8
+
+[factors.fog]
+density = 0.03
+airlight = [0.7, 0.75, 0.8]
+height_falloff = 20.0
+
+[factors.materials]
+specular = 0.4
+shininess = 32.0
+wet_road = 0.2
+
+[factors.shadows]
+enabled = true
+resolution = 512
+darkness = 0.3
+
+[factors.light_change]
+exposure_per_frame = 0.25
+
+[factors.sensor]
+shot = 0.001
+read = 0.01
+gain = 1.5
+vignetting = 0.2
+gamma = 2.2
+seed = 7
+"""
+        )
+        f = load_scene(write(tmp_path, text, "records.toml")).factors
+        assert f.motion_blur == MotionBlur(0.5, 2.0, 8)
+        assert f.fog == Fog(0.03, (0.7, 0.75, 0.8), 20.0)
+        assert f.materials == Materials(0.4, 32.0, 0.2)
+        assert f.shadows == Shadows(True, 512, 0.3)
+        assert f.light_change == LightChange(0.25)
+        assert f.sensor == Sensor(0.001, 0.01, 1.5, 0.2, 2.2, 7)
+
+    def test_a_strength_over_its_record(self, tmp_path):
+        text = BASE + "\n[factors]\nblur = 0.25\n\n[factors.motion_blur]\nshutter = 0.5\nmax_samples = 4\n"
+        blur = load_scene(write(tmp_path, text, "both.toml")).factors.motion_blur
+        assert (blur.shutter, blur.max_samples) == (0.25, 4)
+
+    def test_every_strength_and_record_is_a_key(self):
+        """Every factor of the Python API reaches scene files: the strengths and the records' fields."""
+        import dataclasses
+
+        from torchflow.scene.factors import Factors
+        from torchflow.scene.presets import FACTOR_STRENGTHS
+
+        readme = (SCENES / "README.md").read_text()
+        for name in FACTOR_STRENGTHS:
+            assert f"| `{name}` |" in readme, name
+        for record in dataclasses.fields(Factors):
+            assert f"`[factors.{record.name}]`" in readme, record.name
+            for field in dataclasses.fields(type(getattr(Factors(), record.name))):
+                assert f"`{field.name}`" in readme, (record.name, field.name)
+
+
+class TestEveryKeyIsDocumented:
+    def test_every_key_the_loader_reads_is_in_the_readme(self, tmp_path, monkeypatch):
+        """Load files that reach every branch of the loader, record every key it asks for, and find each
+        in scenes/README.md (in backticks)."""
+        import re
+
+        from torchflow.io.png import write_png
+        from torchflow.scene import schema
+
+        asked = set()
+        for accessor in ("has", "raw"):
+            original = getattr(schema.Table, accessor)
+
+            def recording(self, key, *args, _original=original, **kwargs):
+                asked.add(key)
+                return _original(self, key, *args, **kwargs)
+
+            monkeypatch.setattr(schema.Table, accessor, recording)
+        write_png(tmp_path / "bricks.png", np.zeros((4, 4, 3), np.uint8))
+        (tmp_path / "assets").mkdir()
+        (tmp_path / "assets" / "crate.obj").write_bytes((SCENES / "assets" / "crate.obj").read_bytes())
+        extra = """
+[lighting]
+sun = 0.5
+
+[textures.facade]
+image = "bricks.png"
+metres = [3.0, 2.0]
+
+[factors]
+blur = 0.1
+hour = 12.0
+""" + "".join(f"\n[factors.{name}]\n" for name in ("motion_blur", "fog", "materials", "shadows",
+                                                    "light_change", "sensor"))  # fmt: skip
+        pixels = edited("focal_mm = 35.0\nsensor_width_mm = 36.0", "fx = 50.0\nfy = 50.0\nbaseline = 0.5")
+        keyframes = with_object(
+            'kind = "prism"\ncenter = [0, 0, 0]\nradius = 1.0\nwidth = 1.0\n'
+            "transform = [[1, 0, 0, 0], [0, 1, 0, 0], [0, 0, 1, 0], [0, 0, 0, 1]]\n"
+            '[objects.trajectory]\ntype = "keyframes"\ntimes = [0, 1]\npositions = [[0, 0, 0], [1, 0, 0]]\n'
+        )
+        vehicle = with_object('kind = "vehicle"\n[objects.trajectory]\ntype = "static"\n')
+        for k, text in enumerate((BASE + extra, pixels, keyframes, vehicle)):
+            load_scene(write(tmp_path, text, f"scene{k}.toml"))
+        for path in (SCENES / "urban.toml", SCENES / "crate.toml"):
+            load_scene(path)
+        readme = re.sub(r"```.*?```", "", (SCENES / "README.md").read_text(), flags=re.S)  # the prose
+        documented = {
+            word for quoted in re.findall(r"`([^`]+)`", readme) for word in re.findall(r"\w+", quoted)
+        }
+        assert len(asked) > 80
+        assert sorted(asked - documented) == []

@@ -10,19 +10,20 @@ from __future__ import annotations
 
 import dataclasses
 import errno
-import io
 import os
 from pathlib import Path
 
 import torch
 
+from torchflow.arguments import check_size
 from torchflow.camera import Intrinsics
 from torchflow.errors import MissingFileError
-from torchflow.scene import primitives, transforms
-from torchflow.scene.classes import CLASS_NAMES
+from torchflow.scene import transforms
+from torchflow.scene.factors import Factors
+from torchflow.scene.file_parts import MATERIALS, read_part
 from torchflow.scene.lighting import Lighting
-from torchflow.scene.materials import Material
 from torchflow.scene.mesh import Mesh
+from torchflow.scene.presets import FACTOR_STRENGTHS, apply_strengths
 from torchflow.scene.scene import CameraRig, Scene, SceneObject
 from torchflow.scene.schema import SceneFileError, Table
 from torchflow.scene.textures import default_textures
@@ -34,7 +35,6 @@ from torchflow.scene.trajectory import (
     Static,
     Trajectory,
 )
-from torchflow.scene.urban import StreetLayout, street, vehicle
 
 try:
     import tomllib
@@ -44,25 +44,29 @@ except ModuleNotFoundError:  # Python 3.10: the same parser, packaged as tomli
     except ModuleNotFoundError:
         tomllib = None
 
-MATERIALS = {m.name.lower(): m for m in Material}
+__all__ = ["BYTES_PER_PIXEL", "TRAJECTORY_TYPES", "load_scene"]
+
 TRAJECTORY_TYPES = ("static", "constant_velocity", "onboard", "keyframes")
-MESH_SUFFIXES = (".obj", ".ply", ".glb", ".gltf", ".stl", ".off")
-TEXT_MESH_SUFFIXES = (".obj", ".off")
+BYTES_PER_PIXEL = 1024
+"""A rough estimate of the working memory a pixel of a scene file's camera takes when its pairs are
+rendered (rasters of both frames at the default supersampling, the ground truth and the images): 1 KiB.
+A camera whose width × height × BYTES_PER_PIXEL exceeds the memory available is refused on load."""
 
 
 def load_scene(path: str | os.PathLike) -> Scene:
     """Read a scene file.
 
     Args:
-        path: a TOML scene file; mesh files named in it are found relative to its folder.
+        path: a TOML scene file; mesh and image files named in it are found relative to its folder.
 
     Returns:
         The Scene it describes.
 
     Raises:
         FileNotFoundError: the scene file does not exist.
-        ValueError: the file is not valid TOML, or a key is unknown, missing or has a bad value, or a
-            mesh file is missing or broken; the message names the file and the key path.
+        ValueError: `path` is a folder, the file is not valid TOML, or a key is unknown, missing or has a
+            bad value, or a mesh or image file is missing or broken, or the camera's image is too large
+            for the memory available; the message names the file and the key path.
         ImportError: on Python 3.10 without the `tomli` package.
 
     Example:
@@ -73,6 +77,10 @@ def load_scene(path: str | os.PathLike) -> Scene:
     if tomllib is None:
         raise ImportError("reading scene files on Python 3.10 needs the 'tomli' package: pip install tomli")
     path = Path(path)
+    if path.is_dir():
+        inside = sorted(p.name for p in path.glob("*.toml"))
+        hint = f"; scene files in it: {', '.join(inside)}" if inside else "; it holds no .toml file"
+        raise SceneFileError(f"path {str(path)!r} is a folder, not a scene file (a .toml file){hint}")
     if not path.is_file():
         raise MissingFileError(errno.ENOENT, "scene file not found", str(path))
     try:
@@ -102,15 +110,17 @@ def load_scene(path: str | os.PathLike) -> Scene:
         objects.append(obj)
     own = _textures(root, path.parent) if root.has("textures") else {}
     lighting = _lighting(root.table("lighting")) if root.has("lighting") else Lighting()
+    factors = root.table("factors") if root.has("factors") else None
     root.finish()
     textures = {**default_textures(road_texture), **own}
-    return Scene(
+    scene = Scene(
         tuple(objects), camera, num_frames, fps, name=name, meta=meta, textures=textures, lighting=lighting
     )
+    return scene if factors is None else _factors(factors, scene)
 
 
 def _lighting(table: Table) -> Lighting:
-    """[lighting]: the sun, ambient light and sky gradient (`torchflow.scene.lighting.Lighting`)."""
+    """[lighting]: the sun, ambient light, sky gradient and light colour (`Lighting`)."""
     default = Lighting()
     direction = table.vector("sun_direction", 3, default.sun_direction)
     if not any(direction):
@@ -121,14 +131,61 @@ def _lighting(table: Table) -> Lighting:
         ambient=table.number("ambient", default.ambient, minimum=0.0),
         sky_horizon=table.vector("sky_horizon", 3, default.sky_horizon, low=0.0, high=1.0),
         sky_zenith=table.vector("sky_zenith", 3, default.sky_zenith, low=0.0, high=1.0),
+        colour=table.vector("colour", 3, default.colour, low=0.0),
     )
     table.finish()
     return lighting
 
 
+def _factors(table: Table, scene: Scene) -> Scene:
+    """[factors]: the scene with its image-formation factors set.
+
+    A key is either a factor record's name with a table of its fields (`[factors.fog] density = 0.02`,
+    the records of `Factors`) or a strength's name with a number (`fog = 0.02`, the names and ranges of
+    `presets.FACTOR_STRENGTHS`, applied as `presets.apply_strengths` applies them, after the records).
+    """
+    records = {}
+    for record in dataclasses.fields(Factors):
+        if table.has(record.name) and isinstance(table.data[record.name], dict):
+            kind = type(getattr(scene.factors, record.name))
+            records[record.name] = _record(table, record.name, kind)
+    strengths = {
+        name: table.number(name, expected=f"a number, the strength ({strength.sets})")
+        for name, strength in FACTOR_STRENGTHS.items()
+        if table.has(name) and not isinstance(table.data[name], dict)
+    }
+    table.finish()
+    if "dusk" in strengths and "hour" in strengths:
+        raise table.error("hour", "either dusk (a blend towards dusk) or hour (the time of day), not both")
+    scene = scene.with_factors(**records) if records else scene
+    for name in FACTOR_STRENGTHS:  # apply_strengths' order
+        if name in strengths:
+            scene = table.build(name, apply_strengths, scene, {name: strengths[name]})
+    return scene
+
+
+def _record(parent: Table, key: str, kind) -> object:
+    """[factors.<key>]: a factor record (`Fog`, `MotionBlur`, ...) from its fields, each optional."""
+    table, values = parent.table(key), {}
+    for field in dataclasses.fields(kind):
+        if not table.has(field.name):
+            continue
+        default = field.default
+        if isinstance(default, bool):
+            values[field.name] = table.boolean(field.name)
+        elif isinstance(default, int) and not isinstance(default, float):
+            values[field.name] = table.integer(field.name)
+        elif isinstance(default, tuple):
+            values[field.name] = table.vector(field.name, len(default))
+        else:
+            values[field.name] = table.number(field.name)
+    table.finish()
+    return parent.build(key, kind, **values)
+
+
 def _textures(root: Table, folder: Path) -> dict:
     """[textures.<material>] tables: image = "file.png" (relative to the scene file), metres = [w, h]."""
-    from torchflow.io import read_png
+    from torchflow.io import read_png  # only scenes with their own textures need it
     from torchflow.scene.textures import Texture
 
     textures = {}
@@ -164,6 +221,7 @@ def _textures(root: Table, folder: Path) -> dict:
 
 def _camera(table: Table, fps: float) -> CameraRig:
     width, height = table.integer("width", minimum=1), table.integer("height", minimum=1)
+    table.build("width", check_size, (height, width), "the image", bytes_per_pixel=BYTES_PER_PIXEL)
     lens, pixels = ("focal_mm", "sensor_width_mm"), ("fx", "fy", "cx", "cy")
     given_lens = [k for k in lens if table.has(k)]
     if given_lens and any(table.has(k) for k in pixels):
@@ -177,7 +235,7 @@ def _camera(table: Table, fps: float) -> CameraRig:
             "focal_mm", positive=True, expected="a focal length in mm > 0 (or give fx, fy)"
         )
         sensor_mm = table.number("sensor_width_mm", positive=True)
-        intrinsics = Intrinsics.from_focal_length(focal_mm, sensor_mm, width=width, height=height)
+        intrinsics = Intrinsics.from_focal_length(focal_mm, sensor_mm, size=(height, width))
     baseline = table.number("baseline", positive=True) if table.has("baseline") else None
     trajectory = _trajectory(table.table("trajectory"), fps, camera=True)
     table.finish()
@@ -191,9 +249,9 @@ def _object(table: Table, fps: float, folder: Path) -> SceneObject:
         if table.has("kind") or table.has("mesh"):
             raise table.error("parts", "either kind/mesh or [[parts]] on an object, not both")
         parts = table.tables("parts", minimum=1)
-        mesh = Mesh.concatenate([_part(part, folder) for part in parts])
+        mesh = Mesh.concatenate([read_part(part, folder) for part in parts])
     elif table.has("kind") or table.has("mesh"):
-        mesh = _part(table, folder)
+        mesh = read_part(table, folder)
     else:
         raise table.error(
             "kind",
@@ -204,159 +262,6 @@ def _object(table: Table, fps: float, folder: Path) -> SceneObject:
     )
     table.finish()
     return SceneObject(name, mesh, object_id, trajectory)
-
-
-# --- geometry ---------------------------------------------------------------------------------------
-
-
-def _part(table: Table, folder: Path) -> Mesh:
-    """One piece of geometry: a procedural part or a mesh file, then placed in the object frame."""
-    if table.has("mesh"):
-        if table.has("kind"):
-            raise table.error("kind", "either kind or mesh, not both")
-        mesh, kind = _mesh_file(table, folder), None
-    else:
-        kind = table.choice("kind", tuple(_KINDS))
-        mesh = table.build("kind", _KINDS[kind], table)
-    # the street and the vehicle label their own faces; other parts take their material's class
-    if kind not in _LABELLED_KINDS and table.has("class"):
-        mesh = mesh.labelled(CLASS_NAMES[table.choice("class", tuple(CLASS_NAMES))])
-    place = _placement(table)
-    return mesh if place is None else mesh.transformed(place)
-
-
-def _street(table: Table) -> Mesh:
-    values = {}
-    for f in dataclasses.fields(StreetLayout):
-        if isinstance(f.default, tuple):
-            low_high = table.vector(f.name, 2, f.default, low=0.0)
-            if low_high[0] > low_high[1] or (f.name != "building_gap" and low_high[0] <= 0):
-                raise table.error(
-                    f.name, "[min, max] with 0 < min <= max (building_gap: 0 <= min)", list(low_high)
-                )
-            values[f.name] = low_high
-        elif f.name == "cross_x":
-            values[f.name] = table.number(f.name, f.default)
-        else:
-            values[f.name] = table.number(f.name, f.default, positive=f.name != "setback", minimum=0.0)
-    return street(StreetLayout(**values), seed=table.integer("seed", 0, minimum=0))
-
-
-def _vehicle(table: Table) -> Mesh:
-    size = (table.number(k, d, positive=True) for k, d in (("length", 4.2), ("width", 1.8), ("height", 1.5)))
-    paint = int(MATERIALS[table.choice("paint", tuple(MATERIALS), "paint")])
-    return vehicle(*size, paint=paint)
-
-
-def _box(table: Table) -> Mesh:
-    center, size = table.vector("center", 3), table.vector("size", 3, low=0.0, positive=True)
-    return primitives.box(center, size, _material(table), bottom=table.boolean("bottom", True))
-
-
-def _grid(table: Table) -> Mesh:
-    corner, edge_u, edge_v = (table.vector(k, 3) for k in ("corner", "edge_u", "edge_v"))
-    nu, nv = table.integer("nu", 1, minimum=1), table.integer("nv", 1, minimum=1)
-    return primitives.grid(corner, edge_u, edge_v, nu, nv, _material(table))
-
-
-def _prism(table: Table) -> Mesh:
-    center = table.vector("center", 3)
-    radius, width = table.number("radius", positive=True), table.number("width", positive=True)
-    return primitives.prism(center, radius, width, table.integer("sides", 8, minimum=3), _material(table))
-
-
-_KINDS = {"street": _street, "vehicle": _vehicle, "box": _box, "grid": _grid, "prism": _prism}
-_LABELLED_KINDS = ("street", "vehicle")
-
-
-def _material(table: Table) -> int:
-    return int(MATERIALS[table.choice("material", tuple(MATERIALS), "road")])
-
-
-def _mesh_file(table: Table, folder: Path) -> Mesh:
-    """A triangle mesh read with trimesh; all geometries of a multi-mesh file (GLB) are concatenated."""
-    relative = table.string("mesh")
-    file = folder / relative
-    if file.suffix.lower() not in MESH_SUFFIXES:
-        raise table.error("mesh", f"a mesh file ending in one of {', '.join(MESH_SUFFIXES)}", relative)
-    if not file.is_file():
-        raise table.error("mesh", f"an existing mesh file (looked for {file})", relative)
-    import trimesh  # only scenes with mesh files need it
-
-    try:
-        loaded = trimesh.load_scene(**_trimesh_source(file), process=False)
-    except Exception as err:  # trimesh raises many kinds of errors on a broken file
-        raise table.error(
-            "mesh", f"a readable mesh file; {file} could not be read ({type(err).__name__}: {err})"
-        ) from None
-    pieces = []
-    for node in loaded.graph.nodes_geometry:
-        world_T_node, geometry_name = loaded.graph[node]
-        geometry = loaded.geometry[geometry_name]
-        if not isinstance(geometry, trimesh.Trimesh) or len(geometry.faces) == 0:
-            continue
-        pose = torch.tensor(world_T_node, dtype=torch.float64)
-        verts = torch.tensor(geometry.vertices, dtype=torch.float64)
-        uv = getattr(geometry.visual, "uv", None)
-        uv = None if uv is None or len(uv) != len(verts) else torch.tensor(uv, dtype=torch.float64)
-        faces = torch.tensor(geometry.faces, dtype=torch.int64)
-        # A closed, outward-facing piece (its corners welded by position) is a solid; placing it by a
-        # mirroring node transform opens it again (`Mesh.transformed`).
-        closed = bool(trimesh.Trimesh(geometry.vertices, geometry.faces, process=True).is_volume)
-        solid = torch.full((faces.shape[0],), 0 if closed else -1)
-        pieces.append(table.build("mesh", Mesh, verts, faces, uv, face_solid=solid).transformed(pose))
-    if not pieces:
-        raise table.error("mesh", f"a mesh file with triangles; {file} has none")
-    mesh = Mesh.concatenate(pieces)
-    return Mesh(mesh.verts, mesh.faces, mesh.uv, _material(table), mesh.face_solid)
-
-
-def _trimesh_source(file: Path) -> dict:
-    """`trimesh.load_scene` arguments that read `file`.
-
-    OBJ and OFF files are text, decoded here: as UTF-8, else as Latin-1, which takes any byte and leaves
-    the ASCII numbers as they are. trimesh would decode anything but UTF-8 with charset_normalizer, a
-    package torchflow does not need otherwise. Other formats (binary or JSON) trimesh reads from the path.
-    """
-    import trimesh
-
-    suffix = file.suffix.lower()
-    if suffix not in TEXT_MESH_SUFFIXES:
-        return {"file_obj": str(file)}
-    data = file.read_bytes()
-    try:
-        text = data.decode("utf-8-sig")
-    except UnicodeDecodeError:
-        text = data.decode("latin-1")
-    # the resolver finds the files the text names (OBJ material libraries, their textures) next to it
-    resolver = trimesh.resolvers.FilePathResolver(str(file))
-    return {"file_obj": io.StringIO(text), "file_type": suffix[1:], "resolver": resolver}
-
-
-def _placement(table: Table) -> torch.Tensor | None:
-    """object_T_part from `transform` (4×4) or `scale`, `rotation_deg` [yaw, pitch, roll], `translation`."""
-    similarity = ("scale", "rotation_deg", "translation")
-    if table.has("transform"):
-        if any(table.has(k) for k in similarity):
-            raise table.error("transform", "either transform or scale/rotation_deg/translation, not both")
-        matrix = torch.tensor(table.matrix("transform", 4, 4), dtype=torch.float64)
-        if not torch.equal(matrix[3], torch.tensor([0.0, 0.0, 0.0, 1.0], dtype=torch.float64)):
-            raise table.error(
-                "transform", "an affine 4×4 matrix whose last row is [0, 0, 0, 1]", matrix.tolist()
-            )
-        if float(torch.linalg.det(matrix[:3, :3])) <= 0:
-            raise table.error(
-                "transform", "a matrix with a positive determinant (a mirror would flip front faces)"
-            )
-        return matrix
-    if not any(table.has(k) for k in similarity):
-        return None
-    scale = table.number_or_vector("scale", 3, 1.0, positive=True)
-    yaw, pitch, roll = table.vector("rotation_deg", 3, (0.0, 0.0, 0.0))
-    rotation = transforms.rotation_zyx(yaw, pitch, roll) @ torch.diag(
-        torch.tensor(scale, dtype=torch.float64)
-    )
-    return transforms.rigid(rotation, table.vector("translation", 3, (0.0, 0.0, 0.0)))
 
 
 # --- trajectories -----------------------------------------------------------------------------------

@@ -13,7 +13,10 @@ import math
 
 from torchflow.errors import UserError
 
+__all__ = ["REQUIRED", "SceneFileError", "Table"]
+
 REQUIRED = object()
+"""The default of an accessor's `default`: the key is required."""
 
 
 class SceneFileError(UserError):
@@ -35,12 +38,19 @@ class Table:
 
     # --- messages ---------------------------------------------------------------------------------
     def key_path(self, key: str) -> str:
+        """The path of `key` in the file, e.g. "objects[2].trajectory.speed"."""
         return f"{self.path}.{key}" if self.path else key
 
     def error(self, key: str, expected: str, value=REQUIRED) -> SceneFileError:
-        """A ValueError for `key`: what was expected and, unless `value` is left out, what was found."""
+        """A ValueError for `key`: what was expected and, unless `value` is left out, what was found; a
+        missing key names the near miss given in its place, as an unknown key names the key it misses."""
         if value is REQUIRED and key not in self.data:
-            return SceneFileError(f"{self.source}: {self.key_path(key)}: missing key; expected {expected}")
+            unread = [k for k in self.data if k not in self.known]
+            close = difflib.get_close_matches(key, unread, n=1)
+            hint = f" ({close[0]!r} is given: did you mean {key!r}?)" if close else ""
+            return SceneFileError(
+                f"{self.source}: {self.key_path(key)}: missing key{hint}; expected {expected}"
+            )
         found = "" if value is REQUIRED else f", got {value!r}"
         return SceneFileError(f"{self.source}: {self.key_path(key)}: expected {expected}{found}")
 
