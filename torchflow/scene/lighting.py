@@ -8,7 +8,8 @@ blue), so a low sun is dim and orange; the ambient term falls with the sun below
 at and below the horizon, and the sky's horizon warms towards (0.95, 0.62, 0.45). `Lighting.at(hour)`
 finds the elevation and azimuth of the sun at a solar hour, latitude and day of the year by the standard
 hour-angle formulas with Cooper's declination (Cooper, "The absorption of radiation in solar stills",
-Solar Energy 12, 1969).
+Solar Energy 12, 1969). It is torchflow's one model of the sun by the hour: the presets' `hour` strength
+(`paper_sequence(name, hour=19.0)`, a scene file's `[factors] hour`) sets `Lighting.at(hour)`.
 """
 
 from __future__ import annotations
