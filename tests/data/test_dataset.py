@@ -497,7 +497,7 @@ class TestSupersampleMode:
     def test_full_mode_reaches_the_images_and_nothing_else(self):
         from torchflow.scene.presets import paper_sequence as sequence
 
-        scene = sequence("complex-S4T4", width=48, height=36)
+        scene = sequence("complex-S4T4", size=(36, 48))
         outputs = ("flow", "valid", "image1", "image2")
         adaptive = SyntheticDrivingDataset(sequences="complex-S4T4", size=(36, 48), outputs=outputs)[0]
         full = SyntheticDrivingDataset(
