@@ -311,6 +311,18 @@ ERRORS = [
         "factors.motion_blur",
         "MotionBlur.shutter must be",
     ),
+    (
+        "record as a number",
+        BASE + "\n[factors]\nmotion_blur = 0.5\n",
+        "factors.motion_blur",
+        "a table [factors.motion_blur] of MotionBlur's fields",
+    ),
+    (
+        "strength as a table",
+        BASE + "\n[factors.blur]\nshutter = 0.5\n",
+        "factors.blur",
+        "a number, the strength (MotionBlur.shutter",
+    ),
     ("dusk and hour", BASE + "\n[factors]\ndusk = 0.5\nhour = 12.0\n", "factors.hour", "not both"),
     ("missing geometry", edited('kind = "box"', ""), "objects[1].kind", "missing key"),
     ("negative speed", edited("speed = 1.0", "speed = -2.0"), "camera.trajectory.speed", "m/s >= 0"),

@@ -144,16 +144,19 @@ def _factors(table: Table, scene: Scene) -> Scene:
     the records of `Factors`) or a strength's name with a number (`fog = 0.02`, the names and ranges of
     `presets.FACTOR_STRENGTHS`, applied as `presets.apply_strengths` applies them, after the records).
     """
-    records = {}
-    for record in dataclasses.fields(Factors):
-        if table.has(record.name) and isinstance(table.data[record.name], dict):
-            kind = type(getattr(scene.factors, record.name))
-            records[record.name] = _record(table, record.name, kind)
-    strengths = {
-        name: table.number(name, expected=f"a number, the strength ({strength.sets})")
-        for name, strength in FACTOR_STRENGTHS.items()
-        if table.has(name) and not isinstance(table.data[name], dict)
-    }
+    kinds = {f.name: type(getattr(scene.factors, f.name)) for f in dataclasses.fields(Factors)}
+    records, strengths = {}, {}
+    for name in dict.fromkeys([*kinds, *FACTOR_STRENGTHS]):
+        if not table.has(name):
+            continue
+        value = table.data[name]
+        if isinstance(value, dict) and name in kinds:
+            records[name] = _record(table, name, kinds[name])
+        elif name in FACTOR_STRENGTHS:
+            expected = f"a number, the strength ({FACTOR_STRENGTHS[name].sets})"
+            strengths[name] = table.number(name, expected=expected)
+        else:
+            raise table.error(name, f"a table [factors.{name}] of {kinds[name].__name__}'s fields", value)
     table.finish()
     if "dusk" in strengths and "hour" in strengths:
         raise table.error("hour", "either dusk (a blend towards dusk) or hour (the time of day), not both")
@@ -173,7 +176,7 @@ def _record(parent: Table, key: str, kind) -> object:
         default = field.default
         if isinstance(default, bool):
             values[field.name] = table.boolean(field.name)
-        elif isinstance(default, int) and not isinstance(default, float):
+        elif isinstance(default, int):
             values[field.name] = table.integer(field.name)
         elif isinstance(default, tuple):
             values[field.name] = table.vector(field.name, len(default))
