@@ -85,9 +85,9 @@ DUSK = Lighting(
     colour=(1.0, 0.8135136782933381, 0.5897300922453438),
 )
 """The light of dusk=1: a low sun 7.8° above the horizon to the left of the road (towards +y), dim,
-orange light and a darkened, warmed sky. Its values are kept to the bit: S4T4+dusk and the random
-preset's dusk range have rendered with them since the factor came (they were the 18 h light of a simple
-day model, which `Lighting.at`, the one model of the sun by the hour, replaced)."""
+orange light and a darkened, warmed sky. A fixed light, not a time of day (`Lighting.at` is the model of
+the sun by the hour): the images of S4T4+dusk and of the random preset's dusk range depend on these
+values bit for bit."""
 
 
 def _lerp(a, b, w: float):
