@@ -24,6 +24,7 @@ from torchflow.errors import UserError
 from torchflow.raster import Fragments, rasterize
 from torchflow.scene import transforms
 from torchflow.scene.scene import Scene, SceneGeometry
+from torchflow.scene.trajectory import rigid_pose
 
 __all__ = ["FrameView", "RasterCache"]
 
@@ -184,7 +185,7 @@ class FrameView:
         if supersample == 1:
             return self.intrinsics
         cam = self.intrinsics
-        return cam.scaled(cam.height * supersample, cam.width * supersample)
+        return cam.scaled((cam.height * supersample, cam.width * supersample))
 
     def fragments(self, supersample: int = 1) -> Fragments:
         """The view's Fragments at `supersample` times the final resolution, rasterised on first use.
@@ -223,3 +224,4 @@ def _check_pose(pose) -> None:
     ):
         found = tuple(pose.shape) if isinstance(pose, torch.Tensor) else pose
         raise UserError(f"camera_pose must be a finite float (4, 4) world_T_camera, got {found!r}")
+    rigid_pose(pose.detach(), "camera_pose")  # a zero or scaled rotation is no camera pose

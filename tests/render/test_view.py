@@ -26,7 +26,7 @@ def renumbered(scene):
 
 @pytest.fixture(scope="module")
 def complex_scene():
-    return paper_sequence("complex-S4T4", width=80, height=60)
+    return paper_sequence("complex-S4T4", size=(60, 80))
 
 
 class TestObjectIds:
@@ -115,13 +115,13 @@ def test_clearing_every_cache_between_two_renders_changes_no_result():
     """Textures, atlases, mip pyramids, prefiltered textures, surfaces, siblings, topology and shading tables
     are all rebuilt after `clear_caches()`: a pair renders to the same bits, of the same scene and of the
     same scene built again (its procedural textures and meshes made anew)."""
-    scene = paper_sequence("complex-S1T1", width=48, height=36)
+    scene = paper_sequence("complex-S1T1", size=(36, 48))
     outputs = ("flow", "mask", "image1", "image2", "depth", "object_id", "flow_backward")
     first = render_pair(scene, 2, outputs=outputs)
     clear_caches()
     second = render_pair(scene, 2, outputs=outputs)
     clear_caches()
-    rebuilt = paper_sequence("complex-S1T1", width=48, height=36)
+    rebuilt = paper_sequence("complex-S1T1", size=(36, 48))
     assert all(rebuilt.textures[m] is not t for m, t in scene.textures.items())  # the memo was emptied
     third = render_pair(rebuilt, 2, outputs=outputs)
     assert_same(first, second, outputs)
@@ -136,3 +136,14 @@ def assert_same(first: dict, second: dict, outputs) -> None:
         assert same, name
         if a.is_floating_point():
             assert torch.equal(a.isnan(), b.isnan()), name
+
+
+def test_a_scaled_or_zero_rotation_is_refused_as_a_camera_pose():
+    from torchflow.errors import UserError
+
+    scene = paper_sequence("S1T1", size=(24, 32))
+    for factor in (2.0, 0.0):
+        pose = scene.camera_pose(0).clone()
+        pose[:3, :3] *= factor
+        with pytest.raises(UserError, match="camera_pose must be rigid"):
+            FrameView.of(scene, 0, camera_pose=pose)

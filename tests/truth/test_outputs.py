@@ -76,7 +76,7 @@ def expected_shape(row, height: int, width: int) -> tuple[int, ...]:
 
 @pytest.fixture(scope="module")
 def scene():
-    return paper_sequence("complex-S4T4", width=32, height=24, baseline=KITTI_BASELINE)
+    return paper_sequence("complex-S4T4", size=(24, 32), baseline=KITTI_BASELINE)
 
 
 @pytest.fixture(scope="module")
@@ -153,14 +153,14 @@ class TestCheckOutputs:
         ):
             check_outputs(["flwo"], None)
         with pytest.raises(UserError, match=r"outputs has unknown names \['image9'\]"):
-            render_pair(paper_sequence("S4T1", width=32, height=24), 0, outputs=("flow", "image9"))
+            render_pair(paper_sequence("S4T1", size=(24, 32)), 0, outputs=("flow", "image9"))
 
     @pytest.mark.parametrize("bad", [(), [], "flow"])
     def test_empty_or_a_string(self, bad):
         with pytest.raises(UserError, match="names|empty"):
             check_outputs(bad, None)
         with pytest.raises(UserError, match="outputs"):
-            render_pair(paper_sequence("S4T1", width=32, height=24), 0, outputs=bad)
+            render_pair(paper_sequence("S4T1", size=(24, 32)), 0, outputs=bad)
 
     def test_the_argument_is_named(self):
         with pytest.raises(UserError, match="^keys has unknown names"):
@@ -171,7 +171,7 @@ class TestCheckOutputs:
         with pytest.raises(UserError, match=message):
             check_outputs(["image_right1", "flow", "disparity"], None, scene="S4T1")
         with pytest.raises(UserError, match=message):
-            render_pair(paper_sequence("S4T1", width=32, height=24), 0, outputs=("image_right1", "disparity"))
+            render_pair(paper_sequence("S4T1", size=(24, 32)), 0, outputs=("image_right1", "disparity"))
         with pytest.raises(UserError, match="but the scenes are mono"):
             check_outputs(["disparity"], None)
         assert check_outputs(["disparity"], 0.3) == {"disparity"}

@@ -21,7 +21,7 @@ IMAGES = ("image1", "image2")
 
 @pytest.fixture(scope="module")
 def scene():
-    return paper_sequence("S4T1", width=32, height=24)  # 10 frames
+    return paper_sequence("S4T1", size=(24, 32))  # 10 frames
 
 
 class TestPairOptions:
