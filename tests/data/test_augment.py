@@ -12,21 +12,15 @@ from torch.utils.data import DataLoader
 from tests.data.test_dataset import assert_samples_equal
 from torchflow import render_pair
 from torchflow.camera import Intrinsics
-from torchflow.data.augment import (
-    Augment,
-    augment_generator,
-    crop_intrinsics,
-    flip_sample,
-    gaussian_blur,
-    hue_matrix,
-    jitter_images,
-)
-from torchflow.data.dataset import RandomRanges, SyntheticDrivingDataset, worker_init
+from torchflow.data.augment import Augment, augment_generator, crop_intrinsics, flip_sample
+from torchflow.data.dataset import SyntheticDrivingDataset, worker_init
+from torchflow.data.photometric import defocus, hue_matrix, jitter_images
 from torchflow.evaluation.validate import backward_warp, nrmse
+from torchflow.scene.random_scenes import RandomRanges
 
 SIZE = (48, 64)
-GEOMETRY = ("flow", "valid", "mask", "depth1", "object_id1")
-ALL = ("image1", "image2", "flow", "valid", "mask", "depth1", "object_id1", "flow_backward", "valid_backward")
+GEOMETRY = ("flow", "valid", "mask", "depth", "object_id")
+ALL = ("image1", "image2", "flow", "valid", "mask", "depth", "object_id", "flow_backward", "valid_backward")
 
 
 def random_dataset(augment=None, outputs=GEOMETRY, size=SIZE, supersample=1, **kwargs):
@@ -71,8 +65,8 @@ class TestZoomCrop:
             assert 0 <= ox <= SIZE[1] - 32 and 0 <= oy <= SIZE[0] - 24
             window = (slice(oy, oy + 24), slice(ox, ox + 32))
             assert b["flow"].shape == (2, 24, 32)
-            assert torch.equal(b["depth1"], a["depth1"][window])
-            assert torch.equal(b["object_id1"], a["object_id1"][window])
+            assert torch.equal(b["depth"], a["depth"][window])
+            assert torch.equal(b["object_id"], a["object_id"][window])
             # Valid in the crop => valid in the full image; the only losses are points leaving the crop.
             cropped_valid = a["valid"][window]
             assert not (b["valid"] & ~cropped_valid).any()
@@ -153,7 +147,7 @@ class TestFlip:
         for index in (1, 4):
             a, b = plain[index], flipped[index]
             assert b["meta"]["augment"]["flip"] is True
-            for key in ("image1", "image2", "valid", "mask", "depth1", "object_id1", "valid_backward"):
+            for key in ("image1", "image2", "valid", "mask", "depth", "object_id", "valid_backward"):
                 assert torch.equal(b[key], a[key].flip(-1)), key
             for key in ("flow", "flow_backward"):
                 assert torch.equal(b[key][0], -a[key][0].flip(-1)), key
@@ -173,13 +167,18 @@ class TestFlip:
 
     def test_flipped_poses_and_intrinsics_reproject_to_the_flipped_flow(self):
         static = RandomRanges(vehicles=(0, 0))
-        outputs = ("flow", "valid", "depth1", "intrinsics", "poses")
+        outputs = ("flow", "valid", "depth", "intrinsics", "world_T_camera")
         size = (40, 56)
         for flip in (0.0, 1.0):
             data = random_dataset(Augment(crop=size, flip=flip), outputs=outputs, ranges=static)
             sample = data[6]
             assert sample["intrinsics"][0, 2] != size[1] / 2  # an off-centre crop: the mirror moves cx
-            k, poses, depth, valid = sample["intrinsics"], sample["poses"], sample["depth1"], sample["valid"]
+            k, poses, depth, valid = (
+                sample["intrinsics"],
+                sample["world_T_camera"],
+                sample["depth"],
+                sample["valid"],
+            )
             assert torch.linalg.det(poses[:, :3, :3]).sub(1).abs().max() < 1e-12
             camera1_T_camera0 = torch.linalg.solve(poses[1], poses[0])
             rows, cols = torch.meshgrid(torch.arange(size[0]), torch.arange(size[1]), indexing="ij")
@@ -197,11 +196,11 @@ class TestFlip:
         k = Intrinsics(50.0, 50.0, 10.25, 12.0, 32, 24).K
         pose = torch.eye(4, dtype=torch.float64)
         pose[:3, 3] = torch.tensor([1.0, 2.0, 3.0])
-        out = flip_sample({"intrinsics": k, "poses": pose.expand(2, 4, 4), "meta": {"frame": 3}}, 32)
+        out = flip_sample({"intrinsics": k, "world_T_camera": pose.expand(2, 4, 4), "meta": {"frame": 3}}, 32)
         assert out["intrinsics"][0, 2] == 32 - 10.25 and torch.equal(out["intrinsics"][1:], k[1:])
         expected = torch.diag(torch.tensor([1.0, -1.0, 1.0, 1.0], dtype=torch.float64)) @ pose
         expected = expected @ torch.diag(torch.tensor([-1.0, 1.0, 1.0, 1.0], dtype=torch.float64))
-        assert torch.equal(out["poses"][1], expected) and out["meta"] == {"frame": 3}
+        assert torch.equal(out["world_T_camera"][1], expected) and out["meta"] == {"frame": 3}
 
     def test_flip_sample_of_a_clip_flips_each_frame_and_pair(self):
         gen = torch.Generator().manual_seed(4)
@@ -209,18 +208,20 @@ class TestFlip:
             "images": torch.rand(4, 3, 5, 6, generator=gen),
             "flow": torch.randn(3, 2, 5, 6, generator=gen),
             "valid": torch.rand(3, 5, 6, generator=gen) > 0.5,
-            "poses": torch.linalg.matrix_exp(torch.randn(4, 4, 4, generator=gen, dtype=torch.float64)),
+            "world_T_camera": torch.linalg.matrix_exp(
+                torch.randn(4, 4, 4, generator=gen, dtype=torch.float64)
+            ),
         }
         clip["flow"][:, :, 0] = 0.0
         out = flip_sample(clip, 6)
         for j in range(3):
             pair = {"image1": clip["images"][j], "flow": clip["flow"][j], "valid": clip["valid"][j],
-                    "poses": clip["poses"][j : j + 2]}  # fmt: skip
+                    "world_T_camera": clip["world_T_camera"][j : j + 2]}  # fmt: skip
             expected = flip_sample(pair, 6)
             assert torch.equal(out["images"][j], expected["image1"])
             assert torch.equal(out["flow"][j], expected["flow"])
             assert torch.equal(out["valid"][j], expected["valid"])
-            assert torch.equal(out["poses"][j : j + 2], expected["poses"])
+            assert torch.equal(out["world_T_camera"][j : j + 2], expected["world_T_camera"])
         assert not torch.signbit(out["flow"][:, 0, 0]).any()
 
     def test_flip_sample_exceptions(self):
@@ -233,7 +234,7 @@ class TestPhotometric:
         outputs = ("image1", "image2", "flow", "valid", "mask")
         augment = Augment(
             gain=(0.8, 1.2), brightness=(0.6, 1.4), contrast=(0.6, 1.4), saturation=(0.5, 1.5),
-            hue_deg=(-30.0, 30.0), noise_sigma=(0.0, 0.02), blur_sigma=(0.0, 1.5),
+            hue_deg=(-30.0, 30.0), noise_sigma=(0.0, 0.02), defocus_sigma=(0.0, 1.5),
         )  # fmt: skip
         plain, jittered = random_dataset(outputs=outputs), random_dataset(augment, outputs=outputs)
         a, b = plain[3], jittered[3]
@@ -318,8 +319,8 @@ class TestPhotometric:
         for dy in range(2 * radius + 1):
             for dx in range(2 * radius + 1):
                 expected += kernel[dy, dx] * padded[:, dy : dy + 12, dx : dx + 15]
-        torch.testing.assert_close(gaussian_blur(image, sigma), expected, rtol=0, atol=1e-12)
-        assert torch.equal(gaussian_blur(image, 0.0), image)
+        torch.testing.assert_close(defocus(image, sigma), expected, rtol=0, atol=1e-12)
+        assert torch.equal(defocus(image, 0.0), image)
 
     def test_noise_level_and_independent_frames(self):
         image = torch.full((3, 64, 64), 0.5)
@@ -395,7 +396,7 @@ class TestReproducible:
 
 class TestDevice:
     def test_augmented_sample_on_device(self, device):
-        outputs = ("image1", "image2", "flow", "valid", "intrinsics", "poses")
+        outputs = ("image1", "image2", "flow", "valid", "intrinsics", "world_T_camera")
         augment = Augment(crop=(24, 40), zoom=(1.0, 1.3), brightness=(0.8, 1.2), noise_sigma=(0.01, 0.01))
         plain = random_dataset(augment, outputs=outputs, device=device)[5]
         flipped = random_dataset(Augment(**{**augment.__dict__, "flip": 1.0}), outputs, device=device)[5]
@@ -423,7 +424,7 @@ class TestAugmentExceptions:
             ({"gain": (1.0,)}, "Augment.gain"),
             ({"hue_deg": (-200.0, 0.0)}, "Augment.hue_deg"),
             ({"noise_sigma": (0.0, math.inf)}, "Augment.noise_sigma"),
-            ({"blur_sigma": (-1.0, 1.0)}, "Augment.blur_sigma"),
+            ({"defocus_sigma": (-1.0, 1.0)}, "Augment.defocus_sigma"),
             ({"colour_per_frame": 1}, "Augment.colour_per_frame"),
             ({"seed": -1}, "Augment.seed"),
         ],
@@ -436,4 +437,4 @@ class TestAugmentExceptions:
         with pytest.raises(ValueError, match="augment"):
             random_dataset({"flip": 0.5})
         with pytest.raises(ValueError, match="sigma"):
-            gaussian_blur(torch.zeros(3, 4, 4), -1.0)
+            defocus(torch.zeros(3, 4, 4), -1.0)

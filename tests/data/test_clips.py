@@ -9,19 +9,21 @@ from torch.utils.data import DataLoader
 
 import torchflow.view as view_module
 from tests.data.test_dataset import assert_samples_equal
-from torchflow.data.augment import Augment, augment_generator, flip_sample, jitter_frames, jitter_images
-from torchflow.data.dataset import SyntheticDrivingDataset, render_clip, render_sample, worker_init
+from torchflow.data.augment import Augment, augment_generator, flip_sample
+from torchflow.data.dataset import SyntheticDrivingDataset, worker_init
+from torchflow.data.photometric import jitter_frames, jitter_images
+from torchflow.data.samples import render_clip, render_sample
 from torchflow.errors import UserError
 from torchflow.scene import presets
 from torchflow.scene.random_scenes import RandomRanges, random_pair
 
 SIZE = (24, 32)
-PAIR_KEYS = ("flow", "valid", "mask", "depth1", "object_id1", "flow_backward", "valid_backward")
-ALL = ("image1", "image2", *PAIR_KEYS, "intrinsics", "poses")
-GEOMETRY = (*PAIR_KEYS, "intrinsics", "poses")
+PAIR_KEYS = ("flow", "valid", "mask", "depth", "object_id", "flow_backward", "valid_backward")
+ALL = ("image1", "image2", *PAIR_KEYS, "intrinsics", "world_T_camera")
+GEOMETRY = (*PAIR_KEYS, "intrinsics", "world_T_camera")
 AUGMENT = Augment(
     crop=(20, 28), zoom=(0.9, 1.3), flip=0.5, gain=(0.8, 1.2), brightness=(0.7, 1.3), contrast=(0.6, 1.4),
-    saturation=(0.5, 1.5), hue_deg=(-20.0, 20.0), noise_sigma=(0.0, 0.03), blur_sigma=(0.0, 1.0), seed=5,
+    saturation=(0.5, 1.5), hue_deg=(-20.0, 20.0), noise_sigma=(0.0, 0.03), defocus_sigma=(0.0, 1.0), seed=5,
 )  # fmt: skip
 
 
@@ -46,8 +48,8 @@ def assert_pair_of_clip(clip: dict, j: int, pair: dict):
             assert torch.equal(clip["images"][j + 1], value), key
         elif key == "intrinsics":
             assert torch.equal(clip["intrinsics"], value), key
-        elif key == "poses":
-            assert torch.equal(clip["poses"][j : j + 2], value), key
+        elif key == "world_T_camera":
+            assert torch.equal(clip["world_T_camera"][j : j + 2], value), key
         elif key != "meta":
             assert torch.equal(clip[key][j], value), key
 
@@ -86,16 +88,16 @@ class TestClipSamples:
     def test_keys_shapes_and_dtypes(self):
         sample = paper(clip=5)[11]
         n = 5
-        assert set(sample) == {"images", *PAIR_KEYS, "intrinsics", "poses", "meta"}
+        assert set(sample) == {"images", *PAIR_KEYS, "intrinsics", "world_T_camera", "meta"}
         assert sample["images"].shape == (n, 3, *SIZE) and sample["images"].dtype == torch.float32
         assert 0 <= sample["images"].min() and sample["images"].max() <= 1
         for key in ("flow", "flow_backward"):
             assert sample[key].shape == (n - 1, 2, *SIZE) and sample[key].dtype == torch.float32
             assert torch.isfinite(sample[key]).all()
         for key, dtype in (("valid", torch.bool), ("valid_backward", torch.bool), ("mask", torch.uint8),
-                           ("depth1", torch.float32), ("object_id1", torch.int64)):  # fmt: skip
+                           ("depth", torch.float32), ("object_id", torch.int64)):  # fmt: skip
             assert sample[key].shape == (n - 1, *SIZE) and sample[key].dtype == dtype, key
-        assert sample["intrinsics"].shape == (3, 3) and sample["poses"].shape == (n, 4, 4)
+        assert sample["intrinsics"].shape == (3, 3) and sample["world_T_camera"].shape == (n, 4, 4)
         assert sample["meta"] == {"sequence": "complex-S1T3", "frame": 5, "speed": 1, "texture": 3,
                                   "complex": True}  # fmt: skip
 
@@ -197,8 +199,8 @@ class TestClipAugmentation:
         assert len(set(params.gain)) == 1 and len(set(params.hue_deg)) == 1
         assert len(set(mine.gain)) == 4 and len(set(mine.contrast)) == 4
         assert mine.gain[:2] == pair.gain and mine.hue_deg[:2] == pair.hue_deg  # frames 0, 1 as a pair's
-        assert (mine.zoom, mine.offset, mine.noise_sigma, mine.blur_sigma) == (
-            pair.zoom, pair.offset, pair.noise_sigma, pair.blur_sigma
+        assert (mine.zoom, mine.offset, mine.noise_sigma, mine.defocus_sigma) == (
+            pair.zoom, pair.offset, pair.noise_sigma, pair.defocus_sigma
         )  # fmt: skip
         jittered = random(clip=4, augment=own, outputs=("images", "flow", "valid"))[6]
         geometric = Augment(crop=own.crop, zoom=own.zoom, seed=own.seed)  # the same draws, no jitter
@@ -250,7 +252,7 @@ class TestJitterFrames:
 
 class TestClipDataLoader:
     def test_two_workers_give_the_clips_of_indexing_in_process(self):
-        for data in (random(clip=3, augment=AUGMENT, outputs=("images", "flow", "valid", "poses")),
+        for data in (random(clip=3, augment=AUGMENT, outputs=("images", "flow", "valid", "world_T_camera")),
                      paper(clip=3, outputs=("images", "flow_backward", "mask"))):  # fmt: skip
             indices = [0, 5, 9, 10]
             expected = [data[i] for i in indices]

@@ -13,16 +13,10 @@ from torch.utils.data import DataLoader, DistributedSampler
 
 from torchflow import render_pair
 from torchflow.data.augment import Augment
-from torchflow.data.dataset import (
-    PAPER_LENGTH,
-    RandomRanges,
-    SyntheticDrivingDataset,
-    make_pair,
-    make_pair_scene,
-    worker_init,
-)
+from torchflow.data.dataset import PAPER_LENGTH, SyntheticDrivingDataset, worker_init
+from torchflow.data.samples import make_pair
 from torchflow.scene import presets
-from torchflow.scene.random_scenes import random_pair
+from torchflow.scene.random_scenes import RandomRanges, make_pair_scene, random_pair
 
 SIZE = (48, 64)
 PROBES = [0, 100, 316, 459]  # S1T1 frame 0, S3T1 frame 2, complex-S1T1 frame 0, complex-S4T4 frame 8
@@ -72,7 +66,7 @@ class TestSyntheticDrivingDataset:
     def test_exceptions(self, dataset):
         with pytest.raises(ValueError, match="S5T1"):
             SyntheticDrivingDataset(sequences=["S1T1", "S5T1"])
-        with pytest.raises(ValueError, match="preset must be 'paper' or 'random'"):
+        with pytest.raises(ValueError, match="preset must be one of 'paper', 'random', 'scenes'"):
             SyntheticDrivingDataset(preset="kitti")
         with pytest.raises(ValueError, match="only to preset='random'"):
             SyntheticDrivingDataset(length=10)
@@ -114,26 +108,28 @@ class TestSyntheticDrivingDataset:
             "flow",
             "mask",
             "depth",
-            "object_id1",
+            "object_id",
             "flow_backward",
             "valid_backward",
             "intrinsics",
-            "poses",
+            "world_T_camera",
         )
         data = SyntheticDrivingDataset(sequences=["complex-S2T2"], outputs=outputs, size=SIZE)
         sample = data[3]
         assert set(sample) == {
-            "flow", "mask", "depth1", "object_id1", "flow_backward", "valid_backward", "intrinsics", "poses",
-            "meta",
+            "flow", "mask", "depth", "object_id", "flow_backward", "valid_backward", "intrinsics",
+            "world_T_camera", "meta",
         }  # fmt: skip
         assert sample["mask"].dtype == torch.uint8 and sample["mask"].shape == SIZE
-        assert sample["depth1"].shape == SIZE and torch.isinf(sample["depth1"][sample["mask"] == 1]).all()
-        assert set(sample["object_id1"].unique().tolist()) <= {-1, 0, 1, 2}
+        assert sample["depth"].shape == SIZE and torch.isinf(sample["depth"][sample["mask"] == 1]).all()
+        assert set(sample["object_id"].unique().tolist()) <= {-1, 0, 1, 2}
         assert torch.isfinite(sample["flow_backward"]).all()
         assert (sample["flow_backward"][:, ~sample["valid_backward"]] == 0).all()
         assert sample["intrinsics"].shape == (3, 3) and sample["intrinsics"][0, 2] == SIZE[1] / 2
         scene = presets.paper_sequence("complex-S2T2", width=SIZE[1], height=SIZE[0])
-        assert torch.equal(sample["poses"], torch.stack((scene.camera_pose(3), scene.camera_pose(4))))
+        assert torch.equal(
+            sample["world_T_camera"], torch.stack((scene.camera_pose(3), scene.camera_pose(4)))
+        )
 
     def test_deterministic_across_instances(self, dataset):
         other = SyntheticDrivingDataset(size=SIZE, supersample=1)
@@ -264,8 +260,10 @@ class TestMakePair:
         assert (sample["flow"].abs().amax() > 0.5) == (motion != "static")
 
     def test_rotation_flow_is_the_homography(self):
-        sample = make_pair(size=(32, 48), motion="rotation", outputs=("flow", "valid", "intrinsics", "poses"))
-        k, poses = sample["intrinsics"], sample["poses"]
+        sample = make_pair(
+            size=(32, 48), motion="rotation", outputs=("flow", "valid", "intrinsics", "world_T_camera")
+        )
+        k, poses = sample["intrinsics"], sample["world_T_camera"]
         camera1_T_camera0 = torch.linalg.solve(poses[1], poses[0])
         assert camera1_T_camera0[:3, 3].abs().max() < 1e-12
         rows, cols = torch.meshgrid(torch.arange(32.0), torch.arange(48.0), indexing="ij")
@@ -380,12 +378,12 @@ class TestStep:
 
     def test_clips_of_frames_step_apart(self):
         data = SyntheticDrivingDataset(sequences="S4T1", size=SIZE, supersample=1, clip=3, step=2,
-                                       outputs=("images", "flow", "valid", "poses"))  # fmt: skip
+                                       outputs=("images", "flow", "valid", "world_T_camera"))  # fmt: skip
         assert len(data) == 10 - 5 + 1
         clip = data[1]
         scene = data.scene("S4T1")
         assert clip["images"].shape == (3, 3, *SIZE)
-        assert torch.equal(clip["poses"], torch.stack([scene.camera_pose(f) for f in (1, 3, 5)]))
+        assert torch.equal(clip["world_T_camera"], torch.stack([scene.camera_pose(f) for f in (1, 3, 5)]))
         for j, first in enumerate((1, 3)):
             pair = render_pair(scene, first, step=2, outputs=("image1", "flow", "valid"), supersample=1)
             assert torch.equal(clip["flow"][j], pair["flow"].nan_to_num(nan=0.0))
@@ -396,11 +394,11 @@ class TestStep:
         [
             (dict(step=0), "step must be an int >= 1"),
             (dict(step=2.0), "step must be an int >= 1"),
-            (dict(step=10), r"step 10 passes the last frame of sequences \['S4T1'\] .* choose step <= 9"),
             (
-                dict(step=5, clip=3),
-                r"a sample spans 11 frames, the shortest sequence has 10\); choose step <= 4",
+                dict(step=10),
+                r"step 10 passes the last frame \(10 frames of sequences \['S4T1'\], .* choose step <= 9",
             ),
+            (dict(step=5, clip=3), r"a sample spans 11\); choose step <= 4"),
         ],
     )
     def test_exceptions(self, options, message):

@@ -2,7 +2,8 @@
 the folder dataset that reads exports (and Sintel-style folders) back."""
 
 from torchflow.data.augment import Augment
-from torchflow.data.dataset import SyntheticDrivingDataset, make_pair, worker_init
+from torchflow.data.dataset import SyntheticDrivingDataset, worker_init
 from torchflow.data.flow_folder import FlowFolderDataset
+from torchflow.data.samples import make_pair
 
 __all__ = ["Augment", "FlowFolderDataset", "SyntheticDrivingDataset", "make_pair", "worker_init"]

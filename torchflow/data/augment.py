@@ -20,14 +20,14 @@ motion boundaries and leaves the valid mask approximate. Here every geometric st
   flows (a pair's (2, H, W) flow, each of a clip's (N − 1, 2, H, W) flows). Pixel column i becomes
   W − 1 − i, i.e. the centre u becomes W − u, so a point moving from u to u + du moves from W − u to
   W − u − du in the mirror: the flipped flow is exact for the flipped images.
-  The flipped sample is the exact view of the mirrored world, and "intrinsics" and "poses" say so:
+  The flipped sample is the exact view of the mirrored world, and "intrinsics" and "world_T_camera" say so:
   cx' = W − cx, and world'_T_camera' = F_w · world_T_camera · F_c with F_c = diag(−1, 1, 1, 1) (camera x
   mirrored) and F_w = diag(1, −1, 1, 1) (the world mirrored in its y = 0 plane, so the car keeps driving
-  along +x). Both poses stay proper rigid transforms, and depth1 + intrinsics + poses reproject to the
-  flipped flow wherever the world is static.
+  along +x). Both poses stay proper rigid transforms, and depth + intrinsics + world_T_camera reproject to
+  the flipped flow wherever the world is static.
 - Photometric jitter (`jitter_frames`) changes the images only (image1 and image2 of a pair, the
   frames of a clip's "images"), after the render: per-channel gain, brightness, contrast, saturation and
-  hue, then a Gaussian blur, then Gaussian noise, then a clamp to [0, 1]. The blur is the same on every
+  hue, then a Gaussian defocus, then Gaussian noise, then a clamp to [0, 1]. The defocus is the same on every
   frame, and so is the colour transform (a camera's response does not change between frames) unless
   `colour_per_frame`; the noise is drawn independently per frame.
 - A clip of N frames gets one zoom, crop and flip for all its frames and flows, so its frames stay
@@ -42,22 +42,37 @@ so its first two frames draw what a pair draws and N = 2 is a pair's draw exactl
 
 from __future__ import annotations
 
+import functools
 import math
+import warnings
 from dataclasses import dataclass, fields
 
 import torch
 
 from torchflow.camera import Intrinsics
-from torchflow.data.photometric import colour_matrix, gaussian_blur, hue_matrix, jitter_frames, jitter_images
+from torchflow.data.photometric import jitter_frames, jitter_images
 from torchflow.errors import UserError
 
-_DRAWS = 20  # uniforms per pair: zoom, ox, oy, flip, 7 colour numbers per frame, noise, blur
+__all__ = [
+    "AUGMENTED_KEYS",
+    "Augment",
+    "AugmentParams",
+    "augment_generator",
+    "crop_intrinsics",
+    "flip_sample",
+]
+
+_DRAWS = 20  # uniforms per pair: zoom, ox, oy, flip, 7 colour numbers per frame, noise, defocus
 _COLOUR = 7  # gain r, g, b, brightness, contrast, saturation, hue
 # Keys a sample may hold, by how a horizontal flip treats them ("images": a clip's frames).
-_MIRRORED = ("image1", "image2", "images", "valid", "valid_backward", "mask", "depth1", "object_id1")
+_MIRRORED = ("image1", "image2", "images", "valid", "valid_backward", "mask", "mask_backward", "depth",
+             "object_id", "face_id")  # fmt: skip
 _FLOWS = ("flow", "flow_backward")
 _MIRROR_WORLD = (1.0, -1.0, 1.0, 1.0)  # F_w: world y -> -y
 _MIRROR_CAMERA = (-1.0, 1.0, 1.0, 1.0)  # F_c: camera x -> -x
+AUGMENTED_KEYS = frozenset({*_MIRRORED, *_FLOWS, "intrinsics", "world_T_camera"})
+"""The sample keys an `Augment` keeps exact (flipped, cropped through the camera, the images jittered):
+a dataset with `augment` refuses to serve any other."""
 
 
 @dataclass(frozen=True)
@@ -72,7 +87,7 @@ class AugmentParams:
         brightness, contrast, saturation: per frame, the factors (1 leaves the image as it is).
         hue_deg: per frame, the hue rotation in degrees.
         noise_sigma: standard deviation of the Gaussian noise (image units, [0, 1] scale).
-        blur_sigma: standard deviation of the Gaussian blur, pixels.
+        defocus_sigma: standard deviation of the Gaussian defocus, pixels.
         size: (h, w) of the augmented sample.
         colour_per_frame: whether each frame has its own colour transform (`Augment.colour_per_frame`).
     """
@@ -86,7 +101,7 @@ class AugmentParams:
     saturation: tuple[float, ...]
     hue_deg: tuple[float, ...]
     noise_sigma: float
-    blur_sigma: float
+    defocus_sigma: float
     size: tuple[int, int]
     colour_per_frame: bool = False
 
@@ -115,14 +130,15 @@ class Augment:
         hue_deg: rotation of the colours about the grey axis r = g = b, degrees in [-180, 180]
             (120 maps red to green, green to blue and blue to red).
         noise_sigma: standard deviation of additive Gaussian noise, in image units, >= 0.
-        blur_sigma: standard deviation of a Gaussian blur, pixels, >= 0.
+        defocus_sigma: standard deviation of a Gaussian defocus blur, pixels, >= 0 (`blur_sigma`, its
+            old name, is accepted until the next release with a DeprecationWarning).
         colour_per_frame: draw the colour transform (gain to hue) for each frame on its own instead of
             once for the pair or clip (RAFT's "asymmetric" jitter).
         seed: an int in [0, 2**31); the draws of sample i depend only on (seed, dataset seed, i).
 
     Example:
         >>> augment = Augment(crop=(240, 320), zoom=(1.0, 1.5), flip=0.5, brightness=(0.6, 1.4))
-        >>> params = augment.draw(augment_generator(augment.seed, 7), (480, 640))
+        >>> params = augment.draw(augment_generator(augment.seed, 7), (360, 480))
         >>> 1.0 <= params.zoom <= 1.5
         True
     """
@@ -136,7 +152,7 @@ class Augment:
     saturation: tuple[float, float] = (1.0, 1.0)
     hue_deg: tuple[float, float] = (0.0, 0.0)
     noise_sigma: tuple[float, float] = (0.0, 0.0)
-    blur_sigma: tuple[float, float] = (0.0, 0.0)
+    defocus_sigma: tuple[float, float] = (0.0, 0.0)
     colour_per_frame: bool = False
     seed: int = 0
 
@@ -172,6 +188,14 @@ class Augment:
                     f"Augment.{f.name} must be a tuple (min, max) of finite numbers with {bound} <= max"
                     f"{'' if high == math.inf else f' <= {high}'}, got {value!r}"
                 )
+
+    @property
+    def blur_sigma(self) -> tuple[float, float]:
+        """Deprecated: the old name of `defocus_sigma` ("blur" is the shutter's motion blur)."""
+        warnings.warn(
+            "Augment.blur_sigma is deprecated: it is Augment.defocus_sigma", DeprecationWarning, stacklevel=2
+        )
+        return self.defocus_sigma
 
     def output_size(self, size: tuple[int, int]) -> tuple[int, int]:
         """(h, w) of the augmented samples of a dataset of size (H, W); raises ValueError when the crop
@@ -230,7 +254,7 @@ class Augment:
             saturation=saturation,
             hue_deg=hue,
             noise_sigma=uniform(self.noise_sigma, u[18]),
-            blur_sigma=uniform(self.blur_sigma, u[19]),
+            defocus_sigma=uniform(self.defocus_sigma, u[19]),
             size=(h, w),
             colour_per_frame=self.colour_per_frame,
         )
@@ -255,6 +279,27 @@ class Augment:
                 if image is not None:
                     sample[key] = image
         return sample
+
+
+def _accepting_blur_sigma(dataclass_init):
+    """`Augment.__init__` that also takes `blur_sigma=`, the old name of `defocus_sigma`, until the next
+    release (with a DeprecationWarning)."""
+
+    @functools.wraps(dataclass_init)
+    def init(self, *args, blur_sigma=None, **kwargs):
+        if blur_sigma is not None:
+            if "defocus_sigma" in kwargs:
+                raise UserError("give Augment.defocus_sigma or its old name blur_sigma, not both")
+            warnings.warn(
+                "Augment(blur_sigma=...) is deprecated: give defocus_sigma=", DeprecationWarning, stacklevel=2
+            )
+            kwargs["defocus_sigma"] = blur_sigma
+        dataclass_init(self, *args, **kwargs)
+
+    return init
+
+
+Augment.__init__ = _accepting_blur_sigma(Augment.__init__)
 
 
 def augment_generator(augment_seed: int, index: int, dataset_seed: int = 0) -> torch.Generator:
@@ -285,8 +330,8 @@ def crop_intrinsics(
         Intrinsics(s·fx, s·fy, s·cx − ox, s·cy − oy, w, h).
 
     Example:
-        >>> crop_intrinsics(Intrinsics(500.0, 500.0, 320.0, 240.0, 640, 480), 2.0, (100, 50), (240, 320))
-        Intrinsics(fx=1000.0, fy=1000.0, cx=540.0, cy=430.0, width=320, height=240)
+        >>> crop_intrinsics(Intrinsics(500.0, 500.0, 160.0, 120.0, 320, 240), 2.0, (100, 50), (240, 320))
+        Intrinsics(fx=1000.0, fy=1000.0, cx=220.0, cy=190.0, width=320, height=240)
     """
     if isinstance(zoom, bool) or not isinstance(zoom, (int, float)) or not (0 < zoom < math.inf):
         raise UserError(f"zoom must be a positive finite number, got {zoom!r}")
@@ -307,17 +352,16 @@ def crop_intrinsics(
 def flip_sample(sample: dict, width: int) -> dict:
     """A sample mirrored horizontally, exactly (module docstring); returns a new dict.
 
-    Images, valid, mask, depth1 and object_id1 are mirrored along x; flow and flow_backward are mirrored
-    and their u negated; intrinsics get cx -> width − cx; poses become F_w · world_T_camera · F_c; meta
-    is copied unchanged.
+    Images, valid, valid_backward, mask, mask_backward, depth, object_id and face_id are mirrored along x;
+    flow and flow_backward are mirrored and their u negated; intrinsics get cx -> width − cx;
+    world_T_camera becomes F_w · world_T_camera · F_c; meta is copied unchanged (`AUGMENTED_KEYS`).
 
     Args:
         sample: a dict with keys of `SyntheticDrivingDataset`, a pair's ((C, H, W) or (H, W) entries) or
             a clip's (the same with a leading frame or pair dimension: flows (N − 1, 2, H, W)).
         width: the image width W (used for the intrinsics).
     """
-    known = {*_MIRRORED, *_FLOWS, "intrinsics", "poses", "meta"}
-    unknown = sorted(set(sample) - known)
+    unknown = sorted(set(sample) - AUGMENTED_KEYS - {"meta"})
     if unknown:
         raise UserError(f"sample has keys flip_sample does not know how to mirror: {unknown}")
     out = {}
@@ -332,24 +376,10 @@ def flip_sample(sample: dict, width: int) -> dict:
             k = value.clone()
             k[0, 2] = width - k[0, 2]
             out[key] = k
-        elif key == "poses":
+        elif key == "world_T_camera":
             world = torch.tensor(_MIRROR_WORLD, dtype=value.dtype, device=value.device)
             camera = torch.tensor(_MIRROR_CAMERA, dtype=value.dtype, device=value.device)
             out[key] = world[:, None] * value * camera  # diag(F_w) · P · diag(F_c)
         else:
             out[key] = dict(value)
     return out
-
-
-__all__ = [
-    "Augment",
-    "AugmentParams",
-    "augment_generator",
-    "colour_matrix",
-    "crop_intrinsics",
-    "flip_sample",
-    "gaussian_blur",
-    "hue_matrix",
-    "jitter_frames",
-    "jitter_images",
-]

@@ -1,38 +1,36 @@
-"""A map-style torch Dataset of rendered frame pairs with exact ground truth, and a tiny test pair.
+"""A map-style torch Dataset of rendered frame pairs (or clips) with exact ground truth.
 
-`SyntheticDrivingDataset` serves every consecutive pair of the paper's 32 sequences
-(`torchflow.scene.presets.PAPER_SEQUENCES`): sequences in the order given (by default PAPER_SEQUENCES order),
-pairs in frame order within each, so index 0 is (S1T1, frame 0) and the last index is
-(complex-S4T4, frame 8). The full preset has `PAPER_LENGTH` = 460 pairs: 4 textures × (39 + 19 + 12 + 9)
-= 316 plain and 16 × 9 = 144 complex.
+`SyntheticDrivingDataset` serves, by its preset:
 
-`preset="random"` draws each pair's speed, road texture, 0-2 moving vehicles, camera yaw/pitch
-amplitude, buildings and start along the road from `RandomRanges` (`torchflow.scene.random_scenes`), with a
-generator seeded by (seed, index) alone.
+- "paper" (the default): every consecutive pair of the paper's 32 sequences
+  (`torchflow.scene.presets.PAPER_SEQUENCES`), sequences in the order given (by default PAPER_SEQUENCES
+  order), pairs in frame order within each, so index 0 is (S1T1, frame 0) and the last index is
+  (complex-S4T4, frame 8). The full preset has `PAPER_LENGTH` = 460 pairs: 4 textures × (39 + 19 + 12 + 9)
+  = 316 plain and 16 × 9 = 144 complex.
+- "scenes" (implied by `scenes=[...]`): every pair of each given scene file or `Scene`, in the order
+  given, as "paper" does for its sequences.
+- "random": each pair's speed, road texture, 0-2 moving vehicles, camera yaw/pitch amplitude, buildings
+  and start along the road drawn from `RandomRanges` (`torchflow.scene.random_scenes`), with a generator
+  seeded by (seed, index) alone.
 
-`clip=N` serves clips of N consecutive frames instead of pairs: every clip that fits in each paper
-sequence (by sequence, then first frame), or `length` random scenes of N frames; each frame is rendered
-once (`torchflow.truth.render_sequence`), and every pair of a clip is bit-identical to the pair sample.
+`clip=N` serves clips of N frames instead of pairs (each frame rendered once,
+`torchflow.truth.render_sequence`; every pair of a clip is bit-identical to the pair sample); `step=k`
+pairs frame t with frame t + k (`torchflow.truth.render_pair`'s step). `baseline=` (metres) gives every
+scene a stereo rig; `factors={"fog": 0.02, ...}` sets fixed image-formation factor strengths
+(`torchflow.scene.presets.FACTOR_STRENGTHS`) on every scene, which change the images only, never the
+ground truth. `augment=torchflow.data.augment.Augment(...)` adds the exact training augmentations, drawn
+from a generator seeded by (augment seed, dataset seed, index) alone.
 
-`step=k` pairs frame t with frame t + k instead of t + 1 (`torchflow.truth.render_pair`'s step: each
-point moved along its own trajectory, no chaining): "paper" then serves every pair (t, t + k) of each
-sequence (F − k of a sequence of F frames), "random" scenes of k + 1 frames, and a clip of N frames holds
-frames t, t + k, .., t + (N − 1) k.
+Sample keys are render_pair's names (`torchflow.data.samples`); invalid flow is 0, not NaN: `flow` is
+finite everywhere and `valid` says where it is the ground truth, which a loss multiplied by `valid` needs.
 
-`baseline=` (metres) gives every scene a stereo rig, for the disparities and right images among the
-stereo and 3D-motion outputs of `torchflow.truth.render_pair`, which samples name as render_pair does.
+A size whose working memory cannot fit is refused when the dataset is made, with one line saying how much
+it needs (`torchflow.data.samples.sample_bytes_per_pixel`; `memory_limit=` overrides the memory available).
 
-`augment=torchflow.data.augment.Augment(...)` adds the exact training augmentations (zoom and crop through
-the camera, a mirrored flip with u negated, photometric jitter of the images only), drawn from a
-generator seeded by (augment seed, dataset seed, index) alone.
-
-Invalid flow is 0, not NaN: `flow` is finite everywhere and `valid` says where it is the ground truth
-(`render_pair`'s NaN marks the same pixels), which is what a training loss multiplied by `valid` needs.
-
-Scenes are built lazily, on first use in each process, and cached per process; the dataset object
-itself holds only names and settings, so pickling it for DataLoader workers costs a few hundred bytes.
-Rendering uses torch's intra-op threads; with DataLoader workers on a small machine give each worker
-one thread, or the workers oversubscribe the cores and render 10-50× slower:
+Scenes are built lazily, on first use in each process, and cached per process; the dataset object holds
+only names, paths and settings (and the Scenes given as objects), so pickling it for DataLoader workers
+is cheap. Rendering uses torch's intra-op threads; with DataLoader workers on a small machine give each
+worker one thread, or the workers oversubscribe the cores and render 10-50× slower:
 
     loader = DataLoader(dataset, batch_size=4, num_workers=2, worker_init_fn=worker_init)
 """
@@ -43,47 +41,45 @@ import bisect
 
 import torch
 
-from torchflow.data.augment import Augment, AugmentParams, augment_generator
+from torchflow.arguments import (
+    DEFAULT_SUPERSAMPLE,
+    PAPER_SIZE,
+    check_device,
+    check_seed,
+    check_size,
+    check_step,
+    check_supersample,
+    is_int,
+)
+from torchflow.data.augment import AUGMENTED_KEYS, Augment, AugmentParams, augment_generator
+from torchflow.data.samples import (
+    DEFAULT_SAMPLE_OUTPUTS,
+    check_outputs,
+    render_clip,
+    render_sample,
+    sample_bytes_per_pixel,
+)
+from torchflow.data.sources import (
+    check_baseline,
+    check_factors,
+    check_preset,
+    check_scenes,
+    check_sequences,
+    listed,
+    paper_frames,
+)
 from torchflow.errors import UserError
 from torchflow.render.image import DEFAULT_SUPERSAMPLE_MODE, SUPERSAMPLE_MODES
 from torchflow.scene import presets
-from torchflow.scene.random_scenes import MOTIONS, RandomRanges, make_pair_scene, random_pair
+from torchflow.scene.files import load_scene
+from torchflow.scene.random_scenes import RandomRanges, random_pair
 from torchflow.scene.scene import Scene
-from torchflow.truth import MOTION_3D_OUTPUTS, STEREO_OUTPUTS, render_pair, render_sequence
+from torchflow.truth.outputs import CLIP_KEYS, stereo_outputs
+
+__all__ = ["PAPER_LENGTH", "SyntheticDrivingDataset", "worker_init"]
 
 PAPER_LENGTH = 460
-DEFAULT_OUTPUTS = ("image1", "image2", "flow", "valid")
-
-# Sample key -> the render_pair output it comes from (None: render_pair returns it always).
-_SOURCES = {
-    "image1": "image1",
-    "image2": "image2",
-    "flow": "flow",
-    "valid": "valid",
-    "mask": "mask",
-    "flow_backward": "flow_backward",
-    "valid_backward": "valid_backward",
-    "depth1": "depth",
-    "object_id1": "object_id",
-    "intrinsics": None,
-    "poses": None,
-}
-# Stereo and 3D-motion entries keep render_pair's names (torchflow.truth.render_pair documents them).
-_STEREO_AND_3D = sorted(
-    (MOTION_3D_OUTPUTS | STEREO_OUTPUTS) - {name for name in STEREO_OUTPUTS if name.endswith("_linear")}
-)
-_SOURCES.update({name: name for name in _STEREO_AND_3D})
-# render_pair's names accepted as aliases of the sample keys they fill.
-_ALIASES = {"depth": "depth1", "object_id": "object_id1", "world_T_camera": "poses"}
-# Flow is zeroed where its validity is False, so the validity is always rendered with it.
-_VALIDITY = {
-    "flow": "valid",
-    "flow_backward": "valid_backward",
-    "scene_flow": "valid",
-    "scene_flow_backward": "valid_backward",
-}
-# NaN (no surface, or no point at t + 1) becomes 0, which no true disparity or point is.
-_ZEROED = frozenset({"points", "disparity", "disparity_next"})
+"""Pairs of the full paper preset."""
 
 
 def worker_init(worker_id: int) -> None:
@@ -91,197 +87,25 @@ def worker_init(worker_id: int) -> None:
     torch.set_num_threads(1)
 
 
-def _check_outputs(outputs) -> tuple[str, ...]:
-    if isinstance(outputs, str):
-        raise UserError(f"outputs must be a sequence of names, got the string {outputs!r}")
-    names = tuple(_ALIASES.get(name, name) for name in outputs)
-    unknown = sorted(set(names) - set(_SOURCES))
-    if unknown:
-        raise UserError(f"outputs has unknown names {unknown}; choose from {sorted(_SOURCES)}")
-    return names
-
-
-def _pair_outputs(names) -> set[str]:
-    """The `render_pair` outputs behind sample keys `names`: each key's source, and the validity that
-    zeroes a flow where it is not valid."""
-    wanted = {_SOURCES[n] for n in names if _SOURCES[n] is not None}
-    return wanted | {_VALIDITY[n] for n in names if n in _VALIDITY}
-
-
-def render_sample(
-    scene: Scene,
-    frame: int,
-    outputs,
-    meta: dict,
-    *,
-    dtype: torch.dtype = torch.float32,
-    device=None,
-    supersample: int = 2,
-    step: int = 1,
-    supersample_mode: str = DEFAULT_SUPERSAMPLE_MODE,
-) -> dict:
-    """One sample dict (keys of `SyntheticDrivingDataset`) of the pair (frame, frame + step) of a scene.
-
-    Only the render_pair outputs behind `outputs` are computed; `meta` is copied into the sample.
-    """
-    names = _check_outputs(outputs)
-    wanted = _pair_outputs(names)
-    pair = render_pair(scene, frame, step=step, outputs=tuple(sorted(wanted)), dtype=dtype, device=device,
-                       supersample=supersample, supersample_mode=supersample_mode)  # fmt: skip
-    sample = {}
-    for name in names:
-        if name == "intrinsics":
-            sample[name] = pair["intrinsics"]
-        elif name == "poses":
-            sample[name] = pair["world_T_camera"]
-        elif name in _VALIDITY or name in _ZEROED:
-            # render_pair's flow is NaN exactly where its validity (always rendered with it) is False,
-            # so this is masked_fill(~valid, 0) in one cheap pass.
-            sample[name] = pair[name].nan_to_num(nan=0.0)
-        else:
-            sample[name] = pair[_SOURCES[name]]
-    sample["meta"] = dict(meta)
-    return sample
-
-
-def render_clip(
-    scene: Scene,
-    frame: int,
-    clip: int,
-    outputs,
-    meta: dict,
-    *,
-    dtype: torch.dtype = torch.float32,
-    device=None,
-    supersample: int = 2,
-    step: int = 1,
-    supersample_mode: str = DEFAULT_SUPERSAMPLE_MODE,
-) -> dict:
-    """One clip sample (keys of `SyntheticDrivingDataset(clip=N)`) of the frames frame + j · step,
-    j = 0 .. clip − 1.
-
-    The clip's pairs come from `render_sequence`, so each frame is rendered once and pair j of the clip
-    is bit-identical to `render_sample(scene, frame + j · step, ..., step=step)`. Any of "image1",
-    "image2" gives "images", every frame of the clip; `meta` is copied into the sample.
-    """
-    names = _check_outputs(outputs)
-    wanted = _pair_outputs(names)
-    if wanted & {"image1", "image2"}:
-        wanted |= {"image1", "image2"}
-    frames = range(frame, frame + (clip - 1) * step, step)
-    options = dict(outputs=tuple(sorted(wanted)), dtype=dtype, device=device, supersample=supersample,
-                   step=step, supersample_mode=supersample_mode)  # fmt: skip
-    pairs = [pair for _, pair in render_sequence(scene, frames, **options)]
-    sample = {}
-    for name in names:
-        if name in ("image1", "image2"):
-            sample["images"] = torch.stack([pair["image1"] for pair in pairs] + [pairs[-1]["image2"]])
-        elif name == "intrinsics":
-            sample[name] = pairs[0]["intrinsics"]
-        elif name == "poses":
-            poses = [pair["world_T_camera"][0] for pair in pairs] + [pairs[-1]["world_T_camera"][1]]
-            sample[name] = torch.stack(poses)
-        elif name in _VALIDITY or name in _ZEROED:
-            sample[name] = torch.stack([pair[name].nan_to_num(nan=0.0) for pair in pairs])
-        else:
-            sample[name] = torch.stack([pair[_SOURCES[name]] for pair in pairs])
-    sample["meta"] = dict(meta)
-    return sample
-
-
-def _clip_outputs(outputs):
-    """A clip's outputs in the pair names: "images" stands for "image1" and "image2"."""
-    if isinstance(outputs, str):
-        return outputs  # refused by _check_outputs
-    names = []
-    for name in outputs:
-        names.extend(("image1", "image2") if name == "images" else (name,))
-    return tuple(dict.fromkeys(names))
-
-
-def _check_clip(clip, sequences) -> int:
-    """`clip` checked: an int >= 2 no longer than any of the paper `sequences` (None for random)."""
-    if type(clip) is not int or clip < 2:
-        raise UserError(f"clip must be None (pairs) or an int >= 2, the frames of a sample, got {clip!r}")
-    short = [name for name in sequences or () if _paper_frames(name) < clip]
-    if short:
-        shortest = min(_paper_frames(name) for name in short)
-        raise UserError(
-            f"clip {clip} is longer than sequences {short} (the shortest has {shortest} frames); choose "
-            f"clip <= {shortest} or sequences of at least {clip} frames"
-        )
-    return clip
-
-
-def _check_step(step, frames: int, sequences) -> int:
-    """`step` checked: an int >= 1 whose samples of `frames` frames, step apart, fit in every paper
-    `sequences` (None for random)."""
-    if type(step) is not int or step < 1:
-        raise UserError(f"step must be an int >= 1 (pairs of frames t, t + step), got {step!r}")
-    span = (frames - 1) * step + 1
-    short = [name for name in sequences or () if _paper_frames(name) < span]
-    if short:
-        shortest = min(_paper_frames(name) for name in short)
-        raise UserError(
-            f"step {step} passes the last frame of sequences {short} (a sample spans {span} frames, the "
-            f"shortest sequence has {shortest}); choose step <= {(shortest - 1) // (frames - 1)}"
-        )
-    return step
-
-
-def _check_stereo(outputs, baseline, ranges, augment, clip) -> None:
-    """The stereo settings and outputs of a dataset checked (a UserError naming what is wrong)."""
-    if baseline is not None and not (
-        isinstance(baseline, (int, float)) and not isinstance(baseline, bool) and 0 < baseline < float("inf")
-    ):
-        raise UserError(f"baseline must be None (mono) or a positive number of metres, got {baseline!r}")
-    if baseline is not None and ranges is not None and ranges.baseline is not None:
-        raise UserError("give either baseline or ranges.baseline (a range to draw it from), not both")
-    stereo = sorted(set(outputs) & STEREO_OUTPUTS)
-    if stereo and baseline is None and (ranges is None or ranges.baseline is None):
-        raise UserError(f"outputs {stereo} need a stereo camera: give baseline (metres) or ranges.baseline")
-    if augment is not None and set(outputs) & set(_STEREO_AND_3D):
-        raise UserError(
-            f"outputs {sorted(set(outputs) & set(_STEREO_AND_3D))} are not augmented: give augment=None"
-        )
-    if clip is not None and "objects" in outputs:
-        raise UserError("outputs 'objects' is given for pairs only, not with clip")
-
-
-def _paper_frames(name: str) -> int:
-    return presets.COMPLEX_FRAMES if name.startswith("complex-") else presets.FRAMES[int(name[1])]
-
-
-def _check_sequences(sequences) -> tuple[str, ...]:
-    if sequences is None:
-        return presets.PAPER_SEQUENCES
-    sequences = (sequences,) if isinstance(sequences, str) else tuple(sequences)
-    for name in sequences:
-        if name not in presets.PAPER_SEQUENCES:
-            raise UserError(
-                f"unknown sequence {name!r}; choose from torchflow.scene.presets.PAPER_SEQUENCES "
-                "(S1T1..S4T4, complex-S1T1..complex-S4T4)"
-            )
-    if len(set(sequences)) != len(sequences) or not sequences:
-        raise UserError(f"sequences must be distinct and at least one, got {list(sequences)}")
-    return sequences
-
-
 class SyntheticDrivingDataset(torch.utils.data.Dataset):
     """Frame pairs of urban driving scenes, rendered on demand with exact ground truth.
 
     Args:
         preset: "paper", every consecutive pair of the 32 sequences of `torchflow.scene.presets` (module
-            docstring), or "random", `length` pairs of scenes drawn from `ranges`: pair i depends only
-            on (seed, i), whatever the length, order of access or process.
+            docstring); "scenes", every pair of each of `scenes`; or "random", `length` pairs of scenes
+            drawn from `ranges`: pair i depends only on (seed, i), whatever the length, order of access or
+            process. None (the default) is "scenes" when `scenes` is given, else "paper".
         sequences: "paper" only: names from PAPER_SEQUENCES to use, in this order (default all, in
             PAPER_SEQUENCES order); a single name may be given as a string.
-        outputs: sample entries to compute (see Returns); render_pair's "depth", "object_id" and
-            "world_T_camera" are accepted for "depth1", "object_id1" and "poses".
-        size: (H, W) of the images; the paper's 640×480 camera is rescaled to it (None: 480×640).
+        outputs: sample entries to compute (see Returns), render_pair's names; the old "depth1",
+            "object_id1" and "poses" are accepted until the next release (a DeprecationWarning) for
+            "depth", "object_id" and "world_T_camera".
+        size: (H, W) of the images. "paper" and "random" build the paper's 640×480 camera at it (None:
+            `PAPER_SIZE`, 480×640); "scenes" rescales each scene's camera to it (`Intrinsics.scaled`;
+            None: each scene's own size, which must then agree for a DataLoader to batch them).
         dtype: float32 or float64 of flow and depth (images are always float32).
         device: where to render (default CPU; keep CPU when DataLoader workers render).
-        supersample: image supersampling k in (1, 2, 4) (see `torchflow.render.image`).
+        supersample: image supersampling k in `SUPERSAMPLES` (see `torchflow.render.image`).
         supersample_mode: "adaptive" (default: k × k samples only where a pixel's footprint changes
             surface) or "full" (every pixel at k×).
         length: "random" only: number of pairs.
@@ -291,46 +115,57 @@ class SyntheticDrivingDataset(torch.utils.data.Dataset):
             the camera, horizontal flip, photometric jitter of the images), or None for none (the
             default). Its draws for index i depend only on (augment.seed, seed, i); the samples are then
             augment.crop in size (`size` stays the size of the scene camera that is zoomed and cropped).
-        clip: None for pairs (the default), or N >= 2: each sample is a clip of N consecutive frames
-            (see Clips); "paper" then indexes every clip that fits, by sequence and then first frame
-            (each sequence of F frames gives F − N + 1; N may not exceed any chosen sequence's F), and
-            "random" gives `length` clips, clip i of scene i (its first pair is pair sample i).
-        baseline: None (a mono camera, the default) or the stereo baseline in metres of every scene's
-            rig; for "random", `ranges.baseline` may draw it per sample instead.
+        clip: None for pairs (the default), or N >= 2: each sample is a clip of N frames (see Clips);
+            "paper" and "scenes" then index every clip that fits, by scene and then first frame (a scene
+            of F frames gives F − N + 1; N may not exceed any chosen scene's F), and "random" gives
+            `length` clips, clip i of scene i (its first pair is pair sample i).
+        baseline: None (each scene's own camera: mono for "paper" and "random") or the stereo baseline
+            in metres of every scene's rig; for "random", `ranges.baseline` may draw it per sample instead.
         step: k >= 1: each pair is frames (t, t + k) (default 1, consecutive frames), its flow and every
-            other entry from one to the other directly; a clip holds frames t + j · k. For "paper" a
-            sample must fit in every chosen sequence.
+            other entry from one to the other directly; a clip holds frames t + j · k. For "paper" and
+            "scenes" a sample must fit in every chosen scene.
+        scenes: "scenes": scene files (paths, loaded with `torchflow.scene.load_scene`) or `Scene`s, or a
+            single one. Paths are kept as paths and loaded in each process, Scenes pickled as they are.
+        factors: None, or fixed factor strengths set on every scene ({"fog": 0.02, "blur": 0.5}: names and
+            ranges of `torchflow.scene.presets.FACTOR_STRENGTHS`); for "random" they replace what
+            `ranges` draws for those factors. They change the images only: the ground truth is the same
+            to the bit.
+        memory_limit: bytes a sample may use while it is rendered (default: the memory available when
+            the dataset is made); a size that needs more is refused at once.
 
     Returns (per index, a dict with the requested entries and always "meta"):
         "image1", "image2": (3, H, W) float32 RGB in [0, 1] of frames t and t + step.
         "flow", "flow_backward": (2, H, W) dtype, u right / v down in pixels, t -> t + step (backward:
             t + step -> t); 0 where "valid" ("valid_backward") is False, never NaN.
         "valid", "valid_backward": (H, W) bool, where the flow is the ground truth (visible at both).
-        "mask": (H, W) uint8 codes of `torchflow.truth.flow` (0 valid, 1 sky, 2 leaves, 3 occluded, 4 behind).
-        "depth1": (H, W) dtype camera z at t, +inf on sky; "object_id1": (H, W) int64, -1 on sky.
-        "intrinsics": (3, 3) float64 K of the rescaled (and zoomed and cropped) camera; "poses":
-            (2, 4, 4) float64 world_T_camera of frames t and t + step (of the mirrored world when flipped).
-        "depth_next", "points", "scene_flow", "scene_flow_backward", "disparity", "disparity_next",
-            "disparity_mask", "disparity_valid", "image_right1", "image_right2", "class_id", "objects":
-            as `torchflow.truth.render_pair` gives them, except that "scene_flow" and
-            "scene_flow_backward" are 0 where "valid" ("valid_backward") is False and "points",
-            "disparity" and "disparity_next" 0 where render_pair's are NaN. The disparities and the
-            right images need a stereo rig (`baseline`, or `ranges.baseline`); "objects" is not
-            available for clips; none of these is augmented (give augment=None).
+        "mask", "mask_backward": (H, W) uint8 codes of `torchflow.truth.flow` (0 valid, 1 sky, 2 leaves,
+            3 occluded, 4 behind).
+        "depth": (H, W) dtype camera z at t, +inf on sky; "object_id", "face_id": (H, W) int64, -1 on sky.
+        "intrinsics": (3, 3) float64 K of the rescaled (and zoomed and cropped) camera;
+            "world_T_camera": (2, 4, 4) float64 of frames t and t + step (of the mirrored world when
+            flipped).
+        every other output of `torchflow.truth.outputs.TABLE` ("depth_next", "points", "scene_flow",
+            "scene_flow_backward", "class_id", "objects", the linear images, the disparities and the right
+            images): as render_pair gives them, except that "scene_flow" and "scene_flow_backward" are 0
+            where "valid" ("valid_backward") is False and "points", "disparity" and "disparity_next" 0
+            where render_pair's are NaN. The disparities and the right images need a stereo rig;
+            "objects" is not available for clips; with augment only `AUGMENTED_KEYS` are served.
         "meta": {"sequence": str, "frame": int (t), "speed": int (1-4), "texture": int (1-4),
             "complex": bool}; for "random": sequence "random-{seed}-{i}", speed a float in units of
-            S1 (1.8 m/s), complex whether any vehicle moves, frame the perturbation phase in frames;
-            with `augment`, also "augment": {"zoom": float, "crop_x": int, "crop_y": int, "flip": bool};
-            with a stereo rig, also "baseline": float, metres; with a step k > 1, also "step": k.
+            S1 (1.8 m/s), complex whether any vehicle moves, frame the perturbation phase in frames; for
+            "scenes": {"sequence": the scene's name, "scene": its position in `scenes`, "frame": t}; with
+            `augment`, also "augment": {"zoom": float, "crop_x": int, "crop_y": int, "flip": bool};
+            with a stereo rig, also "baseline": float, metres; with a step k > 1, also "step": k; with
+            factors (given or drawn), also "factors": {name: strength}.
 
     Clips (`clip=N`; the same dict, pair entries stacked along a new first dimension, pair j being
     frames t + j k and t + (j + 1) k for the step k; "image1", "image2" or "images" in `outputs` asks for
     "images"):
         "images": (N, 3, H, W) float32 RGB in [0, 1] of frames t, t + k, .., t + (N − 1) k.
         "flow", "flow_backward": (N − 1, 2, H, W) dtype; "valid", "valid_backward": (N − 1, H, W) bool;
-            "mask": (N − 1, H, W) uint8; "depth1", "object_id1": (N − 1, H, W), of each pair's first frame.
-        "intrinsics": (3, 3) float64, one camera for the clip; "poses": (N, 4, 4) float64 world_T_camera
-            of each frame.
+            "mask": (N − 1, H, W) uint8; "depth", "object_id": (N − 1, H, W), of each pair's first frame.
+        "intrinsics": (3, 3) float64, one camera for the clip; "world_T_camera": (N, 4, 4) float64 of
+            each frame.
         "meta": as for pairs, frame being t, the clip's first frame. With `augment`, every frame and
             flow of a clip has the same zoom, crop and flip, and the photometric jitter is drawn once
             per clip (each frame its own colour transform with `colour_per_frame`, its own noise).
@@ -339,17 +174,18 @@ class SyntheticDrivingDataset(torch.utils.data.Dataset):
         >>> dataset = SyntheticDrivingDataset(size=(48, 64), supersample=1)
         >>> len(dataset), dataset[0]["flow"].shape
         (460, torch.Size([2, 48, 64]))
+        >>> foggy = SyntheticDrivingDataset(scenes=["scenes/urban.toml"], factors={"fog": 0.02})
     """
 
     def __init__(
         self,
-        preset: str = "paper",
+        preset: str | None = None,
         sequences=None,
-        outputs=DEFAULT_OUTPUTS,
+        outputs=DEFAULT_SAMPLE_OUTPUTS,
         size: tuple[int, int] | None = None,
         dtype: torch.dtype = torch.float32,
         device=None,
-        supersample: int = 2,
+        supersample: int = DEFAULT_SUPERSAMPLE,
         *,
         length: int | None = None,
         seed: int = 0,
@@ -359,62 +195,116 @@ class SyntheticDrivingDataset(torch.utils.data.Dataset):
         baseline: float | None = None,
         supersample_mode: str = DEFAULT_SUPERSAMPLE_MODE,
         step: int = 1,
+        scenes=None,
+        factors: dict[str, float] | None = None,
+        memory_limit: int | None = None,
     ):
-        if preset not in ("paper", "random"):
-            raise UserError(f"preset must be 'paper' or 'random', got {preset!r}")
-        if preset == "paper":
-            if length is not None or ranges is not None or seed != 0:
-                raise UserError("length, seed and ranges apply only to preset='random'")
-            sequences = _check_sequences(sequences)
-        else:
-            if sequences is not None:
-                raise UserError("sequences applies only to preset='paper'")
-            if type(length) is not int or length < 1:
+        self.preset = check_preset(preset, scenes, sequences, length, seed, ranges)
+        self.sequences = check_sequences(sequences) if self.preset == "paper" else None
+        self.scenes = check_scenes(scenes) if self.preset == "scenes" else None
+        if self.preset == "random":
+            if not is_int(length) or length < 1:
                 raise UserError(f"preset='random' needs length, a positive int, got {length!r}")
-            if type(seed) is not int or not 0 <= seed < 2**31:
-                raise UserError(f"seed must be an int in [0, 2**31), got {seed!r}")
             ranges = RandomRanges() if ranges is None else ranges
             if not isinstance(ranges, RandomRanges):
                 raise UserError(f"ranges must be a RandomRanges, got {type(ranges).__name__}")
-        if size is not None:
-            if len(size) != 2 or not all(type(s) is int and s > 0 for s in size):
-                raise UserError(f"size must be (H, W), two positive ints, or None, got {size!r}")
-            size = (int(size[0]), int(size[1]))
+        self.length, self.seed, self.ranges = length, check_seed(seed), ranges
+        self.size = None if size is None else check_size(size)
         if dtype not in (torch.float32, torch.float64):
             raise UserError(f"dtype must be torch.float32 or torch.float64, got {dtype}")
-        if supersample not in (1, 2, 4):
-            raise UserError(f"supersample must be 1, 2 or 4, got {supersample!r}")
-        if augment is not None:
-            if not isinstance(augment, Augment):
-                raise UserError(f"augment must be a torchflow.data.augment.Augment or None, got {augment!r}")
-            augment.output_size((480, 640) if size is None else size)
-        if clip is not None:
-            clip = _check_clip(clip, sequences if preset == "paper" else None)
-            outputs = _clip_outputs(outputs)
-        self.step = _check_step(step, 2 if clip is None else clip, sequences if preset == "paper" else None)
-        _check_stereo(_check_outputs(outputs), baseline, ranges, augment, clip)
-        self.baseline = None if baseline is None else float(baseline)
-        self.clip = clip
-        self.augment = augment
-        self.preset = preset
-        self.sequences = sequences
-        self.length = length
-        self.seed = seed
-        self.ranges = ranges
-        self.outputs = _check_outputs(outputs)
-        self.size = size
         self.dtype = dtype
-        self.device = None if device is None else str(torch.device(device))
-        self.supersample = supersample
+        self.device = None if device is None else str(check_device(device))
+        self.supersample = check_supersample(supersample)
         if supersample_mode not in SUPERSAMPLE_MODES:
             raise UserError(f"supersample_mode must be one of {SUPERSAMPLE_MODES}, got {supersample_mode!r}")
         self.supersample_mode = supersample_mode
-        # starts[k]: index of sequence k's first pair or clip (paper preset).
+        self.baseline = check_baseline(baseline, ranges)
+        self.factors = check_factors(factors)
+        if augment is not None and not isinstance(augment, Augment):
+            raise UserError(f"augment must be a torchflow.data.augment.Augment or None, got {augment!r}")
+        self.augment = augment
+        if clip is not None and (not is_int(clip) or clip < 2):
+            raise UserError(f"clip must be None (pairs) or an int >= 2, the frames of a sample, got {clip!r}")
+        self.clip = clip
+        self.outputs = check_outputs(outputs, clip=clip is not None)
+        self._scenes: dict = {}  # built scenes of this process, by sequence name or position in `scenes`
+        frames = self._scene_frames()
+        self._check_frames(frames, step)
+        self.step = step
+        self._check_outputs_fit()
+        self._check_memory(memory_limit)
+        # starts[k]: index of scene k's first pair or clip ("paper", "scenes").
         self._starts = [0]
-        for name in sequences or ():
-            self._starts.append(self._starts[-1] + _paper_frames(name) - self._span() + 1)
-        self._scenes: dict[str, Scene] = {}
+        for count in frames.values():
+            self._starts.append(self._starts[-1] + count - self._span() + 1)
+        if self.factors and self.preset != "scenes":
+            self.pair_scene(0)  # sets the factors on a first scene: a strength out of range says so now
 
+    # --- construction checks -------------------------------------------------------------------------
+    def _scene_frames(self) -> dict:
+        """{label: frames} of every scene a "paper" or "scenes" dataset serves ({} for "random"); loads
+        the scene files (and so checks them and the factors on them)."""
+        if self.preset == "paper":
+            return {name: paper_frames(name) for name in self.sequences}
+        if self.preset == "scenes":
+            return {
+                f"scenes[{k}] {self.scene(k).name!r}": self.scene(k).num_frames
+                for k in range(len(self.scenes))
+            }
+        return {}
+
+    def _check_frames(self, frames: dict, step) -> None:
+        """`clip` and `step` checked against the scenes' frames: a sample fits in every scene."""
+        span = self._frames()
+        short = [label for label, count in frames.items() if count < span]
+        if self.clip is not None and short:
+            shortest = min(frames[label] for label in short)
+            kind = "sequences" if self.preset == "paper" else "scenes"
+            raise UserError(
+                f"clip {self.clip} is longer than {listed(self.preset, short)} (the shortest has {shortest} "
+                f"frames); choose clip <= {shortest} or {kind} of at least {self.clip} frames"
+            )
+        shortest = min(frames, key=frames.get) if frames else None
+        where = f"of {listed(self.preset, [shortest])}" if frames else ""
+        check_step(step, frames=frames.get(shortest), span=span, where=where)
+
+    def _check_outputs_fit(self) -> None:
+        """The outputs checked against the camera, the clip and the augmentation."""
+        stereo = stereo_outputs(self.outputs)
+        rig = self.baseline is not None or (self.ranges is not None and self.ranges.baseline is not None)
+        if self.preset == "scenes" and not rig:
+            rig = all(self.scene(k).baseline is not None for k in range(len(self.scenes)))
+        if stereo and not rig:
+            scenes = ", or scenes with a stereo camera" if self.preset == "scenes" else ""
+            raise UserError(
+                f"outputs {stereo} need a stereo camera: give baseline (metres), ranges.baseline{scenes}"
+            )
+        if self.augment is not None:
+            refused = [name for name in self.outputs if CLIP_KEYS.get(name, name) not in AUGMENTED_KEYS]
+            if refused:
+                raise UserError(f"outputs {refused} are not augmented: give augment=None")
+        if self.clip is not None and "objects" in self.outputs:
+            raise UserError("outputs 'objects' is given for pairs only, not with clip")
+
+    def _check_memory(self, memory_limit) -> None:
+        """Every rendered size checked against the memory a sample may use (`check_size`'s ceiling)."""
+        if memory_limit is not None and (not is_int(memory_limit) or memory_limit < 1):
+            raise UserError(f"memory_limit must be None or a positive int of bytes, got {memory_limit!r}")
+        per_pixel = sample_bytes_per_pixel(self.supersample, self.supersample_mode)
+        if self.preset == "scenes":
+            own = self.size is None
+            sizes = {
+                (f"the camera size of scenes[{k}]" if own else "size"): self.scene(k).intrinsics.size
+                for k in range(len(self.scenes))
+            }
+        else:
+            sizes = {"size": self._size()}
+        for name, size in sizes.items():
+            rendered = size if self.augment is None else self.augment.output_size(size)
+            what = name if rendered == size else f"the crop of Augment (for {name} {size[0]}x{size[1]})"
+            check_size(rendered, what, bytes_per_pixel=per_pixel, memory_limit=memory_limit)
+
+    # --- indexing ------------------------------------------------------------------------------------
     def __len__(self) -> int:
         return self.length if self.preset == "random" else self._starts[-1]
 
@@ -427,22 +317,36 @@ class SyntheticDrivingDataset(torch.utils.data.Dataset):
             raise IndexError(f"index {index} out of range for a dataset of {len(self)} samples")
         return index % len(self)
 
-    def locate(self, index: int) -> tuple[str, int]:
-        """(sequence name, first frame of the pair or clip) of an index of the paper preset."""
-        if self.preset != "paper":
-            raise UserError("locate applies only to preset='paper'; use pair_scene")
+    def locate(self, index: int) -> tuple[str | int, int]:
+        """(sequence name for "paper", or position in `scenes` for "scenes"; first frame of the pair or
+        clip) of an index."""
+        if self.preset == "random":
+            raise UserError("locate applies only to preset='paper' and 'scenes'; use pair_scene")
         index = self._check_index(index)
         k = bisect.bisect_right(self._starts, index) - 1
-        return self.sequences[k], index - self._starts[k]
+        return (self.sequences[k] if self.preset == "paper" else k), index - self._starts[k]
 
-    def scene(self, name: str) -> Scene:
-        """The scene of a paper sequence at the dataset's size, built on first use in this process."""
-        if name not in self._scenes:
-            height, width = self._size()
-            self._scenes[name] = presets.paper_sequence(
-                name, width=width, height=height, baseline=self.baseline
-            )
-        return self._scenes[name]
+    def scene(self, key: str | int) -> Scene:
+        """The scene of a paper sequence (by name) or of `scenes` (by position) as the dataset renders it
+        (its size, baseline and factors), built on first use in this process."""
+        if key not in self._scenes:
+            if self.preset == "paper":
+                height, width = self._size()
+                scene = presets.paper_sequence(key, width=width, height=height, baseline=self.baseline,
+                                               **(self.factors or {}))  # fmt: skip
+            elif self.preset == "scenes":
+                source = self.scenes[key]
+                scene = source if isinstance(source, Scene) else load_scene(source)
+                if self.size is not None and scene.intrinsics.size != self.size:
+                    scene = scene.with_intrinsics(scene.intrinsics.scaled(*self.size))
+                if self.baseline is not None:
+                    scene = scene.with_baseline(self.baseline)
+                if self.factors:
+                    scene = presets.apply_strengths(scene, self.factors)
+            else:
+                raise UserError("scene applies only to preset='paper' and 'scenes'; use pair_scene")
+            self._scenes[key] = scene
+        return self._scenes[key]
 
     def pair_scene(self, index: int) -> tuple[Scene, int, dict]:
         """(scene, first frame, meta) of the pair or clip at an index: what `dataset[index]` renders."""
@@ -451,19 +355,28 @@ class SyntheticDrivingDataset(torch.utils.data.Dataset):
             scene, frame, meta = random_pair(
                 self.seed, index, self.ranges, size, frames=self._span(), baseline=self.baseline
             )
+            if self.factors:
+                scene = presets.apply_strengths(scene, self.factors)
+                meta = {**meta, "factors": {**meta.get("factors", {}), **self.factors}}
         else:
-            name, frame = self.locate(index)
-            scene = self.scene(name)
-            meta = {"sequence": name, "frame": frame}
-            meta.update({key: scene.meta[key] for key in ("speed", "texture", "complex")})
+            key, frame = self.locate(index)
+            scene = self.scene(key)
+            if self.preset == "paper":
+                meta = {"sequence": key, "frame": frame}
+                meta.update({name: scene.meta[name] for name in ("speed", "texture", "complex")})
+            else:
+                meta = {"sequence": scene.name, "scene": key, "frame": frame}
             if scene.baseline is not None:
                 meta["baseline"] = scene.baseline
+            if self.factors:
+                meta["factors"] = dict(self.factors)
         if self.step != 1:
             meta = {**meta, "step": self.step}
         return scene, frame, meta
 
     def _size(self) -> tuple[int, int]:
-        return (480, 640) if self.size is None else self.size
+        """(H, W) of the "paper" and "random" cameras."""
+        return PAPER_SIZE if self.size is None else self.size
 
     def _frames(self) -> int:
         """Frames of a sample: 2 for a pair, N for a clip."""
@@ -477,19 +390,19 @@ class SyntheticDrivingDataset(torch.utils.data.Dataset):
         """The augmentation draws of an index (None without `augment`), without rendering anything."""
         if self.augment is None:
             return None
-        return self._augment_draw(self._check_index(index))[0]
+        return self._augment_draw(self._check_index(index), self.pair_scene(index)[0].intrinsics.size)[0]
 
-    def _augment_draw(self, index: int) -> tuple[AugmentParams, torch.Generator]:
+    def _augment_draw(self, index: int, size: tuple[int, int]) -> tuple[AugmentParams, torch.Generator]:
         dataset_seed = self.seed if self.preset == "random" else 0
         generator = augment_generator(self.augment.seed, index, dataset_seed)
-        return self.augment.draw(generator, self._size(), self._frames()), generator
+        return self.augment.draw(generator, size, self._frames()), generator
 
     def __getitem__(self, index: int) -> dict:
         """The pair (or, with `clip`, the clip) at an index: one camera, zoom, crop and flip for all of
         its frames."""
         scene, frame, meta = self.pair_scene(index)
         if self.augment is not None:
-            params, generator = self._augment_draw(self._check_index(index))
+            params, generator = self._augment_draw(self._check_index(index), scene.intrinsics.size)
             scene = scene.with_intrinsics(self.augment.camera(scene.intrinsics, params))
             meta = {**meta, "augment": params.meta()}
         options = dict(
@@ -513,42 +426,5 @@ class SyntheticDrivingDataset(torch.utils.data.Dataset):
 
     def __getstate__(self) -> dict:
         state = dict(self.__dict__)
-        state["_scenes"] = {}  # scenes are rebuilt where they are used, never pickled
+        state["_scenes"] = {}  # built scenes are rebuilt where they are used, never pickled
         return state
-
-
-def make_pair(
-    size: tuple[int, int] = (64, 64),
-    motion: str = "forward",
-    seed: int = 0,
-    outputs=DEFAULT_OUTPUTS,
-    supersample: int = 1,
-) -> dict:
-    """A tiny exact sample with the keys of `SyntheticDrivingDataset`, for tests (~15 ms at 64×64 on one
-    CPU thread after the first call, which builds the default textures).
-
-    The scene is `make_pair_scene(size, motion, seed)` (a ground plane and a box), frames 0 and 1.
-
-    Example:
-        def test_flow_is_finite_and_masked():
-            sample = make_pair(size=(32, 48), motion="rotation")
-            assert sample["flow"].shape == (2, 32, 48) and torch.isfinite(sample["flow"]).all()
-            assert (sample["flow"][:, ~sample["valid"]] == 0).all()
-    """
-    scene = make_pair_scene(size, motion, seed)
-    meta = {"sequence": scene.name, "frame": 0, **scene.meta}
-    return render_sample(scene, 0, outputs, meta, supersample=supersample)
-
-
-__all__ = [
-    "DEFAULT_OUTPUTS",
-    "MOTIONS",
-    "PAPER_LENGTH",
-    "RandomRanges",
-    "SyntheticDrivingDataset",
-    "make_pair",
-    "make_pair_scene",
-    "render_clip",
-    "render_sample",
-    "worker_init",
-]

@@ -1,5 +1,8 @@
-"""The photometric jitter of `torchflow.data.augment`: colour steps as one affine map of RGB, a Gaussian blur
-and noise, applied to the images of a sample only (the ground truth does not depend on them)."""
+"""The photometric jitter of `torchflow.data.augment`: colour steps as one affine map of RGB, a Gaussian
+defocus and noise, applied to the images of a sample only (the ground truth does not depend on them).
+
+"Defocus" is this jitter's Gaussian blur of a finished image; "blur" in torchflow means only the shutter's
+motion blur (`torchflow.scene.factors.MotionBlur`)."""
 
 from __future__ import annotations
 
@@ -11,11 +14,13 @@ import torch
 from torchflow.errors import UserError
 from torchflow.render.blur import optical_blur
 
+__all__ = ["PhotometricDraws", "colour_matrix", "defocus", "hue_matrix", "jitter_frames", "jitter_images"]
+
 
 class PhotometricDraws(Protocol):
     """What the jitter reads of a sample's draws (`torchflow.data.augment.AugmentParams` has it all):
     per frame (one value per frame of the pair or clip, frame 0 first) the (r, g, b) gains, brightness,
-    contrast, saturation and hue in degrees; for the sample the noise and blur standard deviations, and
+    contrast, saturation and hue in degrees; for the sample the noise and defocus standard deviations, and
     whether each frame has its own colour transform."""
 
     gain: tuple[tuple[float, float, float], ...]
@@ -24,7 +29,7 @@ class PhotometricDraws(Protocol):
     saturation: tuple[float, ...]
     hue_deg: tuple[float, ...]
     noise_sigma: float
-    blur_sigma: float
+    defocus_sigma: float
     colour_per_frame: bool
 
 
@@ -49,7 +54,7 @@ def hue_matrix(degrees: float) -> torch.Tensor:
     )
 
 
-def gaussian_blur(image: torch.Tensor, sigma: float) -> torch.Tensor:
+def defocus(image: torch.Tensor, sigma: float) -> torch.Tensor:
     """(C, H, W) image convolved with a separable Gaussian of standard deviation `sigma` pixels,
     radius ceil(3 sigma), with replicated borders; sigma = 0 returns the image
     (`torchflow.render.optical_blur` with border "replicate")."""
@@ -96,7 +101,7 @@ def jitter_frames(images, params: PhotometricDraws, generator: torch.Generator) 
 
     In order: gain · brightness, contrast about the mean grey (of the frames given, or of each frame
     with `colour_per_frame`), saturation about the BT.601 grey, hue rotation (`hue_matrix`) — together
-    one affine map of RGB (`colour_matrix`) — then a clamp to [0, 1], a Gaussian blur (`gaussian_blur`),
+    one affine map of RGB (`colour_matrix`) — then a clamp to [0, 1], a Gaussian defocus (`defocus`),
     additive Gaussian noise drawn from `generator` (independent per frame, frame 0's first, always drawn
     for every frame when noise_sigma > 0 so the stream does not depend on which images were requested)
     and a clamp to [0, 1]. Steps at their identity (all factors 1 and hue 0; sigma 0) are skipped, so the
@@ -141,13 +146,10 @@ def jitter_frames(images, params: PhotometricDraws, generator: torch.Generator) 
         image = images[k]
         flat = torch.addmm(b.to(image)[:, None], a.to(image), image.reshape(3, -1))
         images[k] = flat.view_as(image).clamp_(0.0, 1.0)
-    images = [None if im is None else gaussian_blur(im, params.blur_sigma) for im in images]
+    images = [None if im is None else defocus(im, params.defocus_sigma) for im in images]
     if params.noise_sigma > 0:
         shape = images[present[0]].shape
         noise = torch.randn((len(images), *shape), generator=generator, dtype=torch.float32)
         for k in present:
             images[k] = (images[k] + params.noise_sigma * noise[k].to(images[k])).clamp_(0.0, 1.0)
     return images
-
-
-__all__ = ["colour_matrix", "gaussian_blur", "hue_matrix", "jitter_frames", "jitter_images"]
