@@ -71,7 +71,7 @@ def _current_name(name):
             f"outputs name {name!r} is deprecated: give render_pair's name {DEPRECATED_NAMES[name]!r}, "
             "which is also the sample key",
             DeprecationWarning,
-            stacklevel=4,
+            stacklevel=5,  # the caller of the dataset or of render_sample / render_clip
         )
         return DEPRECATED_NAMES[name]
     return name
