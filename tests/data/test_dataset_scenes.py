@@ -181,8 +181,7 @@ class TestArguments:
             (dict(size=(0, 10)), "size must be"),
             (dict(device="nowhere"), "device must be"),
             (dict(preset="random", length=2, seed=-1), r"seed must be an int in \[0, 2\*\*31\)"),
-            (dict(preset="random", length=2, seed=1, scenes=["x.toml"]), "leave preset out"),
-            (dict(preset="paper", scenes=["x.toml"]), "leave preset out"),
+            (dict(preset="random", length=2, seed=1, scenes=["x.toml"]), "leave preset at its default"),
             (dict(preset="scenes"), "preset='scenes' needs scenes"),
             (dict(preset="kitti"), "preset must be one of"),
             (dict(scenes=["x.toml"], sequences=["S1T1"]), "sequences applies only to preset='paper'"),
@@ -244,6 +243,8 @@ class TestScenes:
     def test_pairs_are_render_pair_on_the_loaded_scene(self, tiny):
         data = SyntheticDrivingDataset(scenes=[tiny], outputs=PAIR, supersample=1)
         assert data.preset == "scenes" and len(data) == 4 and data.scenes == (str(tiny),)
+        explicit = SyntheticDrivingDataset("scenes", scenes=[tiny], outputs=PAIR, supersample=1)
+        assert explicit.preset == "scenes" and len(explicit) == 4
         scene = load_scene(tiny)
         for index in (0, 3):
             sample = data[index]

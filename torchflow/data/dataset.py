@@ -91,10 +91,11 @@ class SyntheticDrivingDataset(torch.utils.data.Dataset):
     """Frame pairs of urban driving scenes, rendered on demand with exact ground truth.
 
     Args:
-        preset: "paper", every consecutive pair of the 32 sequences of `torchflow.scene.presets` (module
-            docstring); "scenes", every pair of each of `scenes`; or "random", `length` pairs of scenes
-            drawn from `ranges`: pair i depends only on (seed, i), whatever the length, order of access or
-            process. None (the default) is "scenes" when `scenes` is given, else "paper".
+        preset: "paper" (the default), every consecutive pair of the 32 sequences of
+            `torchflow.scene.presets` (module docstring); "random", `length` pairs of scenes drawn from
+            `ranges`: pair i depends only on (seed, i), whatever the length, order of access or process;
+            or "scenes", every pair of each of `scenes`, which giving `scenes` implies (leave `preset` at
+            its default; "random" with `scenes` is an error).
         sequences: "paper" only: names from PAPER_SEQUENCES to use, in this order (default all, in
             PAPER_SEQUENCES order); a single name may be given as a string.
         outputs: sample entries to compute (see Returns), render_pair's names; the old "depth1",
@@ -179,7 +180,7 @@ class SyntheticDrivingDataset(torch.utils.data.Dataset):
 
     def __init__(
         self,
-        preset: str | None = None,
+        preset: str = "paper",
         sequences=None,
         outputs=DEFAULT_SAMPLE_OUTPUTS,
         size: tuple[int, int] | None = None,

@@ -87,15 +87,14 @@ def check_factors(factors) -> dict[str, float] | None:
 
 
 def check_preset(preset, scenes, sequences, length, seed, ranges) -> str:
-    """The preset (None: "scenes" with `scenes`, else "paper"), and the arguments of the others unset."""
-    if preset is None:
-        preset = "paper" if scenes is None else "scenes"
+    """The preset ("scenes" when `scenes` is given and `preset` is left at its default "paper"), and the
+    arguments of the other presets unset."""
     if preset not in PRESETS:
         raise UserError(f"preset must be one of {', '.join(map(repr, PRESETS))}, got {preset!r}")
-    if scenes is not None and preset != "scenes":
-        raise UserError(
-            f"scenes serves the scenes given: leave preset out (or 'scenes'), got preset={preset!r}"
-        )
+    if scenes is not None:
+        if preset == "random":
+            raise UserError("scenes serves the scenes given, not random ones: leave preset at its default")
+        preset = "scenes"
     if preset == "scenes" and scenes is None:
         raise UserError("preset='scenes' needs scenes, a list of scene files or Scenes")
     if preset != "random" and (length is not None or ranges is not None or seed != 0):
