@@ -12,12 +12,13 @@ from pathlib import Path
 
 import pytest
 import torch
+from torch.utils.data import DataLoader
 
 from tests.data.test_dataset import assert_samples_equal
 from torchflow import render_pair
 from torchflow.arguments import PAPER_SIZE
 from torchflow.data.augment import Augment
-from torchflow.data.dataset import SyntheticDrivingDataset
+from torchflow.data.dataset import SyntheticDrivingDataset, worker_init
 from torchflow.data.samples import (
     DEFAULT_SAMPLE_OUTPUTS,
     PAIR_BYTES_PER_PIXEL,
@@ -274,6 +275,9 @@ class TestScenes:
         assert_samples_equal(pickle.loads(blob)[2], data[2])
         given = SyntheticDrivingDataset(scenes=[load_scene(tiny)], supersample=1)
         assert_samples_equal(pickle.loads(pickle.dumps(given))[2], data[2])
+        loader = DataLoader(data, batch_size=2, sampler=[3, 1], num_workers=1, worker_init_fn=worker_init)
+        (batch,) = list(loader)
+        assert torch.equal(batch["flow"], torch.stack([data[3]["flow"], data[1]["flow"]]))
 
     def test_clips_step_and_augment(self, tiny):
         clips = SyntheticDrivingDataset(scenes=[tiny], clip=3, supersample=1, outputs=("images", "flow"))

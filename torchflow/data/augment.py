@@ -49,6 +49,7 @@ from dataclasses import dataclass, fields
 
 import torch
 
+from torchflow.arguments import check_seed, check_size
 from torchflow.camera import Intrinsics
 from torchflow.data.photometric import jitter_frames, jitter_images
 from torchflow.errors import UserError
@@ -157,18 +158,15 @@ class Augment:
     seed: int = 0
 
     def __post_init__(self):
-        if self.crop is not None and not (
-            isinstance(self.crop, tuple)
-            and len(self.crop) == 2
-            and all(type(s) is int and s > 0 for s in self.crop)
-        ):
-            raise UserError(f"Augment.crop must be None or (h, w), two positive ints, got {self.crop!r}")
+        if self.crop is not None:
+            if not isinstance(self.crop, tuple):  # a list would leave the Augment unhashable
+                raise UserError(f"Augment.crop must be None or a tuple (h, w), got {self.crop!r}")
+            check_size(self.crop, "Augment.crop")
         if isinstance(self.flip, bool) or not isinstance(self.flip, (int, float)) or not 0 <= self.flip <= 1:
             raise UserError(f"Augment.flip must be a probability in [0, 1], got {self.flip!r}")
         if type(self.colour_per_frame) is not bool:
             raise UserError(f"Augment.colour_per_frame must be a bool, got {self.colour_per_frame!r}")
-        if type(self.seed) is not int or not 0 <= self.seed < 2**31:
-            raise UserError(f"Augment.seed must be an int in [0, 2**31), got {self.seed!r}")
+        check_seed(self.seed, "Augment.seed")
         for f in fields(self):
             if f.name in ("crop", "flip", "colour_per_frame", "seed"):
                 continue
@@ -337,8 +335,7 @@ def crop_intrinsics(
         raise UserError(f"zoom must be a positive finite number, got {zoom!r}")
     if len(offset) != 2 or not all(isinstance(o, (int, float)) and math.isfinite(o) for o in offset):
         raise UserError(f"offset must be (ox, oy), two finite numbers, got {offset!r}")
-    if len(size) != 2 or not all(type(s) is int and s > 0 for s in size):
-        raise UserError(f"size must be (h, w), two positive ints, got {size!r}")
+    size = check_size(size)
     return Intrinsics(
         fx=intrinsics.fx * zoom,
         fy=intrinsics.fy * zoom,
