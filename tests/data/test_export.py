@@ -1,9 +1,9 @@
-"""`torchflow export` (torchflow.data.export), `FlowFolderDataset` (data.flow_folder) and `torchflow bench
-export`, at 64×48."""
+"""`torchflow.data.export` and `FlowFolderDataset` (data.flow_folder), at 64×48."""
 
 from __future__ import annotations
 
 import json
+import re
 import shutil
 import sys
 import threading
@@ -15,6 +15,8 @@ import pytest
 import torch
 
 import torchflow.data.export as export_module
+import torchflow.data.export_folder as export_folder
+import torchflow.data.export_write as export_write
 from torchflow.data.export_outputs import to_uint8
 from torchflow.data.flow_folder import FlowFolderDataset
 from torchflow.errors import UserError
@@ -29,19 +31,18 @@ from torchflow.io import (
 )
 from torchflow.io.atomic import atomic_path, temporary_target
 from torchflow.scene.presets import paper_sequence
-from torchflow.tools.cli import main
 from torchflow.truth import render_pair, render_sequence
 from torchflow.view import FrameView
 
 SEQUENCES = ("S4T1", "complex-S4T1")  # 10 frames each: 18 pairs, a plain and a moving-object scene
 WIDTH, HEIGHT = 64, 48
-ARGS = ["--sequences", ",".join(SEQUENCES), "--size", f"{WIDTH}x{HEIGHT}", "--supersample", "1"]
-ARGS += ["--no-progress"]
+OPTIONS = dict(size=(HEIGHT, WIDTH), supersample=1, progress=False)
 OUTPUTS = ("flow", "mask", "valid", "image1", "image2", "depth", "object_id")
 
 
-def export(out: Path, *extra: str) -> None:
-    assert main(["export", "--out", str(out), *ARGS, *extra]) == 0
+def export(out: Path, sequences=SEQUENCES, **options) -> dict:
+    """The library's export of `sequences` at WIDTH × HEIGHT, supersample 1, into `out`."""
+    return export_module.export(out, sequences, **{**OPTIONS, **options})
 
 
 def tree(root: Path) -> dict[str, bytes]:
@@ -136,7 +137,7 @@ class TestLayout:
             "of",
             lambda scene, frame, **kw: views.append((scene.name, frame)) or real(scene, frame, **kw),
         )
-        export(tmp_path, "--formats", "flo")
+        export(tmp_path, formats=["flo"])
         assert [(n, frames) for n, frames, _ in calls] == [(n, list(range(9))) for n in SEQUENCES]
         assert all(outputs == set(OUTPUTS) for _, _, outputs in calls)
         assert renders == [(n, k) for n in SEQUENCES for k in range(9)]
@@ -146,16 +147,16 @@ class TestLayout:
     def test_small_frames_in_one_thread_large_ones_prefetched_same_bytes(self, clean, tmp_path, monkeypatch):
         asked = []
         recording(monkeypatch, asked)
-        export(tmp_path / "small")  # WIDTH × HEIGHT is far below PREFETCH_PIXELS
+        export(tmp_path / "small", threads=2)  # WIDTH × HEIGHT is far below PREFETCH_PIXELS
         monkeypatch.setattr(export_module, "PREFETCH_PIXELS", WIDTH * HEIGHT)
-        export(tmp_path / "large")
+        export(tmp_path / "large", threads=2)
         runs = len(SEQUENCES)
         assert [options["prefetch"] for options in asked] == [False] * runs + [True] * runs
         assert tree(tmp_path / "small") == tree(clean) == tree(tmp_path / "large")
 
     def test_an_error_ends_the_image_thread_and_restores_the_threads(self, tmp_path, monkeypatch):
         threads = torch.get_num_threads()
-        real, written = export_module._write_pair, []
+        real, written = export_module.write_pair, []
 
         def failing(*args):
             written.append(1)
@@ -164,9 +165,9 @@ class TestLayout:
             return real(*args)
 
         monkeypatch.setattr(export_module, "PREFETCH_PIXELS", 1)
-        monkeypatch.setattr(export_module, "_write_pair", failing)
+        monkeypatch.setattr(export_module, "write_pair", failing)
         with pytest.raises(OSError, match="No space left"):
-            export_module.export(tmp_path, ["S4T1"], size=(HEIGHT, WIDTH), supersample=1, progress=False)
+            export(tmp_path, ["S4T1"], threads=2)
         assert torch.get_num_threads() == threads
         assert not [t for t in threading.enumerate() if t.name.startswith("torchflow-images")]
 
@@ -217,7 +218,7 @@ class TestRoundTrip:
 class TestWriterThread:
     def test_pair_k_is_written_while_pair_k_plus_1_renders(self, tmp_path, monkeypatch):
         rendered_1 = threading.Event()
-        write_file = export_module._write_file
+        write_file = export_write.write_file
         writers, overlapped = set(), []
 
         def rendering(scene, frames, *, outputs, **options):
@@ -233,7 +234,7 @@ class TestWriterThread:
             write_file(path, file, k, *args)
 
         monkeypatch.setattr(export_module, "render_sequence", rendering)
-        monkeypatch.setattr(export_module, "_write_file", writing)
+        monkeypatch.setattr(export_write, "write_file", writing)
         export_module.export(
             tmp_path, ["S4T1"], formats=["flo"], size=(12, 16), supersample=1, progress=False
         )
@@ -244,7 +245,7 @@ class TestWriterThread:
         assert {k for name, k in writers if name == main} <= {8}
 
     def test_a_failed_write_ends_the_export_with_its_error(self, clean, tmp_path, monkeypatch):
-        write_file = export_module._write_file
+        write_file = export_write.write_file
         written = []
 
         def full_after_30(path, *args):
@@ -253,9 +254,9 @@ class TestWriterThread:
             write_file(path, *args)
             written.append(path)
 
-        monkeypatch.setattr(export_module, "_write_file", full_after_30)
+        monkeypatch.setattr(export_write, "write_file", full_after_30)
         with pytest.raises(OSError, match="No space left"):
-            export_module.export(tmp_path, SEQUENCES, size=(HEIGHT, WIDTH), supersample=1, progress=False)
+            export(tmp_path)
         partial, full = tree(tmp_path), tree(clean)
         assert len(partial) == 30 + 1 and all(partial[path] == full[path] for path in partial)  # + settings
 
@@ -268,7 +269,7 @@ class TestWriterThread:
 
         monkeypatch.setattr(export_module, "render_sequence", interrupted_at_pair_3)
         with pytest.raises(KeyboardInterrupt):
-            export_module.export(tmp_path, SEQUENCES, size=(HEIGHT, WIDTH), supersample=1, progress=False)
+            export(tmp_path)
         partial, full = tree(tmp_path), tree(clean)
         assert "manifest.json" not in partial and all(partial[path] == full[path] for path in partial)
         assert "S4T1/depth/frame_0000.exr" in partial and "S4T1/depth/frame_0003.exr" not in partial
@@ -277,7 +278,7 @@ class TestWriterThread:
 
 class TestResume:
     def test_kill_and_resume_equals_clean(self, clean, tmp_path, monkeypatch):
-        write_file = export_module._write_file
+        write_file = export_write.write_file
         written = []
 
         def dies_after_40(path, *args):
@@ -286,10 +287,10 @@ class TestResume:
             write_file(path, *args)
             written.append(path)
 
-        monkeypatch.setattr(export_module, "_write_file", dies_after_40)
+        monkeypatch.setattr(export_write, "write_file", dies_after_40)
         with pytest.raises(KeyboardInterrupt):
-            export_module.export(tmp_path, SEQUENCES, size=(HEIGHT, WIDTH), supersample=1, progress=False)
-        monkeypatch.setattr(export_module, "_write_file", write_file)
+            export(tmp_path)
+        monkeypatch.setattr(export_write, "write_file", write_file)
         partial, full = tree(tmp_path), tree(clean)
         assert "manifest.json" not in partial and len(partial) == 40 + 1  # settings.json came first
         assert all(partial[path] == full[path] for path in partial)  # what exists is complete
@@ -299,7 +300,7 @@ class TestResume:
         (tmp_path / "S4T1/image/.frame_0005.png.swp").write_bytes(b"an editor's, not ours")
 
         calls, renders = recording(monkeypatch)
-        export(tmp_path, "--resume")
+        export(tmp_path, resume=True)
         assert tree(tmp_path) == full
         assert not stale.exists() and (tmp_path / "S4T1/image/.frame_0005.png.swp").is_file()
         assert sorted(p.name for p in tmp_path.rglob(".*")) == [".frame_0005.png.swp"]  # no lock either
@@ -317,21 +318,21 @@ class TestResume:
         (tmp_path / "complex-S4T1/flow_kitti/frame_0002.png").unlink()
         (tmp_path / "manifest.json").unlink()
         calls, _ = recording(monkeypatch)
-        export(tmp_path, "--resume")
+        export(tmp_path, resume=True)
         assert tree(tmp_path) == tree(clean)
         assert calls == [("S4T1", [8], {"image2"}), ("complex-S4T1", [2], {"flow", "mask", "valid"})]
 
-    def test_resume_of_complete_export_writes_nothing(self, clean, monkeypatch, capsys):
-        monkeypatch.setattr(export_module, "_write_file", None)  # any write would fail
+    def test_resume_of_complete_export_writes_nothing(self, clean, monkeypatch):
+        monkeypatch.setattr(export_write, "write_file", None)  # any write would fail
         before = tree(clean)
-        export(clean, "--resume")
+        stats = export(clean, resume=True)
         assert tree(clean) == before
-        assert "rendered 0 pairs, wrote 0 files" in capsys.readouterr().out
+        assert (stats["rendered"], stats["written"], stats["skipped"]) == (0, 0, len(before) - 2)
 
 
 def interrupted(out: Path, monkeypatch, after: int = 5) -> None:
     """An export of ARGS into `out` stopped (as by Ctrl-C) after `after` files, before its manifest."""
-    write_file = export_module._write_file
+    write_file = export_write.write_file
     written = []
 
     def dies(path, *args):
@@ -341,9 +342,9 @@ def interrupted(out: Path, monkeypatch, after: int = 5) -> None:
         written.append(path)
 
     with monkeypatch.context() as patch:
-        patch.setattr(export_module, "_write_file", dies)
+        patch.setattr(export_write, "write_file", dies)
         with pytest.raises(KeyboardInterrupt):
-            export_module.export(out, SEQUENCES, size=(HEIGHT, WIDTH), supersample=1, progress=False)
+            export(out)
     assert not (out / "manifest.json").exists()
 
 
@@ -355,51 +356,46 @@ class TestSettings:
             seen.append(json.loads((tmp_path / "settings.json").read_text()))
             raise KeyboardInterrupt
 
-        monkeypatch.setattr(export_module, "_write_file", first_file)
+        monkeypatch.setattr(export_write, "write_file", first_file)
         with pytest.raises(KeyboardInterrupt):
-            export_module.export(tmp_path, SEQUENCES, size=(HEIGHT, WIDTH), supersample=1, progress=False)
+            export(tmp_path)
         assert seen == [{"preset": "paper", "width": WIDTH, "height": HEIGHT, "supersample": 1, "step": 1}]
         assert sorted(p.name for p in tmp_path.iterdir()) == ["S4T1", "settings.json"]  # no lock, no manifest
         assert not list(tmp_path.rglob("*.*.*"))  # nor any temporary file
 
     @pytest.mark.parametrize(
-        ("extra", "message"),
+        ("other", "message"),
         [
-            (["--size", "32x24"], "has width=64, height=48, this export width=32, height=24"),
-            (["--supersample", "2"], "has supersample=1, this export supersample=2"),
-            (["--step", "2"], "has step=1, this export step=2"),
+            ({"size": (24, 32)}, "has width=64, height=48, this export width=32, height=24"),
+            ({"supersample": 2}, "has supersample=1, this export supersample=2"),
+            ({"step": 2}, "has step=1, this export step=2"),
+            ({"factors": {"fog": 0.03}}, "has factors=None, this export factors={'fog': 0.03}"),
         ],
     )
-    def test_resume_with_other_settings_refused(self, tmp_path, monkeypatch, capsys, extra, message):
+    def test_resume_with_other_settings_refused(self, tmp_path, monkeypatch, other, message):
         interrupted(tmp_path, monkeypatch)
         before = tree(tmp_path)
-        settings = {"--size": f"{WIDTH}x{HEIGHT}", "--supersample": "1", extra[0]: extra[1]}
-        args = ["--sequences", ",".join(SEQUENCES), *(x for item in settings.items() for x in item)]
-        assert main(["export", "--out", str(tmp_path), *args, "--no-progress", "--resume"]) == 2
-        err = capsys.readouterr().err
-        assert err.startswith(f"torchflow export: error: --out {tmp_path}: its settings.json {message}")
-        assert err.count("\n") == 1
+        with pytest.raises(UserError, match=f"^out {tmp_path}: its settings.json {re.escape(message)}"):
+            export(tmp_path, resume=True, **other)
         assert tree(tmp_path) == before  # nothing written, nothing mixed in
 
     def test_resume_with_the_same_settings_completes(self, clean, tmp_path, monkeypatch):
         interrupted(tmp_path, monkeypatch)
-        export(tmp_path, "--resume")
+        export(tmp_path, resume=True)
         assert tree(tmp_path) == tree(clean)
 
-    def test_folder_without_settings_checked_against_its_manifest(self, clean, tmp_path, capsys):
+    def test_folder_without_settings_checked_against_its_manifest(self, clean, tmp_path):
         shutil.copytree(clean, tmp_path, dirs_exist_ok=True)
         (tmp_path / "settings.json").unlink()  # as exports made before settings.json were
-        assert main(["export", "--out", str(tmp_path), *ARGS, "--size", "32x24", "--resume"]) == 2
-        assert "its manifest.json has width=64, height=48" in capsys.readouterr().err
+        with pytest.raises(UserError, match="its manifest.json has width=64, height=48"):
+            export(tmp_path, size=(24, 32), resume=True)
 
     def test_python_size_is_height_width(self, tmp_path):
-        export_module.export(
-            tmp_path, ["S4T1"], formats=["flo"], size=(12, 16), supersample=1, progress=False
-        )
+        export(tmp_path, ["S4T1"], formats=["flo"], size=(12, 16))
         assert read_png(tmp_path / "S4T1/image/frame_0000.png").shape == (12, 16, 3)
         assert read_flo(tmp_path / "S4T1/flow/frame_0000.flo").shape == (2, 12, 16)
-        with pytest.raises(ValueError, match=r"size must be \(height, width\)"):
-            export_module.export(tmp_path, ["S4T1"], size=(12,), progress=False)
+        with pytest.raises(UserError, match=r"size must be \(H, W\)"):
+            export(tmp_path, ["S4T1"], size=(12,))
 
 
 CORRUPT = {
@@ -412,23 +408,23 @@ CORRUPT = {
 class TestCorruptFiles:
     @pytest.mark.parametrize("content", CORRUPT.values(), ids=CORRUPT.keys())
     @pytest.mark.parametrize("name", ["settings.json", "manifest.json"])
-    def test_one_line_naming_the_file(self, clean, tmp_path, capsys, name, content):
+    def test_one_line_naming_the_file(self, clean, tmp_path, name, content):
         shutil.copytree(clean, tmp_path, dirs_exist_ok=True)
         (tmp_path / name).write_bytes(content)
-        assert main(["export", "--out", str(tmp_path), *ARGS, "--resume"]) == 2
-        err = capsys.readouterr().err
-        assert err.startswith(f"torchflow export: error: {tmp_path / name}: ") and err.count("\n") == 1
+        with pytest.raises(UserError, match=f"^{re.escape(str(tmp_path / name))}: ") as raised:
+            export(tmp_path, resume=True)
+        assert "\n" not in str(raised.value)
 
     def test_manifest_without_files(self, clean, tmp_path):
         shutil.copytree(clean, tmp_path, dirs_exist_ok=True)
         (tmp_path / "manifest.json").write_text('{"width": 64, "files": [{"kind": "image"}]}')
         with pytest.raises(UserError, match="manifest.json: not a torchflow export manifest"):
-            export_module.export(tmp_path, SEQUENCES, size=(HEIGHT, WIDTH), supersample=1, progress=False)
+            export(tmp_path)
 
     def test_deleting_the_corrupt_manifest_and_resuming_mends_it(self, clean, tmp_path):
         shutil.copytree(clean, tmp_path, dirs_exist_ok=True)
         (tmp_path / "manifest.json").unlink()
-        export(tmp_path, "--resume")
+        export(tmp_path, resume=True)
         assert tree(tmp_path) == tree(clean)
 
 
@@ -439,7 +435,7 @@ class TestTemporaries:
         for foreign in (".frame_0001.flo.tmp", ".frame_0001.flo.0badc0de.tmp", "frame_0001.flo", ".x.swp"):
             assert temporary_target(tmp_path / foreign) is None
 
-    def test_only_this_exports_own_leftovers_are_removed(self, clean, tmp_path, capsys):
+    def test_only_this_exports_own_leftovers_are_removed(self, clean, tmp_path):
         shutil.copytree(clean, tmp_path, dirs_exist_ok=True)
         (tmp_path / "complex-S4T1/flow/frame_0003.flo").unlink()
         ours = tmp_path / "complex-S4T1/flow/.frame_0003.flo.torchflow-12345678.tmp"
@@ -448,8 +444,7 @@ class TestTemporaries:
         for path in (ours, other_shard, foreign):
             path.write_bytes(b"half")
         # shard 1/2 holds the second half of the 18 pairs, complex-S4T1's: S4T1's are another shard's
-        assert main(["export", "--out", str(tmp_path), *ARGS, "--shard", "1/2", "--resume"]) == 0
-        assert "removed 1 temporary files of a killed export" in capsys.readouterr().out
+        assert export(tmp_path, shard=(1, 2), resume=True)["removed"] == 1
         assert not ours.exists() and other_shard.exists() and foreign.exists()
         frame = "complex-S4T1/flow/frame_0003.flo"
         assert (tmp_path / frame).read_bytes() == (clean / frame).read_bytes()
@@ -462,7 +457,7 @@ class TestLock:
 
         def work():
             for _ in range(50):
-                with export_module._locked(tmp_path):
+                with export_folder.locked(tmp_path):
                     value = int(counter.read_text())
                     time.sleep(0.0005)
                     counter.write_text(str(value + 1))
@@ -482,17 +477,17 @@ class TestLock:
 class TestShards:
     def test_a_shard_renders_consecutive_pairs_in_one_run(self, tmp_path, monkeypatch):
         calls, renders = recording(monkeypatch)
-        export(tmp_path, "--shard", "1/4", "--formats", "flo")  # pairs 4 .. 8 of the 18
+        export(tmp_path, shard=(1, 4), formats=["flo"])  # pairs 4 .. 8 of the 18
         assert [(n, frames) for n, frames, _ in calls] == [("S4T1", [4, 5, 6, 7, 8])]
         assert renders == [("S4T1", k) for k in range(4, 9)]
 
     def test_two_shards_equal_a_full_export(self, clean, tmp_path):
-        export(tmp_path, "--shard", "1/2")
+        export(tmp_path, shard=(1, 2))
         first = json.loads((tmp_path / "manifest.json").read_text())
         frames = {(e["sequence"], e["frame"]) for e in first["files"] if e["kind"] == "flow"}
         pairs = [(n, k) for n in SEQUENCES for k in range(9)]
         assert frames == set(pairs[9:])  # the second of two runs of 9 consecutive pairs
-        export(tmp_path, "--shard", "0/2")
+        export(tmp_path, shard=(0, 2))
         assert tree(tmp_path) == tree(clean)  # manifest.json too
 
 
@@ -503,7 +498,7 @@ class TestStep:
     @classmethod
     def stepped(cls, tmp_path_factory) -> Path:
         out = tmp_path_factory.mktemp("step3")
-        assert main(["export", "--out", str(out), *ARGS[:1], "S4T1", *ARGS[2:], "--step", "3"]) == 0
+        export(out, ["S4T1"], step=3)
         return out
 
     def test_files_are_the_pairs_of_the_step(self, stepped):
@@ -530,7 +525,7 @@ class TestStep:
         assert not exact(read_flo(stepped / "S4T1/flow/frame_0002.flo", unknown_to_nan=True), one)
 
     def test_a_step_past_half_the_frames_writes_the_frames_its_pairs_hold(self, tmp_path):
-        export_module.export(tmp_path, ["S4T1"], size=(HEIGHT, WIDTH), supersample=1, step=7, progress=False)
+        export(tmp_path, ["S4T1"], step=7)
         manifest = json.loads((tmp_path / "manifest.json").read_text())
         images = sorted(e["frame"] for e in manifest["files"] if e["kind"] == "image")
         assert images == [0, 1, 2, 7, 8, 9]
@@ -541,67 +536,66 @@ class TestStep:
             recorded = json.loads((tmp_path / name).read_text())
             del recorded["step"]
             (tmp_path / name).write_text(json.dumps(recorded, indent=1) + "\n")
-        export(tmp_path, "--resume")
-        assert main(["export", "--out", str(tmp_path), *ARGS, "--step", "2", "--resume"]) == 2
+        export(tmp_path, resume=True)
+        with pytest.raises(UserError, match="has step=1, this export step=2"):
+            export(tmp_path, step=2, resume=True)
 
 
 class TestUserMistakes:
     @pytest.mark.parametrize(
-        ("extra", "message"),
+        ("options", "message"),
         [
-            (["--shard", "2/2"], "--shard 2/2"),
-            (["--shard=-1/2"], "--shard -1/2"),  # argparse takes "-1/2" alone for an option
-            (["--shard", "0/0"], "--shard 0/0"),
-            (["--shard", "half"], "--shard half: expected I/N"),
-            (["--sequences", "S4T1,S9T9"], "unknown --sequences S9T9"),
-            (["--sequences", ","], "--sequences is empty"),
-            (["--formats", "flo,jpg"], "unknown --formats jpg"),
-            (["--size", "64"], "--size 64: expected WIDTHxHEIGHT"),
-            (["--step", "0"], "step must be an int >= 1"),
-            (["--step", "10"], r"step 10 passes the last frame of sequences ['S4T1', 'complex-S4T1']"),
+            ({"shard": (2, 2)}, "shard must be (I, N) with 0 <= I < N"),
+            ({"shard": (-1, 2)}, "shard must be (I, N)"),
+            ({"shard": (0, 0)}, "shard must be (I, N)"),
+            ({"shard": "0/2"}, "shard must be (I, N)"),
+            ({"sequences": ["S4T1", "S9T9"]}, "sequences has unknown names ['S9T9']"),
+            ({"sequences": ["S4T11"]}, "(did you mean 'S4T1'?)"),
+            ({"sequences": []}, "sequences is empty"),
+            ({"formats": ["flo", "jpg"]}, "formats has unknown names ['jpg']"),
+            ({"formats": []}, "formats is empty"),
+            ({"outputs": []}, "outputs is empty"),
+            ({"outputs": ["flow", "depht"]}, "(did you mean 'depth'?)"),
+            ({"outputs": "flow"}, "outputs must be a sequence of names"),
+            ({"size": (48,)}, "size must be (H, W)"),
+            ({"size": (0, 64)}, "size must be (H, W), two ints >= 1"),
+            ({"supersample": 3}, "supersample must be one of 1, 2, 4"),
+            ({"step": 0}, "step must be an int >= 1"),
+            ({"step": 10}, "step 10 passes the last frame (10 frames of sequence 'S4T1'"),
+            ({"device": "tpu"}, "device must be None, 'cpu', 'cuda' or a torch.device"),
+            ({"threads": 0}, "threads must be None"),
+            ({"factors": {"fgo": 0.1}}, "unknown factor strength ['fgo']"),
+            ({"factors": "fog"}, "factors must be a dict"),
+            ({"preset": "random", "count": 2}, "sequences applies only to preset 'paper'"),
+            ({"count": 2}, "count and seed apply only to preset 'random'"),
         ],
     )
-    def test_exit_2_with_one_line(self, tmp_path, capsys, extra, message):
-        assert main(["export", "--out", str(tmp_path / "out"), *ARGS, *extra]) == 2
-        err = capsys.readouterr().err
-        assert err.startswith(f"torchflow export: error: {message}") and err.count("\n") == 1
+    def test_one_error_naming_the_argument(self, tmp_path, options, message):
+        with pytest.raises(UserError, match=re.escape(message)):
+            export(tmp_path / "out", **options)
         assert not (tmp_path / "out").exists()
 
-    def test_other_size_into_the_same_folder(self, clean, capsys):
+    def test_other_size_into_the_same_folder(self, clean):
         before = tree(clean)
-        assert main(["export", "--out", str(clean), *ARGS, "--size", "32x24"]) == 2
-        assert (
-            "settings.json has width=64, height=48, this export width=32, height=24"
-            in capsys.readouterr().err
-        )
+        with pytest.raises(
+            UserError, match="settings.json has width=64, height=48, this export width=32, height=24"
+        ):
+            export(clean, size=(24, 32))
         assert tree(clean) == before
+
+    def test_parse_shard_names_the_argument(self):
+        assert export_module.parse_shard("1/4") == (1, 4)
+        for text in ("2/2", "-1/2", "0/0", "half"):
+            with pytest.raises(UserError, match=r"^shard "):
+                export_module.parse_shard(text)
 
 
 class TestProgress:
     def test_lines_without_tqdm(self, tmp_path, monkeypatch, capsys):
         monkeypatch.setitem(sys.modules, "tqdm", None)  # import tqdm raises ImportError
-        args = ["--sequences", "S4T1", "--size", "16x12", "--supersample", "1", "--formats", "flo"]
-        assert main(["export", "--out", str(tmp_path), *args, "--shard", "0/4"]) == 0
+        export(tmp_path, ["S4T1"], size=(12, 16), formats=["flo"], shard=(0, 4), progress=True)
         lines = capsys.readouterr().err.splitlines()
         assert lines == ["export: 1/2 S4T1 pair 0", "export: 2/2 S4T1 pair 1"]
-
-
-class TestBenchExport:
-    def test_prints_both_times_and_their_ratio(self, capsys):
-        args = ["--cases", "S4T1", "--formats", "flo,png", "--size", "16x12", "--supersample", "1"]
-        assert main(["bench", "export", *args, "--repeats", "1"]) == 0
-        lines = capsys.readouterr().out.splitlines()
-        assert len(lines) == 3 and lines[0].startswith("export          S4T1 (9 pairs, 16x12, supersample 1")
-        (row,) = json.loads(lines[-1])["results"]
-        assert f"ratio {row['ratio']:.2f}" in lines[0]
-        assert row["ratio"] == pytest.approx(row["export_s"] / row["one_by_one_s"])
-        assert row["writing_s"] == pytest.approx(row["export_s"] - row["sequence_s"])
-        assert list(row["file_ms"]) == ["image", "flow_viz", "flow", "depth", "mask", "object_id"]
-        assert all(ms > 0 for ms in row["file_ms"].values())
-
-    def test_unknown_format(self, capsys):
-        assert main(["bench", "export", "--formats", "flo,jpg", "--size", "16x12"]) == 2
-        assert "unknown --formats jpg" in capsys.readouterr().err
 
 
 class TestFlowFolderDataset:
@@ -629,8 +623,7 @@ class TestFlowFolderDataset:
         assert torch.equal(item["image2"], torch.from_numpy(image).permute(2, 0, 1).float() / 255)
 
     def test_flo_then_kitti_when_there_is_no_exr(self, tmp_path):
-        args = ["--sequences", "S4T1", "--size", "16x12", "--supersample", "1", "--no-progress"]
-        assert main(["export", "--out", str(tmp_path), *args, "--formats", "flo,kitti"]) == 0
+        export(tmp_path, ["S4T1"], size=(12, 16), formats=["flo", "kitti"])
         item = FlowFolderDataset(tmp_path)[3]
         flo = read_flo(tmp_path / "S4T1/flow/frame_0003.flo", unknown_to_nan=True)
         assert exact(item["flow"], zeroed(flo, item["valid"]))
@@ -642,19 +635,17 @@ class TestFlowFolderDataset:
         assert (item["flow"][:, ~valid] == 0).all()
 
     def test_pairs_need_both_images(self, tmp_path):
-        args = ["--sequences", "S4T1", "--size", "16x12", "--supersample", "1", "--no-progress"]
         # shard k/9 is pair k: its flow and image k; image k + 1 belongs to the next shard
-        for shard in ("0/9", "2/9"):
-            assert main(["export", "--out", str(tmp_path), *args, "--formats", "flo", "--shard", shard]) == 0
+        for shard in (0, 2):
+            export(tmp_path, ["S4T1"], size=(12, 16), formats=["flo"], shard=(shard, 9))
             with pytest.raises(ValueError, match="no image pairs with flow"):
                 FlowFolderDataset(tmp_path)
-        assert main(["export", "--out", str(tmp_path), *args, "--formats", "flo", "--shard", "1/9"]) == 0
+        export(tmp_path, ["S4T1"], size=(12, 16), formats=["flo"], shard=(1, 9))
         data = FlowFolderDataset(tmp_path)
         assert [item["meta"]["frame"] for item in data] == [0, 1]  # pair 2 still lacks image 3
 
     def test_mixed_sizes_named(self, tmp_path):
-        args = ["--sequences", "S4T1", "--size", "16x12", "--supersample", "1", "--no-progress"]
-        assert main(["export", "--out", str(tmp_path), *args, "--formats", "flo"]) == 0
+        export(tmp_path, ["S4T1"], size=(12, 16), formats=["flo"])
         odd = tmp_path / "S4T1/image/frame_0004.png"  # as a mixed folder holds: pair 3's image2 at 32x24
         write_png(odd, np.zeros((24, 32, 3), np.uint8))
         data = FlowFolderDataset(tmp_path)

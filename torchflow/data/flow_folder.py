@@ -3,10 +3,11 @@
 Two layouts are read (frame numbers are the digits at the end of a file's stem):
 
 - `torchflow export` (`torchflow.data.export`): DIR/<sequence>/image/*.png, with the flow of pair k in
-  flow_exr/*.exr, flow/*.flo or flow_kitti/*.png (the first found, in that order), and mask/, depth/,
-  object_id/ and the added outputs (disp_0/, disp_1/, disparity_mask/, flow_backward/, image_right/,
-  class_id/, points/, scene_flow/, depth_next/, objects/) where present. Pair k is frames k and k + step,
-  the step of DIR/settings.json (1 without one).
+  flow_exr/*.exr, flow/*.flo or flow_kitti/*.png (the first found, in that order), and the folders of the
+  other outputs where present (mask/, depth/, object_id/, flow_backward/, mask_backward/, face_id/,
+  image_linear/, depth_next/, points/, scene_flow/, scene_flow_backward/, class_id/, objects/, disp_0/,
+  disp_1/, disparity_mask/, image_right/, image_right_linear/). Pair k is frames k and k + step, the step
+  of DIR/settings.json (1 without one).
 - MPI Sintel (Butler et al., ECCV 2012): DIR/<pass>/<sequence>/*.png (pass "clean" by default) with
   DIR/flow/<sequence>/*.flo.
 
@@ -37,6 +38,8 @@ from torchflow.io import (
     read_png,
 )
 
+__all__ = ["FlowFolderDataset"]
+
 _FLOW_FOLDERS = (("flow_exr", ".exr"), ("flow", ".flo"), ("flow_kitti", ".png"))
 _EXTRA_FOLDERS = {
     "mask": ".png",
@@ -46,9 +49,12 @@ _EXTRA_FOLDERS = {
     "disp_1": ".png",
     "disparity_mask": ".png",
     "flow_backward": ".exr",
+    "mask_backward": ".png",
+    "face_id": ".exr",
     "class_id": ".png",
     "points": ".exr",
     "scene_flow": ".exr",
+    "scene_flow_backward": ".exr",
     "depth_next": ".exr",
     "objects": ".json",
 }
@@ -61,6 +67,13 @@ _OBJECT_DTYPES = {
     "box_size": torch.float64,
     "box_corners": torch.float64,
 }
+_FRAME_FOLDERS = {
+    "image_right": (".png", "image_right1", "image_right2"),
+    "image_linear": (".exr", "image1_linear", "image2_linear"),
+    "image_right_linear": (".exr", "image_right1_linear", "image_right2_linear"),
+}
+"""Folder of a per-frame file of an export besides image/ -> its extension and the keys of a pair's two
+frames."""
 _NUMBER = re.compile(r"(\d+)$")
 
 
@@ -73,8 +86,8 @@ class _Pair:
     flow: Path
     extras: dict[str, Path]
     """Folder in `_EXTRA_FOLDERS` -> the file of this pair, for those the folder holds."""
-    right: tuple[Path, Path] | None = None
-    """The right images of both frames (image_right/), where both exist."""
+    frames: dict[str, tuple[Path, Path]]
+    """Folder in `_FRAME_FOLDERS` -> the files of both frames of this pair, where both exist."""
 
 
 class FlowFolderDataset(Dataset):
@@ -94,7 +107,11 @@ class FlowFolderDataset(Dataset):
         The added outputs of an export, where present, as `SyntheticDrivingDataset` names them:
         "disparity", "disparity_next": (H, W) float32 pixels, 1/256 px steps, 0 invalid (disp_0/,
             disp_1/); "disparity_mask": (H, W) uint8 and "disparity_valid": (H, W) bool (disparity_mask/);
-            "flow_backward": (2, H, W) float32, 0 where "valid_backward" (finite) is False;
+            "flow_backward": (2, H, W) float32, 0 where "valid_backward" is False (finite, and
+            mask_backward == 0 where mask_backward/ holds "mask_backward": (H, W) uint8);
+            "face_id": (H, W) int64 (-1 sky); "scene_flow_backward": (3, H, W) float32, 0 where NaN;
+            "image1_linear", "image2_linear", "image_right1_linear", "image_right2_linear": (3, H, W)
+            float32 linear RGB;
             "image_right1", "image_right2": (3, H, W) float32; "class_id": (H, W) int64;
             "points", "scene_flow": (3, H, W) float32, 0 where the file holds NaN; "depth_next": (H, W)
             float32 (+inf sky); "objects": the dict of `torchflow.truth.render_pair`, lists as tensors.
@@ -138,13 +155,22 @@ class FlowFolderDataset(Dataset):
         else:
             flow, valid = read_kitti_flow(pair.flow)
             flow = flow.masked_fill(~valid, float("nan"))
-        if pair.right is not None:
-            item["image_right1"], item["image_right2"] = (_read_image(path) for path in pair.right)
+        for folder, paths in pair.frames.items():
+            _, *keys = _FRAME_FOLDERS[folder]
+            read = _read_image if folder == "image_right" else _read_linear
+            item.update(zip(keys, map(read, paths), strict=True))
         for folder, path in pair.extras.items():
             item.update(_read_extra(folder, path))
         _check_sizes(pair, {**item, "flow": flow})
         if "mask" in item:
             valid = item["mask"] == 0
+        if "mask_backward" in item:
+            backward = item["mask_backward"] == 0
+            item["valid_backward"] = (
+                backward & item["valid_backward"] if "valid_backward" in item else backward
+            )
+            if "flow_backward" in item:
+                item["flow_backward"] = torch.where(item["valid_backward"], item["flow_backward"], 0.0)
         valid = torch.isfinite(flow).all(0) if valid is None else valid & torch.isfinite(flow).all(0)
         item["flow"] = torch.where(valid, flow, 0.0)  # as SyntheticDrivingDataset: 0 where not valid
         item["valid"] = valid
@@ -156,14 +182,20 @@ _KEYS = {
     "mask": "mask", "depth": "depth1", "object_id": "object_id1", "disp_0": "disparity",
     "disp_1": "disparity_next", "disparity_mask": "disparity_mask", "flow_backward": "flow_backward",
     "class_id": "class_id", "points": "points", "scene_flow": "scene_flow", "depth_next": "depth_next",
+    "mask_backward": "mask_backward", "face_id": "face_id", "scene_flow_backward": "scene_flow_backward",
 }  # fmt: skip
 """Folder of an export -> the item key of its file (objects/ aside: not an image)."""
 
 
 def _read_extra(folder: str, path: Path) -> dict:
     """The item entries of the file of an export folder (`_EXTRA_FOLDERS`)."""
-    if folder == "mask":
-        return {"mask": torch.from_numpy(read_png(path).astype(np.uint8))}
+    if folder in ("mask", "mask_backward"):
+        return {folder: torch.from_numpy(read_png(path).astype(np.uint8))}
+    if folder == "face_id":
+        channels = read_exr(path)
+        if "id" not in channels:
+            raise UserError(f"{path}: face_id needs channel 'id', the file has {sorted(channels)}")
+        return {"face_id": channels["id"].to(torch.int64) - 1}
     if folder == "depth":
         return {"depth1": read_exr_depth(path)}
     if folder == "depth_next":
@@ -181,11 +213,8 @@ def _read_extra(folder: str, path: Path) -> dict:
         flow = read_exr_flow(path)
         valid = torch.isfinite(flow).all(0)
         return {"flow_backward": torch.where(valid, flow, 0.0), "valid_backward": valid}
-    if folder in ("points", "scene_flow"):
-        channels = read_exr(path)
-        if not set("XYZ") <= set(channels):
-            raise UserError(f"{path}: {folder} needs channels 'X', 'Y', 'Z', the file has {sorted(channels)}")
-        return {folder: torch.stack([channels[c] for c in "XYZ"]).nan_to_num(nan=0.0)}
+    if folder in ("points", "scene_flow", "scene_flow_backward"):
+        return {folder: _read_channels(path, "XYZ", folder).nan_to_num(nan=0.0)}
     if folder == "objects":
         try:
             objects = json.loads(path.read_bytes())
@@ -204,8 +233,8 @@ def _check_sizes(pair: _Pair, item: dict) -> None:
     """A UserError naming the files of `pair` and their sizes when they are not all one size."""
     files = [("image1", pair.image1), ("image2", pair.image2), ("flow", pair.flow)]
     files += [(_KEYS[folder], path) for folder, path in pair.extras.items() if folder in _KEYS]
-    if pair.right is not None:
-        files += [("image_right1", pair.right[0]), ("image_right2", pair.right[1])]
+    for folder, paths in pair.frames.items():
+        files += zip(_FRAME_FOLDERS[folder][1:], paths, strict=True)
     sizes = {path: tuple(item[key].shape[-2:]) for key, path in files if key in item}
     if len(set(sizes.values())) > 1:
         listing = ", ".join(f"{path} {w}x{h}" for path, (h, w) in sizes.items())
@@ -231,15 +260,19 @@ def _pairs(
     images: dict[int, Path],
     flows: dict[int, Path],
     extras: dict[str, dict[int, Path]],
-    right: dict[int, Path],
+    per_frame: dict[str, dict[int, Path]],
     step: int = 1,
 ) -> list[_Pair]:
     pairs = []
     for k in sorted(images):
         if k + step in images and k in flows:
             files = {folder: numbered[k] for folder, numbered in extras.items() if k in numbered}
-            rights = (right[k], right[k + step]) if k in right and k + step in right else None
-            pairs.append(_Pair(sequence, k, images[k], images[k + step], flows[k], files, rights))
+            frames = {
+                folder: (numbered[k], numbered[k + step])
+                for folder, numbered in per_frame.items()
+                if k in numbered and k + step in numbered
+            }
+            pairs.append(_Pair(sequence, k, images[k], images[k + step], flows[k], files, frames))
     return pairs
 
 
@@ -266,8 +299,8 @@ def _export_pairs(root: Path) -> list[_Pair]:
         for name, suffix in reversed(_FLOW_FOLDERS):  # earlier folders win
             flows.update(_numbered(folder / name, suffix))
         extras = {name: _numbered(folder / name, suffix) for name, suffix in _EXTRA_FOLDERS.items()}
-        right = _numbered(folder / "image_right", ".png")
-        pairs += _pairs(folder.name, images, flows, extras, right, step)
+        per_frame = {name: _numbered(folder / name, suffix) for name, (suffix, *_) in _FRAME_FOLDERS.items()}
+        pairs += _pairs(folder.name, images, flows, extras, per_frame, step)
     return pairs
 
 
@@ -285,3 +318,17 @@ def _read_image(path: Path) -> torch.Tensor:
     scale = np.float32(255.0 if array.dtype == np.uint8 else 65535.0)
     planes = np.repeat(array[:, :, None], 3, axis=2) if array.ndim == 2 else array[:, :, :3]  # H×W×3
     return torch.from_numpy(np.ascontiguousarray(planes.transpose(2, 0, 1), np.float32) / scale)
+
+
+def _read_channels(path: Path, names: str, folder: str) -> torch.Tensor:
+    """(len(names), H, W) float32: the EXR channels `names` of `path`, or a UserError naming them."""
+    channels = read_exr(path)
+    if not set(names) <= set(channels):
+        wanted = ", ".join(repr(c) for c in names)
+        raise UserError(f"{path}: {folder} needs channels {wanted}, the file has {sorted(channels)}")
+    return torch.stack([channels[c] for c in names])
+
+
+def _read_linear(path: Path) -> torch.Tensor:
+    """(3, H, W) float32 linear RGB from an EXR of channels R, G, B."""
+    return _read_channels(path, "RGB", path.parent.name)
