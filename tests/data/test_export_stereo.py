@@ -1,5 +1,5 @@
-"""The added outputs of `torchflow export` (`--outputs`, `--baseline`, `--preset random`) and
-`FlowFolderDataset` reading them back with the keys of `SyntheticDrivingDataset`, at 32×24."""
+"""The stereo, 3D and semantic outputs of `torchflow.data.export` (`outputs`, `baseline`, preset "random")
+and `FlowFolderDataset` reading them back with the keys of `SyntheticDrivingDataset`, at 32×24."""
 
 from __future__ import annotations
 
@@ -12,12 +12,11 @@ import torch
 
 from torchflow.data import SyntheticDrivingDataset
 from torchflow.data.export import export
-from torchflow.data.export_outputs import EXTRA_OUTPUTS
+from torchflow.data.export_outputs import DEFAULT_EXPORT_OUTPUTS
 from torchflow.data.flow_folder import FlowFolderDataset
 from torchflow.errors import UserError
 from torchflow.io import read_kitti_disparity, read_png
 from torchflow.scene.classes import class_table
-from torchflow.tools.cli import main
 
 WIDTH, HEIGHT = 32, 24
 BASELINE = 0.54
@@ -31,19 +30,26 @@ EXACT = ("flow", "flow_backward", "depth1", "depth_next", "points", "scene_flow"
 """Keys stored as float32 EXR: read back bit for bit."""
 EQUAL = ("valid", "mask", "object_id1", "valid_backward", "disparity_mask", "disparity_valid", "class_id")
 OPTIONS = dict(size=(HEIGHT, WIDTH), supersample=1, formats=("exr",), progress=False)
+ADDED = ("disparity", "disparity_next", "disparity_mask", "flow_backward", "image_right1", "image_right2",
+         "class_id", "points", "scene_flow", "depth_next", "objects")  # fmt: skip
+"""The outputs this file adds to the default ones."""
+FOLDERS = ("disp_0", "disp_1", "disparity_mask", "flow_backward", "image_right", "class_id", "points",
+           "scene_flow", "depth_next", "objects")  # fmt: skip
+"""Their folders."""
 
 
 @pytest.fixture(scope="module")
 def paper(tmp_path_factory) -> Path:
     out = tmp_path_factory.mktemp("stereo")
-    export(out, ["S4T1"], outputs=tuple(EXTRA_OUTPUTS), baseline=BASELINE, **OPTIONS)
+    export(out, ["S4T1"], outputs=(*DEFAULT_EXPORT_OUTPUTS, *ADDED), baseline=BASELINE, **OPTIONS)
     return out
 
 
 @pytest.fixture(scope="module")
 def random(tmp_path_factory) -> Path:
     out = tmp_path_factory.mktemp("random")
-    export(out, preset="random", count=2, seed=3, outputs=tuple(EXTRA_OUTPUTS), baseline=BASELINE, **OPTIONS)
+    outputs = (*DEFAULT_EXPORT_OUTPUTS, *ADDED)
+    export(out, preset="random", count=2, seed=3, outputs=outputs, baseline=BASELINE, **OPTIONS)
     return out
 
 
@@ -94,7 +100,7 @@ class TestLayout:
                             "step": 1, "baseline": BASELINE}  # fmt: skip
         assert json.loads((paper / "classes.json").read_text()) == class_table()
         sequence = paper / "S4T1"
-        for kind in EXTRA_OUTPUTS.values():
+        for kind in FOLDERS:
             frames = 10 if kind == "image_right" else 9
             assert len(list((sequence / kind).iterdir())) == frames, kind
         disparity = read_png(sequence / "disp_0/frame_0000.png")
@@ -108,7 +114,7 @@ class TestLayout:
     def test_manifest_lists_the_added_files(self, paper):
         manifest = json.loads((paper / "manifest.json").read_text())
         kinds = {entry["kind"] for entry in manifest["files"]}
-        assert set(EXTRA_OUTPUTS.values()) <= kinds
+        assert set(FOLDERS) <= kinds
         assert manifest["baseline"] == BASELINE
 
     def test_random_settings_and_sequences(self, random):
@@ -126,8 +132,8 @@ class TestLayout:
 
 class TestStep:
     def test_pairs_of_the_step_read_back(self, tmp_path):
-        export(tmp_path, ["S4T1"], outputs=("image_right", "flow_backward"), baseline=BASELINE, step=3,
-               **OPTIONS)  # fmt: skip
+        outputs = (*DEFAULT_EXPORT_OUTPUTS, "image_right2", "flow_backward")
+        export(tmp_path, ["S4T1"], outputs=outputs, baseline=BASELINE, step=3, **OPTIONS)
         data = FlowFolderDataset(tmp_path)
         dataset = SyntheticDrivingDataset(
             sequences=["S4T1"], outputs=("image2", "image_right2", "flow_backward"), size=(HEIGHT, WIDTH),
@@ -140,51 +146,42 @@ class TestStep:
 
 
 class TestUserMistakes:
-    ARGS = ["--sequences", "S4T1", "--size", f"{WIDTH}x{HEIGHT}", "--supersample", "1", "--no-progress"]
-
-    @pytest.mark.parametrize(
-        ("extra", "message"),
-        [
-            (["--outputs", "disparity,points"], "--outputs disparity need a stereo camera: give --baseline"),
-            (["--outputs", "points,normals"], "unknown --outputs normals"),
-            (["--outputs", ","], "--outputs is empty"),
-            (["--baseline", "-1", "--outputs", "disparity"], "--baseline -1.0: give a positive number"),
-            (["--count", "2"], "--count and --seed apply only to --preset random"),
-            (["--preset", "random", "--count", "2"], "--sequences applies only to --preset paper"),
-        ],
-    )
-    def test_exit_2_with_one_line(self, tmp_path, capsys, extra, message):
-        assert main(["export", "--out", str(tmp_path / "out"), *self.ARGS, *extra]) == 2
-        err = capsys.readouterr().err
-        assert err.startswith(f"torchflow export: error: {message}") and err.count("\n") == 1
-        assert not (tmp_path / "out").exists()
-
-    def test_random_needs_a_count(self, tmp_path, capsys):
-        assert main(["export", "--out", str(tmp_path / "out"), "--preset", "random"]) == 2
-        assert "--preset random needs --count N" in capsys.readouterr().err
+    def test_random_needs_a_count(self, tmp_path):
         with pytest.raises(UserError, match="needs count, an int >= 1"):
             export(tmp_path / "out", preset="random", count=0, **OPTIONS)
+        with pytest.raises(UserError, match="needs count, an int >= 1"):
+            export(tmp_path / "out", preset="random", **OPTIONS)
+        assert not (tmp_path / "out").exists()
 
     def test_library_names_the_argument(self, tmp_path):
-        with pytest.raises(UserError, match="outputs image_right need a stereo camera: give a baseline"):
-            export(tmp_path, ["S4T1"], outputs=("image_right",), **OPTIONS)
+        with pytest.raises(
+            UserError, match="outputs image_right1,image_right2 need a stereo camera: give a baseline"
+        ):
+            export(tmp_path, ["S4T1"], outputs=("image1", "image_right1", "image_right2"), **OPTIONS)
+        with pytest.raises(UserError, match="outputs disparity need a stereo camera: give a baseline"):
+            export(tmp_path, ["S4T1"], outputs=("disparity", "flow"), **OPTIONS)
         with pytest.raises(UserError, match="baseline must be None"):
             export(tmp_path, ["S4T1"], baseline=0.0, **OPTIONS)
+        with pytest.raises(UserError, match="baseline must be None"):
+            export(tmp_path, ["S4T1"], baseline=-1.0, outputs=("disparity", "flow"), **OPTIONS)
         with pytest.raises(UserError, match="outputs must be a sequence of names"):
             export(tmp_path, ["S4T1"], outputs="points", **OPTIONS)
+        with pytest.raises(UserError, match=r"outputs has unknown names \[.normals.\]"):
+            export(tmp_path, ["S4T1"], outputs=("points", "normals"), **OPTIONS)
 
-    def test_other_baseline_into_the_same_folder_refused(self, paper, capsys):
-        args = [*self.ARGS, "--outputs", "disparity", "--resume"]
-        assert main(["export", "--out", str(paper), *args, "--baseline", "0.3"]) == 2
-        assert "settings.json has baseline=0.54, this export baseline=0.3" in capsys.readouterr().err
-        assert main(["export", "--out", str(paper), *args, "--baseline", str(BASELINE)]) == 0
+    def test_other_baseline_into_the_same_folder_refused(self, paper):
+        outputs = (*DEFAULT_EXPORT_OUTPUTS, "disparity")
+        with pytest.raises(UserError, match="settings.json has baseline=0.54, this export baseline=0.3"):
+            export(paper, ["S4T1"], outputs=outputs, baseline=0.3, resume=True, **OPTIONS)
+        export(paper, ["S4T1"], outputs=outputs, baseline=BASELINE, resume=True, **OPTIONS)
 
 
-class TestCommandLine:
-    def test_random_preset_with_outputs(self, tmp_path, capsys):
-        args = ["--preset", "random", "--count", "1", "--seed", "5", "--size", f"{WIDTH}x{HEIGHT}"]
-        args += ["--supersample", "1", "--no-progress", "--formats", "kitti", "--outputs", "points,objects"]
-        assert main(["export", "--out", str(tmp_path), *args]) == 0
-        assert "exported 1 pairs of 1 random scenes (seed 5)" in capsys.readouterr().out
+class TestRandomPreset:
+    def test_random_preset_with_outputs(self, tmp_path):
+        outputs = (*DEFAULT_EXPORT_OUTPUTS, "points", "objects")
+        stats = export(
+            tmp_path, preset="random", count=1, seed=5, outputs=outputs, **{**OPTIONS, "formats": ["kitti"]}
+        )
+        assert stats["pairs"] == 1
         item = FlowFolderDataset(tmp_path)[0]
         assert item["points"].shape == (3, HEIGHT, WIDTH) and "objects" in item
