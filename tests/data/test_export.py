@@ -31,6 +31,7 @@ from torchflow.io import (
 )
 from torchflow.io.atomic import atomic_path, temporary_target
 from torchflow.scene.presets import paper_sequence
+from torchflow.tools.cli import main
 from torchflow.truth import render_pair, render_sequence
 from torchflow.view import FrameView
 
@@ -596,6 +597,22 @@ class TestProgress:
         export(tmp_path, ["S4T1"], size=(12, 16), formats=["flo"], shard=(0, 4), progress=True)
         lines = capsys.readouterr().err.splitlines()
         assert lines == ["export: 1/2 S4T1 pair 0", "export: 2/2 S4T1 pair 1"]
+
+
+class TestBenchExport:
+    """`torchflow bench export` (tools/bench_export.py), which times the export's own rules."""
+
+    def test_prints_both_times_and_their_ratio(self, capsys):
+        args = ["--cases", "S4T1", "--formats", "flo,png", "--size", "16x12", "--supersample", "1"]
+        assert main(["bench", "export", *args, "--repeats", "1"]) == 0
+        lines = capsys.readouterr().out.splitlines()
+        assert len(lines) == 3 and lines[0].startswith("export          S4T1 (9 pairs, 16x12, supersample 1")
+        (row,) = json.loads(lines[-1])["results"]
+        assert f"ratio {row['ratio']:.2f}" in lines[0]
+        assert row["ratio"] == pytest.approx(row["export_s"] / row["one_by_one_s"])
+        assert row["writing_s"] == pytest.approx(row["export_s"] - row["sequence_s"])
+        assert list(row["file_ms"]) == ["image", "flow_viz", "flow", "depth", "mask", "object_id"]
+        assert all(ms > 0 for ms in row["file_ms"].values())
 
 
 class TestFlowFolderDataset:

@@ -98,6 +98,7 @@ __all__ = [
     "parse_sequences",
     "parse_shard",
     "prefetches",
+    "shared_cores",
 ]
 
 PREFETCH_PIXELS = 120_000
@@ -203,7 +204,7 @@ def export(
     prefetch = prefetches((height, width), threads)
     stats = {"pairs": len(pairs), "rendered": 0, "written": 0, "skipped": 0}
     bar = progress_bar(len(pairs), progress, desc="export", unit="pair")
-    with running(out, relpaths) as removed, writing() as write, _shared_cores(threads, prefetch):
+    with running(out, relpaths) as removed, writing() as write, shared_cores(threads, prefetch):
         stats["removed"] = removed
         for run in runs(pairs):
             name = run[0].sequence
@@ -247,7 +248,7 @@ def prefetches(size: tuple[int, int], threads: int | None = None) -> bool:
 
 
 @contextlib.contextmanager
-def _shared_cores(threads: int | None = None, prefetch: bool = False) -> Iterator[None]:
+def shared_cores(threads: int | None = None, prefetch: bool = False) -> Iterator[None]:
     """Torch's intra-op threads set to `threads` (half each for two rendering threads, `prefetch`) while
     the export runs, and the caller's restored after; None changes nothing. `torch.set_num_threads` is
     the process's: other threads rendering meanwhile get the same."""

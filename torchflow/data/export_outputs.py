@@ -125,8 +125,20 @@ def _write_flow_colour(path: Path, flow: torch.Tensor, valid: torch.Tensor) -> N
     write_png(path, flow_to_color(flow, valid=valid).permute(1, 2, 0).cpu().numpy())
 
 
-def _png(dtype) -> Callable:
-    return lambda path, value: write_png(path, value.cpu().numpy().astype(dtype))
+def _write_image(path: Path, image: torch.Tensor) -> None:
+    write_png(path, to_uint8(image))
+
+
+def _write_codes(path: Path, codes: torch.Tensor) -> None:
+    write_png(path, codes.cpu().numpy().astype(np.uint8))
+
+
+def _write_ids(path: Path, ids: torch.Tensor) -> None:
+    write_png(path, ids.cpu().numpy().astype(np.uint16))
+
+
+def _write_object_ids(path: Path, object_id: torch.Tensor) -> None:
+    _write_ids(path, object_id + 1)
 
 
 @dataclass(frozen=True)
@@ -165,50 +177,50 @@ _FORMATS = {  # folder -> (suffix, writer, the pair entries it writes from, beyo
     "flow": (".flo", write_flo, ()),
     "flow_kitti": (".png", write_kitti_flow, ("valid",)),
     "flow_exr": (".exr", write_exr_flow, ()),
-    "mask": (".png", _png(np.uint8), ()),
+    "mask": (".png", _write_codes, ()),
     "flow_backward": (".exr", write_exr_flow, ()),
-    "mask_backward": (".png", _png(np.uint8), ()),
+    "mask_backward": (".png", _write_codes, ()),
     "depth": (".exr", write_exr_depth, ()),
-    "object_id": (".png", lambda path, ids: write_png(path, (ids + 1).cpu().numpy().astype(np.uint16)), ()),
+    "object_id": (".png", _write_object_ids, ()),
     "face_id": (".exr", _write_face_id, ()),
-    "image": (".png", lambda path, image: write_png(path, to_uint8(image)), ()),
+    "image": (".png", _write_image, ()),
     "image_linear": (".exr", _write_linear, ()),
     "depth_next": (".exr", write_exr_depth, ()),
     "points": (".exr", _write_xyz, ()),
     "scene_flow": (".exr", _write_xyz, ()),
     "scene_flow_backward": (".exr", _write_xyz, ()),
-    "class_id": (".png", _png(np.uint16), ()),
+    "class_id": (".png", _write_ids, ()),
     "objects": (".json", _write_objects, ()),
     "disp_0": (".png", write_kitti_disparity, ()),
     "disp_1": (".png", write_kitti_disparity, ()),
-    "disparity_mask": (".png", _png(np.uint8), ()),
-    "image_right": (".png", lambda path, image: write_png(path, to_uint8(image)), ()),
+    "disparity_mask": (".png", _write_codes, ()),
+    "image_right": (".png", _write_image, ()),
     "image_right_linear": (".exr", _write_linear, ()),
 }
-_MASK_OF = {validity: mask for validity, mask in HELD_IN.items()}
 
 
 def _sources(outputs: Sequence[str]) -> frozenset[str]:
+    """`outputs` with the validity of each and the mask that holds a validity (module docstring)."""
     wanted = set(outputs)
     for name in outputs:
         validity = OUTPUTS[name].validity
         if validity is not None:
-            wanted |= {validity, _MASK_OF[validity]}
+            wanted |= {validity, HELD_IN[validity]}
     wanted |= {validity for validity, mask in HELD_IN.items() if mask in wanted}
     return frozenset(wanted)
 
 
 def _folders() -> dict[str, Folder]:
+    """The folders of the table's `folder` column, with the flow's in each format."""
     rows: dict[str, list] = {}
     for row in TABLE:
         if row.folder is not None:
             rows.setdefault(row.folder, []).append(row)
     folders = {}
     for folder, members in rows.items():
-        names = [FLOW_FORMATS[f] for f in FLOW_FORMATS] if folder == "flow" else [folder]
         outputs = tuple(row.name for row in sorted(members, key=lambda row: row.frame or 0))
-        per_frame = len(outputs) == 2
-        for name in sorted(names, key=list(_FORMATS).index):
+        per_frame = {row.frame for row in members} == {0, 1}  # one output a frame of the pair
+        for name in FLOW_FORMATS.values() if folder == "flow" else (folder,):
             suffix, write, extra = _FORMATS[name]
             arrays = (outputs[0], *extra)
             folders[name] = Folder(name, suffix, outputs, per_frame, _sources(arrays), write, arrays)
