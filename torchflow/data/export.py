@@ -88,6 +88,7 @@ from torchflow.io.atomic import write_bytes_atomic
 from torchflow.progress import progress as progress_bar
 from torchflow.scene.scene import Scene
 from torchflow.truth import render_sequence
+from torchflow.truth.outputs import stereo_outputs
 
 __all__ = [
     "DEFAULT_EXPORT_OUTPUTS",
@@ -189,6 +190,10 @@ def export(
     height, width = settings["height"], settings["width"]
     settings = {**settings, "supersample": supersample, "step": step}
     settings = {key: settings[key] for key in SETTINGS_KEYS if key in settings}
+    if scenes is not None and settings.get("baseline") is None and stereo_outputs(outputs):
+        raise UserError(
+            f"outputs {','.join(stereo_outputs(outputs))} need a stereo rig: the scenes' are mono"
+        )
     check_baseline(settings.get("baseline"), outputs)
     check_memory((height, width), outputs, supersample, memory_limit)
 

@@ -154,7 +154,9 @@ def _given_scenes(scenes, size, baseline) -> tuple[dict, tuple[int, int], float 
     by_name = {scene.name: scene for scene in named}
     if len(by_name) < len(named):
         raise UserError(f"scenes must have distinct names (their folders), got {[s.name for s in named]}")
-    if size is None:
+    if size is not None:
+        size = check_size(size)
+    else:
         sizes = {(s.intrinsics.height, s.intrinsics.width) for s in named}
         if len(sizes) > 1:
             raise UserError(
