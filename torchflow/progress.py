@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import sys
 
+__all__ = ["progress"]
+
 
 class _Lines:
     """The fallback without tqdm: one "desc: k/total label" line on stderr per update."""

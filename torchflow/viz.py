@@ -15,6 +15,8 @@ import torch
 
 from torchflow.errors import UserError
 
+__all__ = ["color_wheel", "color_wheel_legend", "flow_to_color"]
+
 _RAMPS = ((15, (1, 0, 0), (1, 1, 0)), (6, (1, 1, 0), (0, 1, 0)), (4, (0, 1, 0), (0, 1, 1)),
           (11, (0, 1, 1), (0, 0, 1)), (13, (0, 0, 1), (1, 0, 1)), (6, (1, 0, 1), (1, 0, 0)))  # fmt: skip
 

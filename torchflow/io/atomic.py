@@ -18,6 +18,8 @@ from pathlib import Path
 
 from torchflow.errors import MissingFileError
 
+__all__ = ["TEMPORARY_MARK", "atomic_path", "temporary_name", "temporary_target", "write_bytes_atomic"]
+
 TEMPORARY_MARK = ".torchflow-"
 """What sets torchflow's temporary names apart: `.<name>.torchflow-<8 hex>.tmp`."""
 _TEMPORARY = re.compile(r"^\.(?P<name>.+)" + re.escape(TEMPORARY_MARK) + r"[0-9a-f]{8}\.tmp$")

@@ -19,8 +19,18 @@ import OpenEXR
 import torch
 
 from torchflow.errors import UserError
-from torchflow.io._arrays import float_array
+from torchflow.io.arrays import float_array
 from torchflow.io.atomic import atomic_path
+
+__all__ = [
+    "COMPRESSIONS",
+    "read_exr",
+    "read_exr_depth",
+    "read_exr_flow",
+    "write_exr",
+    "write_exr_depth",
+    "write_exr_flow",
+]
 
 _MAGIC = b"v/1\x01"
 

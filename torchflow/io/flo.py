@@ -16,8 +16,10 @@ import numpy as np
 import torch
 
 from torchflow.errors import UserError
-from torchflow.io._arrays import float_array
+from torchflow.io.arrays import float_array
 from torchflow.io.atomic import atomic_path
+
+__all__ = ["UNKNOWN_FLOW", "UNKNOWN_FLOW_THRESHOLD", "read_flo", "write_flo"]
 
 _TAG = b"PIEH"  # == struct.pack("<f", 202021.25)
 _HEADER = struct.Struct("<4sii")

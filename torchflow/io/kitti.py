@@ -15,8 +15,10 @@ import numpy as np
 import torch
 
 from torchflow.errors import UserError
-from torchflow.io._arrays import float_array
+from torchflow.io.arrays import float_array
 from torchflow.io.png import decode_png, png_header, write_png
+
+__all__ = ["read_kitti_disparity", "read_kitti_flow", "write_kitti_disparity", "write_kitti_flow"]
 
 _SCALE = 64.0
 _OFFSET = 2.0**15

@@ -24,6 +24,18 @@ import numpy as np
 from torchflow.errors import UserError
 from torchflow.io.atomic import atomic_path
 
+__all__ = [
+    "COMPRESSION_LEVEL",
+    "DEFLATE_MAX_RATIO",
+    "MAX_DECODED_BYTES",
+    "PngHeader",
+    "decode_png",
+    "encode_png",
+    "png_header",
+    "read_png",
+    "write_png",
+]
+
 COMPRESSION_LEVEL = 1
 """zlib level of the writer; zlib takes nearly all of the writing time. On complex-S4T4 at 640×480 (CPU
 time): an image 10.0 ms for 302 kB, a flow colour image 4.1 ms for 96 kB, a KITTI flow 6.4 ms for 142 kB;
@@ -182,7 +194,7 @@ def write_png(path: str | os.PathLike, image: np.ndarray) -> None:
             stored as 8- or 16-bit PNG like its dtype.
 
     Example:
-        >>> write_png("mask.png", np.zeros((480, 640), np.uint8))  # doctest: +SKIP
+        >>> write_png("mask.png", np.zeros((48, 64), np.uint8))  # doctest: +SKIP
     """
     data = encode_png(image)
     with atomic_path(path) as tmp:

@@ -23,6 +23,8 @@ import torch.nn.functional as F
 
 from torchflow.errors import UserError
 
+__all__ = ["REC709", "horn_schunck", "to_grey", "warp"]
+
 REC709 = (0.2126, 0.7152, 0.0722)
 
 

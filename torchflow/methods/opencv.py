@@ -17,6 +17,8 @@ import torch
 
 from torchflow.methods.horn_schunck import to_grey
 
+__all__ = ["FARNEBACK_PARAMS", "INSTALL_HINT", "dis", "farneback", "grey_uint8", "import_cv2", "tvl1"]
+
 INSTALL_HINT = 'pip install -e ".[eval]" (opencv-contrib-python-headless)'
 
 FARNEBACK_PARAMS = {
@@ -30,7 +32,9 @@ FARNEBACK_PARAMS = {
 }
 
 
-def _cv2(method: str, contrib: bool = False):
+def import_cv2(method: str, contrib: bool = False):
+    """The `cv2` module for `method`, or an ImportError saying how to install it (`contrib`: the method
+    needs opencv-contrib's `cv2.optflow`)."""
     try:
         import cv2
     except ImportError:
@@ -53,20 +57,20 @@ def _as_flow(flow: np.ndarray) -> torch.Tensor:
 
 def tvl1(image1: torch.Tensor, image2: torch.Tensor) -> torch.Tensor:
     """TV-L1 flow, OpenCV contrib defaults (5 scales, 5 warps, median filtering 5)."""
-    cv2 = _cv2("tvl1", contrib=True)
+    cv2 = import_cv2("tvl1", contrib=True)
     solver = cv2.optflow.DualTVL1OpticalFlow_create()
     return _as_flow(solver.calc(grey_uint8(image1), grey_uint8(image2), None))
 
 
 def dis(image1: torch.Tensor, image2: torch.Tensor) -> torch.Tensor:
     """DIS flow, preset MEDIUM."""
-    cv2 = _cv2("dis")
+    cv2 = import_cv2("dis")
     solver = cv2.DISOpticalFlow_create(cv2.DISOPTICAL_FLOW_PRESET_MEDIUM)
     return _as_flow(solver.calc(grey_uint8(image1), grey_uint8(image2), None))
 
 
 def farneback(image1: torch.Tensor, image2: torch.Tensor) -> torch.Tensor:
     """Farnebäck flow with `FARNEBACK_PARAMS` (5 levels so that the fastest sequences' ~30 px fit)."""
-    cv2 = _cv2("farneback")
+    cv2 = import_cv2("farneback")
     flow = cv2.calcOpticalFlowFarneback(grey_uint8(image1), grey_uint8(image2), None, **FARNEBACK_PARAMS)
     return _as_flow(flow)

@@ -18,7 +18,9 @@ import math
 import numpy as np
 import torch
 
-from torchflow.methods.opencv import _cv2, grey_uint8
+from torchflow.methods.opencv import grey_uint8, import_cv2
+
+__all__ = ["BM_BLOCK", "MAX_DISPARITIES", "SGBM_BLOCK", "bm", "num_disparities", "sgbm"]
 
 SGBM_BLOCK = 5
 BM_BLOCK = 15
@@ -41,7 +43,7 @@ def _as_disparity(fixed_point: np.ndarray) -> torch.Tensor:
 
 def sgbm(left: torch.Tensor, right: torch.Tensor) -> torch.Tensor:
     """Disparity of `left` by OpenCV StereoSGBM (module docstring)."""
-    cv2 = _cv2("sgbm")
+    cv2 = import_cv2("sgbm")
     area = SGBM_BLOCK * SGBM_BLOCK
     matcher = cv2.StereoSGBM_create(
         minDisparity=0, numDisparities=num_disparities(left.shape[-1]), blockSize=SGBM_BLOCK,
@@ -53,6 +55,6 @@ def sgbm(left: torch.Tensor, right: torch.Tensor) -> torch.Tensor:
 
 def bm(left: torch.Tensor, right: torch.Tensor) -> torch.Tensor:
     """Disparity of `left` by OpenCV StereoBM (module docstring)."""
-    cv2 = _cv2("bm")
+    cv2 = import_cv2("bm")
     matcher = cv2.StereoBM_create(numDisparities=num_disparities(left.shape[-1]), blockSize=BM_BLOCK)
     return _as_disparity(matcher.compute(grey_uint8(left), grey_uint8(right)))

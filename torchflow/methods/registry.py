@@ -22,6 +22,16 @@ import torch
 
 from torchflow.errors import UserError
 
+__all__ = [
+    "Method",
+    "NamedCallable",
+    "Registry",
+    "available_methods",
+    "get_method",
+    "register_method",
+    "unregister_method",
+]
+
 _NAME = re.compile(r"^[A-Za-z0-9_.+-]+$")  # no commas or spaces: the CLI takes comma-separated names
 
 

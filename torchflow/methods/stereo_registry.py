@@ -24,6 +24,14 @@ import torch
 from torchflow.errors import UserError
 from torchflow.methods.registry import NamedCallable, Registry
 
+__all__ = [
+    "StereoMethod",
+    "available_stereo_methods",
+    "get_stereo_method",
+    "register_stereo_method",
+    "unregister_stereo_method",
+]
+
 
 @dataclass(frozen=True)
 class StereoMethod(NamedCallable):

@@ -7,6 +7,8 @@ import torch
 
 from torchflow.errors import UserError
 
+__all__ = ["float_array"]
+
 
 def float_array(
     value, name: str, *, channels: int | None = None, dtype: torch.dtype = torch.float32
