@@ -12,7 +12,9 @@ import sys
 import pytest
 import torch
 
+from torchflow.errors import UserError
 from torchflow.evaluation import evaluate
+from torchflow.evaluation.common import progress_bar
 from torchflow.evaluation.metrics import DEFAULT_BOUNDARY_RADIUS, FLOW_METRIC_KEYS, flow_metrics
 from torchflow.methods import register_method, unregister_method
 from torchflow.scene.presets import paper_sequence
@@ -131,9 +133,18 @@ class TestEvaluateCommand:
         ("argv", "message"),
         [
             (["--methods", "nope"], "unknown method 'nope'"),
-            (["--methods", "horn-schunck", "--sequences", "S9T9"], "unknown --sequences S9T9"),
+            (
+                ["--methods", "horn-schunck", "--sequences", "S9T9"],
+                "--sequences: sequences has unknown names",
+            ),
             (["--methods", "horn-schunck", "--size", "64by48"], "--size 64by48"),
-            (["--methods", "horn-schunck", "--pairs-per-sequence", "0"], "--pairs-per-sequence must be >= 1"),
+            (
+                ["--methods", "horn-schunck", "--pairs-per-sequence", "0"],
+                "--pairs-per-sequence: pairs_per_sequence must be an int >= 1, got 0",
+            ),
+            (["--methods", ""], "--methods: methods is empty"),
+            (["--methods", " , "], "--methods: methods is empty"),
+            (["--methods", "horn-schunck", "--limit", "0"], "--limit: limit must be an int >= 1, got 0"),
         ],
     )
     def test_errors_exit_2_with_one_line(self, tmp_path, capsys, argv, message):
@@ -305,7 +316,7 @@ class TestEvaluateApi:
         assert views == [(name, k) for name in ("S1T1", "S4T4") for k in range(4)]
 
     def test_bad_size(self):
-        with pytest.raises(ValueError, match=r"size must be \(height, width\).*got \(48,\)"):
+        with pytest.raises(UserError, match=r"^size must be \(H, W\) in pixels, got \(48,\)"):
             evaluate.evaluate(["horn-schunck"], ("S1T1",), size=(48,), progress=False)
 
     def test_nan_flow_scores_inf_and_every_pixel_an_outlier(self):
@@ -331,12 +342,12 @@ class TestEvaluateApi:
         register_method("test-missing", zero_flow, requires=("torchflow_no_such_module",))
         try:
             status = main(["evaluate", "--methods", "test-missing", "--out", str(tmp_path / "x")])
-            with pytest.raises(ImportError, match="torchflow_no_such_module"):
+            with pytest.raises(UserError, match="torchflow_no_such_module"):
                 evaluate.evaluate(["test-missing"], ("S1T1",), size=SIZE, progress=False)
         finally:
             unregister_method("test-missing")
         err = capsys.readouterr().err
-        assert status == 2 and "method test-missing needs torchflow_no_such_module" in err
+        assert status == 2 and "method 'test-missing' needs torchflow_no_such_module" in err
 
     def test_table3_without_paper_sequences(self):
         summary = [
@@ -359,7 +370,7 @@ class TestEvaluateApi:
 
     def test_progress_lines_without_tqdm(self, monkeypatch, capsys):
         monkeypatch.setitem(sys.modules, "tqdm", None)  # import tqdm now raises ImportError
-        bar = evaluate._progress(2, enabled=True)
+        bar = progress_bar(2, enabled=True)
         bar.set_postfix_str("S1T1 pair 0 dis")
         bar.update(1)
         bar.close()

@@ -9,7 +9,7 @@ import pytest
 import torch
 
 from torchflow import render_pair
-from torchflow.evaluation import factors as study
+from torchflow.evaluation import evaluate_factors as study
 from torchflow.evaluation.metrics import epe
 from torchflow.methods import Method
 from torchflow.scene.presets import paper_sequence

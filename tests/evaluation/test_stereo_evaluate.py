@@ -1,4 +1,5 @@
-"""torchflow.evaluation.stereo and .folder, `torchflow evaluate --stereo-methods` and `--data`, tiny sizes."""
+"""torchflow.evaluation.evaluate_stereo and .folder, `torchflow evaluate --stereo-methods` and `--data`,
+tiny sizes."""
 
 from __future__ import annotations
 
@@ -12,9 +13,9 @@ import pytest
 import torch
 
 from torchflow.errors import UserError
+from torchflow.evaluation.evaluate_stereo import evaluate_stereo, score_stereo_pairs, stereo_markdown
 from torchflow.evaluation.folder import evaluate_folder, folder_stereo_pairs
 from torchflow.evaluation.metrics import SCENE_FLOW_METRIC_KEYS
-from torchflow.evaluation.stereo import evaluate_stereo, score_stereo_pairs, stereo_markdown
 from torchflow.io import write_flo, write_png
 from torchflow.methods import (
     StereoMethod,
@@ -197,9 +198,9 @@ class TestCli:
     @pytest.mark.parametrize(
         ("extra", "message"),
         [
-            (["--stereo-methods", ""], "--stereo-methods is empty"),
+            (["--stereo-methods", ""], "--stereo-methods: stereo_methods is empty"),
             (["--stereo-methods", "nope"], "unknown stereo method 'nope'"),
-            (["--baseline", "-1", "--stereo-methods", "test-flat"], "--baseline must be > 0"),
+            (["--baseline", "-1", "--stereo-methods", "test-flat"], "--baseline: baseline must be a number"),
             (["--data", "/no/such/folder"], "--data /no/such/folder"),
             (["--data", ".", "--factors"], "--factors"),
         ],

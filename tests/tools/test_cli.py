@@ -11,11 +11,22 @@ from pathlib import Path
 import pytest
 import torch
 
+from torchflow.arguments import PAPER_SIZE
 from torchflow.data import dataset as dataset_module
 from torchflow.errors import MissingFileError, UserError
-from torchflow.tools import bench, bench_loader, cli, cli_bench, cli_jobs
+from torchflow.tools import (
+    bench,
+    bench_loader,
+    bench_raster,
+    cli,
+    cli_bench,
+    cli_evaluate,
+    cli_export,
+    cli_validate,
+)
 from torchflow.tools import demo as demo_module
-from torchflow.tools.cli import build_parser, check_out, main, parse_device, parse_size
+from torchflow.tools.cli import build_parser, main
+from torchflow.tools.cli_args import check_out, parse_device, parse_size
 
 
 def leaf_parsers(parser: argparse.ArgumentParser, prefix: str = "torchflow"):
@@ -46,10 +57,9 @@ class TestParseSize:
         with pytest.raises(UserError, match=f"^--size {text}: expected WIDTHxHEIGHT"):
             parse_size(text)
 
-    @pytest.mark.parametrize("text", ["4x48", "64x0", "-64x48"])
-    def test_too_small(self, text):
-        with pytest.raises(UserError, match=f"^--size {text}: width and height must be >= 8"):
-            parse_size(text)
+    @pytest.mark.parametrize(("text", "size"), [("4x48", (48, 4)), ("64x0", (0, 64)), ("-64x48", (48, -64))])
+    def test_the_values_are_the_librarys_to_check(self, text, size):
+        assert parse_size(text) == size
 
 
 class TestParseDevice:
@@ -58,21 +68,24 @@ class TestParseDevice:
 
     @pytest.mark.parametrize("text", ["banana", "", "cuda:x", "gpu"])
     def test_not_a_device(self, text):
-        with pytest.raises(UserError, match=f"^--device {text}: not a torch device"):
+        """check_device's own message, naming the argument."""
+        with pytest.raises(
+            UserError, match=f"^device must be None, 'cpu', 'cuda' or a torch.device, got '{text}'"
+        ):
             parse_device(text)
 
     def test_cuda_absent(self, monkeypatch):
         monkeypatch.setattr(torch.cuda, "is_available", lambda: False)
-        with pytest.raises(UserError, match="^--device cuda: CUDA is not available here"):
+        with pytest.raises(UserError, match="^device 'cuda' asks for CUDA, but no CUDA device is available"):
             parse_device("cuda")
 
     def test_cuda_index_past_the_devices(self):
         count = torch.cuda.device_count() if torch.cuda.is_available() else 0
-        with pytest.raises(UserError, match=f"^--device cuda:{count}: "):
+        with pytest.raises(UserError, match=f"^device '?cuda:{count}'?"):
             parse_device(f"cuda:{count}")
 
     def test_a_device_torchflow_does_not_render_on(self):
-        with pytest.raises(UserError, match="^--device meta: torchflow renders on cpu, cuda or mps"):
+        with pytest.raises(UserError, match="^device meta: torchflow renders on cpu, cuda or mps"):
             parse_device("meta")
 
     @pytest.mark.skipif(not torch.cuda.is_available(), reason="needs CUDA")
@@ -130,6 +143,17 @@ class TestCheckOut:
         with pytest.raises(UserError, match=f"cannot write into {read_only_folder} "):
             check_out(str(read_only_folder))
 
+    def test_a_file_system_that_takes_no_folder(self):
+        """/proc lets root pass os.access, but makes no folder: the check tries one."""
+        with pytest.raises(UserError, match="^--out /proc/x: cannot make a folder in /proc "):
+            check_out("/proc/x")
+        assert not Path("/proc/x").exists()
+
+    def test_nothing_is_left_behind(self, tmp_path):
+        check_out(str(tmp_path / "new"))
+        check_out(str(tmp_path))
+        assert list(tmp_path.iterdir()) == []
+
     def test_read_only_file_system(self, tmp_path, monkeypatch):
         """os.access is what tells a read-only file system apart, for root too (access(2) gives EROFS)."""
         monkeypatch.setattr(os, "access", lambda path, mode, **kwargs: not mode & os.W_OK)
@@ -155,7 +179,8 @@ class TestOutMistakes:
         def refuse(args):
             raise AssertionError(f"{args.prog} ran with a bad --out")
 
-        owners = {"cmd_demo": cli, "cmd_evaluate": cli_jobs, "cmd_export": cli_jobs, "cmd_validate": cli_jobs}
+        owners = {"cmd_demo": cli, "cmd_evaluate": cli_evaluate, "cmd_export": cli_export}
+        owners["cmd_validate"] = cli_validate
         owners["cmd_bench_accuracy"] = cli_bench
         for name, module in owners.items():
             monkeypatch.setattr(module, name, refuse)
@@ -172,6 +197,12 @@ class TestOutMistakes:
         (tmp_path / "notes.txt").write_text("x")
         assert main([*OUT_COMMANDS[command], "--out", str(tmp_path / "notes.txt" / "out")]) == 2
         assert "notes.txt is a file, not a folder" in one_error_line(capsys, f"torchflow {command}")
+
+    @pytest.mark.parametrize("command", list(OUT_COMMANDS))
+    def test_a_folder_that_cannot_be_made(self, capsys, command):
+        assert main([*OUT_COMMANDS[command], "--out", "/proc/x"]) == 2
+        message = one_error_line(capsys, f"torchflow {command}")
+        assert message.startswith("--out /proc/x: cannot make a folder in /proc")
 
     @pytest.mark.parametrize("command", list(OUT_COMMANDS))
     def test_an_existing_file(self, tmp_path, capsys, command):
@@ -220,9 +251,9 @@ class TestMainReports:
         assert (captured.out, captured.err) == ("", "torchflow info: interrupted\n")
 
     def test_the_prefix_names_the_subcommand(self, capsys):
-        assert main(["bench", "flow", "--cases", "S9T9"]) == 2
-        assert one_error_line(capsys, "torchflow bench flow") == (
-            "unknown --cases S9T9; choose paper sequences such as S1T1,complex-S4T4"
+        assert main(["bench", "flow", "--cases", "S1T9"]) == 2
+        assert one_error_line(capsys, "torchflow bench flow").startswith(
+            "--cases: cases has unknown names ['S1T9'] (did you mean 'S1T"
         )
 
     @pytest.mark.parametrize(
@@ -230,8 +261,8 @@ class TestMainReports:
         [
             (["demo", "--size", "64by48"], "torchflow demo", "--size 64by48: expected WIDTHxHEIGHT"),
             (["bench", "raster", "--size", "64"], "torchflow bench raster", "--size 64: expected"),
-            (["demo", "--device", "banana"], "torchflow demo", "--device banana: not a torch device"),
-            (["bench", "images", "--device", "banana"], "torchflow bench images", "--device banana"),
+            (["demo", "--device", "banana"], "torchflow demo", "--device: device must be None, 'cpu'"),
+            (["bench", "images", "--device", "banana"], "torchflow bench images", "--device: device must be"),
             (["bench", "flow", "--repeats", "0"], "torchflow bench flow", "--repeats 0: must be >= 1"),
             (
                 ["bench", "dataset", "--workers", "-1"],
@@ -240,10 +271,39 @@ class TestMainReports:
             ),
             (["bench", "dataset", "--batch-size", "0"], "torchflow bench dataset", "--batch-size 0: must"),
             (["bench", "dataset", "--clip", "1"], "torchflow bench dataset", "--clip 1: must be >= 2"),
-            (["bench", "raster", "--cases", "3.4k,1M"], "torchflow bench raster", "unknown --cases 1M"),
-            (["bench", "images", "--blur", "0,wide"], "torchflow bench images", "--blur 0,wide: expected"),
+            (
+                ["bench", "raster", "--cases", "3.4k,1M"],
+                "torchflow bench raster",
+                "--cases: cases has unknown",
+            ),
+            (
+                ["bench", "images", "--filter-sigma", "0,wide"],
+                "torchflow bench images",
+                "--filter-sigma 0,wide: expected",
+            ),
             (["bench", "images", "--all-pairs"], "torchflow bench images", "--all-pairs takes one"),
-            (["bench", "accuracy", "--cases", ","], "torchflow bench accuracy", "--cases is empty"),
+            (["bench", "accuracy", "--cases", ","], "torchflow bench accuracy", "--cases: cases is empty"),
+            (["bench", "images", "--cases", ""], "torchflow bench images", "--cases: cases is empty"),
+            (["bench", "images", "--mode", "half"], "torchflow bench images", "--mode: modes has unknown"),
+            (
+                ["bench", "images", "--supersample", "1,3"],
+                "torchflow bench images",
+                "--supersample: supersamples[1] must be one of 1, 2, 4, got 3",
+            ),
+            (
+                ["bench", "images", "--filter-sigma", "-1"],
+                "torchflow bench images",
+                "--filter-sigma: filter_sigmas[0] must be a number of pixels >= 0",
+            ),
+            (
+                ["bench", "flow", "--baseline", "0"],
+                "torchflow bench flow",
+                "--baseline: baseline must be a positive number of metres, got 0.0",
+            ),
+            (["bench", "flow", "--size", "0x48"], "torchflow bench flow", "--size: size must be (H, W)"),
+            (["demo", "--size", "0x48"], "torchflow demo", "--size: size must be (H, W), two ints >= 1"),
+            (["bench", "factors", "--factors", ""], "torchflow bench factors", "--factors: factors is empty"),
+            (["bench", "export", "--formats", "gif"], "torchflow bench export", "--formats: formats has"),
         ],
     )
     def test_mistakes(self, capsys, argv, prog, message):
@@ -253,7 +313,9 @@ class TestMainReports:
     def test_cuda_absent(self, monkeypatch, capsys):
         monkeypatch.setattr(torch.cuda, "is_available", lambda: False)
         assert main(["demo", "--device", "cuda"]) == 2
-        assert one_error_line(capsys, "torchflow demo") == "--device cuda: CUDA is not available here"
+        assert one_error_line(capsys, "torchflow demo") == (
+            "--device: device 'cuda' asks for CUDA, but no CUDA device is available here"
+        )
 
 
 class TestHelp:
@@ -285,7 +347,7 @@ class TestHelp:
     @pytest.mark.parametrize(
         "argv",
         [
-            ["bench", "raster", "--blur", "0"],
+            ["bench", "raster", "--filter-sigma", "0"],
             ["bench", "flow", "--supersample", "2"],
             ["bench", "images", "--no-open3d"],
             ["bench", "dataset", "--device", "cpu"],
@@ -331,9 +393,9 @@ class TestLibraryDefaults:
         raster = parser.parse_args(["bench", "raster"])
         images = parser.parse_args(["bench", "images"])
         accuracy = parser.parse_args(["bench", "accuracy"])
-        assert raster.cases == ",".join(bench.RASTER_CASES)
+        assert raster.cases == ",".join(bench_raster.RASTER_CASES)
         assert images.cases == ",".join(bench.IMAGE_CASES)
-        assert (images.supersample, images.blur, images.repeats) == ("1,2,4", "0,0.8", 3)
+        assert (images.supersample, images.filter_sigma, images.repeats) == ("1,2,4", "0,0.8", 3)
         assert (accuracy.cases, accuracy.out) == ("S1T1,complex-S4T4", "out/accuracy")
 
 
@@ -351,8 +413,8 @@ class TestSizeReachesTheLibrary:
             return fake
 
         monkeypatch.setattr(demo_module, "write_demo", record("demo"))
+        monkeypatch.setattr(bench_raster, "bench_raster", record("bench_raster"))
         for name in (
-            "bench_raster",
             "bench_flow",
             "bench_silhouettes",
             "bench_images",
@@ -371,7 +433,7 @@ class TestSizeReachesTheLibrary:
             (["bench", "silhouettes"], "bench_silhouettes"),
             (["bench", "images"], "bench_images"),
             (
-                ["bench", "images", "--all-pairs", "--supersample", "2", "--blur", "1"],
+                ["bench", "images", "--all-pairs", "--supersample", "2", "--filter-sigma", "1"],
                 "bench_images_all_pairs",
             ),
             (["bench", "dataset"], "bench_dataset"),
@@ -388,7 +450,7 @@ class TestSizeReachesTheLibrary:
         [(_, args, kwargs)] = calls
         default = inspect.signature(dataset_module.SyntheticDrivingDataset).parameters["supersample"].default
         assert args == ("paper", default, 20)
-        assert kwargs == {"batch_size": 4, "workers": 2, "size": (480, 640), "clip": bench_loader.CLIP}
+        assert kwargs == {"batch_size": 4, "workers": 2, "size": PAPER_SIZE, "clip": bench_loader.CLIP}
 
     def test_demo_gets_its_folder_and_device(self, calls, tmp_path):
         assert main(["demo", "--out", str(tmp_path / "d"), "--size", "64x48"]) == 0

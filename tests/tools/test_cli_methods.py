@@ -58,7 +58,7 @@ class TestModuleInTheCurrentFolder:
         assert main(["evaluate", "--methods", "cwd_pkg.flows:needs_absent", "--out", "report"]) == 2
         err = capsys.readouterr().err
         assert err.startswith(
-            "torchflow evaluate: error: method cwd-needs-absent needs torchflow_no_such_module"
+            "torchflow evaluate: error: method 'cwd-needs-absent' needs torchflow_no_such_module"
         )
         assert err.count("\n") == 1
         assert not (project / "report").exists()

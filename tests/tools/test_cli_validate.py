@@ -204,6 +204,10 @@ def _mistake(tmp_path, case: str) -> list:
         unknown = tmp_path / "unknown.flo"
         write_flo_by_hand(unknown, np.full((HEIGHT, WIDTH), 1e10), np.full((HEIGHT, WIDTH), 1e10))
         return [image1, image2, unknown, "--out", tmp_path / "report"]
+    if case == "no contrast":
+        flat = tmp_path / "flat.png"
+        Image.fromarray(np.full((HEIGHT, WIDTH, 3), 128, np.uint8)).save(flat)
+        return [flat, image2, flow, "--out", tmp_path / "report"]
     if case == "flow leads outside":
         outside = tmp_path / "outside.flo"
         write_flo_by_hand(outside, np.full((HEIGHT, WIDTH), 2.0 * WIDTH), np.zeros((HEIGHT, WIDTH)))
@@ -223,6 +227,7 @@ MISTAKES = {
     "out under a file": "frame1.png is a file, not a folder",
     "nothing warps": "unknown.flo: no pixel of IMAGE1 has a warp",
     "flow leads outside": "outside.flo: no pixel of IMAGE1 has a warp",
+    "no contrast": "NRMSE is undefined: IMAGE1",
 }
 
 
@@ -236,3 +241,10 @@ class TestValidateMistakes:
         assert err.startswith("torchflow validate: error: ")
         assert MISTAKES[case] in err
         assert not (tmp_path / "report").exists()
+
+    def test_no_contrast_says_why(self, tmp_path, capsys):
+        """A flat frame t has no range to normalise by: NaN would be no answer, and status 0 a lie."""
+        status, out, err = run_validate(capsys, _mistake(tmp_path, "no contrast"))
+        assert status == 2 and out == "" and "nan" not in err.lower()
+        assert f"has no contrast over the {WARPED_PIXELS} pixels with a warp" in err
+        assert "largest value equals its smallest" in err

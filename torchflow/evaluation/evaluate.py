@@ -20,30 +20,51 @@ two pairs of each sequence that the paper does not name.
 
 from __future__ import annotations
 
-import contextlib
-import csv
 import datetime
-import functools
-import io
 import math
 import os
-import platform
-import statistics
-import sys
-import time
-import traceback
 from pathlib import Path
 
-import torch
-import torch.nn.functional as F
-
+from torchflow.arguments import PAPER_SIZE, check_size
 from torchflow.errors import UserError
+from torchflow.evaluation.common import (
+    call,
+    csv_bytes,
+    machine,
+    median,
+    moving_ids,
+    nanmean,
+    progress_bar,
+    resolve_methods,
+    say,
+    warm_up,
+)
 from torchflow.evaluation.metrics import DEFAULT_BOUNDARY_RADIUS, FLOW_METRIC_KEYS, flow_metrics
 from torchflow.io.atomic import write_bytes_atomic
-from torchflow.methods import Method, get_method
-from torchflow.progress import progress
+from torchflow.methods import get_method
 from torchflow.scene.presets import PAPER_SEQUENCES, paper_sequence
 from torchflow.truth import render_sequence
+
+__all__ = [
+    "BYTES_PER_PIXEL",
+    "DEFAULT_PAIRS",
+    "DEFAULT_SIZE",
+    "MIN_SIZE",
+    "OUTPUTS",
+    "PAPER_CITATION",
+    "PAPER_TABLE3",
+    "PRESETS",
+    "TABLE3_SEQUENCES",
+    "evaluate",
+    "evaluation_scenes",
+    "pair_jobs",
+    "rendered_pairs",
+    "score_flow",
+    "summarise",
+    "table3",
+    "table3_markdown",
+    "write_report",
+]
 
 PRESETS = {"paper": PAPER_SEQUENCES}
 TABLE3_SEQUENCES = ("S1T1", "S4T4", "complex-S1T1", "complex-S4T4")
@@ -58,63 +79,84 @@ PAPER_CITATION = (
     "Onkarappa & Sappa, Synthetic sequences and ground-truth flow field generation for algorithm "
     "validation, Multimedia Tools and Applications 2015, doi:10.1007/s11042-013-1771-7"
 )
-DEFAULT_SIZE = (480, 640)  # (H, W), the paper's
-DEFAULT_PAIRS = 2  # the paper's Table 3 is over two pairs per sequence
+DEFAULT_SIZE = PAPER_SIZE
+"""(H, W) of the rendered frames: the paper's."""
+DEFAULT_PAIRS = 2
+"""Pairs per sequence: the paper's Table 3 is over two pairs per sequence."""
+MIN_SIZE = 8
+"""The smallest height and width the methods are run at."""
+BYTES_PER_PIXEL = 512
+"""Working memory of an evaluation per pixel of a frame: measured as the peak RSS growth of
+`evaluate` with the four default methods on one complex-S4T4 pair, ~350 bytes a pixel between 320x240
+and 640x480 (one thread, 2026-12-25), rounded up for the stereo pairs' right images and methods."""
 OUTPUTS = ("flow", "mask", "valid", "image1", "image2", "object_id")
-WARMUP_SIZE = (48, 64)  # (H, W) of the untimed warm-up call
+"""The outputs of `render_sequence` a flow method is scored with."""
 
 
-_progress = functools.partial(progress, desc="evaluate", unit="run")
+def evaluation_scenes(sequences, scenes, size, *, baseline: float | None = None) -> list:
+    """The scenes an evaluation renders: the paper `sequences` at `size` (H, W), or `scenes`.
+
+    Args:
+        sequences: paper sequence names, or None for `TABLE3_SEQUENCES` (unless `scenes` is given).
+        scenes: None, or Scenes and scene files (paths, read by `torchflow.scene.files.load_scene`), each
+            rendered at its own camera's size.
+        size: (H, W) of the paper sequences.
+        baseline: None for mono scenes; else the stereo baseline in metres of the paper sequences and of
+            every given scene without a stereo rig of its own.
+
+    Raises:
+        UserError: both `sequences` and `scenes` given; an empty list; a size whose working memory
+            (`BYTES_PER_PIXEL`) does not fit in the memory available.
+    """
+    if scenes is None:
+        names = TABLE3_SEQUENCES if sequences is None else sequences
+        if isinstance(names, str) or not len(names):
+            raise UserError(f"sequences must be a non-empty sequence of paper sequence names, got {names!r}")
+        height, width = check_size(size, minimum=MIN_SIZE, bytes_per_pixel=BYTES_PER_PIXEL)
+        return [paper_sequence(name, width=width, height=height, baseline=baseline) for name in names]
+    if sequences is not None:
+        raise UserError("give sequences (paper sequences) or scenes (Scenes or scene files), not both")
+    from torchflow.scene.files import load_scene
+
+    if isinstance(scenes, str | os.PathLike) or not len(scenes):
+        raise UserError(f"scenes must be a non-empty list of Scenes or scene file paths, got {scenes!r}")
+    loaded = [load_scene(s) if isinstance(s, str | os.PathLike) else s for s in scenes]
+    for scene in loaded:
+        check_size(scene.intrinsics.size, f"the size of scene {scene.name!r}", minimum=MIN_SIZE,
+                   bytes_per_pixel=BYTES_PER_PIXEL)  # fmt: skip
+    if baseline is not None:
+        loaded = [scene if scene.baseline else scene.with_baseline(baseline) for scene in loaded]
+    return loaded
 
 
-def _moving_ids(scene) -> tuple[int, ...]:
-    return tuple(obj.object_id for obj in scene.objects if obj.trajectory.moving)
+def pair_jobs(scenes, pairs_per_sequence, limit) -> list[tuple]:
+    """(scene, k) of the first `pairs_per_sequence` pairs of each scene (fewer where a scene is shorter),
+    at most `limit` in all (None: no limit)."""
+    for name, value in (("pairs_per_sequence", pairs_per_sequence), ("limit", limit)):
+        if value is not None and (isinstance(value, bool) or not isinstance(value, int) or value < 1):
+            raise UserError(f"{name} must be an int >= 1, got {value!r}")
+    jobs = [(scene, k) for scene in scenes for k in range(min(pairs_per_sequence, scene.num_frames - 1))]
+    return jobs if limit is None else jobs[:limit]
 
 
-def _timed(method: Method, image1: torch.Tensor, image2: torch.Tensor) -> tuple[torch.Tensor, float]:
-    cuda = image1.device.type == "cuda"
-    if cuda:
-        torch.cuda.synchronize(image1.device)
-    start = time.perf_counter()
-    with torch.no_grad():
-        flow = method(image1, image2)
-    if cuda:
-        torch.cuda.synchronize(image1.device)
-    return flow, time.perf_counter() - start
-
-
-def _failure(method: Method, sequence: str, k: int, error: Exception) -> str:
-    """One line naming the method, the pair and the error, with the innermost line outside torchflow."""
-    package = str(Path(__file__).resolve().parents[1])
-    frames = [f for f in traceback.extract_tb(error.__traceback__) if not f.filename.startswith(package)]
-    where = f" (at {frames[-1].filename}:{frames[-1].lineno})" if frames else ""
-    message = " ".join(str(error).split())  # one line, whatever the exception holds
-    return f"method {method.name!r} failed on {sequence} pair {k}: {type(error).__name__}: {message}{where}"
-
-
-def _say(bar, line: str) -> None:
-    """A line on stderr that does not break a tqdm bar."""
-    if hasattr(bar, "write"):
-        bar.write(line, file=sys.stderr)
-    else:
-        print(line, file=sys.stderr, flush=True)
-
-
-def _check_size(size) -> tuple[int, int]:
-    """(height, width) as two ints >= 8, or a UserError naming `size`."""
-    try:
-        height, width = size
-    except (TypeError, ValueError):
-        raise UserError(f"size must be (height, width) in pixels, got {size!r}") from None
-    if not all(isinstance(n, int) and not isinstance(n, bool) and n >= 8 for n in (height, width)):
-        raise UserError(f"size must be (height, width), two ints >= 8, got {size!r}")
-    return height, width
+def rendered_pairs(jobs, outputs, device):
+    """(scene, k, pair) of each job in order, `render_sequence` once per scene over its frames (each
+    frame rendered once)."""
+    scenes = []
+    for scene, _ in jobs:
+        if not any(scene is s for s in scenes):
+            scenes.append(scene)
+    for scene in scenes:
+        frames = [k for s, k in jobs if s is scene]
+        for k, pair in render_sequence(scene, frames, outputs=outputs, device=device):
+            yield scene, k, pair
 
 
 def evaluate(
     methods,
-    sequences=TABLE3_SEQUENCES,
+    sequences=None,
     *,
+    scenes=None,
     pairs_per_sequence: int = DEFAULT_PAIRS,
     limit: int | None = None,
     size: tuple[int, int] = DEFAULT_SIZE,
@@ -122,110 +164,82 @@ def evaluate(
     radius: int = DEFAULT_BOUNDARY_RADIUS,
     progress: bool = True,
 ) -> list[dict]:
-    """Run `methods` on the first `pairs_per_sequence` pairs of each paper sequence and score them.
+    """Run `methods` on the first `pairs_per_sequence` pairs of each paper sequence (or scene) and score
+    them.
 
     A method that raises on a pair (any `Exception`: an error of its own, a wrong signature, a None or
     a flow of the wrong shape) fails on that pair only: the row gets NaN metrics and the error, the line
     is shown with the progress, and every other (pair, method) still runs.
 
     Args:
-        methods: names (see `torchflow.methods.get_method`) or `Method`s.
-        sequences: paper sequence names (`torchflow.scene.presets.PAPER_SEQUENCES`).
+        methods: names (see `torchflow.methods.get_method`) or `Method`s, at least one.
+        sequences: paper sequence names (`torchflow.scene.presets.PAPER_SEQUENCES`); None:
+            `TABLE3_SEQUENCES`, unless `scenes` is given.
+        scenes: instead of paper sequences, Scenes or scene files (paths; `torchflow.scene.files`), each
+            at its own camera's size.
         pairs_per_sequence: pairs 0 .. n - 1 of each sequence (fewer where a sequence is shorter).
         limit: at most this many pairs in all (None: no limit).
-        size: (height, width) of the rendered frames.
+        size: (H, W) of the rendered paper sequences, each >= `MIN_SIZE`; refused at once where its
+            working memory (`BYTES_PER_PIXEL`) does not fit.
         device: where to render; torch methods run there too.
         radius: occlusion-boundary radius of the metrics, in pixels.
         progress: show a progress bar (tqdm) or progress lines on stderr, and each failure as it happens.
 
     Returns:
-        One dict per (pair, method): "sequence", "speed", "texture", "complex", "pair", "method",
-        "runtime_s", every key of `flow_metrics` (NaN where a region is empty) and "error" ("" when the
-        method ran, else one line naming the method, the pair and the error; its metrics are then NaN).
+        One dict per (pair, method): "sequence", "speed", "texture", "complex" (None for a scene that
+        does not say), "pair", "method", "runtime_s", every key of `flow_metrics` (NaN where a region is
+        empty) and "error" ("" when the method ran, else one line naming the method, the pair and the
+        error; its metrics are then NaN).
 
     Example:
         >>> rows = evaluate(["dis"], ["S1T1"], pairs_per_sequence=1, size=(48, 64))  # doctest: +SKIP
         >>> rows[0]["epe"]  # doctest: +SKIP
     """
-    resolved = [m if isinstance(m, Method) else get_method(m) for m in methods]
-    for method in resolved:
-        missing = method.missing()
-        if missing:
-            raise ImportError(f'method {method.name!r} needs {", ".join(missing)}: pip install -e ".[eval]"')
-    if pairs_per_sequence < 1:
-        raise UserError(f"pairs_per_sequence must be >= 1, got {pairs_per_sequence}")
-    height, width = _check_size(size)
-    scenes = [paper_sequence(name, width=width, height=height) for name in sequences]
-    jobs = [(scene, k) for scene in scenes for k in range(min(pairs_per_sequence, scene.num_frames - 1))]
-    jobs = jobs if limit is None else jobs[:limit]
-    bar = _progress(len(jobs) * len(resolved), progress)
+    resolved = resolve_methods(methods, get_method)
+    jobs = pair_jobs(evaluation_scenes(sequences, scenes, size), pairs_per_sequence, limit)
+    bar = progress_bar(len(jobs) * len(resolved), progress)
     warm: set[str] = set()
     rows = []
     try:
-        for scene in scenes:
-            frames = [k for s, k in jobs if s is scene]
-            pairs = render_sequence(scene, frames, outputs=OUTPUTS, device=device)
-            for k in frames:
-                bar.set_postfix_str(f"{scene.name} pair {k} rendering")
-                _, pair = next(pairs)
-                for method in resolved:
-                    bar.set_postfix_str(f"{scene.name} pair {k} {method.name}")
-                    if method.name not in warm:
-                        warm.add(method.name)
-                        _warm_up(method, pair)
-                    rows.append(_run(method, scene, k, pair, radius))
-                    if progress and rows[-1]["error"]:
-                        _say(bar, rows[-1]["error"])
-                    bar.update(1)
+        for scene, k, pair in rendered_pairs(jobs, OUTPUTS, device):
+            for method in resolved:
+                bar.set_postfix_str(f"{scene.name} pair {k} {method.name}")
+                if method.name not in warm:
+                    warm.add(method.name)
+                    warm_up(method, pair)
+                rows.append(score_flow(method, scene, k, pair, radius)[0])
+                if progress and rows[-1]["error"]:
+                    say(bar, rows[-1]["error"])
+                bar.update(1)
     finally:
         bar.close()
     return rows
 
 
-def _warm_up(method: Method, pair: dict) -> None:
-    """One untimed call on the pair's images shrunk to WARMUP_SIZE; an error is left to the timed call,
-    which reports it naming the pair."""
-    small = [F.interpolate(pair[key][None], size=WARMUP_SIZE, mode="area")[0] for key in ("image1", "image2")]
-    try:
-        _timed(method, *small)
-    except Exception:
-        pass
-
-
-def _run(method: Method, scene, k: int, pair: dict, radius: int) -> dict:
-    """The row of `method` on pair k of `scene` (module docstring of `evaluate`'s rows)."""
+def score_flow(method, scene, k: int, pair: dict, radius: int) -> tuple[dict, tuple]:
+    """`method` on pair k of `scene`: (its row, as `evaluate` returns them; the `call` result (flow,
+    seconds, failure line))."""
     row = {
         "sequence": scene.name,
-        "speed": scene.meta["speed"],
-        "texture": scene.meta["texture"],
-        "complex": scene.meta["complex"],
+        "speed": scene.meta.get("speed"),
+        "texture": scene.meta.get("texture"),
+        "complex": scene.meta.get("complex"),
         "pair": k,
         "method": method.name,
     }
-    try:
-        flow, seconds = _timed(method, pair["image1"], pair["image2"])
-    except Exception as error:
+    result = call(method, scene.name, k, pair["image1"], pair["image2"])
+    flow, seconds, error = result
+    if error:
         nan = dict.fromkeys(FLOW_METRIC_KEYS, math.nan)
-        return {**row, "runtime_s": math.nan, **nan, "error": _failure(method, scene.name, k, error)}
-    truth = (pair["flow"], pair["valid"], pair["object_id"], _moving_ids(scene), pair["mask"])
-    return {**row, "runtime_s": seconds, **flow_metrics(flow, *truth, radius), "error": ""}
-
-
-def _nanmean(values) -> float:
-    finite = [v for v in values if not math.isnan(v)]
-    return sum(finite) / len(finite) if finite else math.nan
-
-
-def _median(values) -> float:
-    """Median of run times: robust to a call slowed by a busy host."""
-    finite = [v for v in values if not math.isnan(v)]
-    return statistics.median(finite) if finite else math.nan
+        return {**row, "runtime_s": math.nan, **nan, "error": error}, result
+    truth = (pair["flow"], pair["valid"], pair["object_id"], moving_ids(scene), pair["mask"])
+    return {**row, "runtime_s": seconds, **flow_metrics(flow, *truth, radius), "error": ""}, result
 
 
 def summarise(rows: list[dict]) -> list[dict]:
     """Per (sequence, method): the mean over the pairs that ran of every metric and of the run time
     (NaN-aware), with "pairs" the number of pairs that ran, "failed_pairs" the number that failed and
-    "texture_contrast" the road texture's RMS contrast."""
+    "texture_contrast" the road texture's RMS contrast (None for a scene without a paper texture)."""
     from torchflow.scene.textures import road_contrasts
 
     contrasts = road_contrasts()
@@ -237,27 +251,12 @@ def summarise(rows: list[dict]) -> list[dict]:
         first = group[0]
         ran = [r for r in group if not r.get("error")]
         entry = {key: first[key] for key in ("sequence", "speed", "texture", "complex")}
-        entry["texture_contrast"] = contrasts[first["texture"] - 1]
+        entry["texture_contrast"] = None if first["texture"] is None else contrasts[first["texture"] - 1]
         entry.update(method=method, pairs=len(ran), failed_pairs=len(group) - len(ran))
         numeric = [key for key in first if key not in entry and key not in ("pair", "error")]
-        entry.update({key: _nanmean([r[key] for r in ran]) for key in numeric})
+        entry.update({key: nanmean([r[key] for r in ran]) for key in numeric})
         summary.append(entry)
     return summary
-
-
-def _format(value) -> str:
-    if isinstance(value, float):
-        return "nan" if math.isnan(value) else f"{value:.6g}"
-    return str(value)
-
-
-def _csv(rows: list[dict]) -> bytes:
-    buffer = io.StringIO()
-    if rows:
-        writer = csv.DictWriter(buffer, fieldnames=list(rows[0]), lineterminator="\n")
-        writer.writeheader()
-        writer.writerows({key: _format(value) for key, value in row.items()} for row in rows)
-    return buffer.getvalue().encode()
 
 
 def table3(summary: list[dict]) -> tuple[list[str], list[dict]]:
@@ -281,7 +280,7 @@ def table3(summary: list[dict]) -> tuple[list[str], list[dict]]:
             complete = entry is not None and entry["failed_pairs"] == 0
             row[f"{sequence}_aae"] = entry["aae"] if complete else math.nan
             row[f"{sequence}_epe"] = entry["epe"] if complete else math.nan
-        row["runtime_s"] = _median([entry["runtime_s"] for entry in entries])
+        row["runtime_s"] = median([entry["runtime_s"] for entry in entries])
         row["failed_pairs"] = sum(entry["failed_pairs"] for entry in entries)
         rows.append(row)
     if set(sequences) & set(TABLE3_SEQUENCES):
@@ -306,15 +305,6 @@ def _pairs_text(rows: list[dict], sequences: list[str]) -> str:
     else:
         listing = "; ".join(f"{s} {listed(ks)}" for s, ks in pairs.items())
     return f"{listing} (pair k: frames k and k + 1, counted from 0)"
-
-
-def _machine() -> str:
-    """The CPU model, logical CPUs and torch version, for the run-time note."""
-    model = platform.processor() or platform.machine()
-    with contextlib.suppress(OSError, StopIteration):
-        lines = Path("/proc/cpuinfo").read_text().splitlines()
-        model = next(line.split(":", 1)[1].strip() for line in lines if line.startswith("model name"))
-    return f"{model}, {os.cpu_count()} logical CPUs, torch {torch.__version__}"
 
 
 def table3_markdown(rows: list[dict], size: tuple[int, int]) -> str:
@@ -348,7 +338,7 @@ def table3_markdown(rows: list[dict], size: tuple[int, int]) -> str:
     lines += [
         "",
         "Run time (torchflow rows only): the median over the sequences of the mean wall-clock time of one "
-        f"call per pair, after one warm-up call, on {_machine()}, {datetime.date.today().isoformat()}.",
+        f"call per pair, after one warm-up call, on {machine()}, {datetime.date.today().isoformat()}.",
         "",
     ]
     failures = [row["error"] for row in rows if row.get("error")]
@@ -358,7 +348,8 @@ def table3_markdown(rows: list[dict], size: tuple[int, int]) -> str:
 
 
 def _plots(summary: list[dict], out: Path) -> list[str]:
-    """error_vs_speed.png, error_vs_texture.png, error_vs_runtime.png (EPE and AAE); [] without matplotlib."""
+    """error_vs_speed.png, error_vs_texture.png (of the paper's sequences), error_vs_runtime.png (EPE and
+    AAE); [] without matplotlib."""
     try:
         import matplotlib
 
@@ -372,18 +363,20 @@ def _plots(summary: list[dict], out: Path) -> list[str]:
         ("error_vs_speed.png", "speed", "speed (S1-S4: 1-4 × 0.075 m per frame)"),
         ("error_vs_texture.png", "texture_contrast", "road texture RMS contrast (T1-T4)"),
     ):
+        if all(e[key] is None for e in summary):  # scenes that are not the paper's have no speed, texture
+            continue
         figure, axes = plt.subplots(1, 2, figsize=(10, 4), constrained_layout=True)
         for axis, metric, unit in zip(axes, ("epe", "aae"), ("EPE (px)", "AAE (degrees)"), strict=True):
             for i, method in enumerate(methods):
                 for complex_, style, marker in ((False, "-", "o"), (True, "--", "s")):
                     points: dict[float, list[float]] = {}
                     for e in summary:
-                        if e["method"] == method and e["complex"] == complex_:
+                        if e["method"] == method and e["complex"] == complex_ and e[key] is not None:
                             points.setdefault(e[key], []).append(e[metric])
                     if points:
                         xs = sorted(points)
                         axis.plot(
-                            xs, [_nanmean(points[x]) for x in xs], style, marker=marker, color=f"C{i}",
+                            xs, [nanmean(points[x]) for x in xs], style, marker=marker, color=f"C{i}",
                             label=f"{method} ({'complex' if complex_ else 'plain'})",
                         )  # fmt: skip
             if key == "speed":
@@ -400,8 +393,8 @@ def _plots(summary: list[dict], out: Path) -> list[str]:
         for i, method in enumerate(methods):
             entries = [e for e in summary if e["method"] == method]
             runtime, error = (
-                _median([e["runtime_s"] for e in entries]),
-                _nanmean([e[metric] for e in entries]),
+                median([e["runtime_s"] for e in entries]),
+                nanmean([e[metric] for e in entries]),
             )
             axis.scatter([runtime], [error], color=f"C{i}", label=method)
             axis.annotate(
@@ -424,7 +417,7 @@ def write_report(rows: list[dict], out, *, size: tuple[int, int] = DEFAULT_SIZE)
     out.mkdir(parents=True, exist_ok=True)
     summary = summarise(rows)
     write_bytes_atomic(out / "table3.md", table3_markdown(rows, size).encode())
-    write_bytes_atomic(out / "table3.csv", _csv(table3(summary)[1]))
-    write_bytes_atomic(out / "grid.csv", _csv(summary))
-    write_bytes_atomic(out / "pairs.csv", _csv(rows))
+    write_bytes_atomic(out / "table3.csv", csv_bytes(table3(summary)[1]))
+    write_bytes_atomic(out / "grid.csv", csv_bytes(summary))
+    write_bytes_atomic(out / "pairs.csv", csv_bytes(rows))
     return ["table3.md", "table3.csv", "grid.csv", "pairs.csv"] + _plots(summary, out)

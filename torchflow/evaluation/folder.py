@@ -4,7 +4,7 @@
 Every flow method runs on each pair's images and is scored with `flow_metrics` over the pair's "valid"
 pixels ("mask" gives the occlusion-boundary region where the folder stores it; no region is moving or
 static, since a folder does not say which objects move). Stereo methods are scored as in
-`torchflow.evaluation.stereo` on the pairs that hold the stereo truth (`stereo.STEREO_TRUTH`: right
+`torchflow.evaluation.evaluate_stereo` on the pairs that hold the stereo truth (`STEREO_TRUTH`: right
 images and disparity at t and t + 1); a folder without it is evaluated for flow only.
 """
 
@@ -14,22 +14,26 @@ import math
 from pathlib import Path
 
 from torchflow.errors import UserError
-from torchflow.evaluation import stereo as stereo_evaluation
-from torchflow.evaluation.evaluate import (
-    _csv,
-    _failure,
-    _median,
-    _nanmean,
-    _progress,
-    _say,
-    _timed,
-    _warm_up,
+from torchflow.evaluation.common import (
+    call,
+    csv_bytes,
+    median,
+    nanmean,
+    progress_bar,
+    resolve_methods,
+    say,
+    warm_up,
 )
+from torchflow.evaluation.evaluate_stereo import has_stereo_truth
 from torchflow.evaluation.metrics import DEFAULT_BOUNDARY_RADIUS, FLOW_METRIC_KEYS, flow_metrics
 from torchflow.io.atomic import write_bytes_atomic
 from torchflow.methods import get_method
 
+__all__ = ["SUMMARY_KEYS", "evaluate_folder", "folder_markdown", "folder_stereo_pairs", "summarise_folder",
+           "write_folder_report"]  # fmt: skip
+
 SUMMARY_KEYS = ("epe", "aae", "fl_all", "epe_occlusion_boundary")
+"""The per-method means of a folder's table."""
 
 
 def _dataset(data):
@@ -66,10 +70,10 @@ def evaluate_folder(
     Example:
         >>> rows = evaluate_folder(["dis"], "out/paper", limit=2)  # doctest: +SKIP
     """
-    resolved = stereo_evaluation.resolve_methods(methods, get_method, "method")
+    resolved = resolve_methods(methods, get_method)
     dataset = _dataset(data)
     count = len(dataset) if limit is None else min(limit, len(dataset))
-    meter = _progress(count * len(resolved), progress)
+    meter = progress_bar(count * len(resolved), progress)
     warm: set[str] = set()
     rows = []
     try:
@@ -80,16 +84,14 @@ def evaluate_folder(
                 meter.set_postfix_str(f"{sequence} pair {frame} {method.name}")
                 if method.name not in warm:
                     warm.add(method.name)
-                    _warm_up(method, item)
+                    warm_up(method, item)
                 row = {"sequence": sequence, "pair": frame, "method": method.name}
-                try:
-                    flow, seconds = _timed(method, item["image1"], item["image2"])
-                except Exception as error:
-                    line = _failure(method, sequence, frame, error)
+                flow, seconds, line = call(method, sequence, frame, item["image1"], item["image2"])
+                if line:
                     rows.append({**row, "runtime_s": math.nan, **dict.fromkeys(FLOW_METRIC_KEYS, math.nan),
                                  "error": line})  # fmt: skip
                     if progress:
-                        _say(meter, line)
+                        say(meter, line)
                 else:
                     metrics = flow_metrics(
                         flow, item["flow"], item["valid"], mask=item.get("mask"), radius=radius
@@ -109,7 +111,7 @@ def _on(item: dict, device) -> dict:
 
 
 def folder_stereo_pairs(data, *, limit: int | None = None, device=None):
-    """(sequence, frame, truth) for the pairs of `data` that hold `stereo.STEREO_TRUTH`, the flow NaN where
+    """(sequence, frame, truth) for the pairs of `data` that hold `STEREO_TRUTH`, the flow NaN where
     it is not valid and the disparities NaN where they are not > 0 (a folder stores 0 there, as KITTI's
     disparity PNGs do); [] when the folder has no stereo truth."""
     dataset = _dataset(data)
@@ -117,7 +119,7 @@ def folder_stereo_pairs(data, *, limit: int | None = None, device=None):
     pairs = []
     for index in range(count):
         item = _on(dataset[index], device)
-        if stereo_evaluation.has_stereo_truth(item):
+        if has_stereo_truth(item):
             truth = {**item, "flow": item["flow"].masked_fill(~item["valid"].bool(), math.nan)}
             for key in ("disparity", "disparity_next"):  # KITTI's PNGs store 0 where there is none
                 truth[key] = item[key].masked_fill(~(item[key] > 0), math.nan)
@@ -135,8 +137,8 @@ def summarise_folder(rows: list[dict]) -> list[dict]:
     for method, group in groups.items():
         ran = [r for r in group if not r["error"]]
         entry = {"method": method, "pairs": len(ran), "failed_pairs": len(group) - len(ran)}
-        entry.update({key: _nanmean([r[key] for r in ran]) for key in SUMMARY_KEYS})
-        entry["runtime_s"] = _median([r["runtime_s"] for r in ran])
+        entry.update({key: nanmean([r[key] for r in ran]) for key in SUMMARY_KEYS})
+        entry["runtime_s"] = median([r["runtime_s"] for r in ran])
         summary.append(entry)
     return summary
 
@@ -176,6 +178,6 @@ def write_folder_report(rows: list[dict], out, root: str) -> list[str]:
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     write_bytes_atomic(out / "folder.md", folder_markdown(rows, root).encode())
-    write_bytes_atomic(out / "folder.csv", _csv(summarise_folder(rows)))
-    write_bytes_atomic(out / "folder_pairs.csv", _csv(rows))
+    write_bytes_atomic(out / "folder.csv", csv_bytes(summarise_folder(rows)))
+    write_bytes_atomic(out / "folder_pairs.csv", csv_bytes(rows))
     return ["folder.md", "folder.csv", "folder_pairs.csv"]

@@ -12,6 +12,8 @@ from kornia.geometry.transform import remap
 
 from torchflow.errors import UserError
 
+__all__ = ["backward_warp", "nrmse"]
+
 
 def backward_warp(image2: torch.Tensor, flow: torch.Tensor, valid: torch.Tensor | None = None):
     """Warp frame t + 1 onto frame t with forward flow.

@@ -22,6 +22,7 @@ from pathlib import Path
 
 import torch
 
+from torchflow.arguments import DEFAULT_SUPERSAMPLE, PAPER_SIZE
 from torchflow.evaluation.validate import backward_warp, nrmse
 from torchflow.io.atomic import write_bytes_atomic
 from torchflow.scene import primitives, transforms
@@ -31,17 +32,31 @@ from torchflow.scene.textures import default_textures
 from torchflow.scene.trajectory import Keyframes
 from torchflow.truth import render_pair
 
-SIZES = {"320x240": (240, 320), "640x480": (480, 640), "1280x960": (960, 1280)}
+__all__ = ["COLUMNS", "DEFAULT_SETTING", "SIZES", "accuracy_report", "pareto_front"]
+
+SIZES = {
+    f"{w}x{h}": (h, w) for h, w in ((PAPER_SIZE[0] // 2, PAPER_SIZE[1] // 2), PAPER_SIZE,
+                                    (PAPER_SIZE[0] * 2, PAPER_SIZE[1] * 2))
+}  # fmt: skip
+"""The sizes of the resolution settings, half, once and twice the paper's: --size text -> (H, W)."""
+DEFAULT_SETTING = {
+    "dtype": "float32",
+    "supersample": DEFAULT_SUPERSAMPLE,
+    "size": f"{PAPER_SIZE[1]}x{PAPER_SIZE[0]}",
+    "tolerance": 1e-3,
+}
+"""The default setting, which each other setting changes in one respect."""
 
 
 def _settings(quick: bool) -> list[dict]:
-    base = {"dtype": "float32", "supersample": 2, "size": "640x480", "tolerance": 1e-3}
+    base = DEFAULT_SETTING
     rows = [dict(base, group="default")]
     rows.append(dict(base, dtype="float64", group="precision"))
     for k in (1, 4):
         rows.append(dict(base, supersample=k, group="supersampling"))
-    for size in ("320x240", "1280x960"):
-        if quick and size == "1280x960":
+    smallest, _, largest = SIZES
+    for size in (smallest, largest):
+        if quick and size == largest:
             continue
         rows.append(dict(base, size=size, group="resolution"))
     for tolerance in (1e-4, 1e-2):
@@ -204,7 +219,7 @@ def pareto_front(points: list[tuple[float, float]], rel: float = 0.01) -> list[i
 
 def _short(row: dict) -> str:
     if row["group"] == "default":
-        return "default (float32, k=2, 640x480)"
+        return f"default ({row['dtype']}, k={row['supersample']}, {row['size']})"
     if row["group"] == "precision":
         return row["dtype"]
     if row["group"] == "supersampling":

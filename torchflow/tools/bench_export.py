@@ -26,9 +26,12 @@ from pathlib import Path
 
 import torch
 
+from torchflow.arguments import PAPER_SIZE
 from torchflow.data import export as export_module
 from torchflow.scene.presets import paper_sequence
 from torchflow.truth import render_pair, render_sequence
+
+__all__ = ["CASES", "PAIR_OUTPUTS", "bench_export", "export_case"]
 
 CASES = ("S4T1", "complex-S4T4")
 PAIR_OUTPUTS = ("flow", "mask", "valid", "depth", "object_id", "image1", "image2")
@@ -117,7 +120,7 @@ def bench_export(
     supersample: int,
     repeats: int,
     device: str,
-    size: tuple[int, int] = (480, 640),
+    size: tuple[int, int] = PAPER_SIZE,
 ) -> list[dict]:
     """Time each case (module docstring) and print two lines each plus one JSON line."""
     results = []

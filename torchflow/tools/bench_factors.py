@@ -22,6 +22,7 @@ import time
 
 import torch
 
+from torchflow.arguments import DEFAULT_SUPERSAMPLE, PAPER_SIZE
 from torchflow.render.formation import factor_images
 from torchflow.render.motion_blur import DEFAULT_SHUTTER, blur_samples, shutter_displacement
 from torchflow.render.shadows import sun_shadow_map
@@ -31,6 +32,8 @@ from torchflow.scene.lighting import Lighting
 from torchflow.scene.presets import paper_sequence
 from torchflow.truth import render_pair
 from torchflow.view import FrameView
+
+__all__ = ["CASES", "FACTORS", "OUTPUTS", "bench_factors", "with_factor"]
 
 CASES = ("S1T1", "S4T4", "complex-S4T4")
 OUTPUTS = ("flow", "mask", "valid", "image1", "image2")
@@ -54,7 +57,12 @@ def with_factor(scene, changes: dict):
 
 
 def bench_factors(
-    cases, factors, repeats: int, device: str, size: tuple[int, int] = (480, 640), supersample: int = 2
+    cases,
+    factors,
+    repeats: int,
+    device: str,
+    size: tuple[int, int] = PAPER_SIZE,
+    supersample: int = DEFAULT_SUPERSAMPLE,
 ) -> list[dict]:
     """ms per pair plain and with each factor of `factors` (names of `FACTORS`) on each paper sequence
     of `cases` at `size` (H, W); one row a sequence and factor."""

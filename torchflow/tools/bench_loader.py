@@ -22,8 +22,11 @@ import time
 
 import torch
 
+from torchflow.arguments import PAPER_SIZE
 from torchflow.render.image import DEFAULT_SUPERSAMPLE_MODE
-from torchflow.tools.bench import _peak_rss_mb, _refined_share
+from torchflow.tools.bench_timing import peak_rss_mb, refined_share
+
+__all__ = ["CLIP", "bench_dataset"]
 
 CLIP = 5  # frames of a sample in the clip mode (video flow methods train on 3-5)
 
@@ -42,7 +45,7 @@ class _Measured(torch.utils.data.Dataset):
         start = time.thread_time()
         sample = self.dataset[index]
         sample["render_ms"] = (time.thread_time() - start) * 1e3
-        sample["peak_rss_mb"] = _peak_rss_mb()
+        sample["peak_rss_mb"] = peak_rss_mb()
         return sample
 
 
@@ -103,7 +106,7 @@ def bench_dataset(
     batches: int,
     batch_size: int,
     workers: int,
-    size=(480, 640),
+    size=PAPER_SIZE,
     clip: int = CLIP,
 ) -> dict:
     """Pairs per second and peak resident memory per worker of SyntheticDrivingDataset in a DataLoader,
@@ -193,7 +196,7 @@ def _refined(dataset, pairs: int, supersample: int) -> float | None:
     shares = []
     for index in _shuffled(dataset, pairs):
         scene, frame, _ = dataset.pair_scene(index)
-        shares.append(_refined_share(scene, (frame,), supersample, DEFAULT_SUPERSAMPLE_MODE, "cpu"))
+        shares.append(refined_share(scene, (frame,), supersample, DEFAULT_SUPERSAMPLE_MODE, "cpu"))
     return statistics.mean(shares)
 
 

@@ -1,7 +1,8 @@
 """The `torchflow` command: demo, bench, info, validate, evaluate, export.
 
 Exit status: 0 when the job is done; 1 when it fails (the traceback is printed); 2 for a mistake in what
-was asked (one line `torchflow COMMAND: error: ...` on stderr, raised as `torchflow.errors.UserError`);
+was asked (one line `torchflow COMMAND: error: ...` on stderr, raised as `torchflow.errors.UserError`,
+with the flag in front where the library's message names the argument the flag sets: `flag_message`);
 130 when interrupted (Ctrl-C). docs/cli.md describes every command.
 """
 
@@ -15,19 +16,25 @@ import torch
 from torchflow.errors import UserError
 from torchflow.tools.cli_args import (
     HelpFormatter,
-    _add_device,
-    _add_size,
-    _check_counts,
-    _command,
+    add_device,
+    add_size,
+    check_counts,
     check_out,
+    command,
+    flag_message,
     parse_device,
     parse_size,
 )
-from torchflow.tools.cli_bench import _add_bench
-from torchflow.tools.cli_jobs import _add_evaluate, _add_export, _add_validate
+from torchflow.tools.cli_bench import add_bench
+from torchflow.tools.cli_evaluate import add_evaluate
+from torchflow.tools.cli_export import add_export
+from torchflow.tools.cli_validate import add_validate
+
+__all__ = ["add_demo", "add_info", "build_parser", "check_arguments", "cmd_demo", "cmd_info", "main"]
 
 
 def cmd_demo(args) -> int:
+    """`torchflow demo`: `torchflow.tools.demo.write_demo`."""
     from torchflow.tools.demo import write_demo
 
     write_demo(args.out, size=args.size, device=args.device)
@@ -35,6 +42,7 @@ def cmd_demo(args) -> int:
 
 
 def cmd_info(args) -> int:
+    """`torchflow info`: the versions, CUDA, torch threads and the optional extras found."""
     import importlib.util
 
     import torchflow
@@ -46,22 +54,32 @@ def cmd_info(args) -> int:
     return 0
 
 
-def _add_demo(sub) -> None:
-    demo = _command(
+def add_demo(sub) -> None:
+    """The `demo` subcommand."""
+    from torchflow.tools.demo import DEMO_FILES
+
+    demo = command(
         sub, "demo",
-        "render the demo driving view (depth, object ids) and complex-S4T4 pair 0 (frames, flow, NRMSE)",
+        "render the demo street (depth, materials) and complex-S4T4 pair 0 (frames, flow, mask, NRMSE) with "
+        "its frame 0 seen by a stereo rig (right image, disparity, classes)",
         cmd_demo,
     )  # fmt: skip
-    demo.add_argument("--out", default="out/demo", metavar="DIR", help="output folder (created)")
-    _add_size(demo)
-    _add_device(demo)
+    demo.add_argument(
+        "--out", default="out/demo", metavar="DIR",
+        help=f"output folder (created) for {', '.join(DEMO_FILES)} (docs/cli.md gives their units and "
+        "colours)",
+    )  # fmt: skip
+    add_size(demo)
+    add_device(demo)
 
 
-def _add_info(sub) -> None:
-    _command(sub, "info", "print the version, CUDA availability, torch threads and optional extras", cmd_info)
+def add_info(sub) -> None:
+    """The `info` subcommand."""
+    command(sub, "info", "print the version, CUDA availability, torch threads and optional extras", cmd_info)
 
 
 def build_parser() -> argparse.ArgumentParser:
+    """The parser of every command and flag."""
     parser = argparse.ArgumentParser(
         prog="torchflow",
         description="Synthetic driving sequences with exact ground-truth optical flow.",
@@ -70,30 +88,32 @@ def build_parser() -> argparse.ArgumentParser:
         formatter_class=HelpFormatter,
     )
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
-    for add in (_add_demo, _add_bench, _add_info, _add_validate, _add_evaluate, _add_export):
+    for add in (add_demo, add_bench, add_info, add_validate, add_evaluate, add_export):
         add(sub)
     return parser
 
 
-def _check_arguments(args) -> None:
-    """Turn --size, --device and --out into what the commands take, or raise a UserError naming the flag."""
+def check_arguments(args) -> None:
+    """Turn --size, --device and --out into what the commands take, or raise a UserError (the text's own
+    naming the flag, the library rules' naming the argument)."""
     if hasattr(args, "size"):
         args.size = parse_size(args.size)
     if hasattr(args, "device"):
         args.device = parse_device(args.device)
     if getattr(args, "out", None) is not None:
         args.out = check_out(args.out)
-    _check_counts(args)
+    check_counts(args)
 
 
 def main(argv: list[str] | None = None) -> int:
     """Run the command line `argv` (default sys.argv[1:]); returns the exit status (module docstring)."""
     args = build_parser().parse_args(argv)
     try:
-        _check_arguments(args)
+        check_arguments(args)
         return args.func(args)
     except UserError as error:
-        print(f"{args.prog}: error: {' '.join(str(error).splitlines())}", file=sys.stderr)
+        message = flag_message(" ".join(str(error).splitlines()), args.flags.mapping())
+        print(f"{args.prog}: error: {message}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print(f"{args.prog}: interrupted", file=sys.stderr)

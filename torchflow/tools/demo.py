@@ -10,6 +10,21 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from torchflow.arguments import PAPER_SIZE, check_size
+
+__all__ = ["BYTES_PER_PIXEL", "DEMO_FILES", "DEPTH_CM_MAX", "MASK_COLOURS", "disparity_colours", "write_demo"]
+
+BYTES_PER_PIXEL = 256
+"""Working memory of the demo per pixel: its peak RSS grows by ~215 bytes a pixel from 320x240 to
+1280x960 (one thread, 2026-12-25) over ~360 MB for the textures; a size past the memory available is
+refused before anything is rendered."""
+DEMO_FILES = (
+    "depth.png", "depth_cm.png", "material.png", "material_raw.png",
+    "image1.png", "image2.png", "warped.png", "flow_color.png", "mask.png", "flow_legend.png",
+    "image_right1.png", "disparity.png", "class.png",
+)  # fmt: skip
+"""The files `write_demo` writes, in order (docs/cli.md describes each)."""
+
 
 def _colourise_ids(ids: np.ndarray) -> np.ndarray:
     """(H, W) int ids -> (H, W, 3) uint8, a fixed pseudo-random colour per id, black for -1."""
@@ -36,7 +51,7 @@ def _depth_cm(depth: np.ndarray) -> np.ndarray:
     return np.where(cm > DEPTH_CM_MAX, 65535, cm).astype(np.uint16)
 
 
-def write_demo(out: Path, size: tuple[int, int] = (480, 640), device: str = "cpu") -> None:
+def write_demo(out: Path, size: tuple[int, int] = PAPER_SIZE, device: str = "cpu") -> None:
     """Write the demo folder `out` (created if needed) and print one line per part with its timing.
 
     `size` is (H, W). The folder gets depth.png (inverse depth, near bright), depth_cm.png (uint16 camera
@@ -44,9 +59,13 @@ def write_demo(out: Path, size: tuple[int, int] = (480, 640), device: str = "cpu
     material per pixel, colour-coded and as uint16 material id + 1, 0 on sky) of the demo street, then
     image1.png, image2.png, warped.png, flow_color.png, mask.png and flow_legend.png of complex-S4T4's
     first pair, and image_right1.png, disparity.png and class.png of its first frame seen by a stereo rig
-    of KITTI's 0.54 m baseline (image1.png is the left camera's image).
+    of KITTI's 0.54 m baseline (image1.png is the left camera's image): `DEMO_FILES`.
+
+    Raises:
+        UserError: a bad size, or one whose working memory (`BYTES_PER_PIXEL`) does not fit in the
+            memory available, before anything is rendered or written.
     """
-    height, width = size
+    height, width = check_size(size, bytes_per_pixel=BYTES_PER_PIXEL)
     from torchflow.io.png import write_png
     from torchflow.scene.demo import demo_scene
     from torchflow.view import FrameView

@@ -22,6 +22,23 @@ import torch.nn.functional as F
 from torchflow.errors import UserError
 from torchflow.truth.flow import MASK_LEAVES, MASK_OCCLUDED
 
+__all__ = [
+    "DEFAULT_BOUNDARY_RADIUS",
+    "FLOW_METRIC_KEYS",
+    "FL_ABSOLUTE_PX",
+    "FL_RELATIVE",
+    "METRICS",
+    "REGIONS",
+    "aae",
+    "angular_error_map",
+    "endpoint_error_map",
+    "epe",
+    "fl_all",
+    "flow_metrics",
+    "occlusion_boundary",
+    "region_masks",
+]
+
 FL_ABSOLUTE_PX = 3.0
 FL_RELATIVE = 0.05
 DEFAULT_BOUNDARY_RADIUS = 3

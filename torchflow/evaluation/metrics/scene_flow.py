@@ -29,6 +29,22 @@ import torch
 from torchflow.errors import UserError
 from torchflow.evaluation.metrics.flow import FL_ABSOLUTE_PX, FL_RELATIVE, endpoint_error_map
 
+__all__ = [
+    "SCENE_FLOW_METRICS",
+    "SCENE_FLOW_METRIC_KEYS",
+    "SELECTIONS",
+    "d1",
+    "d2",
+    "disparity_error_map",
+    "disparity_outliers",
+    "fl",
+    "flow_outliers",
+    "scene_flow_masks",
+    "scene_flow_metrics",
+    "sf",
+    "warp_disparity",
+]
+
 SCENE_FLOW_METRICS = ("d1", "d2", "fl", "sf")
 SELECTIONS = ("all", "noc")
 SCENE_FLOW_METRIC_KEYS = tuple(f"{m}_{s}" for m in SCENE_FLOW_METRICS for s in SELECTIONS)

@@ -19,23 +19,28 @@ from __future__ import annotations
 import math
 from pathlib import Path
 
-import torch
-
 from torchflow.errors import UserError
+from torchflow.evaluation.common import (
+    call,
+    csv_bytes,
+    median,
+    nanmean,
+    progress_bar,
+    resolve_methods,
+    say,
+    warm_up,
+)
 from torchflow.evaluation.evaluate import (
     DEFAULT_PAIRS,
     DEFAULT_SIZE,
-    TABLE3_SEQUENCES,
-    _check_size,
-    _csv,
-    _failure,
-    _median,
-    _nanmean,
-    _progress,
-    _say,
-    _timed,
+    evaluation_scenes,
+    pair_jobs,
+    rendered_pairs,
+    score_flow,
 )
+from torchflow.evaluation.evaluate import OUTPUTS as FLOW_OUTPUTS
 from torchflow.evaluation.metrics import (
+    DEFAULT_BOUNDARY_RADIUS,
     SCENE_FLOW_METRIC_KEYS,
     SCENE_FLOW_METRICS,
     SELECTIONS,
@@ -45,26 +50,29 @@ from torchflow.evaluation.metrics import (
     warp_disparity,
 )
 from torchflow.io.atomic import write_bytes_atomic
-from torchflow.methods import Method, StereoMethod, get_method, get_stereo_method
-from torchflow.scene.presets import KITTI_BASELINE, paper_sequence
-from torchflow.truth import render_sequence
+from torchflow.methods import get_method, get_stereo_method
+from torchflow.scene.presets import KITTI_BASELINE
+from torchflow.truth import render_pair
+
+__all__ = [
+    "DEFAULT_BASELINE",
+    "OUTPUTS",
+    "STEREO_TRUTH",
+    "evaluate_flow_and_stereo",
+    "evaluate_stereo",
+    "has_stereo_truth",
+    "score_stereo_pairs",
+    "stereo_markdown",
+    "summarise_stereo",
+    "write_stereo_report",
+]
 
 DEFAULT_BASELINE = KITTI_BASELINE
 STEREO_TRUTH = ("image1", "image2", "image_right1", "image_right2", "disparity", "disparity_next",
                 "disparity_valid", "flow", "valid")  # fmt: skip
 """The entries of a pair that stereo scoring needs (render_pair's names)."""
-OUTPUTS = (*STEREO_TRUTH, "mask")
-
-
-def resolve_methods(names, lookup, kind: str) -> list:
-    """`names` as methods (`lookup` of each name; methods as they are), or a UserError naming one whose
-    modules are missing."""
-    resolved = [n if isinstance(n, Method | StereoMethod) else lookup(n) for n in names]
-    for method in resolved:
-        missing = method.missing()
-        if missing:
-            raise UserError(f'{kind} {method.name!r} needs {", ".join(missing)}: pip install -e ".[eval]"')
-    return resolved
+OUTPUTS = tuple(dict.fromkeys((*STEREO_TRUTH, *FLOW_OUTPUTS)))
+"""The outputs of a rendered stereo pair: the stereo truth and what a flow method is scored with."""
 
 
 def has_stereo_truth(pair: dict) -> bool:
@@ -72,11 +80,81 @@ def has_stereo_truth(pair: dict) -> bool:
     return all(key in pair for key in STEREO_TRUTH)
 
 
+def _check_baseline(baseline) -> float:
+    if isinstance(baseline, bool) or not isinstance(baseline, int | float) or not 0 < baseline < math.inf:
+        raise UserError(f"baseline must be a number of metres > 0, got {baseline!r}")
+    return float(baseline)
+
+
+def evaluate_flow_and_stereo(
+    flow_methods,
+    stereo_methods,
+    sequences=None,
+    *,
+    scenes=None,
+    baseline: float = DEFAULT_BASELINE,
+    pairs_per_sequence: int = DEFAULT_PAIRS,
+    limit: int | None = None,
+    size: tuple[int, int] = DEFAULT_SIZE,
+    device=None,
+    radius: int = DEFAULT_BOUNDARY_RADIUS,
+    progress: bool = True,
+) -> tuple[list[dict], list[dict]]:
+    """Flow methods scored as `torchflow.evaluation.evaluate.evaluate` scores them, and every (stereo
+    method, flow method) as `score_stereo_pairs` does, from one render of each pair of stereo versions
+    of the sequences (their left camera is the mono camera: the same images and ground truth) and one
+    call of each flow method a pair.
+
+    Args:
+        flow_methods: names or `Method`s (at least one).
+        stereo_methods: names (`torchflow.methods.get_stereo_method`) or `StereoMethod`s (at least one).
+        sequences, scenes, pairs_per_sequence, limit, size, device, radius, progress: as `evaluate`.
+        baseline: the stereo rig's baseline in metres (> 0; default KITTI's 0.54); a scene with a stereo
+            rig of its own keeps its baseline.
+
+    Returns:
+        (flow rows, as `evaluate` returns them; stereo rows, as `score_stereo_pairs` returns them).
+
+    Example:
+        >>> flow_rows, stereo_rows = evaluate_flow_and_stereo(["dis"], ["sgbm"], ["S1T1"],
+        ...                                                   size=(48, 64))  # doctest: +SKIP
+    """
+    flow = resolve_methods(flow_methods, get_method)
+    stereo = resolve_methods(stereo_methods, get_stereo_method, "stereo_methods", "stereo method")
+    scenes = evaluation_scenes(sequences, scenes, size, baseline=_check_baseline(baseline))
+    jobs = pair_jobs(scenes, pairs_per_sequence, limit)
+    bar = progress_bar(len(jobs) * (len(flow) + len(stereo)), progress)
+    warm: set[str] = set()
+    flow_rows, stereo_rows = [], []
+    try:
+        for scene, k, pair in rendered_pairs(jobs, OUTPUTS, device):
+            flows = {}
+            for method in flow:
+                bar.set_postfix_str(f"{scene.name} pair {k} {method.name}")
+                if method.name not in warm:
+                    warm.add(method.name)
+                    warm_up(method, pair)
+                row, flows[method.name] = score_flow(method, scene, k, pair, radius)
+                flow_rows.append(row)
+                if progress and row["error"]:
+                    say(bar, row["error"])
+                bar.update(1)
+            # without a mask render_pair keeps the flow of points hidden at t + 1 (KITTI's flow_occ):
+            # ground truth alone, no images and no second raster
+            unmasked = render_pair(scene, k, outputs=("flow",), device=device)["flow"]
+            truth = {**pair, "flow_all": unmasked}
+            stereo_rows += _score_pair(scene.name, k, truth, stereo, flow, flows, bar, progress)
+    finally:
+        bar.close()
+    return flow_rows, stereo_rows
+
+
 def evaluate_stereo(
     stereo_methods,
     flow_methods=(),
-    sequences=TABLE3_SEQUENCES,
+    sequences=None,
     *,
+    scenes=None,
     baseline: float = DEFAULT_BASELINE,
     pairs_per_sequence: int = DEFAULT_PAIRS,
     limit: int | None = None,
@@ -84,12 +162,13 @@ def evaluate_stereo(
     device=None,
     progress: bool = True,
 ) -> list[dict]:
-    """Score every (stereo method, flow method) on the first pairs of stereo versions of paper sequences.
+    """Score every (stereo method, flow method) on the first pairs of stereo versions of paper sequences
+    (or of `scenes`).
 
     Args:
         stereo_methods: names (`torchflow.methods.get_stereo_method`) or `StereoMethod`s.
         flow_methods: names or `Method`s; empty: D1 only.
-        sequences: paper sequence names.
+        sequences, scenes: as `torchflow.evaluation.evaluate.evaluate` (default `TABLE3_SEQUENCES`).
         baseline: the stereo rig's baseline in metres (> 0; default KITTI's 0.54).
         pairs_per_sequence, limit, size, device, progress: as `torchflow.evaluation.evaluate.evaluate`.
 
@@ -100,29 +179,16 @@ def evaluate_stereo(
         >>> rows = evaluate_stereo(["sgbm"], ["dis"], ["S1T1"], size=(48, 64))  # doctest: +SKIP
         >>> rows[0]["sf_all"]  # doctest: +SKIP
     """
-    stereo, flow = (
-        resolve_methods(stereo_methods, get_stereo_method, "stereo method"),
-        resolve_methods(flow_methods, get_method, "method"),
-    )
-    if isinstance(baseline, bool) or not isinstance(baseline, int | float) or not baseline > 0:
-        raise UserError(f"baseline must be a number of metres > 0, got {baseline!r}")
-    if pairs_per_sequence < 1:
-        raise UserError(f"pairs_per_sequence must be >= 1, got {pairs_per_sequence}")
-    height, width = _check_size(size)
-    scenes = [
-        paper_sequence(name, width=width, height=height, baseline=float(baseline)) for name in sequences
-    ]
-    jobs = [(scene, k) for scene in scenes for k in range(min(pairs_per_sequence, scene.num_frames - 1))]
-    jobs = jobs if limit is None else jobs[:limit]
+    stereo = resolve_methods(stereo_methods, get_stereo_method, "stereo_methods", "stereo method")
+    flow = resolve_methods(flow_methods, get_method, "flow_methods") if len(flow_methods) else []
+    scenes = evaluation_scenes(sequences, scenes, size, baseline=_check_baseline(baseline))
+    jobs = pair_jobs(scenes, pairs_per_sequence, limit)
 
     def pairs():
-        for scene in scenes:
-            frames = [k for s, k in jobs if s is scene]
-            with_mask = render_sequence(scene, frames, outputs=OUTPUTS, device=device)
+        for scene, k, pair in rendered_pairs(jobs, STEREO_TRUTH + ("mask",), device):
             # without a mask render_pair keeps the flow of points hidden at t + 1: KITTI's flow_occ
-            without_mask = render_sequence(scene, frames, outputs=("flow",), device=device)
-            for (k, pair), (_, unmasked) in zip(with_mask, without_mask, strict=True):
-                yield scene.name, k, {**pair, "flow_all": unmasked["flow"]}
+            unmasked = render_pair(scene, k, outputs=("flow",), device=device)["flow"]
+            yield scene.name, k, {**pair, "flow_all": unmasked}
 
     return score_stereo_pairs(pairs(), stereo, flow, total=len(jobs), progress=progress)
 
@@ -137,41 +203,40 @@ def score_stereo_pairs(pairs, stereo_methods, flow_methods=(), *, total=None, pr
         t + 1), "flow_runtime_s", every key of `SCENE_FLOW_METRIC_KEYS` (percent; NaN where not computed)
         and "error" ("" when both methods ran, else the lines naming what failed).
     """
-    stereo = resolve_methods(stereo_methods, get_stereo_method, "stereo method")
-    flow_methods = resolve_methods(flow_methods, get_method, "method")
-    meter = _progress(total, progress)
+    stereo = resolve_methods(stereo_methods, get_stereo_method, "stereo_methods", "stereo method")
+    flow_methods = resolve_methods(flow_methods, get_method, "flow_methods") if len(flow_methods) else []
+    meter = progress_bar(None if total is None else total * len(stereo), progress)
     rows = []
     try:
         for sequence, k, pair in pairs:
-            if not has_stereo_truth(pair):
-                missing = [key for key in STEREO_TRUTH if key not in pair]
-                raise UserError(f"{sequence} pair {k} lacks {', '.join(missing)} for stereo scoring")
             flows = {}
             for method in flow_methods:
                 meter.set_postfix_str(f"{sequence} pair {k} {method.name}")
-                flows[method.name] = _call(method, sequence, k, pair["image1"], pair["image2"])
-            for method in stereo:
-                meter.set_postfix_str(f"{sequence} pair {k} {method.name}")
-                now = _call(method, sequence, k, pair["image1"], pair["image_right1"])
-                after = _call(method, sequence, k, pair["image2"], pair["image_right2"])
-                for flow_method in flow_methods or [None]:
-                    flow = None if flow_method is None else flows[flow_method.name]
-                    rows.append(_row(sequence, k, pair, method, now, after, flow_method, flow))
-                    if progress and rows[-1]["error"]:
-                        _say(meter, rows[-1]["error"])
-            meter.update(1)
+                flows[method.name] = call(method, sequence, k, pair["image1"], pair["image2"])
+            rows += _score_pair(sequence, k, pair, stereo, flow_methods, flows, meter, progress)
     finally:
         meter.close()
     return rows
 
 
-def _call(method, sequence: str, k: int, first: torch.Tensor, second: torch.Tensor):
-    """(result, seconds, "") or (None, NaN, the failure line)."""
-    try:
-        result, seconds = _timed(method, first, second)
-    except Exception as error:
-        return None, math.nan, _failure(method, sequence, k, error)
-    return result, seconds, ""
+def _score_pair(sequence, k, pair, stereo, flow_methods, flows, meter, progress) -> list[dict]:
+    """The rows of each stereo method with each flow method (`flows`: name -> its `call` result) on one
+    pair; the meter advances once a stereo method."""
+    if not has_stereo_truth(pair):
+        missing = [key for key in STEREO_TRUTH if key not in pair]
+        raise UserError(f"{sequence} pair {k} lacks {', '.join(missing)} for stereo scoring")
+    rows = []
+    for method in stereo:
+        meter.set_postfix_str(f"{sequence} pair {k} {method.name}")
+        now = call(method, sequence, k, pair["image1"], pair["image_right1"])
+        after = call(method, sequence, k, pair["image2"], pair["image_right2"])
+        for flow_method in flow_methods or [None]:
+            flow = None if flow_method is None else flows[flow_method.name]
+            rows.append(_row(sequence, k, pair, method, now, after, flow_method, flow))
+            if progress and rows[-1]["error"]:
+                say(meter, rows[-1]["error"])
+        meter.update(1)
+    return rows
 
 
 def _row(sequence, k, pair, stereo, now, after, flow_method, flow) -> dict:
@@ -180,7 +245,7 @@ def _row(sequence, k, pair, stereo, now, after, flow_method, flow) -> dict:
         "pair": k,
         "stereo_method": stereo.name,
         "flow_method": "" if flow_method is None else flow_method.name,
-        "stereo_runtime_s": _nanmean([now[1], after[1]]) if not (now[2] or after[2]) else math.nan,
+        "stereo_runtime_s": nanmean([now[1], after[1]]) if not (now[2] or after[2]) else math.nan,
         "flow_runtime_s": math.nan if flow is None else flow[1],
         **dict.fromkeys(SCENE_FLOW_METRIC_KEYS, math.nan),
     }
@@ -209,9 +274,9 @@ def summarise_stereo(rows: list[dict]) -> list[dict]:
             "pairs": len(ran),
             "failed_pairs": len(group) - len(ran),
         }
-        entry.update({key: _nanmean([r[key] for r in ran]) for key in SCENE_FLOW_METRIC_KEYS})
+        entry.update({key: nanmean([r[key] for r in ran]) for key in SCENE_FLOW_METRIC_KEYS})
         for key in ("stereo_runtime_s", "flow_runtime_s"):
-            entry[key] = _median([r[key] for r in ran])
+            entry[key] = median([r[key] for r in ran])
         summary.append(entry)
     return summary
 
@@ -252,6 +317,6 @@ def write_stereo_report(rows: list[dict], out, description: str) -> list[str]:
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     write_bytes_atomic(out / "stereo.md", stereo_markdown(rows, description).encode())
-    write_bytes_atomic(out / "stereo.csv", _csv(summarise_stereo(rows)))
-    write_bytes_atomic(out / "stereo_pairs.csv", _csv(rows))
+    write_bytes_atomic(out / "stereo.csv", csv_bytes(summarise_stereo(rows)))
+    write_bytes_atomic(out / "stereo_pairs.csv", csv_bytes(rows))
     return ["stereo.md", "stereo.csv", "stereo_pairs.csv"]

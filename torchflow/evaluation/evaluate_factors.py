@@ -20,27 +20,40 @@ import datetime
 import math
 from pathlib import Path
 
+from torchflow.arguments import check_size
 from torchflow.errors import UserError
-from torchflow.evaluation.evaluate import (
-    _check_size,
-    _csv,
-    _failure,
-    _machine,
-    _moving_ids,
-    _nanmean,
-    _progress,
-    _say,
-    _timed,
-    _warm_up,
+from torchflow.evaluation.common import (
+    call,
+    csv_bytes,
+    machine,
+    moving_ids,
+    nanmean,
+    progress_bar,
+    resolve_methods,
+    say,
+    warm_up,
 )
+from torchflow.evaluation.evaluate import BYTES_PER_PIXEL, MIN_SIZE
 from torchflow.evaluation.metrics import DEFAULT_BOUNDARY_RADIUS, flow_metrics
 from torchflow.evaluation.validate import backward_warp, nrmse
 from torchflow.io.atomic import write_bytes_atomic
-from torchflow.methods import Method, get_method
+from torchflow.methods import get_method
 from torchflow.scene.presets import FACTOR_STRENGTHS, apply_strengths, paper_sequence
 from torchflow.truth import render_pair
 
-__all__ = ["FACTOR_STUDY", "factor_study", "factors_markdown", "summarise_factors", "write_factor_report"]
+__all__ = [
+    "DEFAULT_METHODS",
+    "DEFAULT_PAIRS",
+    "DEFAULT_SEQUENCES",
+    "DEFAULT_SIZE",
+    "FACTOR_STUDY",
+    "METRICS",
+    "TRUTH",
+    "factor_study",
+    "factors_markdown",
+    "summarise_factors",
+    "write_factor_report",
+]
 
 FACTOR_STUDY: dict[str, tuple[float, ...]] = {
     "blur": (0.0, 0.25, 0.5, 1.0),
@@ -95,22 +108,18 @@ def factor_study(
         >>> rows = factor_study(["dis"], ["S4T4"], {"fog": (0.0, 0.02)}, size=(60, 80))  # doctest: +SKIP
     """
     study = _check_factors(factors)
-    resolved = [m if isinstance(m, Method) else get_method(m) for m in methods]
-    for method in resolved:
-        missing = method.missing()
-        if missing:
-            raise ImportError(f'method {method.name!r} needs {", ".join(missing)}: pip install -e ".[eval]"')
+    resolved = resolve_methods(methods, get_method)
     if (
         isinstance(pairs_per_sequence, bool)
         or not isinstance(pairs_per_sequence, int)
         or pairs_per_sequence < 1
     ):
         raise UserError(f"pairs_per_sequence must be an int >= 1, got {pairs_per_sequence!r}")
-    height, width = _check_size(size)
+    height, width = check_size(size, minimum=MIN_SIZE, bytes_per_pixel=BYTES_PER_PIXEL)
     cases = [(factor, s) for factor, strengths in study.items() for s in strengths]
     scenes = [paper_sequence(name, width=width, height=height) for name in sequences]
     jobs = [(scene, k) for scene in scenes for k in range(min(pairs_per_sequence, scene.num_frames - 1))]
-    bar = _progress(len(jobs) * len(cases) * len(resolved), progress)
+    bar = progress_bar(len(jobs) * len(cases) * len(resolved), progress)
     warm: set[str] = set()
     rows = []
     try:
@@ -124,13 +133,13 @@ def factor_study(
                 for method in resolved:
                     if method.name not in warm:
                         warm.add(method.name)
-                        _warm_up(method, pair)
+                        warm_up(method, pair)
                     row = {"sequence": scene.name, "pair": k, "factor": factor, "strength": strength}
                     rows.append(
                         {**row, "method": method.name, "nrmse": error, **_run(method, scene, k, pair, radius)}
                     )
                     if progress and rows[-1]["error"]:
-                        _say(bar, rows[-1]["error"])
+                        say(bar, rows[-1]["error"])
                     bar.update(1)
     finally:
         bar.close()
@@ -163,16 +172,11 @@ def _images(scene, k: int, factor: str, strength: float, plain: dict, device) ->
     return {**plain, "image1": images["image1"], "image2": images["image2"]}
 
 
-def _run(method: Method, scene, k: int, pair: dict, radius: int) -> dict:
-    try:
-        flow, seconds = _timed(method, pair["image1"], pair["image2"])
-    except Exception as error:
-        return {
-            "runtime_s": math.nan,
-            **dict.fromkeys(METRICS, math.nan),
-            "error": _failure(method, scene.name, k, error),
-        }
-    truth = (pair["flow"], pair["valid"], pair["object_id"], _moving_ids(scene), pair["mask"])
+def _run(method, scene, k: int, pair: dict, radius: int) -> dict:
+    flow, seconds, error = call(method, scene.name, k, pair["image1"], pair["image2"])
+    if error:
+        return {"runtime_s": math.nan, **dict.fromkeys(METRICS, math.nan), "error": error}
+    truth = (pair["flow"], pair["valid"], pair["object_id"], moving_ids(scene), pair["mask"])
     metrics = flow_metrics(flow, *truth, radius)
     return {"runtime_s": seconds, **{key: metrics[key] for key in METRICS}, "error": ""}
 
@@ -188,8 +192,8 @@ def summarise_factors(rows: list[dict]) -> list[dict]:
         ran = [r for r in group if not r["error"]]
         entry = {"factor": factor, "strength": strength, "method": method, "pairs": len(ran)}
         entry["failed_pairs"] = len(group) - len(ran)
-        entry["nrmse"] = _nanmean([r["nrmse"] for r in group])
-        entry.update({key: _nanmean([r[key] for r in ran]) for key in (*METRICS, "runtime_s")})
+        entry["nrmse"] = nanmean([r["nrmse"] for r in group])
+        entry.update({key: nanmean([r[key] for r in ran]) for key in (*METRICS, "runtime_s")})
         summary.append(entry)
     return summary
 
@@ -224,7 +228,7 @@ def factors_markdown(rows: list[dict], size: tuple[int, int]) -> str:
             for key, digits, scale in (("epe", 3, 1), ("aae", 2, 1), ("fl_all", 2, 1)):
                 cells.append("–" if e is None else _cell(e[key] * scale, digits))
         lines.append("| " + " | ".join(cells) + " |")
-    lines += ["", f"On {_machine()}, {datetime.date.today().isoformat()}.", ""]
+    lines += ["", f"On {machine()}, {datetime.date.today().isoformat()}.", ""]
     failures = [row["error"] for row in rows if row["error"]]
     if failures:
         lines += ["Failed runs (every other result stands):", "", *(f"- {line}" for line in failures), ""]
@@ -291,7 +295,7 @@ def write_factor_report(rows: list[dict], out, *, size: tuple[int, int] = DEFAUL
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     summary = summarise_factors(rows)
-    write_bytes_atomic(out / "factors.csv", _csv(rows))
-    write_bytes_atomic(out / "factors_summary.csv", _csv(summary))
+    write_bytes_atomic(out / "factors.csv", csv_bytes(rows))
+    write_bytes_atomic(out / "factors_summary.csv", csv_bytes(summary))
     write_bytes_atomic(out / "factors.md", factors_markdown(rows, size).encode())
     return ["factors.csv", "factors_summary.csv", "factors.md"] + _plot(summary, out)

@@ -1,0 +1,123 @@
+"""`torchflow export`: paper sequences or random scenes rendered to a Sintel-style folder.
+
+The flags map onto `torchflow.data.export.export`'s arguments one to one (each under its own name), and
+`export` checks them: its messages name the argument, and the command puts the flag in front.
+"""
+
+from __future__ import annotations
+
+from torchflow.errors import UserError
+from torchflow.tools.cli_args import (
+    add_device,
+    add_progress,
+    add_size,
+    command,
+    library_default,
+    size_text,
+    split_list,
+)
+
+__all__ = ["add_export", "cmd_export", "parse_shard"]
+
+
+def parse_shard(text: str) -> tuple[int, int]:
+    """`--shard` text "I/N" -> (I, N); a UserError naming --shard where it is not two integers (which
+    shards exist is `export`'s rule)."""
+    try:
+        index, count = (int(part) for part in text.split("/"))
+    except ValueError:
+        raise UserError(f"--shard {text}: expected I/N such as 0/4 (shard I of N, counted from 0)") from None
+    return index, count
+
+
+def cmd_export(args) -> int:
+    """`torchflow export`: `torchflow.data.export.export` of the flags; one summary line."""
+    from torchflow.data import export
+    from torchflow.scene.presets import PAPER_SEQUENCES
+
+    def listed(text: str | None) -> list[str] | None:
+        return None if text is None else split_list(text)
+
+    if args.preset == "random" and args.count is None:  # a flag that the other flags make required
+        raise UserError("--preset random needs --count N, the number of pairs")
+    sequences = listed(args.sequences)
+    outputs = listed(args.outputs)
+    shard = parse_shard(args.shard)
+    random = {key: getattr(args, key) for key in ("count", "seed") if getattr(args, key) is not None}
+    stats = export.export(
+        args.out, sequences, formats=listed(args.formats), size=args.size, shard=shard, resume=args.resume,
+        supersample=args.supersample, step=args.step, outputs=[] if outputs is None else outputs,
+        baseline=args.baseline, preset=args.preset, **random, device=args.device,
+        progress=not args.no_progress,
+    )  # fmt: skip
+    if args.preset == "random":
+        chosen = f"{args.count} random scenes (seed {args.seed or 0})"
+    else:
+        chosen = f"{len(set(sequences)) if sequences is not None else len(PAPER_SEQUENCES)} sequences"
+    removed = f", removed {stats['removed']} temporary files of a killed export" if stats["removed"] else ""
+    step = f" (frames k, k + {args.step})" if args.step != 1 else ""
+    print(
+        f"exported {stats['pairs']} pairs{step} of {chosen} at {size_text(args.size)} "
+        f"(shard {shard[0]}/{shard[1]}): rendered {stats['rendered']} pairs, wrote {stats['written']} files, "
+        f"skipped {stats['skipped']} existing{removed}; manifest {stats['manifest']}"
+    )
+    return 0
+
+
+def add_export(sub) -> None:
+    """The `export` subcommand."""
+    from torchflow.arguments import SUPERSAMPLES
+    from torchflow.data.export import export as run_export
+    from torchflow.data.export_outputs import EXTRA_OUTPUTS
+
+    export = command(
+        sub, "export",
+        "render paper sequences or random scenes to a Sintel-style folder: images, flow, depth, masks, ids, "
+        "cameras, and stereo, 3D and semantic files with --outputs",
+        cmd_export,
+    )  # fmt: skip
+    export.add_argument(
+        "--preset", default="paper", choices=["paper", "random"],
+        help="paper: the sequences to choose from; random: --count scenes of the dataset's random preset",
+    )  # fmt: skip
+    export.add_argument(
+        "--count", type=int, default=None, metavar="N", help="--preset random: the number of pairs"
+    )
+    export.add_argument(
+        "--seed", type=int, default=None, metavar="S", help="--preset random: the dataset seed (default 0)"
+    )
+    export.add_argument("--out", required=True, metavar="DIR", help="output folder (created)")
+    export.add_argument(
+        "--sequences", default=None, help="comma-separated subset, e.g. S1T1,complex-S4T4 (default: all 32)"
+    )
+    export.add_argument(
+        "--formats", default="png,flo,kitti,exr",
+        help="flow formats: png (colour wheel, flow_viz/), flo (flow/), kitti (flow_kitti/), exr (flow_exr/)",
+    )  # fmt: skip
+    export.add_argument(
+        "--outputs", default=None, metavar="LIST",
+        help="comma-separated files to add to every pair: " + ",".join(EXTRA_OUTPUTS)
+        + " (disparity, disparity_next, disparity_mask and image_right need --baseline)",
+    )  # fmt: skip
+    export.add_argument(
+        "--baseline", type=float, default=None, metavar="M",
+        help="stereo baseline in metres (recorded in settings.json); default a mono camera",
+    )  # fmt: skip
+    add_size(export)
+    export.add_argument(
+        "--shard",
+        default="0/1",
+        metavar="I/N",
+        help="export only the I-th of N equal runs of consecutive pairs",
+    )
+    export.add_argument("--resume", action="store_true", help="skip files that already exist (complete)")
+    export.add_argument(
+        "--supersample", type=int, default=library_default(run_export, "supersample"), metavar="K",
+        help=f"image supersampling factor: {', '.join(map(str, SUPERSAMPLES))}",
+    )  # fmt: skip
+    export.add_argument(
+        "--step", type=int, default=library_default(run_export, "step"), metavar="K",
+        help="pair k is frames k and k + K: flow and masks from one to the other directly",
+    )  # fmt: skip
+    add_device(export)
+    add_progress(export)
