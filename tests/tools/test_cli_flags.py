@@ -39,6 +39,10 @@ class TestFlagMessage:
         ):
             assert flag_message(message, self.FLAGS) == message
 
+    def test_a_message_naming_the_flag_is_left_alone(self):
+        message = "unknown --pairs-per-sequence 3; the size is fixed"
+        assert flag_message(message, self.FLAGS) == message
+
     def test_a_message_naming_no_argument_is_left_alone(self):
         assert flag_message("unknown method 'nope'", self.FLAGS) == "unknown method 'nope'"
 

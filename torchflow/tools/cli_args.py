@@ -165,8 +165,8 @@ class FlagNames:
 def flag_message(message: str, flags: dict[str, str]) -> str:
     """`message` of a library rule with the flag of the argument it names in front ("--size: size must
     be ..."): the argument named first in the message, as a whole word; unchanged when it names a flag
-    already (it starts with "-") or no argument of `flags`."""
-    if message.startswith("-"):
+    of `flags` already (a check of the command line's own) or no argument of `flags`."""
+    if any(re.search(rf"(?<![\w-]){re.escape(flag)}(?![\w-])", message) for flag in flags.values()):
         return message
     found = []
     for argument, flag in flags.items():
