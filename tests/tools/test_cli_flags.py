@@ -81,6 +81,25 @@ class TestFlagMessage:
         )
 
 
+class TestEmptyLists:
+    @pytest.mark.parametrize(
+        ("argv", "message"),
+        [
+            (["export", "--outputs", ""], "torchflow export: error: --outputs: outputs is empty; choose"),
+            (
+                ["export", "--outputs", "disparty"],
+                "--outputs: outputs has unknown names ['disparty'] (did you",
+            ),
+            (["export", "--sequences", ","], "torchflow export: error: --sequences is empty"),
+            (["export", "--formats", ""], "torchflow export: error: --formats is empty"),
+        ],
+    )
+    def test_export(self, tmp_path, capsys, argv, message):
+        assert main([*argv, "--size", "32x24", "--out", str(tmp_path / "x"), "--no-progress"]) == 2
+        assert message in capsys.readouterr().err
+        assert not (tmp_path / "x").exists()
+
+
 class TestFilterSigma:
     def test_new_flag(self):
         assert parser_of(["bench", "images", "--filter-sigma", "0.5"]).filter_sigma == "0.5"

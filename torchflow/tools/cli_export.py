@@ -13,6 +13,7 @@ from torchflow.tools.cli_args import (
     add_size,
     command,
     library_default,
+    names,
     size_text,
     split_list,
 )
@@ -40,13 +41,16 @@ def cmd_export(args) -> int:
 
     if args.preset == "random" and args.count is None:  # a flag that the other flags make required
         raise UserError("--preset random needs --count N, the number of pairs")
+    from torchflow.data.export_outputs import EXTRA_OUTPUTS
+
     sequences = listed(args.sequences)
-    outputs = listed(args.outputs)
+    # an --outputs given empty is a mistake, though export()'s default is no added output
+    outputs = [] if args.outputs is None else names(args.outputs, "outputs", EXTRA_OUTPUTS)
     shard = parse_shard(args.shard)
     random = {key: getattr(args, key) for key in ("count", "seed") if getattr(args, key) is not None}
     stats = export.export(
         args.out, sequences, formats=listed(args.formats), size=args.size, shard=shard, resume=args.resume,
-        supersample=args.supersample, step=args.step, outputs=[] if outputs is None else outputs,
+        supersample=args.supersample, step=args.step, outputs=outputs,
         baseline=args.baseline, preset=args.preset, **random, device=args.device,
         progress=not args.no_progress,
     )  # fmt: skip
