@@ -26,9 +26,14 @@ from pathlib import Path
 
 import torch
 
+from torchflow.arguments import PAPER_SIZE
 from torchflow.data import export as export_module
+from torchflow.data.export_plan import ExportFile
+from torchflow.data.export_write import write_file
 from torchflow.scene.presets import paper_sequence
 from torchflow.truth import render_pair, render_sequence
+
+__all__ = ["CASES", "PAIR_OUTPUTS", "bench_export", "export_case"]
 
 CASES = ("S4T1", "complex-S4T4")
 PAIR_OUTPUTS = ("flow", "mask", "valid", "depth", "object_id", "image1", "image2")
@@ -50,11 +55,11 @@ def _file_ms(scene, formats: list[str], supersample: int, device: str, repeats: 
     with tempfile.TemporaryDirectory() as folder:
         for _ in range(repeats):
             for kind in kinds:
-                file = export_module._File(scene.name, kind, 0)
+                file = ExportFile(scene.name, kind, 0)
                 path = Path(folder) / file.relpath
                 path.parent.mkdir(parents=True, exist_ok=True)
                 start = time.perf_counter()
-                export_module._write_file(path, file, 0, pair, scene)
+                write_file(path, file, 0, pair, scene)
                 best[kind] = min(best[kind], (time.perf_counter() - start) * 1e3)
     return best
 
@@ -77,15 +82,18 @@ def export_case(
         for _ in render_sequence(scene, **options):
             pass
 
+    threads = torch.get_num_threads()  # the export is given the process's threads, as the CLI gives them
+    prefetch = export_module.prefetches(size, threads)
+
     def sequence():
-        with export_module._shared_cores():
-            for _ in render_sequence(scene, prefetch=export_module.prefetches(size), **options):
+        with export_module.shared_cores(threads, prefetch):
+            for _ in render_sequence(scene, prefetch=prefetch, **options):
                 pass
 
     def export():
         with tempfile.TemporaryDirectory() as folder:
             export_module.export(folder, [name], formats=formats, size=size, supersample=supersample,
-                                 device=device, progress=False)  # fmt: skip
+                                 device=device, threads=threads, progress=False)  # fmt: skip
 
     runs = {"one_by_one": one_by_one, "in_order": in_order, "sequence": sequence, "export": export}
     times: dict[str, list] = {key: [] for key in runs}
@@ -117,7 +125,7 @@ def bench_export(
     supersample: int,
     repeats: int,
     device: str,
-    size: tuple[int, int] = (480, 640),
+    size: tuple[int, int] = PAPER_SIZE,
 ) -> list[dict]:
     """Time each case (module docstring) and print two lines each plus one JSON line."""
     results = []
