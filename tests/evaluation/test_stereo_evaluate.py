@@ -181,9 +181,10 @@ class TestCli:
         ).exists()
 
     def test_data_folder_with_stereo_truth(self, tmp_path, test_methods):
-        from torchflow.data.export import export
+        from torchflow.data.export import DEFAULT_EXPORT_OUTPUTS, export
 
-        outputs = ("disparity", "disparity_next", "disparity_mask", "image_right")
+        stereo = ("disparity", "disparity_next", "disparity_mask", "image_right1", "image_right2")
+        outputs = (*DEFAULT_EXPORT_OUTPUTS, *stereo)
         export(tmp_path / "data", preset="random", count=1, size=(32, 48), formats=("flo",), outputs=outputs,
                baseline=0.54, supersample=1, progress=False)  # fmt: skip
         argv = ["evaluate", "--data", str(tmp_path / "data"), "--methods", "test-zero-flow"]

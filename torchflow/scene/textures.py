@@ -46,6 +46,31 @@ from torchflow.scene.procedural import (
     value_noise,
 )
 
+__all__ = [
+    "CENTRE_LINE",
+    "EDGE_LINES",
+    "LINE_WIDTH",
+    "ROAD_CONTRASTS_SEED0",
+    "ROAD_LEVELS",
+    "ROAD_TILE_LENGTH",
+    "ROAD_WIDTH",
+    "SKY_HORIZON",
+    "SKY_ZENITH",
+    "Texture",
+    "default_textures",
+    "facade_texture",
+    "glass_texture",
+    "kerb_texture",
+    "paint_texture",
+    "rms_contrast",
+    "road_contrasts",
+    "road_texture",
+    "sidewalk_texture",
+    "sky_colour",
+    "texture_sheet",
+    "tyre_texture",
+]
+
 ROAD_WIDTH = 7.0  # m, uv[1] across the road runs 0..7 from the right edge
 ROAD_TILE_LENGTH = 12.0  # m: one 3 m dash and a 9 m gap of the centre line
 DASH, GAP = 3.0, 9.0  # m, the centre line is painted where uv[0] mod 12 lies in [0, 3)

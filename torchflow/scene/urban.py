@@ -19,6 +19,8 @@ from torchflow.scene.classes import SemanticClass
 from torchflow.scene.materials import FACADES, Material
 from torchflow.scene.mesh import Mesh
 
+__all__ = ["StreetLayout", "street", "vehicle"]
+
 
 @dataclass(frozen=True)
 class StreetLayout:
