@@ -30,3 +30,19 @@ def test_egomotion_loss_and_rotation_errors_fall():
     assert history["loss"][-1] < 0.9 * history["loss"][0]
     assert history["pitch_error_deg"][-1] < history["pitch_error_deg"][0]
     assert history["yaw_error_deg"][-1] < history["yaw_error_deg"][0]
+
+
+def test_the_scripts_write_their_plots_under_out_by_default(tmp_path, monkeypatch):
+    """Run from a checkout's root, the defaults write out/<script>.png and leave the committed PNGs alone."""
+    monkeypatch.chdir(tmp_path)
+    assert (
+        fit_vehicle_pose.main(["--steps", "1", "--size", "32x24", "--silhouette-only", "--threads", "1"]) == 0
+    )
+    assert (
+        fit_egomotion.main(["--sequences", "S4T4", "--steps", "1", "--size", "32x24", "--supersample", "1"])
+        == 0
+    )
+    assert sorted(path.name for path in (tmp_path / "out").iterdir()) == [
+        "fit_egomotion.png",
+        "fit_vehicle_pose.png",
+    ]

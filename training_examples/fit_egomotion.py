@@ -10,7 +10,7 @@ the bilinear texture samples, and, through `render_image(silhouettes=True)`
 (`torchflow.raster.antialias`), the outlines of buildings and road against the sky, which carry most
 of the pitch's gradient.
 
-    python3 training_examples/fit_egomotion.py      # S4T4, complex-S4T4, S1T1; frames 0 -> 1; 320×240
+    python3 training_examples/fit_egomotion.py    # S4T4, complex-S4T4, S1T1; frames 0 -> 1; 320×240; out/
     python3 training_examples/fit_egomotion.py --sequences complex-S2T3 --frame 4 --steps 200
 """
 
@@ -190,10 +190,11 @@ def main(argv=None) -> int:
     parser.add_argument("--lr", type=float, default=0.05, help="Adam's learning rate")
     parser.add_argument("--size", default="320x240", metavar="WxH")
     parser.add_argument("--supersample", type=int, default=2, choices=(1, 2, 4))
-    parser.add_argument("--plot", default=str(Path(__file__).with_name("fit_egomotion.png")))
+    parser.add_argument("--plot", default="out/fit_egomotion.png", help="the plot (default: %(default)s)")
+    parser.add_argument("--threads", type=int, default=2, help="torch threads (the results depend on them)")
     args = parser.parse_args(argv)
     width, height = (int(v) for v in args.size.lower().split("x"))
-    torch.set_num_threads(min(2, torch.get_num_threads()))
+    torch.set_num_threads(args.threads)
     runs = {}
     for sequence in args.sequences.split(","):
         if sequence not in presets.PAPER_SEQUENCES:

@@ -8,7 +8,7 @@ the car's outline, so the fit needs the gradient where visibility changes: with
 `torchflow.raster.antialias` it converges (to < 2 cm and < 0.2°); without it (``--no-silhouette``)
 the position gets no gradient at all and only the heading moves, through the shading.
 
-    python3 training_examples/fit_vehicle_pose.py                 # both runs, plot in training_examples/
+    python3 training_examples/fit_vehicle_pose.py                 # both runs, plot in out/
     python3 training_examples/fit_vehicle_pose.py --no-silhouette --steps 100
 """
 
@@ -171,10 +171,11 @@ def main(argv=None) -> int:
     parser.add_argument("--lr", type=float, default=0.05)
     parser.add_argument("--no-silhouette", action="store_true", help="only the run without antialias")
     parser.add_argument("--silhouette-only", action="store_true", help="only the run with antialias")
-    parser.add_argument("--plot", default=str(Path(__file__).with_name("fit_vehicle_pose.png")))
+    parser.add_argument("--plot", default="out/fit_vehicle_pose.png", help="the plot (default: %(default)s)")
+    parser.add_argument("--threads", type=int, default=2, help="torch threads (the results depend on them)")
     args = parser.parse_args(argv)
     width, height = (int(v) for v in args.size.lower().split("x"))
-    torch.set_num_threads(min(2, torch.get_num_threads()))
+    torch.set_num_threads(args.threads)
     runs = {}
     for silhouette in (True, False):
         if (silhouette and args.no_silhouette) or (not silhouette and args.silhouette_only):
