@@ -130,6 +130,25 @@ class TestTraining:
             train(replace(TINY, out=str(tmp_path), size=(30, 48)))
 
 
+class TestReproducible:
+    def test_workers_do_not_change_the_parameters(self, uninterrupted, tmp_path):
+        """Batch j is pairs j·B .. j·B + B - 1 however many workers render them, each on one thread."""
+        with_workers = train(replace(TINY, out=str(tmp_path), workers=2))
+        expected = uninterrupted["model"].state_dict()
+        for name, value in with_workers["model"].state_dict().items():
+            assert torch.equal(value, expected[name]), name
+
+    def test_the_plot_does_not_depend_on_the_wall_time(self, tmp_path, monkeypatch):
+        argv = ["--size", "48x32", "--crop", "32x32", "--batch-size", "2", "--steps", "2", "--warmup", "1"]
+        argv += ["--eval-every", "2", "--workers", "0", "--device", "cpu", "--no-progress"]
+        assert train_flow.main([*argv, "--out", str(tmp_path / "a")]) == 0
+        clock = iter(range(0, 10**9, 1000))  # a machine on which every step takes 1000 s
+        monkeypatch.setattr(train_flow.time, "perf_counter", lambda: float(next(clock)))
+        assert train_flow.main([*argv, "--out", str(tmp_path / "b")]) == 0
+        plots = [(tmp_path / name / "train_flow.png").read_bytes() for name in "ab"]
+        assert plots[0] == plots[1]
+
+
 class TestMethod:
     def test_registered_from_the_file(self, uninterrupted, monkeypatch):
         checkpoint = Path(uninterrupted["out"]) / "checkpoint.pt"

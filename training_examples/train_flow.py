@@ -16,7 +16,7 @@ to exactly the parameters of an uninterrupted run on CPU.
 
 Run from the repository root:
 
-    python training_examples/train_flow.py --max-minutes 10 --plot training_examples/train_flow.png
+    python training_examples/train_flow.py --plot training_examples/train_flow.png
     torchflow evaluate --methods tvl1,training_examples/train_flow.py:method --size 320x240 ...
 
 The method loads the checkpoint named by $TORCHFLOW_FLOWNET_CHECKPOINT (default
@@ -576,8 +576,9 @@ def main(argv=None) -> int:
         "final": {k: round(last[k], 3) for k in ("epe", "aae", "fl_all")},
     }
     print(json.dumps(summary))
+    # No wall time in the picture: it is a function of the settings alone, the same on every run.
     title = f"{config.size[1]}x{config.size[0]}: {summary['steps']} steps, {pairs} pairs rendered, "
-    title += f"{summary['wall_s']:.0f} s"
+    title += f"seed {config.seed}"
     plot_history(Path(plot) if plot else Path(config.out) / "train_flow.png", history, title)
     return 0
 
