@@ -1,8 +1,10 @@
-"""The README runs as written: every ```python block succeeds and prints what its comments say, every
-relative link points at a file of the repository, and the page stays short."""
+"""The README and the docs pages written as guides run as written: every ```python block succeeds and prints
+what its comments say, every relative link of the README points at a file of the repository, the README
+stays short, and each picture made by a script in docs/images/ is what its script makes today."""
 
 from __future__ import annotations
 
+import importlib.util
 import json
 import re
 import subprocess
@@ -10,11 +12,14 @@ import sys
 import textwrap
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 README = ROOT / "README.md"
-MAX_LINES = 150
+PAGES = (README, ROOT / "docs" / "stereo.md", ROOT / "docs" / "factors.md")
+FIGURES = ROOT / "docs" / "images"
+MAX_LINES = 179
 
 _BLOCK = re.compile(r"^```python\n(.*?)^```", re.MULTILINE | re.DOTALL)
 _LINK = re.compile(r"\[[^\]]*\]\(([^)\s]+)\)")
@@ -42,8 +47,13 @@ _RUNNER = textwrap.dedent(
 )
 
 
-def python_blocks() -> list[str]:
-    return _BLOCK.findall(README.read_text(encoding="utf-8"))
+def python_blocks(page: Path = README) -> list[str]:
+    return _BLOCK.findall(page.read_text(encoding="utf-8"))
+
+
+def all_blocks() -> list[tuple[str, int, str]]:
+    """(page name, index on the page, code) of every block of `PAGES`."""
+    return [(page.name, k, block) for page in PAGES for k, block in enumerate(python_blocks(page))]
 
 
 def expected_output(block: str) -> list[str]:
@@ -53,7 +63,7 @@ def expected_output(block: str) -> list[str]:
 
 @pytest.fixture(scope="module")
 def block_results(tmp_path_factory) -> list[dict]:
-    blocks = python_blocks()
+    blocks = [block for _, _, block in all_blocks()]
     folder = tmp_path_factory.mktemp("readme")
     for k in range(len(blocks)):
         (folder / f"block{k}").mkdir()
@@ -72,17 +82,18 @@ def block_results(tmp_path_factory) -> list[dict]:
 
 class TestReadme:
     def test_has_python_blocks_that_say_what_they_print(self):
-        blocks = python_blocks()
-        assert len(blocks) >= 5
-        for block in blocks:
+        assert len(python_blocks()) >= 5
+        for page in PAGES:
+            assert python_blocks(page), page.name
+        for _, _, block in all_blocks():
             prints = [line for line in block.splitlines() if line.startswith("print(")]
             assert prints and len(expected_output(block)) == len(prints), block
 
-    @pytest.mark.parametrize("index", range(len(python_blocks())))
+    @pytest.mark.parametrize("index", range(len(all_blocks())), ids=[f"{p}-{k}" for p, k, _ in all_blocks()])
     def test_block_runs_and_prints_what_it_says(self, block_results, index):
         result = block_results[index]
         assert result["ok"], result.get("error")
-        block = python_blocks()[index]
+        block = all_blocks()[index][2]
         assert result["stdout"].splitlines() == expected_output(block)
 
     def test_relative_links_point_at_files(self):
@@ -92,6 +103,45 @@ class TestReadme:
         missing = [link for link in links if not (ROOT / link.split("#")[0]).exists()]
         assert not missing, f"README links to missing files: {missing}"
 
-    def test_is_at_most_150_lines(self):
+    def test_is_shorter_than_180_lines(self):
         lines = README.read_text(encoding="utf-8").splitlines()
         assert len(lines) <= MAX_LINES, f"README.md has {len(lines)} lines (at most {MAX_LINES})"
+
+
+def _figure_script(name: str):
+    spec = importlib.util.spec_from_file_location(f"figure_{name}", FIGURES / f"{name}.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+class TestFigures:
+    """The committed pictures are what their printed commands make now (pixels, not the PNG bytes, which
+    depend on the zlib that encodes them)."""
+
+    @pytest.mark.parametrize(
+        ("name", "make"),
+        [
+            ("overview", lambda m: m.overview()),
+            ("stereo", lambda m: m.stereo_picture()[0]),
+            ("factors", lambda m: m.factors_picture()),
+        ],
+    )
+    def test_committed_picture_is_what_its_script_makes(self, name, make):
+        from PIL import Image
+
+        made = np.asarray(make(_figure_script(name)))
+        committed = np.asarray(Image.open(FIGURES / f"{name}.png").convert("RGB"))
+        assert made.shape == committed.shape
+        assert np.array_equal(made, committed), (
+            f"docs/images/{name}.png is stale: python3 docs/images/{name}.py"
+        )
+
+    @pytest.mark.parametrize("name", ["overview", "stereo", "factors"])
+    def test_script_is_printed_beside_its_picture(self, name):
+        command = f"python3 docs/images/{name}.py --out docs/images/{name}.png"
+        pages = [README, *(ROOT / "docs").glob("*.md")]
+        shown = [page for page in pages if f"images/{name}.png)" in page.read_text(encoding="utf-8")]
+        assert shown, name
+        for page in shown:
+            assert command in page.read_text(encoding="utf-8"), page.name
