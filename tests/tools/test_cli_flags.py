@@ -90,8 +90,8 @@ class TestEmptyLists:
                 ["export", "--outputs", "disparty"],
                 "--outputs: outputs has unknown names ['disparty'] (did you",
             ),
-            (["export", "--sequences", ","], "torchflow export: error: --sequences is empty"),
-            (["export", "--formats", ""], "torchflow export: error: --formats is empty"),
+            (["export", "--sequences", ","], "torchflow export: error: --sequences: sequences is empty"),
+            (["export", "--formats", ""], "torchflow export: error: --formats: formats is empty"),
         ],
     )
     def test_export(self, tmp_path, capsys, argv, message):
