@@ -40,7 +40,7 @@ class TestScenes:
                             "baseline": 0.3}  # fmt: skip
         scene = load_scene(CRATE)
         scene = replace(
-            scene, camera=replace(scene.camera, intrinsics=scene.intrinsics.scaled(HEIGHT, WIDTH))
+            scene, camera=replace(scene.camera, intrinsics=scene.intrinsics.scaled((HEIGHT, WIDTH)))
         )
         pair = render_pair(scene, 1, outputs=("flow", "mask", "valid"), supersample=1)
         flow = read_exr_flow(tmp_path / f"{scene.name}/flow_exr/frame_0001.exr")
