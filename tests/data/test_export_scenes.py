@@ -111,9 +111,7 @@ class TestFactors:
             assert same == (not path.startswith("image/")), path
 
     def test_the_images_are_the_factor_scenes(self, plain_and_foggy):
-        scene = apply_strengths(
-            paper_sequence("S4T1", size=(HEIGHT, WIDTH)), {"fog": 0.03, "blur": 0.5}
-        )
+        scene = apply_strengths(paper_sequence("S4T1", size=(HEIGHT, WIDTH)), {"fog": 0.03, "blur": 0.5})
         image = render_pair(scene, 0, outputs=("image1",), supersample=1)["image1"]
         read = read_png(plain_and_foggy[1] / "S4T1/image/frame_0000.png")
         assert np.array_equal(read, to_uint8(image))

@@ -390,9 +390,7 @@ def wall_scene(size=(24, 32), distance: float = 3.0) -> Scene:
     wall = grid((distance, 4.0, -1.5), (0.0, -8.0, 0.0), (0.0, 0.0, 6.0), 1, 1, Material.ROAD)
     return Scene(
         objects=(SceneObject("wall", wall, 0, Static()),),
-        camera=CameraRig(
-            paper_intrinsics(size=size), OnboardCamera(start=(0.0, 0.0, 1.5))
-        ),
+        camera=CameraRig(paper_intrinsics(size=size), OnboardCamera(start=(0.0, 0.0, 1.5))),
         num_frames=1,
         meta={"texture": 2},
         textures=default_textures(2),

@@ -43,9 +43,7 @@ def one_object_scene(*meshes, size=(24, 32)) -> Scene:
     """Meshes of one object seen by a camera 1.5 m above the ground looking along world x."""
     return Scene(
         objects=(SceneObject("thing", Mesh.concatenate(list(meshes)), 0, Static()),),
-        camera=CameraRig(
-            paper_intrinsics(size=size), OnboardCamera(start=(0.0, 0.0, 1.5))
-        ),
+        camera=CameraRig(paper_intrinsics(size=size), OnboardCamera(start=(0.0, 0.0, 1.5))),
         num_frames=1,
         meta={"texture": 2},
         textures=default_textures(2),
