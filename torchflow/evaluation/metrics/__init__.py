@@ -1,5 +1,6 @@
-"""Error metrics: optical flow (EPE, AAE, Fl over regions; `torchflow.evaluation.metrics.flow`) and KITTI
-2015 scene flow (D1, D2, Fl, SF; `torchflow.evaluation.metrics.scene_flow`), which builds on the flow ones."""
+"""Error metrics: optical flow (EPE, AAE, Fl over regions; `torchflow.evaluation.metrics.flow`), KITTI
+2015 scene flow (D1, D2, Fl, SF; `torchflow.evaluation.metrics.scene_flow`), which builds on the flow ones,
+and TAP-Vid point tracking (occlusion accuracy, δ, Jaccard; `torchflow.evaluation.metrics.tapvid`)."""
 
 from torchflow.evaluation.metrics.flow import (
     DEFAULT_BOUNDARY_RADIUS,
@@ -32,6 +33,7 @@ from torchflow.evaluation.metrics.scene_flow import (
     sf,
     warp_disparity,
 )
+from torchflow.evaluation.metrics.tapvid import tapvid
 
 __all__ = [
     "DEFAULT_BOUNDARY_RADIUS",
@@ -60,5 +62,6 @@ __all__ = [
     "scene_flow_masks",
     "scene_flow_metrics",
     "sf",
+    "tapvid",
     "warp_disparity",
 ]
