@@ -15,6 +15,7 @@ library say what is wrong, so one rule has one message wherever it is broken.
 from __future__ import annotations
 
 import difflib
+import math
 import os
 
 import torch
@@ -31,6 +32,7 @@ __all__ = [
     "check_device",
     "check_fits",
     "check_frame",
+    "check_memory_limit",
     "check_names",
     "check_seed",
     "check_size",
@@ -67,7 +69,8 @@ def check_size(size, name: str = "size", *, minimum: int = 1, bytes_per_pixel: f
         minimum: the smallest height and width the caller can use.
         bytes_per_pixel: the caller's working memory per pixel; with it a size whose working memory is
             more than `memory_limit` is refused at once (`check_fits`), before anything is allocated.
-        memory_limit: bytes the caller may use (default: the memory available now, `available_memory`).
+        memory_limit: bytes the caller may use (default: the memory available now, `available_memory`;
+            `math.inf`: no ceiling).
 
     Returns:
         (H, W) as a tuple of ints.
@@ -103,11 +106,19 @@ def check_fits(needed: float, what: str, memory_limit: int | None = None) -> Non
     """A `UserError` unless `needed` bytes of working memory for `what` fit in `memory_limit` bytes
     (default `available_memory()`); the message says how much is needed and how much there is."""
     limit = available_memory() if memory_limit is None else memory_limit
-    if needed > limit:
+    if limit != math.inf and needed > limit:
         raise UserError(
             f"{what} needs about {needed / 2**30:.1f} GiB of working memory, but {limit / 2**30:.1f} GiB "
             "is available; choose a smaller size (or raise the memory limit if more will be free)"
         )
+
+
+def check_memory_limit(memory_limit, name: str = "memory_limit") -> int | float | None:
+    """`memory_limit` as None (the memory available when checked), a positive int of bytes, or
+    `math.inf` (no ceiling), the forms `check_size` and `check_fits` take."""
+    if memory_limit is None or memory_limit == math.inf or (is_int(memory_limit) and memory_limit >= 1):
+        return memory_limit
+    raise UserError(f"{name} must be None, a positive int of bytes or math.inf, got {memory_limit!r}")
 
 
 def check_step(step, name: str = "step", *, frames: int | None = None, span: int = 2,

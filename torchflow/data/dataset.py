@@ -45,6 +45,7 @@ from torchflow.arguments import (
     DEFAULT_SUPERSAMPLE,
     PAPER_SIZE,
     check_device,
+    check_memory_limit,
     check_seed,
     check_size,
     check_step,
@@ -289,8 +290,7 @@ class SyntheticDrivingDataset(torch.utils.data.Dataset):
 
     def _check_memory(self, memory_limit) -> None:
         """Every rendered size checked against the memory a sample may use (`check_size`'s ceiling)."""
-        if memory_limit is not None and (not is_int(memory_limit) or memory_limit < 1):
-            raise UserError(f"memory_limit must be None or a positive int of bytes, got {memory_limit!r}")
+        memory_limit = check_memory_limit(memory_limit)
         per_pixel = sample_bytes_per_pixel(self.supersample, self.supersample_mode)
         if self.preset == "scenes":
             own = self.size is None

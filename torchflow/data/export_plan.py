@@ -9,12 +9,19 @@ through one `torchflow.truth.render_sequence`.
 
 from __future__ import annotations
 
-import math
 import os
 from collections.abc import Iterator, Mapping, Sequence
 from dataclasses import dataclass, replace
 
-from torchflow.arguments import PAPER_SIZE, check_names, check_seed, check_size, check_step, is_int
+from torchflow.arguments import (
+    PAPER_SIZE,
+    check_memory_limit,
+    check_names,
+    check_seed,
+    check_size,
+    check_step,
+    is_int,
+)
 from torchflow.data.export_outputs import FLOW_FORMATS, FOLDERS, Folder, folders_of
 from torchflow.errors import UserError
 from torchflow.scene.presets import PAPER_SEQUENCES, apply_strengths, paper_sequence
@@ -121,10 +128,7 @@ def check_memory(size: tuple[int, int], outputs: Sequence[str], supersample: int
     than `memory_limit` bytes (None: the memory available now; `math.inf`: no limit)."""
     per_pixel = BYTES_PER_PIXEL * (1.25 if supersample > 2 else 1.0)
     per_pixel += BYTES_PER_OUTPUT_PIXEL * max(0, len(outputs) - 6)
-    if memory_limit is not None and not (is_int(memory_limit) or memory_limit == math.inf):
-        raise UserError(f"memory_limit must be None, a number of bytes or math.inf, got {memory_limit!r}")
-    if memory_limit != math.inf:
-        check_size(size, bytes_per_pixel=per_pixel, memory_limit=memory_limit)
+    check_size(size, bytes_per_pixel=per_pixel, memory_limit=check_memory_limit(memory_limit))
 
 
 def _named(scene: Scene | str | os.PathLike, index: int) -> Scene:
