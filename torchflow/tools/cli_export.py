@@ -36,13 +36,13 @@ def parse_factors(text: str) -> dict[str, float]:
     where an item is not NAME=NUMBER (which names and strengths exist is the library's rule)."""
     factors = {}
     for item in split_list(text):
-        name, sep, value = item.partition("=")
+        name, _, value = item.partition("=")
         try:
-            factors[name.strip()] = float(value) if sep else float("nan")
+            factors[name.strip()] = float(value)
         except ValueError:
-            factors[name.strip()] = float("nan")
-        if not sep or factors[name.strip()] != factors[name.strip()]:
-            raise UserError(f"--factors {text}: expected NAME=NUMBER items such as fog=0.03,blur=0.5")
+            raise UserError(
+                f"--factors {text}: expected NAME=NUMBER items such as fog=0.03,blur=0.5"
+            ) from None
     if not factors:
         raise UserError("--factors is empty; give NAME=NUMBER items such as fog=0.03")
     return factors
