@@ -150,7 +150,9 @@ class FrameView:
         return cls(
             scene=scene,
             frame=frame,
-            verts=geometry.to_camera(camera_T_objects).to(dtype=dtype, device=device),
+            verts=geometry.to_camera(camera_T_objects, scene.object_verts(frame)).to(
+                dtype=dtype, device=device
+            ),
             faces=geometry.faces.to(device),
             face_slot=geometry.face_slot.to(device),
             face_object=geometry.face_object.to(device),

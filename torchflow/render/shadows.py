@@ -169,7 +169,9 @@ def sun_shadow_map(view, shadows: Shadows | None = None, lighting: Lighting | No
         intrinsics = Intrinsics(fx=focal, fy=focal, cx=width / 2, cy=height / 2, width=width, height=height)
         sun_T_objects = sun_T_world @ view.world_T_camera.detach() @ view.camera_T_objects.detach()
         geometry = view.geometry
-        verts = geometry.to_camera(sun_T_objects).to(dtype=view.dtype, device=view.device)
+        verts = geometry.to_camera(sun_T_objects, view.scene.object_verts(view.frame)).to(
+            dtype=view.dtype, device=view.device
+        )
         fragments = rasterize(verts, view.faces, intrinsics, near=1.0,
                               face_solid=geometry.solids(sun_T_objects).to(view.device))  # fmt: skip
     shadow_map = ShadowMap(fragments.depth[0], intrinsics, sun_T_world, texel, shadows.darkness)

@@ -2,6 +2,7 @@
 light; procedural builders (primitives, the urban street, textures), the paper's sequences (`presets`),
 random scenes, scene files (`load_scene`) and mesh files with their materials (`load_mesh`)."""
 
+from torchflow.scene.deformation import Deformation, VertexAnimation
 from torchflow.scene.factors import Factors, Fog, LightChange, Materials, MotionBlur, Sensor, Shadows
 from torchflow.scene.lighting import Lighting
 from torchflow.scene.loading import MeshFile, load_mesh
@@ -22,6 +23,7 @@ __all__ = [
     "CameraAxes",
     "CameraRig",
     "ConstantVelocity",
+    "Deformation",
     "Factors",
     "Fog",
     "Keyframes",
@@ -40,6 +42,7 @@ __all__ = [
     "Shadows",
     "Static",
     "Trajectory",
+    "VertexAnimation",
     "load_mesh",
     "load_scene",
 ]

@@ -18,6 +18,7 @@ import torch
 from torchflow.camera import Intrinsics
 from torchflow.errors import UserError
 from torchflow.scene import transforms
+from torchflow.scene.deformation import Deformation, check_deformation
 from torchflow.scene.factors import Factors
 from torchflow.scene.lighting import Lighting
 from torchflow.scene.mesh import Mesh
@@ -47,19 +48,23 @@ def check_trajectory(trajectory, name: str) -> Trajectory:
 
 @dataclass(frozen=True)
 class SceneObject:
-    """A rigid object: a mesh in its own frame, an integer id, and its trajectory world_T_object(t).
+    """An object: a mesh in its own frame, an integer id, its trajectory world_T_object(t), and
+    optionally a deformation of the mesh in its own frame.
 
     Attributes:
         name: a label.
         mesh: the geometry in the object frame.
         object_id: id written into `object_id` outputs (>= 0; -1 means sky).
         trajectory: the object's motion; `Static()` for the static world.
+        deformation: None (rigid), or a `torchflow.scene.deformation.Deformation` giving the mesh's
+            object-frame vertices at any time, before the trajectory places them.
     """
 
     name: str
     mesh: Mesh
     object_id: int
     trajectory: Trajectory = field(default_factory=Static)
+    deformation: Deformation | None = None
 
     def __post_init__(self):
         if isinstance(self.object_id, bool) or not isinstance(self.object_id, int) or self.object_id < 0:
@@ -67,6 +72,9 @@ class SceneObject:
                 f"SceneObject {self.name!r}: object_id must be an int >= 0, got {self.object_id!r}"
             )
         check_trajectory(self.trajectory, f"SceneObject {self.name!r}: trajectory")
+        check_deformation(
+            self.deformation, self.mesh.verts.shape[0], f"SceneObject {self.name!r}: deformation"
+        )
 
 
 CAMERAS = ("left", "right")
@@ -205,8 +213,39 @@ class Scene:
 
     @property
     def moving_objects(self) -> bool:
-        """Whether any object moves (a static scene skips object motion entirely)."""
-        return any(o.trajectory.moving for o in self.objects)
+        """Whether any object moves or deforms (a static scene skips object motion entirely)."""
+        return any(o.trajectory.moving or o.deformation is not None for o in self.objects)
+
+    @property
+    def deforming(self) -> bool:
+        """Whether any object has a deformation."""
+        return any(o.deformation is not None for o in self.objects)
+
+    def object_verts(self, frame: float) -> torch.Tensor:
+        """(V, 3) float64 object-frame vertices of every object at a frame (real-valued too, `time`):
+        `geometry.verts` itself when no object deforms, else a copy with each deforming object's
+        vertices where its deformation puts them.
+
+        Raises:
+            UserError: a deformation gives vertices of the wrong shape, or NaN or Inf.
+        """
+        geometry = self.geometry
+        if not self.deforming:
+            return geometry.verts
+        t = self.time(frame)
+        verts = geometry.verts.clone()
+        bounds = geometry.vert_bounds.tolist()
+        for slot, obj in enumerate(self.objects):
+            if obj.deformation is None:
+                continue
+            moved = torch.as_tensor(obj.deformation.verts(t, obj.mesh.verts), dtype=torch.float64)
+            if moved.shape != obj.mesh.verts.shape or not bool(torch.isfinite(moved).all()):
+                raise UserError(
+                    f"SceneObject {obj.name!r}: its deformation gave vertices of shape {tuple(moved.shape)} "
+                    f"at t = {t} s (the mesh has {tuple(obj.mesh.verts.shape)}), or NaN or Inf"
+                )
+            verts[bounds[slot] : bounds[slot + 1]] = moved
+        return verts
 
     # --- geometry -----------------------------------------------------------------------------------
     @cached_property
@@ -220,14 +259,15 @@ class Scene:
         return camera_T_world @ self.object_poses(frame)
 
     def world_triangles(self, frame: float):
-        """World-space geometry at a frame (real-valued too, `time`), as plain tensors for checking with
-        any other tool.
+        """World-space geometry at a frame (real-valued too, `time`), deformed objects as their
+        deformation puts them, as plain tensors for checking with any other tool. The faces are the same
+        at every frame.
 
         Returns:
             verts (N, 3) float64, faces (F, 3) int64, face_object (F,) int64 (object ids).
         """
         g = self.geometry
-        return g.to_camera(self.object_poses(frame)), g.faces, g.face_object
+        return g.to_camera(self.object_poses(frame), self.object_verts(frame)), g.faces, g.face_object
 
     def with_factors(self, **changes) -> Scene:
         """The same scene with some factors replaced by name (`Factors.replaced`), e.g. fog=Fog(0.02)."""
@@ -266,6 +306,8 @@ class SceneGeometry:
         vert_bounds: (O + 1,) int64; object k owns vertices vert_bounds[k] .. vert_bounds[k + 1] - 1.
         vertex_colour: (V, 3) float64 linear RGB multiplier of the texture per vertex (`Mesh.vertex_colour`,
             white for a mesh without), None where no mesh has any.
+        face_nonrigid: (F,) bool, True for the faces of deforming objects that do not move rigidly
+            (`Deformation.face_rigid`), None where no object deforms.
     """
 
     verts: torch.Tensor
@@ -280,6 +322,7 @@ class SceneGeometry:
     slot_ids: torch.Tensor
     vert_bounds: torch.Tensor
     vertex_colour: torch.Tensor | None = None
+    face_nonrigid: torch.Tensor | None = None
 
     @staticmethod
     def pack(objects) -> SceneGeometry:
@@ -298,7 +341,7 @@ class SceneGeometry:
                 empty,
                 torch.zeros(1, dtype=torch.int64),
             )
-        mesh = Mesh.concatenate([o.mesh for o in objects])
+        mesh = Mesh.concatenate([_solid_mesh(o) for o in objects])
         face_counts = torch.tensor([o.mesh.num_faces for o in objects])
         vert_counts = torch.tensor([o.mesh.verts.shape[0] for o in objects])
         slots = torch.arange(len(objects))
@@ -317,6 +360,7 @@ class SceneGeometry:
             slot_ids=slot_ids,
             vert_bounds=torch.cat((torch.zeros(1, dtype=torch.int64), vert_counts.cumsum(0))),
             vertex_colour=mesh.vertex_colour,
+            face_nonrigid=_face_nonrigid(objects),
         )
 
     def solids(self, camera_T_objects: torch.Tensor) -> torch.Tensor:
@@ -329,10 +373,34 @@ class SceneGeometry:
             return self.face_solid
         return torch.where(mirrored.index_select(0, self.face_slot), -1, self.face_solid)
 
-    def to_camera(self, camera_T_objects: torch.Tensor) -> torch.Tensor:
-        """Vertices moved by their own object's transform ((O, 4, 4) float64), in float64."""
-        out = torch.empty_like(self.verts)
+    def to_camera(self, camera_T_objects: torch.Tensor, verts: torch.Tensor | None = None) -> torch.Tensor:
+        """Object-frame vertices ((V, 3) float64, default `verts`; `Scene.object_verts` for a frame of a
+        deforming scene) moved by their own object's transform ((O, 4, 4) float64), in float64."""
+        verts = self.verts if verts is None else verts
+        out = torch.empty_like(verts)
         bounds = self.vert_bounds.tolist()
         for slot, (a, b) in enumerate(zip(bounds[:-1], bounds[1:], strict=True)):
-            out[a:b] = transforms.apply(camera_T_objects[slot], self.verts[a:b])
+            out[a:b] = transforms.apply(camera_T_objects[slot], verts[a:b])
         return out
+
+
+def _solid_mesh(obj: SceneObject) -> Mesh:
+    """The object's mesh, with the solids its deformation does not keep closed made open (-1)."""
+    mesh, deformation = obj.mesh, obj.deformation
+    if deformation is None:
+        return mesh
+    return replace(mesh, face_solid=deformation.face_solid(mesh.faces, mesh.face_solid))
+
+
+def _face_nonrigid(objects) -> torch.Tensor | None:
+    """(F,) bool over the packed faces: the faces of deforming objects that do not move rigidly."""
+    if all(o.deformation is None for o in objects):
+        return None
+    return torch.cat(
+        [
+            torch.zeros(o.mesh.num_faces, dtype=torch.bool)
+            if o.deformation is None
+            else ~o.deformation.face_rigid(o.mesh.faces).to(torch.bool)
+            for o in objects
+        ]
+    )
