@@ -10,6 +10,7 @@ from torchflow.scene.loading.scene_files import load_scene
 from torchflow.scene.loading.schema import SceneFileError
 from torchflow.scene.mesh import Mesh
 from torchflow.scene.scene import CameraRig, Scene, SceneGeometry, SceneObject
+from torchflow.scene.skinning import Channel, Skin
 from torchflow.scene.trajectory import (
     CameraAxes,
     ConstantVelocity,
@@ -22,6 +23,7 @@ from torchflow.scene.trajectory import (
 __all__ = [
     "CameraAxes",
     "CameraRig",
+    "Channel",
     "ConstantVelocity",
     "Deformation",
     "Factors",
@@ -40,6 +42,7 @@ __all__ = [
     "SceneObject",
     "Sensor",
     "Shadows",
+    "Skin",
     "Static",
     "Trajectory",
     "VertexAnimation",
