@@ -12,7 +12,8 @@ square tile in its x-y plane (z = 0, front face towards +z, texture coordinates 
   (`Kd 1 1 1`, `map_Kd textured_checker.png`) and x in [1, 2] with material "paint" (`Kd` = `PAINT_KD`,
   no texture): two materials, per face.
 - `textured.glb`: one tile, x in [0, 1], with a glTF material "checker" whose baseColorTexture is the
-  checker (embedded) and baseColorFactor `GLB_FACTOR`.
+  checker (embedded) and baseColorFactor `GLB_FACTOR`; written in glTF's axes (the tile in glTF's z-x
+  plane, facing +Y up), which torchflow reads as this x-y tile facing +z.
 """
 
 from __future__ import annotations
@@ -63,6 +64,7 @@ def write_glb(folder: Path) -> None:
     verts = np.array([[0, 0, 0], [1, 0, 0], [1, 1, 0], [0, 1, 0]], dtype=np.float64)
     faces = np.array([[0, 1, 2], [0, 2, 3]])
     uv = verts[:, :2].copy()  # trimesh's uv: v up (it flips v into glTF's on export)
+    verts = verts[:, [1, 2, 0]]  # in glTF's axes (+Y up, +Z front): torchflow reads (x, y, z) = (z, x, y)
     material = trimesh.visual.material.PBRMaterial(
         name="checker", baseColorTexture=Image.fromarray(checker()), baseColorFactor=GLB_FACTOR
     )

@@ -205,7 +205,7 @@ class TestGeometry:
         group.add_geometry(trimesh.creation.box(extents=(1.0, 1.0, 1.0)))
         group.add_geometry(
             trimesh.creation.box(extents=(1.0, 1.0, 1.0)),
-            transform=trimesh.transformations.translation_matrix((5.0, 0.0, 0.0)),
+            transform=trimesh.transformations.translation_matrix((0.0, 0.0, 5.0)),  # glTF +Z: torchflow +x
         )
         group.export(tmp_path / "two.glb")
         text = with_object(
@@ -226,9 +226,10 @@ class TestGeometry:
         group.add_geometry(trimesh.creation.box(extents=(1.0, 1.0, 1.0)))
         open_box = trimesh.creation.box(extents=(1.0, 1.0, 1.0))
         open_box.update_faces(np.arange(len(open_box.faces)) >= 2)  # one side missing
-        group.add_geometry(open_box, transform=trimesh.transformations.translation_matrix((0.0, 3.0, 0.0)))
-        mirror = np.diag([1.0, -1.0, 1.0, 1.0])
-        mirror[:3, 3] = (0.0, -3.0, 0.0)
+        # in glTF's axes: its +X is torchflow's +y
+        group.add_geometry(open_box, transform=trimesh.transformations.translation_matrix((3.0, 0.0, 0.0)))
+        mirror = np.diag([-1.0, 1.0, 1.0, 1.0])
+        mirror[:3, 3] = (-3.0, 0.0, 0.0)
         group.add_geometry(trimesh.creation.box(extents=(1.0, 1.0, 1.0)), transform=mirror)
         group.export(tmp_path / "three.glb")
         scene = load_scene(write(tmp_path, with_object('mesh = "three.glb"\n')))

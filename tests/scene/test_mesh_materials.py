@@ -90,8 +90,9 @@ def write_obj(folder: Path, *, kd="1 1 1", texture="checker.png", uv=1.0, with_u
 
 
 def write_gltf(folder: Path, uv, *, sampler=None, transform=None, colours=None, image="checker.png") -> Path:
-    """A .gltf tile (1 m at z = 0 facing +z, glTF uv as given: (4, 2), v down) with a base-colour texture."""
-    positions = np.array([[0, 0, 0], [1, 0, 0], [1, 1, 0], [0, 1, 0]], np.float32)
+    """A .gltf tile (1 m at z = 0 facing +z, glTF uv as given: (4, 2), v down) with a base-colour texture;
+    its positions in glTF's axes ((x, y, z) here = glTF (z, x, y))."""
+    positions = np.array([[0, 0, 0], [0, 0, 1], [1, 0, 1], [1, 0, 0]], np.float32)
     arrays = [positions, np.asarray(uv, np.float32), np.array([0, 1, 2, 0, 2, 3], np.uint16)]
     if colours is not None:
         arrays.append(np.asarray(colours, np.float32))
@@ -107,7 +108,7 @@ def write_gltf(folder: Path, uv, *, sampler=None, transform=None, colours=None, 
             "count": 4,
             "type": "VEC3",
             "min": [0, 0, 0],
-            "max": [1, 1, 0],
+            "max": [1, 0, 1],
         },
         {"bufferView": 1, "componentType": 5126, "count": 4, "type": "VEC2"},
         {"bufferView": 2, "componentType": 5123, "count": 6, "type": "SCALAR"},

@@ -6,7 +6,11 @@ of the file a material id from `first_material` on with its `Texture` (image tim
 decoded, wrapping as the file says), the file's texture coordinates mapped as the material says, and
 per-vertex colours (linear RGB multipliers of the texture; glTF's COLOR_0 is linear, the 8-bit colours
 of PLY and OBJ files are sRGB). `mesh_geometry(path)` reads the geometry alone, for a scene file's part
-that gives its own `material`.
+that gives its own `material`; `mesh_pieces(path)` gives each geometry in the file's own vertex order.
+
+Axes: glTF's +Y up, +Z forward (the asset's front) and +X left become torchflow's +z up, +x forward and
++y left (`WORLD_T_GLTF`, applied to every glTF / GLB file's scene graph); other formats are read as
+they are.
 """
 
 from __future__ import annotations
@@ -29,15 +33,25 @@ __all__ = [
     "FIRST_FILE_MATERIAL",
     "MESH_SUFFIXES",
     "TEXT_MESH_SUFFIXES",
+    "GLTF_SUFFIXES",
+    "WORLD_T_GLTF",
     "MeshFile",
+    "MeshPiece",
     "load_mesh",
     "mesh_geometry",
+    "mesh_pieces",
 ]
 
 FIRST_FILE_MATERIAL = 100
 """The first material id `load_mesh` gives a file's materials: above those of `torchflow.scene.materials`."""
 MESH_SUFFIXES = (".obj", ".ply", ".glb", ".gltf", ".stl", ".off")
 TEXT_MESH_SUFFIXES = (".obj", ".off")
+GLTF_SUFFIXES = (".glb", ".gltf")
+WORLD_T_GLTF = torch.tensor(
+    [[0.0, 0.0, 1.0, 0.0], [1.0, 0.0, 0.0, 0.0], [0.0, 1.0, 0.0, 0.0], [0.0, 0.0, 0.0, 1.0]],
+    dtype=torch.float64,
+)
+"""torchflow's axes from glTF's: (x, y, z) = (glTF z, glTF x, glTF y), a rotation (glTF +Z front -> +x)."""
 _DEFAULT = FileMaterial("")  # a surface the file gives no material: white, as glTF's default material
 
 
@@ -136,6 +150,29 @@ def mesh_geometry(path: str | os.PathLike) -> Mesh:
     return Mesh.concatenate(pieces)
 
 
+@dataclass(frozen=True)
+class MeshPiece:
+    """One triangle geometry of a mesh file, as trimesh read it (`load_mesh` concatenates these in order).
+
+    Attributes:
+        node: the scene-graph node (or geometry) name.
+        verts: (V, 3) float64 vertices in the node's frame, in the file's order.
+        faces: (F, 3) int64 corners into `verts`.
+        object_T_node: (4, 4) float64 the node's placement in the file (for glTF with `WORLD_T_GLTF`).
+    """
+
+    node: str
+    verts: torch.Tensor
+    faces: torch.Tensor
+    object_T_node: torch.Tensor
+
+
+def mesh_pieces(path: str | os.PathLike) -> list[MeshPiece]:
+    """The triangle geometries of a mesh file in the order `load_mesh` and `mesh_geometry` concatenate
+    them (their vertices first to last, each piece's `object_T_node` applied)."""
+    return [MeshPiece(node, verts, faces, pose) for node, _, pose, verts, faces, _ in _read(Path(path))[1]]
+
+
 def _image_name(material: FileMaterial) -> str:
     return str(material.image) if isinstance(material.image, Path) else "an embedded image"
 
@@ -154,13 +191,14 @@ def _read(file: Path):
         loaded = trimesh.load_scene(**_trimesh_source(file), process=False)
     except Exception as err:  # trimesh raises many kinds of errors on a broken file
         raise UserError(f"mesh file {str(file)!r} could not be read ({type(err).__name__}: {err})") from None
-    pieces = []
+    pieces, gltf = [], file.suffix.lower() in GLTF_SUFFIXES
     for node in loaded.graph.nodes_geometry:
         world_T_node, geometry_name = loaded.graph[node]
         geometry = loaded.geometry[geometry_name]
         if not isinstance(geometry, trimesh.Trimesh) or len(geometry.faces) == 0:
             continue
         pose = torch.tensor(world_T_node, dtype=torch.float64)
+        pose = WORLD_T_GLTF @ pose if gltf else pose
         verts = torch.tensor(geometry.vertices, dtype=torch.float64)
         faces = torch.tensor(geometry.faces, dtype=torch.int64)
         # A closed, outward-facing piece (its corners welded by position) is a solid; placing it by a
