@@ -353,3 +353,24 @@ def test_bad_time_and_speed():
         Skin(**good(), speed=float("nan"))
     with pytest.raises(UserError, match="t must be a finite real number"):
         Skin(**good()).verts(float("inf"), torch.zeros(7, 3))
+
+
+def test_object_t_skeleton_places_the_skeleton():
+    """v' = M (sum_i w_i G IBM) M^-1 v for object-frame v: a placed skin gives the placed vertices."""
+    skin, data = animated("LINEAR", loop=False)
+    placement = ref_matrix(np.array([1.0, -2.0, 0.5]), unit([0.1, 0.7, -0.2, 0.6]), np.array([2.0, 1.0, 0.5]))
+    _, parents, translation, rotation, scale, ibm, joints, weights = (None, *data[:7])
+    placed = Skin(parents, translation, rotation, scale, ibm, joints, weights, skin.channels, loop=False,
+                  object_T_skeleton=placement)  # fmt: skip
+    rest = np.c_[data[7], np.ones(7)] @ placement.T
+    expected = np.c_[ref_skin("LINEAR", data, 0.7)[1], np.ones(7)] @ placement.T
+    np.testing.assert_allclose(
+        placed.verts(0.7, torch.tensor(rest[:, :3])).numpy(), expected[:, :3], atol=1e-12
+    )
+    spin = Channel(0, "rotation", torch.tensor([0.0, 1.0]), torch.tensor([[0.0, 0, 0, 1], [0.0, 0, 1, 0]]))
+    turning = dict(good() | dict(scale=np.ones((4, 3)), parents=[-1, 0, 0, 0]), channels=[spin])
+    assert bool(Skin(**turning).rigid_joints().all())
+    squashed = Skin(**turning, object_T_skeleton=np.diag([2.0, 1.0, 1.0, 1.0]))
+    assert not bool(squashed.rigid_joints().any())  # a rotation below a non-uniform placement shears
+    with pytest.raises(UserError, match="object_T_skeleton must be an invertible affine"):
+        Skin(**good(), object_T_skeleton=np.zeros((4, 4)))

@@ -213,6 +213,9 @@ class Skin(Deformation):
         loop: wrap skin time into [0, duration] (duration = the latest channel key time); else the
             animation holds its first and last keys.
         name: names the skin in errors and warnings.
+        object_T_skeleton: (4, 4) invertible affine placing the skeleton (and the bind-pose mesh) in the
+            object frame, e.g. a mesh file's axis conversion and a scene file's placement; None is the
+            identity. `verts` takes and gives object-frame vertices: v' = M (sum_i w_i G IBM) M^-1 v.
 
     Raises:
         UserError: naming the argument: shapes, NaN or Inf, a joint index or parent out of range, a
@@ -235,8 +238,19 @@ class Skin(Deformation):
         offset_s: float = 0.0,
         loop: bool = True,
         name: str = "skin",
+        object_T_skeleton=None,
     ):
         self.name = name
+        placement = torch.eye(4, dtype=torch.float64) if object_T_skeleton is None else object_T_skeleton
+        self.object_T_skeleton = _tensor(placement, (4, 4), f"{name}: object_T_skeleton")
+        last_row = torch.tensor([0.0, 0.0, 0.0, 1.0], dtype=torch.float64)
+        if (
+            not torch.equal(self.object_T_skeleton[3], last_row)
+            or abs(float(torch.linalg.det(self.object_T_skeleton))) < 1e-12
+        ):
+            raise UserError(
+                f"{name}: object_T_skeleton must be an invertible affine 4×4 (last row 0, 0, 0, 1)"
+            )
         parents = _tensor(parents, (None,), f"{name}: parents", torch.int64)
         num = parents.numel()
         if num < 1:
@@ -270,6 +284,7 @@ class Skin(Deformation):
                 raise UserError(f"{name}: {key} must be a finite number, got {value!r}")
         self.speed, self.offset_s, self.loop = float(speed), float(offset_s), bool(loop)
         self.duration = max((float(c.times[-1]) for c in self.channels), default=0.0)
+        self.bind_T_object = self.inverse_bind @ torch.linalg.inv(self.object_T_skeleton)
 
     def _check_weights(self, weights, num_verts: int, num_joints: int) -> torch.Tensor:
         name = self.name
@@ -335,7 +350,7 @@ class Skin(Deformation):
         return world
 
     def verts(self, t: float, rest: torch.Tensor) -> torch.Tensor:
-        skin = self.joint_matrices(t) @ self.inverse_bind  # J×4×4: the mesh's rest frame to skeleton space
+        skin = self.object_T_skeleton @ self.joint_matrices(t) @ self.bind_T_object  # J×4×4, object frame
         rest = torch.as_tensor(rest, dtype=torch.float64)
         moved = torch.zeros_like(rest)
         for i in range(4):
@@ -352,20 +367,24 @@ class Skin(Deformation):
         return torch.where(single, joint, torch.full_like(joint, -1))
 
     def rigid_joints(self) -> torch.Tensor:
-        """(J,) bool: joints whose global transform moves rigidly over time (no scale channel on them or
-        an ancestor, and uniform rest scales on their ancestors)."""
-        scaled = torch.zeros(self.parents.numel(), dtype=torch.bool)
+        """(J,) bool: joints whose global transform moves rigidly over time: no scale channel on them or
+        an ancestor, and no rotation channel below a non-uniform rest scale (of an ancestor, or of a
+        non-similarity `object_T_skeleton`), which would shear."""
+        linear = self.object_T_skeleton[:3, :3]
+        gram = linear.T @ linear
+        similar = bool((gram - gram.diagonal().mean() * torch.eye(3, dtype=torch.float64)).abs().max() < 1e-9)
+        num = self.parents.numel()
+        scaled, turned = torch.zeros(num, dtype=torch.bool), torch.zeros(num, dtype=torch.bool)
         for channel in self.channels:
-            if channel.path == "scale":
-                scaled[channel.joint] = True
+            (scaled if channel.path == "scale" else turned)[channel.joint] |= channel.path != "translation"
         uneven = (self.scale - self.scale.mean(dim=1, keepdim=True)).abs().amax(dim=1) > 1e-12
-        rigid = ~scaled
-        below_uniform = torch.ones_like(rigid)  # all strict ancestors have uniform rest scales
+        sheared = turned & (not similar)  # a rotation below the placement's uneven scale
         for level in self.levels[1:]:
             parent = self.parents[level]
-            rigid[level] &= rigid[parent]
-            below_uniform[level] = below_uniform[parent] & ~uneven[parent]
-        return rigid & below_uniform
+            scaled[level] |= scaled[parent]
+            sheared[level] |= sheared[parent] | (uneven[parent] & turned[level])
+            uneven[level] |= uneven[parent]
+        return ~scaled & ~sheared
 
     def face_rigid(self, faces: torch.Tensor) -> torch.Tensor:
         """(F,) bool: faces whose three vertices are bound alone (weight 1) to one joint that moves
