@@ -21,7 +21,7 @@ from torchflow.errors import MissingFileError
 from torchflow.scene import transforms
 from torchflow.scene.factors import Factors
 from torchflow.scene.lighting import Lighting
-from torchflow.scene.loading.scene_parts import MATERIALS, PART_KINDS, MeshFiles, read_part
+from torchflow.scene.loading.scene_parts import MATERIALS, PART_KINDS, MeshFiles, read_deformation, read_part
 from torchflow.scene.loading.schema import SceneFileError, Table
 from torchflow.scene.mesh import Mesh
 from torchflow.scene.presets import FACTOR_STRENGTHS, apply_strengths
@@ -283,8 +283,9 @@ def _object(table: Table, fps: float, folder: Path, mesh_files: MeshFiles) -> Sc
     trajectory = (
         _trajectory(table.table("trajectory"), fps, camera=False) if table.has("trajectory") else Static()
     )
+    deformation = read_deformation(table, folder, mesh.verts.shape[0])
     table.finish()
-    return SceneObject(name, mesh, object_id, trajectory)
+    return SceneObject(name, mesh, object_id, trajectory, deformation)
 
 
 # --- trajectories -----------------------------------------------------------------------------------

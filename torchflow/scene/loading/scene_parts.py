@@ -4,7 +4,9 @@ files read with trimesh (`mesh = "file"`), and their placement in the object fra
 
 `read_part(table, folder)` reads one part from a checked TOML table
 (`torchflow.scene.loading.schema.Table`); `torchflow.scene.loading.scene_files.load_scene` calls it for
-every object and every [[objects.parts]] entry. The keys are documented in scenes/README.md.
+every object and every [[objects.parts]] entry, and `read_deformation` for every object (a vertex
+animation file, or the skin and animation of its glTF / GLB mesh). The keys are documented in
+scenes/README.md.
 """
 
 from __future__ import annotations
@@ -16,8 +18,12 @@ import torch
 
 from torchflow.scene import builders, primitives, transforms
 from torchflow.scene.classes import CLASS_NAMES
+from torchflow.scene.deformation import Deformation
+from torchflow.scene.loading.deformation_files import load_vertex_animation
+from torchflow.scene.loading.gltf_skins import load_rig
 from torchflow.scene.loading.mesh_files import (
     FIRST_FILE_MATERIAL,
+    GLTF_SUFFIXES,
     MESH_SUFFIXES,
     MeshFile,
     load_mesh,
@@ -28,10 +34,12 @@ from torchflow.scene.materials import Material
 from torchflow.scene.mesh import Mesh
 from torchflow.scene.urban import StreetLayout, street, vehicle
 
-__all__ = ["MATERIALS", "PART_KINDS", "MeshFiles", "read_part"]
+__all__ = ["ANIMATION_KEYS", "MATERIALS", "PART_KINDS", "MeshFiles", "read_deformation", "read_part"]
 
 MATERIALS = {m.name.lower(): m for m in Material}
 """Material names of scene files (`Material` members in lower case) -> the material."""
+ANIMATION_KEYS = ("animation", "animation_speed", "animation_offset_s", "animation_loop")
+"""The keys of an object whose glTF / GLB mesh plays one of its animations."""
 
 
 def read_part(table: Table, folder: Path, files: MeshFiles) -> Mesh:
@@ -50,6 +58,39 @@ def read_part(table: Table, folder: Path, files: MeshFiles) -> Mesh:
         mesh = mesh.labelled(_class(table, "class"))
     place = _placement(table)
     return mesh if place is None else mesh.transformed(place)
+
+
+def read_deformation(table: Table, folder: Path, num_verts: int) -> Deformation | None:
+    """The deformation of a scene file's object of `num_verts` vertices: `vertex_animation` (an .npz file
+    relative to `folder`, object-frame vertices), else the skin and animations of its own glTF / GLB
+    `mesh` (`ANIMATION_KEYS`: glTF time = scene time * animation_speed + animation_offset_s, looping
+    unless animation_loop is false), placed as the mesh is; None for a rigid object."""
+    given = [key for key in ANIMATION_KEYS if table.has(key)]
+    rig = None
+    if table.has("mesh") and Path(table.string("mesh")).suffix.lower() in GLTF_SUFFIXES:
+        rig = table.build("mesh", load_rig, folder / table.string("mesh"))
+    if table.has("vertex_animation"):
+        if given or rig is not None:
+            expected = "either vertex_animation or the glTF / GLB mesh's own skin and animations, not both"
+            raise table.error("vertex_animation", expected)
+        relative = table.string("vertex_animation")
+        deformation = table.build("vertex_animation", load_vertex_animation, folder / relative)
+        table.build("vertex_animation", deformation.check, num_verts, f"{relative!r}")
+        return deformation
+    if rig is None:
+        if given:
+            raise table.error(given[0], 'a glTF / GLB mesh with a skin or animations (mesh = "file.glb")')
+        return None
+    place = _placement(table)
+    return table.build(
+        "animation",
+        rig.skin,
+        table.string("animation") if table.has("animation") else None,
+        speed=table.number("animation_speed", 1.0),
+        offset_s=table.number("animation_offset_s", 0.0),
+        loop=table.boolean("animation_loop", True),
+        object_T_mesh=place,
+    )
 
 
 def _street(table: Table) -> Mesh:
