@@ -148,3 +148,33 @@ WALKER = 'mesh = "walker.glb"\n'
 def test_bad_animation_keys(tmp_path, keys, match):
     with pytest.raises(UserError, match=r"walk.toml: objects\[1\]." + match):
         load_scene(scene_with(tmp_path, keys))
+
+
+def test_the_docs_example_runs_and_prints_what_it_says(monkeypatch):
+    """docs/skins.md's Python block, run from the repository root, prints what its comments say."""
+    import contextlib
+    import io
+    import re
+
+    root = ASSETS.parents[1]
+    block = re.findall(r"^```python\n(.*?)^```", (root / "docs" / "skins.md").read_text(), re.M | re.S)[0]
+    expected = [m.group(1) for line in block.splitlines() if (m := re.match(r"^print\(.*\)  # (.*)$", line))]
+    monkeypatch.chdir(root)
+    out = io.StringIO()
+    with contextlib.redirect_stdout(out):
+        exec(compile(block, "docs/skins.md", "exec"), {"__name__": "__main__"})
+    assert out.getvalue().splitlines() == expected
+
+
+def test_the_readme_example_loads(tmp_path):
+    """scenes/README.md's deformation example, as an object of a scene next to scenes/assets."""
+    readme = (ASSETS.parent / "README.md").read_text()
+    section = readme[readme.index("### Deformation") :]
+    example = section[section.index("```toml\n") + 8 : section.index("```\n", section.index("```toml"))]
+    path = tmp_path / "example.toml"
+    path.write_text(BASE + example.replace('"assets/walker.glb"', f'"{ASSETS / "walker.glb"}"'))
+    scene = load_scene(path)
+    person = scene.objects[1]
+    assert person.deformation is not None and person.deformation.speed == 1.2
+    lowest = min(float(person_verts(scene, f)[:, 2].min()) for f in range(0, 10, 3))
+    assert 0.14 < lowest < 0.17  # on the sidewalk, 0.15 m up
