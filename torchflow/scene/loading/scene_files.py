@@ -283,7 +283,7 @@ def _object(table: Table, fps: float, folder: Path, mesh_files: MeshFiles) -> Sc
     trajectory = (
         _trajectory(table.table("trajectory"), fps, camera=False) if table.has("trajectory") else Static()
     )
-    deformation = read_deformation(table, folder, mesh.verts.shape[0])
+    deformation = read_deformation(table, folder, mesh_files, mesh.verts.shape[0])
     table.finish()
     return SceneObject(name, mesh, object_id, trajectory, deformation)
 

@@ -20,7 +20,7 @@ from torchflow.scene import builders, primitives, transforms
 from torchflow.scene.classes import CLASS_NAMES
 from torchflow.scene.deformation import Deformation
 from torchflow.scene.loading.deformation_files import load_vertex_animation
-from torchflow.scene.loading.gltf_skins import load_rig
+from torchflow.scene.loading.gltf_skins import GltfRig, load_rig
 from torchflow.scene.loading.mesh_files import (
     FIRST_FILE_MATERIAL,
     GLTF_SUFFIXES,
@@ -60,15 +60,16 @@ def read_part(table: Table, folder: Path, files: MeshFiles) -> Mesh:
     return mesh if place is None else mesh.transformed(place)
 
 
-def read_deformation(table: Table, folder: Path, num_verts: int) -> Deformation | None:
+def read_deformation(table: Table, folder: Path, files: MeshFiles, num_verts: int) -> Deformation | None:
     """The deformation of a scene file's object of `num_verts` vertices: `vertex_animation` (an .npz file
     relative to `folder`, object-frame vertices), else the skin and animations of its own glTF / GLB
-    `mesh` (`ANIMATION_KEYS`: glTF time = scene time * animation_speed + animation_offset_s, looping
-    unless animation_loop is false), placed as the mesh is; None for a rigid object."""
+    `mesh` (read once through `files`; `ANIMATION_KEYS`: glTF time = scene time * animation_speed +
+    animation_offset_s, looping unless animation_loop is false), placed as the mesh is; None for a
+    rigid object."""
     given = [key for key in ANIMATION_KEYS if table.has(key)]
     rig = None
     if table.has("mesh") and Path(table.string("mesh")).suffix.lower() in GLTF_SUFFIXES:
-        rig = table.build("mesh", load_rig, folder / table.string("mesh"))
+        rig = table.build("mesh", files.rig, folder / table.string("mesh"))
     if table.has("vertex_animation"):
         if given or rig is not None:
             expected = "either vertex_animation or the glTF / GLB mesh's own skin and animations, not both"
@@ -180,11 +181,19 @@ def _material(table: Table) -> int:
 
 class MeshFiles:
     """The mesh files one scene file has read (each read once) and the textures of their materials,
-    whose ids follow each other from `FIRST_FILE_MATERIAL`."""
+    whose ids follow each other from `FIRST_FILE_MATERIAL`; and the skins of its glTF files."""
 
     def __init__(self):
         self.files: dict[Path, MeshFile] = {}
         self.textures: dict = {}
+        self.rigs: dict[Path, GltfRig | None] = {}
+
+    def rig(self, file: Path) -> GltfRig | None:
+        """`load_rig(file)`, read once per file."""
+        key = file.resolve()
+        if key not in self.rigs:
+            self.rigs[key] = load_rig(file)
+        return self.rigs[key]
 
     def load(self, file: Path) -> MeshFile:
         key = file.resolve()
