@@ -13,10 +13,11 @@ folder holds one file per pair k, named k.
 
 File formats: 8-bit RGB PNG for images, float32 OpenEXR R, G, B for the linear images, float32 EXR for
 flow (u, v), depth (Z), points and scene flow (X, Y, Z) and face ids ("id"), KITTI 2015 PNG for the
-disparities (`torchflow.io.kitti`), uint8 PNG for masks, uint16 PNG for object ids (+ 1, 0 sky), JSON for the
-object metadata. The class map goes to two folders (`CLASS_FOLDERS`): class_id/ holds Cityscapes-style
-labelIds PNGs (uint8 `SemanticClass` ids) and class_colour/ the same map in the class colours (RGB PNG,
-`class_palette()`), with the class table (`class_table()`) once in DIR/classes.json.
+disparities (`torchflow.io.kitti`), uint8 PNG for masks and the non-rigid map (1 non-rigid, 0 not),
+uint16 PNG for object ids (+ 1, 0 sky), JSON for the object metadata. The class map goes to two folders
+(`CLASS_FOLDERS`): class_id/ holds Cityscapes-style labelIds PNGs (uint8 `SemanticClass` ids) and
+class_colour/ the same map in the class colours (RGB PNG, `class_palette()`), with the class table
+(`class_table()`) once in DIR/classes.json.
 """
 
 from __future__ import annotations
@@ -198,6 +199,7 @@ _FORMATS = {  # folder -> (suffix, writer, the pair entries it writes from, beyo
     "depth": (".exr", write_exr_depth, ()),
     "object_id": (".png", _write_object_ids, ()),
     "face_id": (".exr", _write_face_id, ()),
+    "nonrigid": (".png", _write_codes, ()),
     "image": (".png", _write_image, ()),
     "image_linear": (".exr", _write_linear, ()),
     "depth_next": (".exr", write_exr_depth, ()),

@@ -12,6 +12,18 @@ interpolating the object-frame vertices with the barycentrics and applying the o
 the camera-relative form is used because it keeps float32 accurate far from the origin. The forward
 flow is project(X') − (u, v).
 
+A point of a deforming object (`SceneObject.deformation`) moves with its face's vertices instead: X lies
+on face f at the perspective-correct barycentrics (b0, b1, b2) of the Fragments, and at the destination
+it is the same barycentrics on the same face's vertices there (the destination view's camera-space
+vertices, already deformed), written as a displacement,
+
+    X' = X + Σ_i b_i · (V'_i − V_i),
+
+V_i, V'_i the face's camera-space vertices at the source and the destination (camera-relative, the
+difference taken in float64), so a vertex that does not move gives exactly zero flow, and a deformation
+that is a rigid motion of the mesh gives the rigid flow up to rounding. Only the pixels of deforming
+objects are gathered; every other pixel moves by its rigid transform, as above.
+
 Mask codes (`MASK_*`), in this order of precedence:
     0 valid: the point is visible at t + 1 inside the image.
     1 sky: no surface at the pixel centre at t.
@@ -74,8 +86,11 @@ def point_flow(
     face_solid: torch.Tensor | None = None,
     face_slot: torch.Tensor | None = None,
     unmasked: bool = False,
+    vertex_motion: tuple | None = None,
+    deforming: tuple[int, ...] = (),
 ):
-    """Flow of the visible points of one view under rigid motions, with the occlusion mask.
+    """Flow of the visible points of one view under rigid motions (and deformations), with the occlusion
+    mask.
 
     Args:
         fragments: Fragments of the source view (B = 1).
@@ -94,18 +109,27 @@ def point_flow(
         unmasked: also return the flow NaN only on sky and behind the camera: the true motion of the
             points that leave the image or are hidden at the destination too (`render_pair`'s
             "flow_all"), the same numbers as the flow where the mask is 0.
+        vertex_motion: (verts_src (V, 3), verts_dst (V, 3), faces (F, 3) int64): the camera-space
+            vertices of the source and destination views and the faces, for the points of `deforming`
+            objects; needed when `deforming` is not empty.
+        deforming: the object slots whose points move with their face's vertices (module docstring)
+            rather than by `motion`; they need `face_slot`.
 
     Returns:
         (flow (2, H, W), mask (H, W) uint8 or None), with `moved` then (x', y', z'), the moved points'
         destination-camera coordinates, each (H, W) (meaningless where no surface), and with `unmasked`
         last the unmasked flow (2, H, W).
     """
-    if motion.shape[0] > 1 and face_slot is None:
+    if (motion.shape[0] > 1 or deforming) and face_slot is None:
         raise UserError(f"face_slot is needed to move points by one of {motion.shape[0]} object motions")
+    if deforming and vertex_motion is None:
+        raise UserError(f"vertex_motion is needed to move the points of the deforming slots {deforming}")
     surface = fragments.face_id[0] >= 0
     point = _visible_points(fragments.depth[0], surface, intrinsics)
-    slot = _pixel_slots(fragments, face_slot) if motion.shape[0] > 1 else None
+    slot = _pixel_slots(fragments, face_slot) if motion.shape[0] > 1 or deforming else None
     x1, y1, z1 = _moved_points(point, motion, slot)
+    for k in deforming:
+        _move_with_vertices(fragments, point, (x1, y1, z1), slot, k, vertex_motion)
     behind = surface & (z1 < near)
     u1, v1, flow = _projected_flow(point, (x1, y1, z1), surface, behind, intrinsics)
     height, width = surface.shape
@@ -165,6 +189,27 @@ def _moved_points(point, motion: torch.Tensor, slot: torch.Tensor | None):
                 for whole, values in zip((x1, y1, z1), part, strict=True):
                     whole.view(-1).index_copy_(0, pixels, values)
     return x1, y1, z1
+
+
+def _move_with_vertices(fragments: Fragments, point, moved, slot: torch.Tensor, k: int, vertex_motion):
+    """Write into `moved` the points of slot `k` moved with their face's vertices: X + Σ b_i (V'_i − V_i)
+    (module docstring), gathering only that slot's pixels."""
+    pixels = (slot.reshape(-1) == k).nonzero().view(-1)
+    if pixels.numel() == 0:
+        return
+    verts_src, verts_dst, faces = vertex_motion
+    face = fragments.face_id[0].reshape(-1).index_select(0, pixels)
+    bary = fragments.bary[0].reshape(-1, 3).index_select(0, pixels).to(torch.float64)
+    corners = faces.to(face.device).index_select(0, face)  # P×3 vertex ids
+    shift = torch.zeros(pixels.numel(), 3, dtype=torch.float64, device=face.device)
+    for i in range(3):
+        index = corners[:, i]
+        before = verts_src.index_select(0, index).to(torch.float64)
+        after = verts_dst.index_select(0, index).to(torch.float64)
+        shift.addcmul_(after - before, bary[:, i : i + 1])
+    for axis, (whole, start) in enumerate(zip(moved, point, strict=True)):
+        values = start.reshape(-1).index_select(0, pixels) + shift[:, axis].to(start.dtype)
+        whole.view(-1).index_copy_(0, pixels, values)
 
 
 def _projected_flow(point, moved, surface, behind, intrinsics):

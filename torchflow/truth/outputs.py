@@ -84,6 +84,8 @@ TABLE: tuple[Output, ...] = (
     _row("object_id", "object id of frame t (-1 sky)", "(H, W)", "int64", 0, (), "frame", None,
          "object_id"),
     _row("face_id", "face index of frame t (-1 sky)", "(H, W)", "int64", 0, (), "frame", None, "face_id"),
+    _row("nonrigid", "True where the visible surface of frame t deforms (not rigidly moving)", "(H, W)",
+         "bool", 0, (), "frame", None, "nonrigid"),
     _row("image1", "RGB of frame t in [0, 1]", "(3, H, W)", "float32", 0, ("images",), "image", None,
          "image"),
     _row("image2", "RGB of frame t + step in [0, 1]", "(3, H, W)", "float32", 1, ("images",), "image", None,

@@ -7,10 +7,11 @@ the second frame is never rasterised, without images nothing is textured, and a 
 camera is viewed only for the outputs that need it (its mask and its images), one raster per frame.
 
 A step k > 1 pairs `frame` with `frame + k` directly: each point is moved along its own object's
-trajectory from one instant to the other (one rigid transform per object, as for k = 1), never by chaining
-one-frame flows, so the flow of a step carries no error accumulated over the frames between. Images of a
-scene with motion blur on (`torchflow.scene.factors.MotionBlur`) are averaged over the shutter
-(`torchflow.render.motion_blur`), then pass through the light's colour, fog, exposure and sensor
+trajectory from one instant to the other (one rigid transform per object, as for k = 1; a point of a
+deforming object with its face's vertices at the other instant, `torchflow.truth.flow`), never by
+chaining one-frame flows, so the flow of a step carries no error accumulated over the frames between.
+Images of a scene with motion blur on (`torchflow.scene.factors.MotionBlur`) are averaged over the
+shutter (`torchflow.render.motion_blur`), then pass through the light's colour, fog, exposure and sensor
 (`torchflow.render.formation`); the ground truth is the same with any of them on or off.
 
 The names of the outputs and what each needs are the table of `torchflow.truth.outputs`; the options
@@ -32,7 +33,7 @@ from torchflow.truth.flow import object_motions, point_flow
 from torchflow.truth.frames import IMAGE_SOURCES, FrameCache
 from torchflow.truth.outputs import check_outputs
 from torchflow.truth.request import PairOptions, check_pair_frame, check_pair_step
-from torchflow.truth.semantics import class_map, object_metadata
+from torchflow.truth.semantics import class_map, nonrigid_map, object_metadata
 from torchflow.view import FrameView
 
 __all__ = ["DEFAULT_OUTPUTS", "render_pair", "render_sequence"]
@@ -84,6 +85,9 @@ def render_pair(scene: Scene, frame: int, *, step: int = 1, outputs=DEFAULT_OUTP
                 too, as Spring scores its unmatched pixels); NaN on sky and behind the camera (codes 1
                 and 4); equal to "flow" where the mask is 0. It needs no occlusion test.
             "depth": (H, W) camera z of `frame` (+inf on sky); "object_id", "face_id": (H, W) int64 (-1 sky).
+            "nonrigid": (H, W) bool, True where the surface seen at `frame` is a face of a deforming object
+                that does not move rigidly (`SceneGeometry.face_nonrigid`; a rigid part moving on its
+                parent is rigid); False on rigid surfaces and sky.
             "depth_next": (H, W) dtype camera z of `frame + step` on its own pixel grid (+inf on sky).
             "points": (3, H, W) dtype the point X (x, y, z) seen at each pixel in the camera of `frame`
                 (metres; NaN on sky).
@@ -221,6 +225,7 @@ def _flows(views, outputs: set, moving: bool, tolerance: float) -> dict:
         masked = wanted & {mask_key, valid_key, scene_key}
         occlusion = (target.fragments(), target.verts, target.faces) if masked else (None,) * 3
         fragments = source.fragments()
+        deforming = tuple(k for k, obj in enumerate(source.scene.objects) if obj.deformation is not None)
         flow, mask, moved, *unmasked = point_flow(
             fragments,
             motion,
@@ -232,6 +237,8 @@ def _flows(views, outputs: set, moving: bool, tolerance: float) -> dict:
             face_solid=target.face_solid,
             face_slot=source.face_slot,
             unmasked=all_key in wanted,
+            vertex_motion=(source.verts, target.verts, source.faces) if deforming else None,
+            deforming=deforming,
         )
         values = {flow_key: flow, mask_key: mask, valid_key: None if mask is None else mask == 0}
         if unmasked:
@@ -249,7 +256,8 @@ def _flows(views, outputs: set, moving: bool, tolerance: float) -> dict:
 
 
 def _computed(view: FrameView, outputs: set) -> dict:
-    """Points, disparity and the class map of the first frame, where asked for (new tensors each)."""
+    """Points, disparity, the class map and the non-rigid map of the first frame, where asked for (new
+    tensors each)."""
     result = {}
     if "points" in outputs:
         result["points"] = stereo.camera_points(view.fragments(), view.intrinsics)
@@ -259,6 +267,8 @@ def _computed(view: FrameView, outputs: set) -> dict:
         )
     if "class_id" in outputs:
         result["class_id"] = class_map(view)
+    if "nonrigid" in outputs:
+        result["nonrigid"] = nonrigid_map(view)
     return result
 
 

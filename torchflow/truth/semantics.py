@@ -1,8 +1,9 @@
-"""The class map of a view and the per-object metadata of a pair.
+"""The class map and the non-rigid map of a view, and the per-object metadata of a pair.
 
 The class map reads the visible face's class (`SceneGeometry.face_class`, `torchflow.scene.classes`) at
 every pixel centre, SKY where no surface is seen, and LANE_MARKING where a road face of the marked road
 material shows a lane marking at the pixel's texture coordinates (`torchflow.scene.classes.lane_marking`).
+The non-rigid map reads the visible face's `SceneGeometry.face_nonrigid` the same way (False on sky).
 """
 
 from __future__ import annotations
@@ -13,7 +14,7 @@ from torchflow.scene.classes import SemanticClass, lane_marking
 from torchflow.scene.materials import Material
 from torchflow.scene.primitives import BOX_CORNER_SIGNS
 
-__all__ = ["BOX_CORNER_SIGNS", "class_map", "object_metadata"]
+__all__ = ["BOX_CORNER_SIGNS", "class_map", "nonrigid_map", "object_metadata"]
 
 
 def class_map(view) -> torch.Tensor:
@@ -37,6 +38,18 @@ def class_map(view) -> torch.Tensor:
     return classes.view(fragments.face_id.shape[1:])
 
 
+def nonrigid_map(view) -> torch.Tensor:
+    """(H, W) bool at every pixel centre of a `torchflow.view.FrameView`: True where the visible face does
+    not move rigidly (`SceneGeometry.face_nonrigid`: a face of a deforming object that its deformation
+    does not keep rigid), False on rigid faces and on sky."""
+    face_id = view.fragments().face_id[0]
+    face_nonrigid = view.geometry.face_nonrigid
+    if face_nonrigid is None:
+        return torch.zeros(face_id.shape, dtype=torch.bool, device=face_id.device)
+    table = torch.cat((face_nonrigid.new_zeros(1), face_nonrigid)).to(face_id.device)
+    return table.index_select(0, face_id.reshape(-1) + 1).view(face_id.shape)
+
+
 def object_metadata(scene, frame: int, camera_T_objects: torch.Tensor, step: int = 1) -> dict:
     """Each object's id, name, class, poses at `frame` and `frame + step` and 3D box in the camera of
     `frame`.
@@ -51,17 +64,19 @@ def object_metadata(scene, frame: int, camera_T_objects: torch.Tensor, step: int
         {"id": (O,) int64, "name": list of O str, "class_id": (O,) int64 (the class most of the object's
         faces carry), "world_T_object": (O, 2, 4, 4) float64 at `frame` and `frame + step`, "camera_T_box":
         (O, 4, 4) float64 the box frame (the object's axes, origin at the centre of its mesh's bounding box
-        in its own frame) in the camera of `frame`, "box_size": (O, 3) float64 the box's extent along those
-        axes, "box_corners": (O, 8, 3) float64 its corners in the camera of `frame`, in the order of
-        `BOX_CORNER_SIGNS`}.
+        in its own frame; of a deforming object, of its vertices at `frame`) in the camera of `frame`,
+        "box_size": (O, 3) float64 the box's extent along those axes, "box_corners": (O, 8, 3) float64
+        its corners in the camera of `frame`, in the order of `BOX_CORNER_SIGNS`}.
     """
     objects = scene.objects
     count = len(objects)
     centre = torch.zeros(count, 3, dtype=torch.float64)
     size = torch.zeros(count, 3, dtype=torch.float64)
     classes = torch.zeros(count, dtype=torch.int64)
+    at_frame = scene.object_verts(frame)  # the packed vertices themselves when nothing deforms
+    bounds = scene.geometry.vert_bounds.tolist()
     for k, obj in enumerate(objects):
-        verts = obj.mesh.verts
+        verts = obj.mesh.verts if obj.deformation is None else at_frame[bounds[k] : bounds[k + 1]]
         if verts.shape[0]:
             low, high = verts.amin(0), verts.amax(0)
             centre[k], size[k] = (low + high) / 2, high - low
