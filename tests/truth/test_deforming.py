@@ -276,13 +276,10 @@ class TestAgainstReference:
             verts, faces = camera_triangles(scene, end)
             u, v = project(np.einsum("nk,nkc->nc", bary, verts[faces[face]]))
             path += np.hypot(u - u0, v - v0)
-        kept = reference["kept"][rows, cols]
         found = shutter_displacement(view, shutter)
         # the fastest point is a deforming one: a rigid estimate of it would miss
         assert reference["nonrigid"][rows, cols][np.argmax(path)]
-        assert math.isclose(found, float(path.max()), rel_tol=1e-3) or float(path[kept].max()) <= found <= (
-            float(path.max()) * (1 + 1e-3)
-        )
+        assert math.isclose(found, float(path.max()), rel_tol=1e-3)
 
 
 class TestInvariants:

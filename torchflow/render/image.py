@@ -170,9 +170,7 @@ def _full_image(view: FrameView, mips: dict, supersample: int, light: Lighting, 
     if silhouettes:
         device = view.device
         topology = _TOPOLOGIES.get(
-            [geometry],
-            str(device),
-            lambda: edge_topology(view.faces, geometry.verts.to(device), geometry.vert_slot.to(device)),
+            [view if view.scene.deforming else geometry], str(device), lambda: _topology(view)
         )
         blended = raster_antialias(image.permute(1, 2, 0), fragments, view.verts, view.faces, intrinsics,
                                    topology=topology, near=view.near)  # fmt: skip
@@ -180,3 +178,15 @@ def _full_image(view: FrameView, mips: dict, supersample: int, light: Lighting, 
     if supersample > 1:
         image = F.avg_pool2d(image[None], supersample)[0]
     return image
+
+
+def _topology(view: FrameView):
+    """The silhouette topology of a view's meshes: vertices at one position of one object are welded. A
+    deforming object's vertices are welded where they meet at rest and in the view, since vertices that
+    meet at rest may part when deformed."""
+    geometry, device = view.geometry, view.device
+    groups = geometry.vert_slot.to(device)
+    if view.scene.deforming:
+        where = torch.cat((groups[:, None].to(torch.float64), view.verts.detach().to(torch.float64)), 1)
+        groups = torch.unique(where, dim=0, return_inverse=True)[1]
+    return edge_topology(view.faces, geometry.verts.to(device), groups)

@@ -13,7 +13,9 @@ as they would in a camera, not as a filter along the flow would smear them.
 
 N is chosen from the frame's own motion (`MotionBlur.sample_count`): each point visible at the frame
 instant (the 1× Fragments the ground truth reads) is moved with its object to both ends of the shutter,
-as the flow moves it, and D is the largest image-space path |p(−) − p| + |p(+) − p| over the frame;
+as the flow moves it (a point of a deforming object with its face's vertices in the views at the ends,
+`torchflow.render.surface_motion`), and D is the largest image-space path |p(−) − p| + |p(+) − p| over
+the frame;
 N = ceil(D / max_step_px), at least 1 and at most max_samples, so consecutive samples lie about
 max_step_px apart along the fastest path. A point that reaches the near plane within the shutter counts as
 too fast for any N (max_samples). A static frame gets N = 1, the sharp image itself.
@@ -33,6 +35,7 @@ import torch
 
 from torchflow.errors import UserError
 from torchflow.render.image import render_image
+from torchflow.render.surface_motion import vertex_displacement
 from torchflow.scene import transforms
 from torchflow.scene.factors import MotionBlur
 from torchflow.view import FrameView
@@ -100,9 +103,9 @@ def shutter_displacement(view: FrameView, shutter: float) -> float:
     """The largest image-space path, in pixels, of a point visible at the view's frame instant over a
     shutter open for `shutter` of the frame period, centred on the instant.
 
-    Each point of the view's 1× Fragments is moved with its object to both ends of the shutter and
-    projected; the path is |p(−) − p| + |p(+) − p|. Sky gives 0; a point that reaches the near plane at
-    either end gives +inf.
+    Each point of the view's 1× Fragments is moved with its object to both ends of the shutter (a point
+    of a deforming object with its face's vertices) and projected; the path is |p(−) − p| + |p(+) − p|.
+    Sky gives 0; a point that reaches the near plane at either end gives +inf.
     """
     if isinstance(shutter, bool) or not isinstance(shutter, (int, float)) or not 0 <= shutter <= 1:
         raise UserError(
@@ -124,13 +127,20 @@ def shutter_displacement(view: FrameView, shutter: float) -> float:
     slots = view.object_slots().reshape(-1).index_select(0, pixels) if view.scene.moving_objects else None
     u0, v0 = _project(points, cam)
     path = torch.zeros_like(z)
+    objects = view.scene.objects
     for end in (-shutter / 2, shutter / 2):
         camera_T_objects = _sub_frame_poses(view, end)[1]
+        end_verts = _sub_frame_view(view, end).verts.detach() if view.scene.deforming else None
         for k in groups:
             chosen = None if k is None else (slots == k).nonzero().view(-1)
             part = points if k is None else [p.index_select(0, chosen) for p in points]
-            motion = camera_T_objects[k or 0] @ transforms.inverse(view.camera_T_objects[k or 0])
-            moved = _apply(motion.detach().to(dtype=z.dtype, device=z.device), part)
+            if k is not None and objects[k].deformation is not None:
+                shift = vertex_displacement(fragments, pixels.index_select(0, chosen), view.verts.detach(),
+                                            end_verts, view.faces)  # fmt: skip
+                moved = tuple(p + shift[:, axis].to(z.dtype) for axis, p in enumerate(part))
+            else:
+                motion = camera_T_objects[k or 0] @ transforms.inverse(view.camera_T_objects[k or 0])
+                moved = _apply(motion.detach().to(dtype=z.dtype, device=z.device), part)
             if bool((moved[2] < view.near).any()):
                 return math.inf
             u, v = _project(moved, cam)

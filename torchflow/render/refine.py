@@ -33,7 +33,9 @@ _SURFACES = IdentityCache(8)
 def surface_ids(geometry) -> torch.Tensor:
     """(F,) int64 surface of every face of a scene's packed meshes (`Scene.geometry`), built once per
     geometry: faces share an id when they have the same object and material, lie in the same plane and
-    have the same affine uv mapping, all in the object's own frame (so an id holds in every frame)."""
+    have the same affine uv mapping, all in the object's own frame (so an id holds in every frame). A
+    non-rigid face (`SceneGeometry.face_nonrigid`) is a surface of its own: faces coplanar at rest need
+    not be once deformed."""
     return _SURFACES.get([geometry], None, lambda: _surface_ids(geometry))
 
 
@@ -64,6 +66,9 @@ def _surface_ids(geometry) -> torch.Tensor:
         ),
         1,
     )
+    if geometry.face_nonrigid is not None:  # each non-rigid face alone (0 for every other face)
+        alone = torch.arange(1, faces.shape[0] + 1, dtype=torch.float64) * geometry.face_nonrigid
+        key = torch.cat((key, alone[:, None]), 1)
     return torch.unique(key, dim=0, return_inverse=True)[1]
 
 

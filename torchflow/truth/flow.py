@@ -41,6 +41,7 @@ import torch
 
 from torchflow.errors import UserError
 from torchflow.raster import Fragments
+from torchflow.render.surface_motion import vertex_displacement
 from torchflow.scene import transforms
 from torchflow.truth.occlusion import occluded
 
@@ -193,20 +194,11 @@ def _moved_points(point, motion: torch.Tensor, slot: torch.Tensor | None):
 
 def _move_with_vertices(fragments: Fragments, point, moved, slot: torch.Tensor, k: int, vertex_motion):
     """Write into `moved` the points of slot `k` moved with their face's vertices: X + Σ b_i (V'_i − V_i)
-    (module docstring), gathering only that slot's pixels."""
+    (module docstring, `torchflow.render.surface_motion`), gathering only that slot's pixels."""
     pixels = (slot.reshape(-1) == k).nonzero().view(-1)
     if pixels.numel() == 0:
         return
-    verts_src, verts_dst, faces = vertex_motion
-    face = fragments.face_id[0].reshape(-1).index_select(0, pixels)
-    bary = fragments.bary[0].reshape(-1, 3).index_select(0, pixels).to(torch.float64)
-    corners = faces.to(face.device).index_select(0, face)  # P×3 vertex ids
-    shift = torch.zeros(pixels.numel(), 3, dtype=torch.float64, device=face.device)
-    for i in range(3):
-        index = corners[:, i]
-        before = verts_src.index_select(0, index).to(torch.float64)
-        after = verts_dst.index_select(0, index).to(torch.float64)
-        shift.addcmul_(after - before, bary[:, i : i + 1])
+    shift = vertex_displacement(fragments, pixels, *vertex_motion)
     for axis, (whole, start) in enumerate(zip(moved, point, strict=True)):
         values = start.reshape(-1).index_select(0, pixels) + shift[:, axis].to(start.dtype)
         whole.view(-1).index_copy_(0, pixels, values)
