@@ -8,7 +8,8 @@ runs every method on each pair, times each call (after one untimed warm-up call 
 image, so that library loading and first-call set-up are not counted), and scores the flow over the valid
 mask with `torchflow.evaluation.metrics.flow_metrics` (moving objects = the scene objects whose
 trajectory moves), and with Spring's metrics (`torchflow.evaluation.spring_report`: 1px and WAUC, and
-its subsets against "flow_all", or against s × s sub-pixel flows with `truth_scale`). A method that
+its subsets against "flow_all", or against s × s sub-pixel flows with `truth_scale`; a scene with a
+deforming object also renders "nonrigid", which splits the rigid and non-rigid subsets). A method that
 raises (including a wrong signature, a None or a flow of the wrong shape) fails on that pair only: its
 row records the error and the run goes on. `write_report` writes table3.md, table3.csv, grid.csv,
 pairs.csv, spring.md, spring.csv and, when matplotlib is importable, error_vs_speed.png,
@@ -93,7 +94,7 @@ BYTES_PER_PIXEL = 512
 `evaluate` with the four default methods on one complex-S4T4 pair, ~350 bytes a pixel between 320x240
 and 640x480 (one thread, 2026-12-25), rounded up for the stereo pairs' right images and methods."""
 OUTPUTS = ("flow", "mask", "valid", "flow_all", "image1", "image2", "object_id")
-"""The outputs of `render_sequence` a flow method is scored with."""
+"""The outputs of `render_sequence` a flow method is scored with (and "nonrigid" where a scene deforms)."""
 
 
 def evaluation_scenes(sequences, scenes, size, *, baseline: float | None = None) -> list:
@@ -144,14 +145,15 @@ def pair_jobs(scenes, pairs_per_sequence, limit) -> list[tuple]:
 
 def rendered_pairs(jobs, outputs, device):
     """(scene, k, pair) of each job in order, `render_sequence` once per scene over its frames (each
-    frame rendered once)."""
+    frame rendered once), with "nonrigid" too where the scene deforms."""
     scenes = []
     for scene, _ in jobs:
         if not any(scene is s for s in scenes):
             scenes.append(scene)
     for scene in scenes:
         frames = [k for s, k in jobs if s is scene]
-        for k, pair in render_sequence(scene, frames, outputs=outputs, device=device):
+        wanted = (*outputs, "nonrigid") if scene.deforming else outputs
+        for k, pair in render_sequence(scene, frames, outputs=wanted, device=device):
             yield scene, k, pair
 
 
@@ -247,7 +249,8 @@ def score_flow(method, scene, k: int, pair: dict, radius: int, fine: dict | None
         return {**row, "runtime_s": math.nan, **nan, "error": error}, result
     truth = (pair["flow"], pair["valid"], pair["object_id"], moving_ids(scene), pair["mask"])
     gt_all = (pair if fine is None else fine)["flow_all"]
-    spring = spring_scores(flow, pair["flow"], pair["valid"], gt_all=gt_all, mask=pair["mask"])
+    spring = spring_scores(flow, pair["flow"], pair["valid"], gt_all=gt_all, mask=pair["mask"],
+                           nonrigid=pair.get("nonrigid"))  # fmt: skip
     return {**row, "runtime_s": seconds, **flow_metrics(flow, *truth, radius), **spring, "error": ""}, result
 
 

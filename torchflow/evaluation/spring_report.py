@@ -7,8 +7,9 @@ of EPE, AAE and Fl-all. Its subset columns (`SPRING_METRIC_KEYS`) are Spring's: 
 pixel whose ground truth is known, matched and unmatched alike, scored against a ground truth that
 carries the motion of unmatched points (`render_pair`'s "flow_all", or `render_fine_flow`'s at s × the
 resolution); "matched" is then the valid pixels again. Where only "flow" over "valid" is known (a folder
-of files), every scored pixel is matched and the "unmatched" columns are NaN. No output gives the
-non-rigid pixels yet: every pixel is rigid and "nonrigid" is NaN.
+of files), every scored pixel is matched and the "unmatched" columns are NaN. "rigid" and "nonrigid" split
+the pixels by `render_pair`'s "nonrigid" (the visible surface deforms) where the pairs carry it; without
+it (a scene in which nothing deforms, a folder of files) every pixel is rigid and "nonrigid" is NaN.
 """
 
 from __future__ import annotations
@@ -83,6 +84,12 @@ def _cell(value: float, digits: int) -> str:
 def spring_markdown(rows: list[dict], what: str) -> str:
     """spring.md: the main metrics per method, then each method's subset table; `what` names the pairs."""
     summary = spring_summary(rows)
+    deforming = any(entry["fraction_nonrigid"] > 0 for entry in summary)  # NaN compares False
+    nonrigid = (
+        "non-rigid = the pixels whose visible surface deforms (`nonrigid`)"
+        if deforming
+        else "non-rigid is empty while no output marks non-rigid surfaces"
+    )
     lines = [
         "# Spring's metrics: 1px outliers, WAUC and subsets",
         "",
@@ -99,9 +106,8 @@ def spring_markdown(rows: list[dict], what: str) -> str:
     lines += [
         "",
         "Spring's subsets (Mehl et al., CVPR 2023): total = every pixel whose true motion is known "
-        "(matched and unmatched); unmatched = occluded or leaving the image at t + 1; non-rigid is empty "
-        "while no output marks non-rigid surfaces; s0-10, s10-40, s40+ = |flow_gt| in px. Share: of "
-        "total. – : an empty subset.",
+        f"(matched and unmatched); unmatched = occluded or leaving the image at t + 1; {nonrigid}; s0-10, "
+        "s10-40, s40+ = |flow_gt| in px. Share: of total. – : an empty subset.",
         "",
         "| method | subset | EPE | 1px | Fl | WAUC | share |",
         "| --- | --- | --- | --- | --- | --- | --- |",

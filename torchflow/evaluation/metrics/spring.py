@@ -16,10 +16,10 @@ end-point error over the pixel's 2 × 2 sub-pixel ground-truth flows, and report
 
 Subsets (`SUBSETS`): "total" (every scored pixel), "matched" / "unmatched" (unmatched: the point is
 occluded or leaves the image at t + k, or goes behind the camera: mask codes 2, 3, 4 of
-`torchflow.truth.flow`), "rigid" / "nonrigid" (an optional (H, W) bool `nonrigid` mask; without it
-every pixel is rigid and "nonrigid" is empty), and the speed buckets "s0_10", "s10_40", "s40" (the
-mean |flow_gt| over the pixel's sub-pixels in [0, 10), [10, 40) and >= 40 px, as Spring and MPI Sintel
-bucket them). An empty subset gives NaN for each metric, never an error.
+`torchflow.truth.flow`), "rigid" / "nonrigid" (an optional (H, W) bool `nonrigid` mask, `render_pair`'s
+"nonrigid"; without it every pixel is rigid and "nonrigid" is empty), and the speed buckets "s0_10",
+"s10_40", "s40" (the mean |flow_gt| over the pixel's sub-pixels in [0, 10), [10, 40) and >= 40 px, as
+Spring and MPI Sintel bucket them). An empty subset gives NaN for each metric, never an error.
 
 Scoring unmatched pixels needs ground truth that carries their motion: `render_pair`'s "flow_all"
 (mask codes 0, 2, 3 are finite), where "flow" is NaN on every unmatched pixel. A ground truth of
