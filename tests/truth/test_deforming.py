@@ -11,13 +11,17 @@ image border or the depth limit) are left out, as the other reference tests leav
 
 from __future__ import annotations
 
+import contextlib
+import io
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
 import torch
 
 from tests.raster.reference import rasterize_reference
+from tests.test_readme import expected_output, python_blocks
 from tests.truth.test_occlusion import every_face_reference
 from torchflow import render_tracks
 from torchflow.camera import Intrinsics
@@ -340,3 +344,11 @@ class TestInvariants:
             centre = transforms.apply(camera_T_object, ((low + high) / 2)[None])[0]
             torch.testing.assert_close(objects["camera_T_box"][k, :3, 3], centre)
         assert not torch.allclose(objects["box_size"][2], torch.ones(3, dtype=torch.float64))
+
+
+def test_the_docs_example_runs_and_prints_what_it_says():
+    (block,) = python_blocks(Path(__file__).resolve().parents[2] / "docs" / "deformation.md")
+    out = io.StringIO()
+    with contextlib.redirect_stdout(out):
+        exec(compile(block, "docs/deformation.md", "exec"), {"__name__": "__main__"})
+    assert out.getvalue().splitlines() == expected_output(block)
