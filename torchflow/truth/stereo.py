@@ -13,7 +13,9 @@ pixel with a surface.
 - Disparity at t + 1 of the same point (KITTI 2015's disp_1): fx · B / z', on the grid of frame t.
 - The right view's mask: the codes of `torchflow.truth.flow` (0 valid, 1 sky, 2 leaves the right image,
   3 occluded in the right view, 4 behind) for the rigid "motion" right_T_left, decided by the same
-  occlusion test as the flow's mask against the right view's own raster.
+  occlusion test as the flow's mask against the right view's own raster. Both views are of one instant,
+  so that motion is exact for deforming objects too (the right view's triangles are the same deformed
+  vertices, seen from the right camera).
 """
 
 from __future__ import annotations
