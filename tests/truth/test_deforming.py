@@ -311,6 +311,14 @@ class TestInvariants:
                 assert int(both.sum()) > 1000
                 torch.testing.assert_close(a[flow][:, both], b[flow][:, both], atol=1e-6, rtol=0)
 
+    def test_far_from_the_origin_the_flow_is_the_same(self, scene):
+        outputs = ("flow", "mask")
+        here = render_pair(scene, 1, outputs=outputs)
+        far = render_pair(scene.translated((1e5, -3e4, 50.0)), 1, outputs=outputs)
+        assert int((here["mask"] != far["mask"]).sum()) <= 2
+        both = (here["mask"] == 0) & (far["mask"] == 0)
+        torch.testing.assert_close(here["flow"][:, both], far["flow"][:, both], atol=2e-3, rtol=0)
+
     def test_equal_keys_give_zero_flow(self):
         sheet, _ = waving_sheet(4)
         keys = sheet.verts.repeat(3, 1, 1)
