@@ -15,10 +15,9 @@ N is chosen from the frame's own motion (`MotionBlur.sample_count`): each point 
 instant (the 1× Fragments the ground truth reads) is moved with its object to both ends of the shutter,
 as the flow moves it (a point of a deforming object with its face's vertices in the views at the ends,
 `torchflow.render.surface_motion`), and D is the largest image-space path |p(−) − p| + |p(+) − p| over
-the frame;
-N = ceil(D / max_step_px), at least 1 and at most max_samples, so consecutive samples lie about
-max_step_px apart along the fastest path. A point that reaches the near plane within the shutter counts as
-too fast for any N (max_samples). A static frame gets N = 1, the sharp image itself.
+the frame; N = ceil(D / max_step_px), at least 1 and at most max_samples, so consecutive samples lie
+about max_step_px apart along the fastest path. A point that reaches the near plane within the shutter
+counts as too fast for any N (max_samples). A static frame gets N = 1, the sharp image itself.
 
 The ground truth stays at the frame instants: only images change. This is Blender's accumulation motion
 blur (sub-frames over the shutter, averaged) and the split of Sintel's final pass, whose images carry
