@@ -7,7 +7,9 @@ by more than `occlusion_tolerance` · z' (relative; default 1e-3, i.e. 1 mm at 1
 the near plane, where the rasteriser draws it. A point on its own surface gives a depth equal to z' up
 to rounding (~1e-6 relative in float32), so the tolerance only has to absorb rounding; checking
 containment keeps points beside a convex crease of their own surface visible. The ray test
-(`ray_triangle`) runs in float64 whatever the dtype of the view.
+(`ray_triangle`) runs in float64 whatever the dtype of the view. Nothing here assumes rigid motion: the
+faces are the destination view's own (deformed where an object deforms), and a deforming object's point
+is moved onto its own face's deformed triangle (`torchflow.truth.flow`), so the rule holds as it is.
 
 The guarantee: every face of the destination view is considered, also faces that cover no pixel centre
 near (u, v) (slivers, faces seen nearly edge-on, objects smaller than a pixel) and faces hidden at
