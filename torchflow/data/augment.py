@@ -73,7 +73,7 @@ _DRAWS = 20  # uniforms per pair: zoom, ox, oy, flip, 7 colour numbers per frame
 _COLOUR = 7  # gain r, g, b, brightness, contrast, saturation, hue
 # Keys a sample may hold, by how a horizontal flip treats them ("images": a clip's frames).
 _MIRRORED = ("image1", "image2", "images", "valid", "valid_backward", "mask", "mask_backward", "depth",
-             "object_id", "face_id")  # fmt: skip
+             "object_id", "face_id", "nonrigid")  # fmt: skip
 _FLOWS = ("flow", "flow_backward")
 _TRACKS = ("tracks", "queries")  # (..., 2) positions (x, y) and (K, 3) rows (frame, x, y): x mirrored
 _MIRROR_WORLD = (1.0, -1.0, 1.0, 1.0)  # F_w: world y -> -y

@@ -5,7 +5,7 @@ Two layouts are read (frame numbers are the digits at the end of a file's stem):
 - `torchflow export` (`torchflow.data.export`): DIR/<sequence>/image/*.png, with the flow of pair k in
   flow_exr/*.exr, flow/*.flo or flow_kitti/*.png (the first found, in that order), and the folders of the
   other outputs where present (mask/, depth/, object_id/, flow_backward/, mask_backward/, face_id/,
-  image_linear/, depth_next/, points/, scene_flow/, scene_flow_backward/, class_id/, objects/, disp_0/,
+  image_linear/, depth_next/, points/, scene_flow/, scene_flow_backward/, class_id/, nonrigid/, objects/, disp_0/,
   disp_1/, disparity_mask/, image_right/, image_right_linear/). Pair k is frames k and k + step, the step
   of DIR/settings.json (1 without one).
 - MPI Sintel (Butler et al., ECCV 2012): DIR/<pass>/<sequence>/*.png (pass "clean" by default) with
@@ -57,6 +57,7 @@ _EXTRA_FOLDERS = {
     "scene_flow_backward": ".exr",
     "depth_next": ".exr",
     "flow_all": ".exr",
+    "nonrigid": ".png",
     "objects": ".json",
 }
 """Folder of a per-pair file of an export -> its extension (the file of pair k is frame k's)."""
@@ -207,6 +208,8 @@ def _read_extra(folder: str, path: Path) -> dict:
         return {"object_id": torch.from_numpy(read_png(path).astype(np.int64)) - 1}
     if folder == "class_id":
         return {"class_id": torch.from_numpy(read_png(path).astype(np.int64))}
+    if folder == "nonrigid":
+        return {"nonrigid": torch.from_numpy(read_png(path)) > 0}
     if folder in ("disp_0", "disp_1"):
         return {_KEYS[folder]: read_kitti_disparity(path)[0]}
     if folder == "disparity_mask":
