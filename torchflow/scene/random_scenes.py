@@ -22,10 +22,11 @@ from torchflow.scene.lighting import Lighting
 from torchflow.scene.materials import PAINTS, Material
 from torchflow.scene.primitives import box, grid
 from torchflow.scene.random_furniture import MAX_FURNITURE, street_furniture
+from torchflow.scene.random_vehicles import VEHICLE_FIELDS, box_car, check_vehicle_field, street_vehicles
 from torchflow.scene.scene import CameraRig, Scene, SceneObject
 from torchflow.scene.textures import default_textures
 from torchflow.scene.trajectory import ConstantVelocity, OnboardCamera, Static
-from torchflow.scene.urban import StreetLayout, street, vehicle
+from torchflow.scene.urban import StreetLayout, street
 
 __all__ = [
     "LANE",
@@ -72,6 +73,8 @@ class RandomRanges:
         furniture: number of street-furniture items (`torchflow.scene.random_furniture.street_furniture`:
             trees, poles, signs, ... on the sidewalks ahead), an int in 0-24; drawn from a generator of its
             own, so the other draws stay as they are.
+        vehicle_kinds, parked: built vehicles with turning wheels (kinds of "car", "van", "bus", "truck")
+            and parked ones, `torchflow.scene.random_vehicles.street_vehicles` (off: None, (0, 0)).
         fog, blur, noise, exposure, specular, wet, shadows, dusk: ranges of the factor strengths
             (`torchflow.scene.presets.FACTOR_STRENGTHS`: fog -> Fog.density, blur -> MotionBlur.shutter,
             ...); (0, 0): off. Each is drawn for every pair.
@@ -95,6 +98,8 @@ class RandomRanges:
     vehicle_scale: tuple[float, float] = (1.0, 1.0)
     vehicle_colours: bool = False
     furniture: tuple[int, int] = (0, 0)
+    vehicle_kinds: tuple[str, ...] | None = None
+    parked: tuple[int, int] = (0, 0)
     fog: tuple[float, float] = (0.0, 0.0)
     blur: tuple[float, float] = (0.0, 0.0)
     noise: tuple[float, float] = (0.0, 0.0)
@@ -131,6 +136,8 @@ class RandomRanges:
                 if type(value) is not bool:
                     raise UserError(f"RandomRanges.vehicle_colours must be a bool, got {value!r}")
                 continue
+            if f.name in VEHICLE_FIELDS and check_vehicle_field(f.name, value):
+                continue
             if value is None and f.name in ("fov_deg", "sun_elevation_deg", "sun_azimuth_deg"):
                 continue
             low, high = limits.get(f.name, spans.get(f.name, (-math.inf, math.inf)))
@@ -164,11 +171,6 @@ def _is_baseline_range(value) -> bool:
 @memoize(maxsize=32)
 def _street(seed: int):
     return street(seed=seed)
-
-
-@memoize(maxsize=16)
-def _vehicle(paint: int, scale: float = 1.0):
-    return vehicle(4.2 * scale, 1.8 * scale, 1.5 * scale, paint=paint)
 
 
 @dataclass(frozen=True)
@@ -298,6 +300,7 @@ def random_pair(
     objects += _vehicles(draws, ranges, start_x, vehicles)
     if ranges.furniture != (0, 0):
         objects += street_furniture(seed, index, ranges.furniture, start_x, len(objects))
+    objects = street_vehicles(objects, seed, index, ranges, start_x, vehicles)
     camera = OnboardCamera(
         start=(start_x, -LANE, _uniform(ranges.camera_height, draws.camera_height)),
         speed=speed,
@@ -358,7 +361,7 @@ def _vehicles(draws: PairDraws, ranges: RandomRanges, start_x: float, count: int
             if ranges.vehicle_colours
             else PAINTS[k % 2]
         )
-        mesh = _vehicle(int(paint), _uniform(ranges.vehicle_scale, draws.vehicle_scales[k]))
+        mesh = box_car(int(paint), _uniform(ranges.vehicle_scale, draws.vehicle_scales[k]))
         objects.append(SceneObject(name, mesh, k + 1, movers[k]))
     return objects
 

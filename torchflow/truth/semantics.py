@@ -11,6 +11,7 @@ import torch
 
 from torchflow.scene.classes import SemanticClass, lane_marking
 from torchflow.scene.materials import Material
+from torchflow.scene.parts import PartMotion
 from torchflow.scene.primitives import BOX_CORNER_SIGNS
 
 __all__ = ["BOX_CORNER_SIGNS", "class_map", "object_metadata"]
@@ -53,7 +54,9 @@ def object_metadata(scene, frame: int, camera_T_objects: torch.Tensor, step: int
         (O, 4, 4) float64 the box frame (the object's axes, origin at the centre of its mesh's bounding box
         in its own frame) in the camera of `frame`, "box_size": (O, 3) float64 the box's extent along those
         axes, "box_corners": (O, 8, 3) float64 its corners in the camera of `frame`, in the order of
-        `BOX_CORNER_SIGNS`}.
+        `BOX_CORNER_SIGNS`}; where objects have moving parts (a `PartMotion`), also "part_object": (P,)
+        int64 the index in `scene.objects` of each part's object, "part_name": list of P str and
+        "object_T_part": (P, 2, 4, 4) float64 each part's pose on its object at `frame` and `frame + step`.
     """
     objects = scene.objects
     count = len(objects)
@@ -73,7 +76,7 @@ def object_metadata(scene, frame: int, camera_T_objects: torch.Tensor, step: int
     signs = torch.tensor(BOX_CORNER_SIGNS, dtype=torch.float64)
     offsets = signs[None] * size[:, None, :] / 2  # O×8×3 in the box frame
     corners = torch.einsum("oij,okj->oki", camera_T_box[:, :3, :3], offsets) + camera_T_box[:, None, :3, 3]
-    return {
+    result = {
         "id": torch.tensor([o.object_id for o in objects], dtype=torch.int64),
         "name": [o.name for o in objects],
         "class_id": classes,
@@ -82,3 +85,12 @@ def object_metadata(scene, frame: int, camera_T_objects: torch.Tensor, step: int
         "box_size": size,
         "box_corners": corners,
     }
+    moving = [(k, o.deformation) for k, o in enumerate(objects) if isinstance(o.deformation, PartMotion)]
+    if moving:  # the rigid parts moving on their object (`torchflow.scene.parts.PartMotion`)
+        t1, t2 = scene.time(frame), scene.time(frame + step)
+        result["part_object"] = torch.tensor([k for k, d in moving for _ in d.parts], dtype=torch.int64)
+        result["part_name"] = [name for _, d in moving for name in d.names]
+        result["object_T_part"] = torch.cat(
+            [torch.stack((d.part_poses(t1), d.part_poses(t2)), 1) for _, d in moving]
+        )
+    return result

@@ -21,6 +21,7 @@ from torchflow.errors import MissingFileError
 from torchflow.scene import transforms
 from torchflow.scene.factors import Factors
 from torchflow.scene.lighting import Lighting
+from torchflow.scene.loading.part_motions import part_motion, read_part_motion
 from torchflow.scene.loading.scene_parts import MATERIALS, PART_KINDS, MeshFiles, read_part
 from torchflow.scene.loading.schema import SceneFileError, Table
 from torchflow.scene.mesh import Mesh
@@ -272,7 +273,12 @@ def _object(table: Table, fps: float, folder: Path, mesh_files: MeshFiles) -> Sc
         if table.has("kind") or table.has("mesh"):
             raise table.error("parts", "either kind/mesh or [[parts]] on an object, not both")
         parts = table.tables("parts", minimum=1)
-        mesh = Mesh.concatenate([_finished(read_part(part, folder, mesh_files), part) for part in parts])
+        meshes = [read_part(part, folder, mesh_files) for part in parts]
+        motions = [
+            read_part_motion(part, m, k, lambda keys: _keyframes(keys, fps))
+            for k, (part, m) in enumerate(zip(parts, meshes, strict=True))
+        ]
+        mesh = Mesh.concatenate([_finished(m, part) for m, part in zip(meshes, parts, strict=True)])
     elif table.has("kind") or table.has("mesh"):
         mesh = read_part(table, folder, mesh_files)
     else:
@@ -284,7 +290,8 @@ def _object(table: Table, fps: float, folder: Path, mesh_files: MeshFiles) -> Sc
         _trajectory(table.table("trajectory"), fps, camera=False) if table.has("trajectory") else Static()
     )
     table.finish()
-    return SceneObject(name, mesh, object_id, trajectory)
+    deformation = part_motion(motions, meshes, trajectory) if table.has("parts") else None
+    return SceneObject(name, mesh, object_id, trajectory, deformation=deformation)
 
 
 # --- trajectories -----------------------------------------------------------------------------------
