@@ -9,6 +9,7 @@ from torchflow.scene.loading import MeshFile, load_mesh
 from torchflow.scene.loading.scene_files import load_scene
 from torchflow.scene.loading.schema import SceneFileError
 from torchflow.scene.mesh import Mesh
+from torchflow.scene.parts import Part, PartMotion, Rolling, Spin
 from torchflow.scene.scene import CameraRig, Scene, SceneGeometry, SceneObject
 from torchflow.scene.trajectory import (
     CameraAxes,
@@ -34,12 +35,16 @@ __all__ = [
     "MeshFile",
     "MotionBlur",
     "OnboardCamera",
+    "Part",
+    "PartMotion",
+    "Rolling",
     "Scene",
     "SceneFileError",
     "SceneGeometry",
     "SceneObject",
     "Sensor",
     "Shadows",
+    "Spin",
     "Static",
     "Trajectory",
     "VertexAnimation",

@@ -1,6 +1,7 @@
 """Procedural builders of street content, each returning a `torchflow.scene.mesh.Mesh` in its own object
 frame (ISO 8855: x forward, y left, z up, metres; base at z = 0): street furniture and trees
-(`furniture`), on the closed shapes of `shapes`."""
+(`furniture`), on the closed shapes of `shapes`; vehicles with rolling wheels (`vehicles`: `car`, `van`,
+`bus`, `truck`, each a `Vehicle`)."""
 
 from torchflow.scene.builders.furniture import (
     bench,
@@ -12,5 +13,7 @@ from torchflow.scene.builders.furniture import (
     traffic_sign,
     tree,
 )
+from torchflow.scene.builders.vehicles import Vehicle, bus, car, truck, van
 
-__all__ = ["bench", "bin", "fence", "pole", "street_light", "traffic_light", "traffic_sign", "tree"]
+__all__ = ["Vehicle", "bench", "bin", "bus", "car", "fence", "pole", "street_light", "traffic_light",
+           "traffic_sign", "tree", "truck", "van"]  # fmt: skip

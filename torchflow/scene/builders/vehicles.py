@@ -30,8 +30,8 @@ from torchflow.scene.mesh import Mesh
 from torchflow.scene.parts import Part, PartMotion, Rolling
 from torchflow.scene.scene import SceneObject
 
-__all__ = ["PROPORTIONS", "VEHICLE_CLASSES", "VEHICLE_KINDS", "Vehicle", "build_vehicle", "bus", "car",
-           "truck", "van"]  # fmt: skip
+__all__ = ["PROPORTIONS", "VEHICLE_CLASSES", "VEHICLE_KINDS", "WHEEL_NAMES", "Vehicle", "build_vehicle",
+           "bus", "car", "truck", "van"]  # fmt: skip
 
 VEHICLE_KINDS = ("car", "van", "bus", "truck")
 VEHICLE_CLASSES = {
@@ -50,6 +50,8 @@ PROPORTIONS = {
 }  # fmt: skip
 """Per kind, the (min, max) metres each dimension is drawn from: overall length (lamps included), width
 (wheels included), height and wheel radius."""
+WHEEL_NAMES = ("wheel_front_left", "wheel_front_right", "wheel_rear_left", "wheel_rear_right")
+"""The wheels' part names, in the order of `Vehicle.wheel_verts`."""
 TYRE_WIDTH = {"car": 0.22, "van": 0.24, "bus": 0.3, "truck": 0.3}
 TYRE_SIDES = 12
 HUB_SIDES = 5
@@ -82,20 +84,18 @@ class Vehicle:
         extent = self.mesh.verts.amax(0) - self.mesh.verts.amin(0)
         return tuple(float(v) for v in extent)
 
+    def wheel(self, k: int, trajectory, offset=(0.0, 0.0, 0.0)) -> Rolling:
+        """Wheel k's motion on `trajectory` (the vehicle's world_T_object(t)): rolling, and steering for
+        the front ones (k < 2, `Rolling` with the wheelbase); `offset` (3,) moves its centre, for a vehicle
+        placed off its own origin."""
+        centre = (self.wheel_centres[k] + torch.as_tensor(offset, dtype=torch.float64)).tolist()
+        return Rolling(trajectory, self.wheel_radius, centre, self.wheelbase if k < 2 else None)
+
     def wheel_motion(self, trajectory) -> PartMotion:
-        """The wheels as parts rolling on `trajectory` (the vehicle's world_T_object(t)), the front ones
-        steering (`Rolling` with the wheelbase), named "wheel_front_left" .. "wheel_rear_right"."""
-        names = ("wheel_front_left", "wheel_front_right", "wheel_rear_left", "wheel_rear_right")
-        wheels = zip(names, self.wheel_verts, self.wheel_centres, strict=True)
+        """The wheels as parts (`WHEEL_NAMES`) rolling on `trajectory`, the front ones steering (`wheel`)."""
+        parts = zip(WHEEL_NAMES, self.wheel_verts, strict=True)
         return PartMotion(
-            [
-                Part(
-                    name,
-                    verts,
-                    Rolling(trajectory, self.wheel_radius, centre, self.wheelbase if k < 2 else None),
-                )
-                for k, (name, verts, centre) in enumerate(wheels)
-            ]
+            [Part(name, verts, self.wheel(k, trajectory)) for k, (name, verts) in enumerate(parts)]
         )
 
     def scene_object(self, name: str, object_id: int, trajectory) -> SceneObject:

@@ -281,6 +281,7 @@ def _object(table: Table, fps: float, folder: Path, mesh_files: MeshFiles) -> Sc
         mesh = Mesh.concatenate([_finished(m, part) for m, part in zip(meshes, parts, strict=True)])
     elif table.has("kind") or table.has("mesh"):
         mesh = read_part(table, folder, mesh_files)
+        meshes, motions = [mesh], [read_part_motion(table, mesh, 0, lambda keys: _keyframes(keys, fps))]
     else:
         raise table.error(
             "kind",
@@ -290,7 +291,7 @@ def _object(table: Table, fps: float, folder: Path, mesh_files: MeshFiles) -> Sc
         _trajectory(table.table("trajectory"), fps, camera=False) if table.has("trajectory") else Static()
     )
     table.finish()
-    deformation = part_motion(motions, meshes, trajectory) if table.has("parts") else None
+    deformation = part_motion(motions, meshes, trajectory)
     return SceneObject(name, mesh, object_id, trajectory, deformation=deformation)
 
 

@@ -15,6 +15,7 @@ from pathlib import Path
 import torch
 
 from torchflow.scene import builders, primitives, transforms
+from torchflow.scene.builders.vehicles import VEHICLE_KINDS, build_vehicle
 from torchflow.scene.classes import CLASS_NAMES
 from torchflow.scene.loading.mesh_files import (
     FIRST_FILE_MATERIAL,
@@ -117,6 +118,13 @@ def _furniture_reader(kind: str):
     return read
 
 
+def _vehicle_reader(kind: str):
+    def read(table: Table) -> Mesh:  # its wheels' motion: `torchflow.scene.loading.part_motions`
+        return table.build("kind", build_vehicle, kind, table.integer("seed", 0, minimum=0)).mesh
+
+    return read
+
+
 PART_KINDS = {
     "street": _street,
     "vehicle": _vehicle,
@@ -124,9 +132,11 @@ PART_KINDS = {
     "grid": _grid,
     "prism": _prism,
     **{kind: _furniture_reader(kind) for kind in _FURNITURE},
+    **{kind: _vehicle_reader(kind) for kind in VEHICLE_KINDS},
 }
 """The procedural parts: `kind` -> the reader of its keys."""
-_LABELLED_KINDS = ("street", "vehicle", "mesh", *_FURNITURE)  # a mesh file reads its own class keys
+# a mesh file reads its own class keys
+_LABELLED_KINDS = ("street", "vehicle", "mesh", *_FURNITURE, *VEHICLE_KINDS)
 
 
 def _class(table: Table, key: str) -> int:
