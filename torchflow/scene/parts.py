@@ -54,7 +54,7 @@ def _finite(value, name: str) -> float:
     return float(value)
 
 
-@dataclass(frozen=True, init=False)
+@dataclass(frozen=True, init=False, eq=False)
 class Spin:
     """A constant spin about an axis through a point: parent_T_part(t) = T(c) · Rot(axis, rate·t + phase)
     · T(-c), right-handed about `axis`.
@@ -134,7 +134,7 @@ class Rolling:
         return _about(self.centre, rotation)
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class Part:
     """One rigid part of a mesh.
 

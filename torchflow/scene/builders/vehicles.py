@@ -57,7 +57,7 @@ TYRE_SIDES = 12
 HUB_SIDES = 5
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class Vehicle:
     """A built vehicle: its mesh and its wheels.
 
