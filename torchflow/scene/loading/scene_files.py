@@ -21,6 +21,7 @@ from torchflow.errors import MissingFileError
 from torchflow.scene import transforms
 from torchflow.scene.factors import Factors
 from torchflow.scene.lighting import Lighting
+from torchflow.scene.loading.part_motions import part_motion, read_part_motion
 from torchflow.scene.loading.scene_parts import MATERIALS, PART_KINDS, MeshFiles, read_deformation, read_part
 from torchflow.scene.loading.schema import SceneFileError, Table
 from torchflow.scene.mesh import Mesh
@@ -272,9 +273,15 @@ def _object(table: Table, fps: float, folder: Path, mesh_files: MeshFiles) -> Sc
         if table.has("kind") or table.has("mesh"):
             raise table.error("parts", "either kind/mesh or [[parts]] on an object, not both")
         parts = table.tables("parts", minimum=1)
-        mesh = Mesh.concatenate([_finished(read_part(part, folder, mesh_files), part) for part in parts])
+        meshes = [read_part(part, folder, mesh_files) for part in parts]
+        motions = [
+            read_part_motion(part, m, k, lambda keys: _keyframes(keys, fps))
+            for k, (part, m) in enumerate(zip(parts, meshes, strict=True))
+        ]
+        mesh = Mesh.concatenate([_finished(m, part) for m, part in zip(meshes, parts, strict=True)])
     elif table.has("kind") or table.has("mesh"):
         mesh = read_part(table, folder, mesh_files)
+        meshes, motions = [mesh], [read_part_motion(table, mesh, 0, lambda keys: _keyframes(keys, fps))]
     else:
         raise table.error(
             "kind",
@@ -285,7 +292,14 @@ def _object(table: Table, fps: float, folder: Path, mesh_files: MeshFiles) -> Sc
     )
     deformation = read_deformation(table, folder, mesh_files, mesh.verts.shape[0])
     table.finish()
-    return SceneObject(name, mesh, object_id, trajectory, deformation)
+    moving_parts = part_motion(motions, meshes, trajectory)
+    if deformation is not None and moving_parts is not None:
+        raise table.error(
+            "parts",
+            "either moving parts or a vertex animation / skin on one object, not both (the "
+            "deformation of an object is one of them)",
+        )
+    return SceneObject(name, mesh, object_id, trajectory, deformation=deformation or moving_parts)
 
 
 # --- trajectories -----------------------------------------------------------------------------------
