@@ -21,6 +21,7 @@ from dataclasses import dataclass
 
 import torch
 
+from torchflow.caches import memoize
 from torchflow.errors import UserError
 from torchflow.scene.builders.shapes import spheroid
 from torchflow.scene.classes import SemanticClass
@@ -157,6 +158,7 @@ def _rigid(mesh: Mesh, joint: int, colour) -> tuple[Mesh, torch.Tensor, torch.Te
     return Mesh(mesh.verts, mesh.faces, mesh.uv, int(BODY_MATERIAL), vertex_colour=colour), joints, weights
 
 
+@memoize(maxsize=64)
 def body(height: float = 1.75, build: float = 1.0, looks: Looks | None = None) -> Body:
     """A standing body, `height` metres tall, facing +x, feet on z = 0, centred on the z axis.
 
@@ -164,6 +166,8 @@ def body(height: float = 1.75, build: float = 1.0, looks: Looks | None = None) -
     where build > 1.3), y within ±0.17 H · build, z from 0 to H (the top of the head). 13
     joints (`JOINTS`); 7 tubes (the torso in two, neck, arms, legs), the head, two hands and two feet;
     every face class PERSON, material `BODY_MATERIAL`, coloured by `looks`.
+
+    Memoized: bodies are shared, do not modify their tensors.
 
     Args:
         height: standing height H, metres, in [0.5, 2.5].

@@ -22,10 +22,12 @@ the least whole numbers of crank and wheel turns that meet (4 crank and 11 wheel
 from __future__ import annotations
 
 import math
+from typing import NamedTuple
 
 import torch
 
 from torchflow.arguments import check_seed
+from torchflow.caches import memoize
 from torchflow.errors import UserError
 from torchflow.scene import transforms
 from torchflow.scene.builders.body import BODY_MATERIAL, JOINTS, PARENTS, body, two_link
@@ -51,6 +53,7 @@ _REAR, _FRONT = (-0.41, 0.0, WHEEL_RADIUS), (0.60, 0.0, WHEEL_RADIUS)
 _B = len(BIKE_JOINTS)
 _R = {name: _B + k for k, name in enumerate(JOINTS)}  # the rider's joints in the skin
 _DARK, _METAL = (0.04, 0.04, 0.045), (0.55, 0.55, 0.57)
+_LEAN_R = transforms.rotation_zyx(0.0, -LEAN_DEG, 0.0)  # R_y(+lean): the torso's top forward
 
 
 def _v(x: float, y: float, z: float) -> torch.Tensor:
@@ -143,37 +146,35 @@ def _seat(leg: float, ankle_of) -> torch.Tensor:
     return torch.tensor(_BB, dtype=torch.float64) + low * direction
 
 
-def cyclist(
-    name: str,
-    object_id: int,
-    start,
-    heading_deg: float = 0.0,
-    speed: float = 5.0,
-    *,
-    gear: tuple[int, int] = (44, 16),
-    seed: int = 0,
-    phase: float = 0.0,
-) -> SceneObject:
-    """A rider on a bicycle from `start` along `heading_deg` at `speed` m/s (see the module docstring).
+class _Rig(NamedTuple):
+    """What a cyclist of one seed is, whatever its speed: the skin's mesh, influences and rest pose, the
+    hips' point and the ankle's place on the pedal (ball, height)."""
 
-    Args:
-        name, object_id: the `SceneObject`'s.
-        start: (3,) world position of the point under the bottom bracket at t = 0 (z: the ground).
-        heading_deg: riding direction, degrees left of the world x axis.
-        speed: in `CYCLING_SPEEDS`, m/s; the wheels turn at speed / WHEEL_RADIUS rad/s.
-        gear: (chainring, sprocket) teeth, positive ints: the crank turns sprocket / chainring times per
-            wheel turn.
-        seed: draws the rider (`people.random_looks`) and the frame's colour (from `people.SHIRTS`).
-        phase: the crank's angle at t = 0 as a fraction of a turn, in [0, 1).
-    """
-    check_seed(seed)
-    low, high = CYCLING_SPEEDS
-    if not (isinstance(speed, int | float) and low <= speed <= high):
-        raise UserError(f"speed must be a riding speed in [{low}, {high}] m/s, got {speed!r}")
-    if not (len(gear) == 2 and all(isinstance(g, int) and not isinstance(g, bool) and g > 0 for g in gear)):
-        raise UserError(f"gear must be (chainring, sprocket) teeth, two positive ints, got {gear!r}")
-    if not (isinstance(phase, int | float) and 0.0 <= phase < 1.0):
-        raise UserError(f"phase must be a fraction of a crank turn in [0, 1), got {phase!r}")
+    mesh: Mesh
+    joints: torch.Tensor
+    weights: torch.Tensor
+    parents: torch.Tensor
+    local: torch.Tensor
+    rotation: torch.Tensor
+    inverse_bind: torch.Tensor
+    hip: torch.Tensor
+    ball: float
+    ankle_h: float
+    thigh: float
+    shin: float
+
+
+def _ankle_of(angle: torch.Tensor, ball: float, ankle_h: float) -> torch.Tensor:
+    """(N, 3) the right ankle at crank angles `angle` (0: the right crank forward), `ball` behind and
+    `ankle_h` above the pedal's axle."""
+    spindle = torch.tensor(_BB, dtype=torch.float64) + CRANK * torch.stack(
+        (torch.cos(angle), 0 * angle, -torch.sin(angle)), -1
+    )
+    return spindle + torch.tensor([-ball, 0.0, ankle_h], dtype=torch.float64)
+
+
+@memoize(maxsize=32)
+def _rig(seed: int) -> _Rig:
     height, build, looks = random_looks(seed)
     rider = body(height, build, looks)
     at = rider.joints_at
@@ -182,14 +183,9 @@ def cyclist(
     ball, ankle_h = 0.07 * height, rider.ankle + 0.012  # the ankle behind and above the pedal's axle
     bb = torch.tensor(_BB, dtype=torch.float64)
 
-    def ankle_of(angle):  # the right ankle at crank angle `angle` (0: the right crank forward)
-        spindle = bb + CRANK * torch.stack((torch.cos(angle), 0 * angle, -torch.sin(angle)), -1)
-        return spindle + torch.tensor([-ball, 0.0, ankle_h], dtype=torch.float64)
-
     leg = rider.thigh + rider.shin
-    hip = _seat(leg, ankle_of)
-    lean = math.radians(LEAN_DEG)
-    lean_r = transforms.rotation_zyx(0.0, -LEAN_DEG, 0.0)  # R_y(+lean): the torso's top forward
+    hip = _seat(leg, lambda angle: _ankle_of(angle, ball, ankle_h))
+    lean, lean_r = math.radians(LEAN_DEG), _LEAN_R
     shoulder_l = hip + lean_r @ (at[_R["shoulder_l"] - _B] - at[0])
     arm = rider.upper_arm + rider.forearm
     down_forward = torch.tensor(
@@ -237,6 +233,44 @@ def cyclist(
         rotation[_R[f"elbow_{side}"]] = _axis_y(torch.deg2rad(-bend[0]))
     inverse_bind = torch.eye(4, dtype=torch.float64).repeat(len(parents), 1, 1)
     inverse_bind[:, :3, 3] = -bind
+    mesh = Mesh.concatenate(mesh_parts)
+    return _Rig(mesh, joints, weights, parents, local, rotation, inverse_bind, hip, ball, ankle_h,
+                rider.thigh, rider.shin)  # fmt: skip
+
+
+def cyclist(
+    name: str,
+    object_id: int,
+    start,
+    heading_deg: float = 0.0,
+    speed: float = 5.0,
+    *,
+    gear: tuple[int, int] = (44, 16),
+    seed: int = 0,
+    phase: float = 0.0,
+) -> SceneObject:
+    """A rider on a bicycle from `start` along `heading_deg` at `speed` m/s (see the module docstring).
+
+    Args:
+        name, object_id: the `SceneObject`'s.
+        start: (3,) world position of the point under the bottom bracket at t = 0 (z: the ground).
+        heading_deg: riding direction, degrees left of the world x axis.
+        speed: in `CYCLING_SPEEDS`, m/s; the wheels turn at speed / WHEEL_RADIUS rad/s.
+        gear: (chainring, sprocket) teeth, positive ints: the crank turns sprocket / chainring times per
+            wheel turn.
+        seed: draws the rider (`people.random_looks`) and the frame's colour (from `people.SHIRTS`).
+        phase: the crank's angle at t = 0 as a fraction of a turn, in [0, 1).
+    """
+    check_seed(seed)
+    low, high = CYCLING_SPEEDS
+    if not (isinstance(speed, int | float) and low <= speed <= high):
+        raise UserError(f"speed must be a riding speed in [{low}, {high}] m/s, got {speed!r}")
+    if not (len(gear) == 2 and all(isinstance(g, int) and not isinstance(g, bool) and g > 0 for g in gear)):
+        raise UserError(f"gear must be (chainring, sprocket) teeth, two positive ints, got {gear!r}")
+    if not (isinstance(phase, int | float) and 0.0 <= phase < 1.0):
+        raise UserError(f"phase must be a fraction of a crank turn in [0, 1), got {phase!r}")
+    rig = _rig(seed)
+    hip, lean_r, lean = rig.hip, _LEAN_R, math.radians(LEAN_DEG)
     chainring, sprocket = gear
     common = math.gcd(chainring, sprocket)
     crank_turns, wheel_turns = sprocket // common, chainring // common  # per loop
@@ -246,11 +280,9 @@ def cyclist(
         crank_angle = 2 * math.pi * crank_turns * fraction
         pose = {}
         for side, offset in (("r", 0.0), ("l", math.pi)):
-            ankle = ankle_of(crank_angle + offset) - hip
+            ankle = _ankle_of(crank_angle + offset, rig.ball, rig.ankle_h) - hip
             in_pelvis = ankle @ lean_r  # (N, 3) in the leaning pelvis's frame
-            upper, bend = two_link(
-                rider.thigh, rider.shin, torch.stack((in_pelvis[:, 0], -in_pelvis[:, 2]), 1)
-            )
+            upper, bend = two_link(rig.thigh, rig.shin, torch.stack((in_pelvis[:, 0], -in_pelvis[:, 2]), 1))
             upper, bend = torch.deg2rad(upper), torch.deg2rad(bend)
             pose[(_R[f"hip_{side}"], "rotation")] = _axis_y(-upper)
             pose[(_R[f"knee_{side}"], "rotation")] = _axis_y(bend)
@@ -270,10 +302,9 @@ def cyclist(
         channels.append(
             Channel(joint, "rotation", fraction * period, _axis_y(2 * math.pi * turns * fraction))
         )
-    skin = Skin(parents, local, rotation, torch.ones(len(parents), 3, dtype=torch.float64), inverse_bind,
-                joints, weights, channels, offset_s=phase * period / crank_turns, name=name)  # fmt: skip
+    ones = torch.ones(len(rig.parents), 3, dtype=torch.float64)
+    skin = Skin(rig.parents, rig.local, rig.rotation, ones, rig.inverse_bind, rig.joints, rig.weights,
+                channels, offset_s=phase * period / crank_turns, name=name)  # fmt: skip
     heading = math.radians(heading_deg)
     velocity = (speed * math.cos(heading), speed * math.sin(heading), 0.0)
-    return SceneObject(
-        name, Mesh.concatenate(mesh_parts), object_id, ConstantVelocity(start, velocity, heading_deg), skin
-    )
+    return SceneObject(name, rig.mesh, object_id, ConstantVelocity(start, velocity, heading_deg), skin)
