@@ -416,7 +416,8 @@ class TestErrors:
             load_scene(tmp_path)
         with pytest.raises(
             ValueError,
-            match=r"is a folder, not a scene file .*: crate\.toml, sky\.toml, textured\.toml, urban\.toml$",
+            match=r"is a folder, not a scene file .*: crate\.toml, crossing\.toml, sky\.toml, "
+            r"textured\.toml, urban\.toml$",
         ):
             load_scene(SCENES)
 

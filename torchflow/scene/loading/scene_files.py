@@ -21,6 +21,7 @@ from torchflow.errors import MissingFileError
 from torchflow.scene import transforms
 from torchflow.scene.factors import Factors
 from torchflow.scene.lighting import Lighting
+from torchflow.scene.loading.people_files import PEOPLE_KINDS, read_person
 from torchflow.scene.loading.scene_parts import MATERIALS, PART_KINDS, MeshFiles, read_part
 from torchflow.scene.loading.schema import SceneFileError, Table
 from torchflow.scene.mesh import Mesh
@@ -268,6 +269,8 @@ def _finished(mesh: Mesh, part: Table) -> Mesh:
 def _object(table: Table, fps: float, folder: Path, mesh_files: MeshFiles) -> SceneObject:
     name = table.string("name")
     object_id = table.integer("id", minimum=0)
+    if isinstance(table.data.get("kind"), str) and table.data["kind"] in PEOPLE_KINDS:
+        return read_person(table, name, object_id)
     if table.has("parts"):
         if table.has("kind") or table.has("mesh"):
             raise table.error("parts", "either kind/mesh or [[parts]] on an object, not both")
@@ -278,7 +281,7 @@ def _object(table: Table, fps: float, folder: Path, mesh_files: MeshFiles) -> Sc
     else:
         raise table.error(
             "kind",
-            f'a geometry: kind = {_KINDS}, mesh = "file", or [[parts]]',
+            f'a geometry: kind = {_KINDS}, mesh = "file", or [[parts]]; or kind = "pedestrian" | "cyclist"',
         )
     trajectory = (
         _trajectory(table.table("trajectory"), fps, camera=False) if table.has("trajectory") else Static()
