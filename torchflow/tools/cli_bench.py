@@ -27,6 +27,7 @@ __all__ = [
     "cmd_bench_factors",
     "cmd_bench_flow",
     "cmd_bench_images",
+    "cmd_bench_people",
     "cmd_bench_raster",
     "cmd_bench_silhouettes",
     "cmd_bench_tracks",
@@ -160,6 +161,28 @@ def cmd_bench_tracks(args) -> int:
     counts = numbers(args.counts, "--counts", int)
     bench_tracks.bench_tracks(cases, counts, args.repeats, args.device, size=args.size, frames=args.frames)
     return 0
+
+
+def cmd_bench_people(args) -> int:
+    """`torchflow bench people`."""
+    from torchflow.tools.bench_people import bench_people
+
+    bench_people(args.scene, numbers(args.frames, "--frames", int), args.repeats, args.device, size=args.size)
+    return 0
+
+
+def _add_bench_people(sub) -> None:
+    """`bench people`."""
+    from torchflow.tools.bench_people import FRAMES, SCENE
+
+    what = "time a pair of a scene with people, deforming, against the same scene with deformation off"
+    people = command(sub, "people", what, cmd_bench_people)
+    people.add_argument("--scene", default=SCENE, metavar="FILE", help="a scene file with people")
+    people.add_argument("--frames", default=",".join(map(str, FRAMES)), metavar="N,...",
+                        help="first frames of the pairs timed")  # fmt: skip
+    add_repeats(people, 5, "timed rounds, each timing both scenes once")
+    add_size(people)
+    add_device(people)
 
 
 def _add_bench_raster(sub) -> None:
@@ -355,10 +378,10 @@ def add_bench(sub) -> None:
     bench = command(
         sub,
         "bench",
-        "benchmarks: raster, flow, silhouettes, images, dataset, export, factors, accuracy, tracks",
+        "benchmarks: raster, flow, silhouettes, images, dataset, export, factors, accuracy, tracks, people",
     )
     kinds = bench.add_subparsers(dest="what", required=True, metavar="BENCHMARK")
     for add in (_add_bench_raster, _add_bench_flow, _add_bench_silhouettes, _add_bench_images,
                 _add_bench_dataset, _add_bench_export, _add_bench_factors, _add_bench_accuracy,
-                _add_bench_tracks):  # fmt: skip
+                _add_bench_tracks, _add_bench_people):  # fmt: skip
         add(kinds)
