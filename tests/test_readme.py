@@ -126,6 +126,7 @@ class TestFigures:
             ("stereo", lambda m: m.stereo_picture()[0]),
             ("factors", lambda m: m.factors_picture()),
             ("environment", lambda m: m.environment_picture()),
+            ("crossing", lambda m: m.crossing_picture()),
         ],
     )
     def test_committed_picture_is_what_its_script_makes(self, name, make):
@@ -138,7 +139,9 @@ class TestFigures:
             f"docs/images/{name}.png is stale: python3 docs/images/{name}.py"
         )
 
-    @pytest.mark.parametrize("name", ["overview", "stereo", "factors", "environment", "textured", "tracks"])
+    @pytest.mark.parametrize(
+        "name", ["overview", "stereo", "factors", "environment", "textured", "tracks", "crossing"]
+    )
     def test_script_is_printed_beside_its_picture(self, name):
         command = f"python3 docs/images/{name}.py --out docs/images/{name}.png"
         pages = [README, *(ROOT / "docs").glob("*.md")]
