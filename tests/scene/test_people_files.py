@@ -12,6 +12,7 @@ from torchflow.scene.builders.body import Looks
 from torchflow.scene.builders.cyclists import cyclist
 from torchflow.scene.builders.people import pedestrian, random_looks
 from torchflow.scene.classes import SemanticClass as C
+from torchflow.scene.skinning import Skin
 from torchflow.truth import render_pair
 
 CROSSING = Path(__file__).resolve().parents[2] / "scenes" / "crossing.toml"
@@ -108,6 +109,11 @@ def test_crossing_scene_loads_and_shows_people_riders_and_bicycles():
     assert scene.num_frames >= 48 and scene.deforming
     kinds = {o.name.split("-")[0] for o in scene.objects}
     assert {"walker", "cyclist", "oncoming"} <= kinds
+    (figure,) = [o for o in scene.objects if o.name == "walker-glb"]  # the glTF walker, skinned
+    assert isinstance(figure.deformation, Skin) and set(figure.mesh.face_class.tolist()) == {int(C.PERSON)}
+    assert not torch.equal(
+        figure.deformation.verts(0.1, figure.mesh.verts), figure.deformation.verts(0.4, figure.mesh.verts)
+    )
     small = scene.with_intrinsics(scene.intrinsics.scaled((60, 80)))
     class_id = render_pair(small, 24, outputs=("class_id",))["class_id"]
     assert {int(C.PERSON), int(C.RIDER), int(C.BICYCLE), int(C.CAR)} <= set(class_id.unique().tolist())

@@ -24,5 +24,5 @@ def test_bench_people_prints_a_line_and_a_record(capsys):
     line, record = capsys.readouterr().out.strip().splitlines()
     (row,) = json.loads(record)["results"]
     assert "crossing.toml" in line and "32x24" in line and row["size"] == [24, 32] and row["frames"] == [0]
-    assert row["deforming_objects"] == 5 and row["vertex_work_ms_per_pair"] > 0
+    assert row["deforming_objects"] == 6 and row["vertex_work_ms_per_pair"] > 0
     assert row["ratio"] == pytest.approx(row["deformation_ms_per_pair"] / row["rigid_ms_per_pair"])
