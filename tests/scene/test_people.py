@@ -152,6 +152,7 @@ def test_feet_stay_on_the_pedals_and_parts_are_rigid():
         lambda: pedestrian("p", 1, (0, 0, 0), height=3.0),
         lambda: body(1.7, 0.2),
         lambda: Looks(shirt=(1.2, 0.0, 0.0)),
+        lambda: Looks(skin=0.5),
         lambda: cyclist("c", 1, (0, 0, 0), speed=30.0),
         lambda: cyclist("c", 1, (0, 0, 0), gear=(44, 0)),
         lambda: cyclist("c", 1, (0, 0, 0), seed=-1),

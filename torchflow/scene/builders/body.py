@@ -55,10 +55,14 @@ class Looks:
 
     def __post_init__(self):
         for name in ("skin", "shirt", "trousers", "shoes"):
-            value = tuple(float(v) for v in getattr(self, name))
-            if len(value) != 3 or not all(0.0 <= v <= 1.0 for v in value):
+            value = getattr(self, name)
+            try:
+                colour = tuple(float(v) for v in value)
+            except (TypeError, ValueError):
+                colour = ()
+            if len(colour) != 3 or not all(0.0 <= v <= 1.0 for v in colour):
                 raise UserError(f"Looks.{name} must be three numbers in [0, 1] (linear RGB), got {value!r}")
-            object.__setattr__(self, name, value)
+            object.__setattr__(self, name, colour)
 
 
 @dataclass(frozen=True)
