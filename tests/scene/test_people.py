@@ -155,6 +155,7 @@ def test_feet_stay_on_the_pedals_and_parts_are_rigid():
         lambda: Looks(skin=0.5),
         lambda: cyclist("c", 1, (0, 0, 0), speed=30.0),
         lambda: cyclist("c", 1, (0, 0, 0), gear=(44, 0)),
+        lambda: cyclist("c", 1, (0, 0, 0), gear=44),
         lambda: cyclist("c", 1, (0, 0, 0), seed=-1),
     ],
 )

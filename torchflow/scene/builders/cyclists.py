@@ -265,7 +265,11 @@ def cyclist(
     low, high = CYCLING_SPEEDS
     if not (isinstance(speed, int | float) and low <= speed <= high):
         raise UserError(f"speed must be a riding speed in [{low}, {high}] m/s, got {speed!r}")
-    if not (len(gear) == 2 and all(isinstance(g, int) and not isinstance(g, bool) and g > 0 for g in gear)):
+    if not (
+        isinstance(gear, tuple | list)
+        and len(gear) == 2
+        and all(isinstance(g, int) and not isinstance(g, bool) and g > 0 for g in gear)
+    ):
         raise UserError(f"gear must be (chainring, sprocket) teeth, two positive ints, got {gear!r}")
     if not (isinstance(phase, int | float) and 0.0 <= phase < 1.0):
         raise UserError(f"phase must be a fraction of a crank turn in [0, 1), got {phase!r}")
