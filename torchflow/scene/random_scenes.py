@@ -23,6 +23,7 @@ from torchflow.scene.materials import PAINTS, Material
 from torchflow.scene.primitives import box, grid
 from torchflow.scene.random_furniture import MAX_FURNITURE, street_furniture
 from torchflow.scene.random_vehicles import VEHICLE_FIELDS, box_car, check_vehicle_field, street_vehicles
+from torchflow.scene.random_people import PEOPLE_LIMITS, street_people
 from torchflow.scene.scene import CameraRig, Scene, SceneObject
 from torchflow.scene.textures import default_textures
 from torchflow.scene.trajectory import ConstantVelocity, OnboardCamera, Static
@@ -72,7 +73,7 @@ class RandomRanges:
             car's paint drawn from `PAINTS`.
         furniture: number of street-furniture items (`torchflow.scene.random_furniture.street_furniture`:
             trees, poles, signs, ... on the sidewalks ahead), an int in 0-24; drawn from a generator of its
-            own, so the other draws stay as they are.
+            own, so the other draws stay as they are. pedestrians, cyclists: people likewise (0-12 each).
         vehicle_kinds, parked: built vehicles with turning wheels (kinds of "car", "van", "bus", "truck")
             and parked ones, `torchflow.scene.random_vehicles.street_vehicles` (off: None, (0, 0)).
         fog, blur, noise, exposure, specular, wet, shadows, dusk: ranges of the factor strengths
@@ -100,6 +101,8 @@ class RandomRanges:
     furniture: tuple[int, int] = (0, 0)
     vehicle_kinds: tuple[str, ...] | None = None
     parked: tuple[int, int] = (0, 0)
+    pedestrians: tuple[int, int] = (0, 0)
+    cyclists: tuple[int, int] = (0, 0)
     fog: tuple[float, float] = (0.0, 0.0)
     blur: tuple[float, float] = (0.0, 0.0)
     noise: tuple[float, float] = (0.0, 0.0)
@@ -115,6 +118,7 @@ class RandomRanges:
             "vehicles": (0, MAX_VEHICLES),
             "building_seed": (0, SEED_LIMIT - 1),
             "furniture": (0, MAX_FURNITURE),
+            **PEOPLE_LIMITS,
         }
         spans = {
             "speed_mps": (0.0, math.inf), "yaw_amplitude_deg": (0.0, math.inf),
@@ -301,6 +305,7 @@ def random_pair(
     if ranges.furniture != (0, 0):
         objects += street_furniture(seed, index, ranges.furniture, start_x, len(objects))
     objects = street_vehicles(objects, seed, index, ranges, start_x, vehicles)
+    objects += street_people(seed, index, ranges, start_x, len(objects))
     camera = OnboardCamera(
         start=(start_x, -LANE, _uniform(ranges.camera_height, draws.camera_height)),
         speed=speed,
