@@ -6,8 +6,8 @@ Two layouts are read (frame numbers are the digits at the end of a file's stem):
   flow_exr/*.exr, flow/*.flo or flow_kitti/*.png (the first found, in that order), and the folders of the
   other outputs where present (mask/, depth/, object_id/, flow_backward/, mask_backward/, face_id/,
   image_linear/, depth_next/, points/, scene_flow/, scene_flow_backward/, class_id/, nonrigid/, objects/,
-  disp_0/, disp_1/, disparity_mask/, image_right/, image_right_linear/). Pair k is frames k and k + step, the step
-  of DIR/settings.json (1 without one).
+  disp_0/, disp_1/, disparity_mask/, image_right/, image_right_linear/). Pair k is frames k and k + step,
+  the step of DIR/settings.json (1 without one).
 - MPI Sintel (Butler et al., ECCV 2012): DIR/<pass>/<sequence>/*.png (pass "clean" by default) with
   DIR/flow/<sequence>/*.flo.
 

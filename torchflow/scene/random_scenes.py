@@ -22,8 +22,8 @@ from torchflow.scene.lighting import Lighting
 from torchflow.scene.materials import PAINTS, Material
 from torchflow.scene.primitives import box, grid
 from torchflow.scene.random_furniture import MAX_FURNITURE, street_furniture
-from torchflow.scene.random_vehicles import VEHICLE_FIELDS, box_car, check_vehicle_field, street_vehicles
 from torchflow.scene.random_people import PEOPLE_LIMITS, street_people
+from torchflow.scene.random_vehicles import VEHICLE_FIELDS, box_car, check_vehicle_field, street_vehicles
 from torchflow.scene.scene import CameraRig, Scene, SceneObject
 from torchflow.scene.textures import default_textures
 from torchflow.scene.trajectory import ConstantVelocity, OnboardCamera, Static
