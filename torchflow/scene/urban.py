@@ -10,11 +10,10 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-import torch
-
 from torchflow.caches import memoize
 from torchflow.errors import UserError
 from torchflow.scene import primitives
+from torchflow.scene.builders.road_pieces import Uniforms, building_row
 from torchflow.scene.classes import SemanticClass
 from torchflow.scene.materials import FACADES, Material
 from torchflow.scene.mesh import Mesh
@@ -72,34 +71,19 @@ class StreetLayout:
 def street(layout: StreetLayout = StreetLayout(), seed: int = 0) -> Mesh:
     """The static street as one mesh with materials and classes (road, sidewalk, building; the kerbs are
     sidewalk); buildings are drawn deterministically from `seed`."""
-    gen = torch.Generator().manual_seed(seed)
-    # Uniforms come from the generator in blocks; a block of n gives the same n values, in order, as n
-    # single draws, so the buildings depend only on the seed, not on the block size.
-    block: list[float] = []
-
-    def draw(low_high):
-        if not block:
-            block.extend(reversed(torch.rand(64, generator=gen).tolist()))
-        low, high = low_high
-        return low + (high - low) * block.pop()
-
+    draw = Uniforms(seed)
     lay = layout
     cross_lo, cross_hi = lay.cross_x - lay.cross_width / 2, lay.cross_x + lay.cross_width / 2
     centres, sizes, facades = [], [], []
     first = _GROUND_PARTS  # the facade cycle continues the count of the ground parts
     for side in (1.0, -1.0):
-        x = 0.0
-        while x < lay.length - 20:
-            width = draw(lay.building_width)
-            if x < cross_hi + 2 and x + width > cross_lo - 2:
-                x = cross_hi + 2
-                continue
-            depth, height = draw(lay.building_depth), draw(lay.building_height)
+        for x, width, depth, height in building_row(
+            draw, lay, lay.length - 20, [(cross_lo - 2, cross_hi + 2)]
+        ):
             y_front = side * (lay.half_road + lay.sidewalk + lay.setback)
             centres.append((x + width / 2, y_front + side * depth / 2, height / 2))
             sizes.append((width, depth, height))
             facades.append(FACADES[(first + len(facades)) % len(FACADES)])
-            x += width + draw(lay.building_gap)
     ground = _ground(lay)
     if not centres:
         return Mesh.concatenate([ground])

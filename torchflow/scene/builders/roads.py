@@ -1,0 +1,376 @@
+"""Street layouts: the straight street of the paper, a street that curves with radius R, T and X junctions,
+with zebra crosswalks; and the lane routes a vehicle or the on-board camera drives through them.
+
+World frame as `torchflow.scene.urban`'s: x forward, y left, z up, metres, road surface z = 0; the road
+starts at x = -5 heading +x with its centre line on y = 0, and traffic drives on the right (the ego lane's
+centre is half_road / 2 right of the centre line). Every layout is made of the parts of `urban.street`
+with its `StreetLayout`'s widths and building ranges: a road of width 2·half_road (material ROAD, class
+ROAD, texture uv = (arc length along the centre line, lateral offset + half_road), so the road texture's
+dashed centre line and edge lines follow the lanes through every curve), sidewalks of width `sidewalk` on
+kerbs `kerb_height` high (SIDEWALK / KERB, class SIDEWALK), and box buildings (facades, class BUILDING)
+drawn from `seed` whose fronts stand `setback` behind the sidewalks.
+
+- "straight": `urban.street` itself, bit for bit (its own cross road at cross_x, ROAD_PLAIN).
+- "curve": the road runs `lead_m` straight, then along an arc of centre-line radius `radius_m` through
+  `angle_deg` (> 0 turns left), then straight on, `length` metres of centre line in all; sidewalks, kerbs
+  and buildings follow it (their edges are concentric arcs of radius R ± half_road, R ± (half_road +
+  sidewalk), ...; a building on the inner side reaches at most 60 % of the way to the arc's centre).
+- "t_junction" / "x_junction": the straight road crossed at x = cross_x by a road of the same width running
+  `cross_length` metres to the left (T) or to both sides (X); the kerbs turn round each corner on a
+  quarter circle of radius `corner_m` (> sidewalk), the road inside a corner filled (ROAD_PLAIN) up to it.
+  The X junction's square where the roads cross is ROAD_PLAIN (no markings); the T's main road runs
+  through with its markings. Buildings line the main road and both sides of each arm, none on the corner
+  lots.
+
+Crosswalks (`crosswalks=True`): zebra stripes across the road, `CROSSWALK_LENGTH` = 3 m along it, stripes
+`STRIPE_WIDTH` = 0.5 m wide `STRIPE_GAP` = 0.5 m apart, parallel to the traffic and centred across the
+road (7 stripes on a 7 m road, the outer ones 0.25 m from the road's edges): mid-block on a curve's lead
+(`crosswalk_m` metres of centre line from the road's start), and on every approach of a junction, 1 m
+outside the corner's kerb arc. The stripes are faces of the road surface itself (coplanar, no offset),
+material ROAD with texture uv held at a point of the texture's paint (`PAINT_UV`): they show the road
+texture's marking paint, and the class map labels them LANE_MARKING, torchflow's class for paint on the
+road (`torchflow.scene.classes`; Cityscapes annotates road markings, crosswalks included, as road).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import torch
+
+from torchflow.arguments import check_seed
+from torchflow.errors import UserError
+from torchflow.scene.builders.road_pieces import Uniforms, building_boxes, building_row, fan, ribbon
+from torchflow.scene.classes import SemanticClass
+from torchflow.scene.materials import Material
+from torchflow.scene.mesh import Mesh
+from torchflow.scene.paths import Arc, CentreLine, Line
+from torchflow.scene.textures import CENTRE_LINE, DASH
+from torchflow.scene.urban import StreetLayout, street
+
+__all__ = [
+    "CROSSWALK_LENGTH",
+    "LAYOUTS",
+    "PAINT_UV",
+    "ROUTES",
+    "STRIPE_GAP",
+    "STRIPE_WIDTH",
+    "RoadLayout",
+    "centre_line",
+    "crosswalk_starts",
+    "lane_line",
+    "road",
+    "route",
+]
+
+LAYOUTS = ("straight", "curve", "t_junction", "x_junction")
+ROUTES = ("straight", "left", "right")
+"""Routes through a layout: "straight" follows the main road (through a curve, straight over a
+junction); "left" and "right" turn into a junction's arm (a T junction's arm is on the left)."""
+CROSSWALK_LENGTH = 3.0
+STRIPE_WIDTH = 0.5
+STRIPE_GAP = 0.5
+PAINT_UV = (DASH / 2, CENTRE_LINE)
+"""The road-texture uv (metres) a crosswalk stripe's vertices all take: the middle of a centre-line dash."""
+_START_X = -5.0  # where every road starts, as urban.street's
+_INNER_REACH = 0.6  # a building inside a curve reaches at most this share of the way to the arc's centre
+
+
+@dataclass(frozen=True)
+class RoadLayout:
+    """Which street to build (module docstring).
+
+    Attributes:
+        kind: one of `LAYOUTS`.
+        street: widths, length, cross_x, cross_length and building ranges (`urban.StreetLayout`; the
+            junctions' crossing road has the main road's width, not `cross_width`).
+        radius_m: a curve's centre-line radius, metres (> half_road + sidewalk + setback).
+        angle_deg: how far a curve turns, degrees in [-180, 180], not 0 (> 0: left).
+        lead_m: a curve's straight road before the arc, metres of centre line (> 0).
+        corner_m: a junction's kerb corner radius, metres (> sidewalk).
+        crosswalks: zebra crosswalks (not on "straight", which is the paper's street as it is).
+        crosswalk_m: where a curve's crosswalk starts, metres of centre line from the road's start (the
+            crosswalk must lie on the lead).
+    """
+
+    kind: str = "straight"
+    street: StreetLayout = field(default_factory=StreetLayout)
+    radius_m: float = 40.0
+    angle_deg: float = 60.0
+    lead_m: float = 40.0
+    corner_m: float = 6.0
+    crosswalks: bool = False
+    crosswalk_m: float = 25.0
+
+    def __post_init__(self):
+        if self.kind not in LAYOUTS:
+            raise UserError(f"RoadLayout.kind must be one of {LAYOUTS}, got {self.kind!r}")
+        if not isinstance(self.street, StreetLayout):
+            raise UserError(f"RoadLayout.street must be a StreetLayout, got {type(self.street).__name__}")
+        if not isinstance(self.crosswalks, bool):
+            raise UserError(f"RoadLayout.crosswalks must be a bool, got {self.crosswalks!r}")
+        for name in ("radius_m", "angle_deg", "lead_m", "corner_m", "crosswalk_m"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
+                raise UserError(f"RoadLayout.{name} must be a finite number, got {value!r}")
+        lay = self.street
+        if self.kind == "straight" and self.crosswalks:
+            _refuse("crosswalks", "False on the straight layout (the paper's street as it is)", True)
+        if self.kind == "curve":
+            reach = lay.half_road + lay.sidewalk + lay.setback
+            if not self.radius_m > reach:
+                _refuse("radius_m", f"> half_road + sidewalk + setback = {reach} m", self.radius_m)
+            if not (self.angle_deg != 0 and abs(self.angle_deg) <= 180):
+                _refuse("angle_deg", "in [-180, 180] and not 0", self.angle_deg)
+            if not 0 < self.lead_m < lay.length:
+                _refuse("lead_m", f"in (0, street.length = {lay.length})", self.lead_m)
+            last = self.lead_m - CROSSWALK_LENGTH
+            if self.crosswalks and not 0 <= self.crosswalk_m <= last:
+                _refuse("crosswalk_m", f"on the lead, in [0, {last}]", self.crosswalk_m)
+        if self.kind in ("t_junction", "x_junction"):
+            if not self.corner_m > lay.sidewalk:
+                _refuse("corner_m", f"> the sidewalk width {lay.sidewalk} m", self.corner_m)
+            reach = lay.half_road + self.corner_m + CROSSWALK_LENGTH + 2
+            if not (reach - _START_X < lay.cross_x < lay.length + _START_X - reach):
+                _refuse("street.cross_x", f"{reach} m of road or more each side of the junction", lay.cross_x)
+            if not lay.cross_length > reach:
+                _refuse("street.cross_length", f"> {reach} m", lay.cross_length)
+
+    @property
+    def arms(self) -> tuple[float, ...]:
+        """The sides of the main road a junction's crossing road runs to: +1 left, -1 right."""
+        return {"t_junction": (1.0,), "x_junction": (1.0, -1.0)}.get(self.kind, ())
+
+
+def _refuse(name: str, expected: str, value) -> None:
+    raise UserError(f"RoadLayout.{name} must be {expected}, got {value!r}")
+
+
+def centre_line(layout: RoadLayout) -> CentreLine:
+    """The main road's centre line, from (-5, 0) heading +x: `street.length` metres."""
+    lay = layout.street
+    if layout.kind != "curve":
+        return CentreLine([Line(lay.length)], (_START_X, 0.0))
+    arc = Arc(layout.radius_m, layout.angle_deg)
+    rest = lay.length - layout.lead_m - arc.length
+    pieces = [Line(layout.lead_m), arc] + ([Line(rest)] if rest > 0 else [])
+    return CentreLine(pieces, (_START_X, 0.0))
+
+
+def _arm_line(layout: RoadLayout, side: float) -> CentreLine:
+    """A junction arm's centre line: from the junction's centre along ±y, `cross_length` metres."""
+    return CentreLine([Line(layout.street.cross_length)], (layout.street.cross_x, 0.0), 90.0 * side)
+
+
+def lane_line(layout: RoadLayout, lateral: float) -> CentreLine:
+    """The main road's line `lateral` metres left of its centre line (a lane's centre: -half_road / 2 is
+    the ego lane, +half_road / 2 the oncoming one, driven in reverse)."""
+    return centre_line(layout).offset(lateral)
+
+
+def route(layout: RoadLayout, turn: str = "straight", lane: float | None = None) -> CentreLine:
+    """The path of a vehicle in a lane on the right through the layout, from (-5, lane) heading +x.
+
+    "straight" keeps to the main road's lane (through a curve too); at a junction "left" turns on an arc
+    of radius half_road - lane (from where the crossing road begins to the far lane of the arm on the
+    left, heading +y) and "right" on the arc concentric with the corner's kerb, radius corner_m +
+    half_road + lane (into the near lane of the arm on the right, heading -y); each runs on to the arm's
+    end.
+
+    Args:
+        layout: the street.
+        turn: one of `ROUTES`.
+        lane: the lane centre's lateral offset, metres (default -half_road / 2); for turns in
+            (-half_road, 0).
+    """
+    lay = layout.street
+    h = lay.half_road
+    lane = -h / 2 if lane is None else float(lane)
+    if turn not in ROUTES:
+        raise UserError(f"turn must be one of {ROUTES}, got {turn!r}")
+    if turn == "straight":
+        if not -h < lane < h:
+            raise UserError(f"lane must lie on the road, in ({-h}, {h}), got {lane}")
+        return lane_line(layout, lane)
+    side = 1.0 if turn == "left" else -1.0
+    if side not in layout.arms:
+        raise UserError(f"turn {turn!r} needs a junction with an arm on the {turn} (layout {layout.kind!r})")
+    if not -h < lane < 0:
+        raise UserError(f"lane of a turn must be a lane on the right, in ({-h}, 0), got {lane}")
+    if turn == "left":
+        radius, begin, after = h - lane, lay.cross_x - h, lay.cross_length - h
+    else:
+        radius, begin = layout.corner_m + h + lane, lay.cross_x - h - layout.corner_m
+        after = lay.cross_length - h - layout.corner_m
+    pieces = [Line(begin - _START_X), Arc(radius, 90.0 * side), Line(after)]
+    return CentreLine(pieces, (_START_X, lane))
+
+
+def crosswalk_starts(layout: RoadLayout) -> dict[str, list[float]]:
+    """Where each crosswalk starts, metres of centre line: {"main": [...]} along the main road and, at a
+    junction, {"left": [...], "right": [...]} along each arm's line (from the junction's centre)."""
+    if not layout.crosswalks:
+        return {}
+    if layout.kind == "curve":
+        return {"main": [layout.crosswalk_m]}
+    lay, rc = layout.street, layout.corner_m
+    near = lay.cross_x - lay.half_road - rc - 1.0 - CROSSWALK_LENGTH - _START_X
+    far = lay.cross_x + lay.half_road + rc + 1.0 - _START_X
+    starts = {"main": [near, far]}
+    for side in layout.arms:
+        starts["left" if side > 0 else "right"] = [lay.half_road + rc + 1.0]
+    return starts
+
+
+def road(layout: RoadLayout = RoadLayout(), seed: int = 0) -> Mesh:
+    """The static street of `layout` as one mesh (module docstring), buildings drawn from `seed`."""
+    check_seed(seed)
+    if not isinstance(layout, RoadLayout):
+        raise UserError(f"layout must be a RoadLayout, got {type(layout).__name__}")
+    if layout.kind == "straight":
+        return street(layout.street, seed)
+    draw = Uniforms(seed)
+    crossings = crosswalk_starts(layout)
+    if layout.kind == "curve":
+        return _curve(layout, draw, crossings.get("main", []))
+    return _junction(layout, draw, crossings)
+
+
+def _road_surface(
+    line: CentreLine, start: float, stop: float, half: float, crossings, plain=()
+) -> list[Mesh]:
+    """The road along `line` from `start` to `stop`, lateral ±half: ROAD, but ROAD_PLAIN over the
+    intervals `plain` and zebra stripes over CROSSWALK_LENGTH from each of `crossings`."""
+    cuts = sorted({start, stop, *(c for c in crossings), *(c + CROSSWALK_LENGTH for c in crossings),
+                   *(x for interval in plain for x in interval)})  # fmt: skip
+    lateral = torch.tensor([-half, half], dtype=torch.float64)
+    parts = []
+    for a, b in zip(cuts, cuts[1:], strict=False):
+        stations = line.stations(a, b)
+        if any(lo <= a and b <= hi for lo, hi in plain):
+            parts.append(
+                ribbon(line, stations, lateral, 0.0, lateral, Material.ROAD_PLAIN, SemanticClass.ROAD)
+            )
+        elif any(c <= a and b <= c + CROSSWALK_LENGTH for c in crossings):
+            parts += _zebra(line, stations, half)
+        else:
+            parts.append(
+                ribbon(line, stations, lateral, 0.0, lateral + half, Material.ROAD, SemanticClass.ROAD)
+            )
+    return parts
+
+
+def _zebra(line: CentreLine, stations: torch.Tensor, half: float) -> list[Mesh]:
+    """The road over a crosswalk: bands of asphalt (its own uv) and stripes (uv held at PAINT_UV)."""
+    count = int((2 * half + STRIPE_GAP) // (STRIPE_WIDTH + STRIPE_GAP))
+    margin = (2 * half - count * STRIPE_WIDTH - (count - 1) * STRIPE_GAP) / 2
+    edges = [-half]
+    for k in range(count):
+        low = -half + margin + k * (STRIPE_WIDTH + STRIPE_GAP)
+        edges += [low, low + STRIPE_WIDTH]
+    edges.append(half)
+    parts = []
+    for k, (a, b) in enumerate(zip(edges, edges[1:], strict=False)):
+        lateral = torch.tensor([a, b], dtype=torch.float64)
+        band = ribbon(line, stations, lateral, 0.0, lateral + half, Material.ROAD, SemanticClass.ROAD)
+        if k % 2:  # a stripe
+            paint = torch.tensor(PAINT_UV, dtype=torch.float64).expand_as(band.uv).clone()
+            band = Mesh(band.verts, band.faces, paint, band.face_material, None, band.face_class)
+        parts.append(band)
+    return parts
+
+
+def _side(line: CentreLine, start: float, stop: float, side: float, lay: StreetLayout) -> list[Mesh]:
+    """A sidewalk (on top of the kerb) and its kerb (facing the road) along `line`, on `side` (+1 left)."""
+    h, sw, kh = lay.half_road, lay.sidewalk, lay.kerb_height
+    stations = line.stations(start, stop)
+    across = torch.tensor([h, h + sw] if side > 0 else [-(h + sw), -h], dtype=torch.float64)
+    top = ribbon(line, stations, across, kh, across - across[0], Material.SIDEWALK, SemanticClass.SIDEWALK)
+    heights = (0.0, kh) if side > 0 else (kh, 0.0)  # rising to the right: the left kerb faces right
+    kerb = ribbon(line, stations, [side * h] * 2, heights, heights, Material.KERB, SemanticClass.SIDEWALK)
+    return [top, kerb]
+
+
+def _buildings(line: CentreLine, lay: StreetLayout, draw, side: float, stop: float, facade: int,
+               keep_out=(), max_depth: float = math.inf):  # fmt: skip
+    """A row of buildings along `line` on `side`, fronts at half_road + sidewalk + setback from it."""
+    front = line.offset(side * (lay.half_road + lay.sidewalk + lay.setback))
+    row = building_row(draw, lay, stop, keep_out)
+    return building_boxes(front, row, side, facade, max_depth)
+
+
+def _joined(meshes: list[Mesh | None]) -> Mesh:
+    parts = [m for m in meshes if m is not None]
+    return Mesh.concatenate(parts)
+
+
+def _curve(layout: RoadLayout, draw, crossings: list[float]) -> Mesh:
+    lay = layout.street
+    line = centre_line(layout)
+    parts = _road_surface(line, 0.0, line.length, lay.half_road, crossings)
+    for side in (1.0, -1.0):
+        parts += _side(line, 0.0, line.length, side, lay)
+    facade, front = 0, lay.half_road + lay.sidewalk + lay.setback
+    inner = 1.0 if layout.angle_deg > 0 else -1.0  # the side of the arc's centre
+    for side in (1.0, -1.0):
+        reach = _INNER_REACH * (layout.radius_m - front) if side == inner else math.inf
+        mesh, facade = _buildings(line, lay, draw, side, line.length - 20 - front, facade, (), reach)
+        parts.append(None if mesh is None else mesh.labelled(SemanticClass.BUILDING))
+    return _joined(parts)
+
+
+def _corner(layout: RoadLayout, sx: float, sy: float) -> list[Mesh]:
+    """The kerb, sidewalk and road fill of the junction corner on the quadrant (sx, sy) (+1: ahead of the
+    junction's centre / to its left): a quarter circle of radius corner_m tangent to both roads' edges."""
+    lay, rc = layout.street, layout.corner_m
+    h, sw, kh, cx = lay.half_road, lay.sidewalk, lay.kerb_height, lay.cross_x
+    angle = -90.0 * sx * sy
+    line = CentreLine([Arc(rc, angle)], (cx + sx * (h + rc), sy * h), 0.0 if sx < 0 else 180.0)
+    stations = line.stations()
+    road_left = angle < 0  # turning right, the circle's centre is on the right, the road on the left
+    across = torch.tensor([-sw, 0.0] if road_left else [0.0, sw], dtype=torch.float64)
+    top = ribbon(line, stations, across, kh, across - across[0], Material.SIDEWALK, SemanticClass.SIDEWALK)
+    heights = (kh, 0.0) if road_left else (0.0, kh)
+    kerb = ribbon(line, stations, [0.0, 0.0], heights, heights, Material.KERB, SemanticClass.SIDEWALK)
+    rim = line.point(stations)
+    corner = torch.tensor([cx + sx * h, sy * h], dtype=torch.float64)
+    turning = (rim[0] - corner)[0] * (rim[-1] - corner)[1] - (rim[0] - corner)[1] * (rim[-1] - corner)[0]
+    fill = fan(corner, rim.flip(0) if turning > 0 else rim, Material.ROAD_PLAIN, SemanticClass.ROAD)
+    return [top, kerb, fill]
+
+
+def _junction(layout: RoadLayout, draw, crossings: dict[str, list[float]]) -> Mesh:
+    lay, rc = layout.street, layout.corner_m
+    h, cx = lay.half_road, lay.cross_x
+    line = centre_line(layout)
+    at = cx - _START_X  # the junction's centre along the main road
+    plain = [(at - h, at + h)] if layout.kind == "x_junction" else []
+    parts = _road_surface(line, 0.0, line.length, h, crossings.get("main", []), plain)
+    for side in (1.0, -1.0):
+        if side in layout.arms:
+            parts += _side(line, 0.0, at - h - rc, side, lay) + _side(
+                line, at + h + rc, line.length, side, lay
+            )
+        else:
+            parts += _side(line, 0.0, line.length, side, lay)
+    for side in layout.arms:
+        arm = _arm_line(layout, side)
+        parts += _road_surface(arm, h, arm.length, h, crossings.get("left" if side > 0 else "right", []))
+        for arm_side in (1.0, -1.0):
+            parts += _side(arm, h + rc, arm.length, arm_side, lay)
+        parts += [*_corner(layout, 1.0, side), *_corner(layout, -1.0, side)]
+    front = h + lay.sidewalk + lay.setback
+    facade, buildings = 0, []
+    for side in (1.0, -1.0):
+        keep_out = [(at - front - 1, at + front + 1)] if side in layout.arms else []
+        mesh, facade = _buildings(line, lay, draw, side, line.length - 20 - front, facade, keep_out)
+        buildings.append(mesh)
+    clear = front + lay.building_depth[1] + 1  # past the main road's buildings
+    for side in layout.arms:
+        arm = _arm_line(layout, side)
+        for arm_side in (1.0, -1.0):
+            mesh, facade = _buildings(arm, lay, draw, arm_side, arm.length - 10, facade, [(0.0, clear)])
+            buildings.append(mesh)
+    parts += [None if m is None else m.labelled(SemanticClass.BUILDING) for m in buildings]
+    return _joined(parts)
