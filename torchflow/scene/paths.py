@@ -26,7 +26,7 @@ from torchflow.errors import UserError
 from torchflow.scene import transforms
 from torchflow.scene.trajectory import Trajectory, check_time
 
-__all__ = ["Arc", "CentreLine", "LanePath", "Line"]
+__all__ = ["Arc", "CentreLine", "LanePath", "Line", "Swaying"]
 
 
 def _finite(value, name: str, *, positive: bool = False) -> float:
@@ -262,3 +262,44 @@ class LanePath(Trajectory):
             f"LanePath({self.line!r}, speed_mps={self.speed_mps!r}, start_m={self.start_m!r}, "
             f"height={self.height!r}, reverse={self.reverse!r})"
         )
+
+
+class Swaying(Trajectory):
+    """A body trajectory with the on-board camera's periodic perturbation (`OnboardCamera`'s) on top:
+    world_T_body(t) · R(yaw(t), pitch(t)), yaw(t) = yaw_amplitude_deg · sin(2π t / period_s) and
+    pitch(t) = pitch_amplitude_deg · sin(2π t / period_s + π/2), about the body's own axes (so on a
+    straight `LanePath` it is `OnboardCamera`'s pose, in body axes). `distance`, `speed` and `curvature`
+    are the body's.
+
+    Args:
+        body: the trajectory perturbed (a `LanePath`).
+        yaw_amplitude_deg, pitch_amplitude_deg: amplitudes in degrees.
+        period_s: the period in seconds (> 0).
+    """
+
+    def __init__(self, body: LanePath, yaw_amplitude_deg: float, pitch_amplitude_deg: float, period_s: float):
+        self.body = body
+        self.yaw_amplitude_deg = _finite(yaw_amplitude_deg, "yaw_amplitude_deg")
+        self.pitch_amplitude_deg = _finite(pitch_amplitude_deg, "pitch_amplitude_deg")
+        self.period_s = _finite(period_s, "period_s", positive=True)
+
+    @property
+    def moving(self) -> bool:  # type: ignore[override]
+        return self.body.moving or self.yaw_amplitude_deg != 0 or self.pitch_amplitude_deg != 0
+
+    def distance(self, t: float) -> float:
+        return self.body.distance(t)
+
+    def speed(self, t: float) -> float:
+        return self.body.speed(t)
+
+    def curvature(self, t: float) -> float:
+        return self.body.curvature(t)
+
+    def pose(self, t: float) -> torch.Tensor:
+        phase = 2 * math.pi * check_time(t) / self.period_s
+        yaw = self.yaw_amplitude_deg * math.sin(phase)
+        pitch = self.pitch_amplitude_deg * math.sin(phase + math.pi / 2)
+        pose = self.body.pose(t)
+        pose[:3, :3] = pose[:3, :3] @ transforms.rotation_zyx(yaw, pitch)
+        return pose

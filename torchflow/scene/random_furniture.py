@@ -42,12 +42,13 @@ def _mesh(kind: str, seed: int) -> Mesh:
     return build(seed=seed) if kind in _SEEDED else build()
 
 
-def _intervals(low: float, high: float, base: tuple[float, float], lay: StreetLayout):
+def _intervals(low: float, high: float, base: tuple[float, float], lay: StreetLayout, breaks):
     """The parts of [low, high] along x where an item whose base spans `base` (behind, ahead of its
-    origin) stands wholly on a sidewalk (they stop at the cross road), as a list of (min, max)."""
-    cross_lo, cross_hi = lay.cross_x - lay.cross_width / 2, lay.cross_x + lay.cross_width / 2
+    origin) stands wholly on a sidewalk (they stop at the `breaks`, increasing (min, max) intervals of x
+    without sidewalk), as a list of (min, max)."""
     behind, ahead = base
-    parts = [(-5.0, cross_lo), (cross_hi, lay.length - 5.0)]
+    edges = [-5.0, *(x for interval in breaks for x in interval), lay.length - 5.0]
+    parts = list(zip(edges[::2], edges[1::2], strict=True))
     parts = [(max(low, a - behind), min(high, b - ahead)) for a, b in parts]
     return [(a, b) for a, b in parts if b > a]
 
@@ -64,7 +65,7 @@ def _along(intervals: list[tuple[float, float]], u: float) -> float:
 
 
 def street_furniture(
-    seed: int, index: int, count: tuple[int, int], camera_x: float, first_id: int
+    seed: int, index: int, count: tuple[int, int], camera_x: float, first_id: int, breaks=None
 ) -> list[SceneObject]:
     """The street furniture of pair `index` of `seed`: a function of (seed, index, count, camera_x).
 
@@ -80,12 +81,17 @@ def street_furniture(
         count: (min, max) number of items, ints with 0 <= min <= max <= MAX_FURNITURE.
         camera_x: the camera's start along the road, metres.
         first_id: the first item's object id.
+        breaks: {side: [(min, max), ...]}, the increasing intervals of x where the sidewalk on side +1
+            (left) and -1 (right) is broken (a street layout's junction, `random_roads.sidewalk_breaks`);
+            None: the default `StreetLayout`'s cross road on both sides.
     """
     fold = hashlib.blake2b(f"furniture:{seed}:{index}".encode(), digest_size=4).digest()
     gen = torch.Generator().manual_seed(int.from_bytes(fold, "little"))
     u = torch.rand(1 + 5 * MAX_FURNITURE, generator=gen, dtype=torch.float64).tolist()
     n = min(count[0] + int(u[0] * (count[1] - count[0] + 1)), count[1])
     lay = StreetLayout()
+    cross = [(lay.cross_x - lay.cross_width / 2, lay.cross_x + lay.cross_width / 2)]
+    breaks = {1.0: cross, -1.0: cross} if breaks is None else breaks
     objects = []
     for k in range(n):
         u_kind, u_side, u_across, u_along, u_seed = u[1 + 5 * k : 6 + 5 * k]
@@ -93,7 +99,8 @@ def street_furniture(
         side = 1.0 if u_side < 0.5 else -1.0
         base = _ALONG.get(kind, (-0.3, 0.3))
         low, high = camera_x + FURNITURE_VIEW[0], camera_x + FURNITURE_VIEW[1]
-        intervals = _intervals(low, high, base, lay) or _intervals(-math.inf, math.inf, base, lay)
+        gaps = breaks[side]
+        intervals = _intervals(low, high, base, lay, gaps) or _intervals(-math.inf, math.inf, base, lay, gaps)
         x = _along(intervals, u_along)
         y = side * (lay.half_road + _MARGIN + (lay.sidewalk - 2 * _MARGIN) * u_across)
         yaw = 0.0 if kind == "fence" else -90.0 * side  # +x of the item looks at the road

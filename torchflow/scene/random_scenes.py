@@ -22,10 +22,11 @@ from torchflow.scene.lighting import Lighting
 from torchflow.scene.materials import PAINTS, Material
 from torchflow.scene.primitives import box, grid
 from torchflow.scene.random_furniture import MAX_FURNITURE, street_furniture
+from torchflow.scene.random_roads import RoadRanges, draw_road, on_layout, road_mesh, sidewalk_breaks
 from torchflow.scene.scene import CameraRig, Scene, SceneObject
 from torchflow.scene.textures import default_textures
 from torchflow.scene.trajectory import ConstantVelocity, OnboardCamera, Static
-from torchflow.scene.urban import StreetLayout, street, vehicle
+from torchflow.scene.urban import StreetLayout, vehicle
 
 __all__ = [
     "LANE",
@@ -72,6 +73,8 @@ class RandomRanges:
         furniture: number of street-furniture items (`torchflow.scene.random_furniture.street_furniture`:
             trees, poles, signs, ... on the sidewalks ahead), an int in 0-24; drawn from a generator of its
             own, so the other draws stay as they are.
+        roads: the street layout and the camera's route through it (`random_roads.RoadRanges`), from a
+            generator of its own; the default: today's straight street.
         fog, blur, noise, exposure, specular, wet, shadows, dusk: ranges of the factor strengths
             (`torchflow.scene.presets.FACTOR_STRENGTHS`: fog -> Fog.density, blur -> MotionBlur.shutter,
             ...); (0, 0): off. Each is drawn for every pair.
@@ -95,6 +98,7 @@ class RandomRanges:
     vehicle_scale: tuple[float, float] = (1.0, 1.0)
     vehicle_colours: bool = False
     furniture: tuple[int, int] = (0, 0)
+    roads: RoadRanges = RoadRanges()
     fog: tuple[float, float] = (0.0, 0.0)
     blur: tuple[float, float] = (0.0, 0.0)
     noise: tuple[float, float] = (0.0, 0.0)
@@ -127,8 +131,8 @@ class RandomRanges:
                         f"0 < min <= max, got {value!r}"
                     )
                 continue
-            if f.name == "vehicle_colours":
-                if type(value) is not bool:
+            if f.name in ("vehicle_colours", "roads"):
+                if f.name == "vehicle_colours" and type(value) is not bool:
                     raise UserError(f"RandomRanges.vehicle_colours must be a bool, got {value!r}")
                 continue
             if value is None and f.name in ("fov_deg", "sun_elevation_deg", "sun_azimuth_deg"):
@@ -159,11 +163,6 @@ def _is_baseline_range(value) -> bool:
         and all(isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) for v in value)
         and 0 < value[0] <= value[1]
     )
-
-
-@memoize(maxsize=32)
-def _street(seed: int):
-    return street(seed=seed)
 
 
 @memoize(maxsize=16)
@@ -294,10 +293,12 @@ def random_pair(
     texture, vehicles = _integer(ranges.texture, draws.texture), _integer(ranges.vehicles, draws.vehicles)
     start_x = _uniform(ranges.start_x, draws.start_x)
     frame = _integer((0, presets.PERTURBATION_PERIOD_FRAMES - 1), draws.phase)  # phase of the perturbation
-    objects = [SceneObject("street", _street(_integer(ranges.building_seed, draws.buildings)), 0)]
+    buildings, road = _integer(ranges.building_seed, draws.buildings), draw_road(seed, index, ranges.roads)
+    objects = [SceneObject("street", road_mesh(road, buildings), 0)]
     objects += _vehicles(draws, ranges, start_x, vehicles)
     if ranges.furniture != (0, 0):
-        objects += street_furniture(seed, index, ranges.furniture, start_x, len(objects))
+        breaks = sidewalk_breaks(road)
+        objects += street_furniture(seed, index, ranges.furniture, start_x, len(objects), breaks)
     camera = OnboardCamera(
         start=(start_x, -LANE, _uniform(ranges.camera_height, draws.camera_height)),
         speed=speed,
@@ -305,6 +306,7 @@ def random_pair(
         pitch_amplitude_deg=_uniform(ranges.pitch_amplitude_deg, draws.pitch),
         period_s=presets.PERTURBATION_PERIOD_FRAMES / presets.FPS,
     )
+    objects, camera = on_layout(road, objects, camera)  # the camera drives the drawn layout's route
     meta = {
         "sequence": f"random-{seed}-{index}",
         "frame": frame,

@@ -22,6 +22,7 @@ from torchflow.scene import transforms
 from torchflow.scene.factors import Factors
 from torchflow.scene.lighting import Lighting
 from torchflow.scene.loading.scene_parts import MATERIALS, PART_KINDS, MeshFiles, read_part
+from torchflow.scene.loading.scene_roads import lane_trajectory, read_road
 from torchflow.scene.loading.schema import SceneFileError, Table
 from torchflow.scene.mesh import Mesh
 from torchflow.scene.presets import FACTOR_STRENGTHS, apply_strengths
@@ -46,7 +47,7 @@ except ModuleNotFoundError:  # Python 3.10: the same parser, packaged as tomli
 
 __all__ = ["BYTES_PER_PIXEL", "TRAJECTORY_TYPES", "load_scene"]
 
-TRAJECTORY_TYPES = ("static", "constant_velocity", "onboard", "keyframes")
+TRAJECTORY_TYPES = ("static", "constant_velocity", "onboard", "keyframes", "lane")
 BYTES_PER_PIXEL = 1024
 """A rough estimate of the working memory a pixel of a scene file's camera takes when its pairs are
 rendered (rasters of both frames at the default supersampling, the ground truth and the images): 1 KiB.
@@ -98,14 +99,16 @@ def load_scene(path: str | os.PathLike) -> Scene:
         raise scene_table.error("road_texture", "an integer in 1..4 (the paper's T1-T4)", road_texture)
     meta = scene_table.free_table("meta")
     scene_table.finish()
-    camera = _camera(root.table("camera"), fps)
+    road = read_road(root.table("road")) if root.has("road") else None
+    camera = _camera(root.table("camera"), fps, road)
     objects, ids, mesh_files = [], {}, MeshFiles()
+    if road is not None:
+        objects, ids = [road.object], {road.object.object_id: "road"}
     for index, table in enumerate(root.tables("objects")):
-        obj = _object(table, fps, path.parent, mesh_files)
+        obj = _object(table, fps, path.parent, mesh_files, road)
         if obj.object_id in ids:
-            raise table.error(
-                "id", f"an id not used by another object (objects[{ids[obj.object_id]}])", obj.object_id
-            )
+            other = "[road]" if ids[obj.object_id] == "road" else f"objects[{ids[obj.object_id]}]"
+            raise table.error("id", f"an id not used by another object ({other})", obj.object_id)
         ids[obj.object_id] = index
         objects.append(obj)
     own = _textures(root, path.parent) if root.has("textures") else {}
@@ -233,7 +236,7 @@ def _textures(root: Table, folder: Path) -> dict:
 # --- camera and objects -----------------------------------------------------------------------------
 
 
-def _camera(table: Table, fps: float) -> CameraRig:
+def _camera(table: Table, fps: float, road=None) -> CameraRig:
     width, height = table.integer("width", minimum=1), table.integer("height", minimum=1)
     table.build("width", check_size, (height, width), "the image", bytes_per_pixel=BYTES_PER_PIXEL)
     lens, pixels = ("focal_mm", "sensor_width_mm"), ("fx", "fy", "cx", "cy")
@@ -251,7 +254,7 @@ def _camera(table: Table, fps: float) -> CameraRig:
         sensor_mm = table.number("sensor_width_mm", positive=True)
         intrinsics = Intrinsics.from_focal_length(focal_mm, sensor_mm, size=(height, width))
     baseline = table.number("baseline", positive=True) if table.has("baseline") else None
-    trajectory = _trajectory(table.table("trajectory"), fps, camera=True)
+    trajectory = _trajectory(table.table("trajectory"), fps, camera=True, road=road)
     table.finish()
     return CameraRig(intrinsics, trajectory, baseline)
 
@@ -265,7 +268,7 @@ def _finished(mesh: Mesh, part: Table) -> Mesh:
     return mesh
 
 
-def _object(table: Table, fps: float, folder: Path, mesh_files: MeshFiles) -> SceneObject:
+def _object(table: Table, fps: float, folder: Path, mesh_files: MeshFiles, road=None) -> SceneObject:
     name = table.string("name")
     object_id = table.integer("id", minimum=0)
     if table.has("parts"):
@@ -281,7 +284,9 @@ def _object(table: Table, fps: float, folder: Path, mesh_files: MeshFiles) -> Sc
             f'a geometry: kind = {_KINDS}, mesh = "file", or [[parts]]',
         )
     trajectory = (
-        _trajectory(table.table("trajectory"), fps, camera=False) if table.has("trajectory") else Static()
+        _trajectory(table.table("trajectory"), fps, camera=False, road=road)
+        if table.has("trajectory")
+        else Static()
     )
     table.finish()
     return SceneObject(name, mesh, object_id, trajectory)
@@ -290,11 +295,14 @@ def _object(table: Table, fps: float, folder: Path, mesh_files: MeshFiles) -> Sc
 # --- trajectories -----------------------------------------------------------------------------------
 
 
-def _trajectory(table: Table, fps: float, *, camera: bool) -> Trajectory:
+def _trajectory(table: Table, fps: float, *, camera: bool, road=None) -> Trajectory:
     kind = table.choice("type", TRAJECTORY_TYPES)
+    if kind == "lane":  # along a route of [road] (scene_roads)
+        path = lane_trajectory(table, road, camera=camera)
+        return CameraAxes(path) if camera else path
     if kind == "onboard":
         if not camera:
-            expected = '"static", "constant_velocity" or "keyframes" ("onboard" is for the camera only)'
+            expected = '"static", "constant_velocity", "keyframes" or "lane" ("onboard": the camera only)'
             raise table.error("type", expected, kind)
         period_s = table.number("period_frames", fps, positive=True) / fps
         trajectory = table.build(
