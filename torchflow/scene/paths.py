@@ -153,7 +153,7 @@ class CentreLine:
             if isinstance(piece, Line):
                 pieces.append(piece)
                 continue
-            radius = piece.radius - math.copysign(lateral, piece.angle_deg)
+            radius = piece.radius - lateral * math.copysign(1.0, piece.angle_deg)
             if radius <= 0:
                 raise UserError(
                     f"lateral offset {lateral} m crosses the centre of an arc of radius {piece.radius} m"

@@ -66,7 +66,9 @@ def building_boxes(
     """The buildings of `row` (`building_row`'s) as boxes standing on z = 0 with their fronts on `line`:
     building k's front spans `line`'s arc length [start, start + width], it reaches `depth` (at most
     `max_depth`) away from the line on the `side` (+1 left, -1 right), each box turned to the line's
-    heading at its front's middle, its facade the next of the cycle of `FACADES` from `first_facade`.
+    heading at its front's middle (stepped back from the line by the sagitta of its width where the line
+    bends towards it, so that no corner stands in front of the line), its facade the next of the cycle of
+    `FACADES` from `first_facade`.
 
     Returns:
         (the boxes as one mesh of solids, or None for an empty row; the facade count after them).
@@ -76,7 +78,14 @@ def building_boxes(
     start, width, depth, height = (torch.tensor(c, dtype=torch.float64) for c in zip(*row, strict=True))
     depth = depth.clamp(max=max_depth)
     middle = start + width / 2
-    front = line.point(middle)  # N×2
+    # A box's front is the tangent at its middle: where the line bends towards the box, its front corners
+    # would stand in front of the line by up to the sagitta of its width, so the box steps back by it.
+    bend = (
+        torch.stack([line.curvature(s) * side for s in (start, middle, start + width)]).amax(0).clamp(min=0)
+    )
+    radius = 1 / torch.where(bend > 0, bend, 1.0)
+    sagitta = torch.where(bend > 0, radius - torch.sqrt((radius**2 - width**2 / 4).clamp(min=0)), 0.0)
+    front = line.point(middle, side * sagitta)  # N×2
     _, _, heading = line.at(middle)
     sizes = torch.stack((width, depth, height), 1)
     facades = [FACADES[(first_facade + k) % len(FACADES)] for k in range(len(row))]
