@@ -1,6 +1,7 @@
 """The scene model and its builders: meshes, rigid objects on trajectories, the camera rig, textures and
-light; procedural builders (primitives, the urban street, textures), the paper's sequences (`presets`),
-random scenes, scene files (`load_scene`) and mesh files with their materials (`load_mesh`)."""
+light; paths along lanes (`paths`); procedural builders (primitives, the urban street, textures, street
+layouts and furniture in `builders`), the paper's sequences (`presets`), random scenes, scene files
+(`load_scene`) and mesh files with their materials (`load_mesh`)."""
 
 from torchflow.scene.deformation import Deformation, VertexAnimation
 from torchflow.scene.factors import Factors, Fog, LightChange, Materials, MotionBlur, Sensor, Shadows
@@ -9,6 +10,7 @@ from torchflow.scene.loading import MeshFile, load_mesh
 from torchflow.scene.loading.scene_files import load_scene
 from torchflow.scene.loading.schema import SceneFileError
 from torchflow.scene.mesh import Mesh
+from torchflow.scene.paths import Arc, CentreLine, LanePath, Line
 from torchflow.scene.scene import CameraRig, Scene, SceneGeometry, SceneObject
 from torchflow.scene.trajectory import (
     CameraAxes,
@@ -20,15 +22,19 @@ from torchflow.scene.trajectory import (
 )
 
 __all__ = [
+    "Arc",
     "CameraAxes",
     "CameraRig",
+    "CentreLine",
     "ConstantVelocity",
     "Deformation",
     "Factors",
     "Fog",
     "Keyframes",
+    "LanePath",
     "LightChange",
     "Lighting",
+    "Line",
     "Materials",
     "Mesh",
     "MeshFile",
