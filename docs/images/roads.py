@@ -1,6 +1,6 @@
 """The picture of docs/street-content.md's Roads: the first pair of three drives through the street
 layouts, each row frame t, its flow colours and its class map (320×240 each, 2× adaptive supersampling,
-the default): scenes/roads.toml (a curve of radius 40 m through 70°, the camera in its lane coming to the
+the default): docs/images/roads.toml (a curve of radius 40 m through 70°, the camera in its lane coming to the
 crosswalk, an oncoming car in the other lane), then an X junction with crosswalks seen from its approach
 (a car ahead turning right), then the same junction halfway through the camera's left turn. Run from the
 repository root:
@@ -29,7 +29,7 @@ from torchflow.scene.textures import default_textures
 from torchflow.scene.urban import vehicle
 
 DEFAULT_OUT = Path("out/roads.png")
-SCENE = Path(__file__).resolve().parents[2] / "scenes" / "roads.toml"
+SCENE = Path(__file__).resolve().parent / "roads.toml"
 SIZE = (240, 320)
 
 

@@ -4,6 +4,7 @@ keys ([road], trajectories of type "lane") and the random preset's layouts (rand
 from __future__ import annotations
 
 import math
+from pathlib import Path
 
 import pytest
 import torch
@@ -310,6 +311,14 @@ class TestSceneFiles:
         assert torch.equal(
             car.trajectory.pose(0.5), LanePath(route(layout, lane=1.75), 3.0, 60.0, 0.0, True).pose(0.5)
         )
+
+    def test_the_example_file(self):
+        scene = load_scene(Path(__file__).resolve().parents[2] / "docs" / "images" / "roads.toml")
+        layout = RoadLayout("curve", radius_m=40.0, angle_deg=70.0, crosswalks=True, crosswalk_m=30.0)
+        assert [o.name for o in scene.objects] == ["road", "oncoming"] and scene.num_frames == 48
+        assert torch.equal(scene.objects[0].mesh.verts, road(layout, 5).verts)
+        camera = CameraAxes(LanePath(route(layout), 6.0, 20.0, 1.5))
+        assert torch.equal(scene.camera_pose(47), camera.pose(47 / 24))
 
     def test_a_curve_with_defaults(self, tmp_path):
         scene = load_scene(self.write(tmp_path, 'layout = "curve"\nradius_m = 50.0\nangle_deg = -45.0'))
