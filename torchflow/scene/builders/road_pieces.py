@@ -112,7 +112,8 @@ def ribbon(
     semantic_class: int,
     u0: float = 0.0,
 ) -> Mesh:
-    """A strip along `line` (module docstring): (N - 1) × (M - 1) quads, two triangles each.
+    """A strip along `line` (module docstring): (N - 1) × (M - 1) quads, two triangles each (quad
+    (i, j)'s are faces 2 (i (M - 1) + j) and the next).
 
     Args:
         line: the line it follows.
@@ -131,8 +132,9 @@ def ribbon(
     idx = torch.arange(n * m).view(n, m)
     a, b = idx[:-1, :-1].reshape(-1), idx[1:, :-1].reshape(-1)
     c, d = idx[1:, 1:].reshape(-1), idx[:-1, 1:].reshape(-1)
-    faces = torch.cat((torch.stack((a, b, c), 1), torch.stack((a, c, d), 1)))
-    return Mesh(verts, faces, uv, material).labelled(semantic_class)
+    faces = torch.stack((torch.stack((a, b, c), 1), torch.stack((a, c, d), 1)), 1).view(-1, 3)
+    face_class = torch.full((faces.shape[0],), int(semantic_class), dtype=torch.int64)
+    return Mesh(verts, faces, uv, material, None, face_class)
 
 
 def fan(apex, rim: torch.Tensor, material: int, semantic_class: int) -> Mesh:
@@ -147,4 +149,5 @@ def fan(apex, rim: torch.Tensor, material: int, semantic_class: int) -> Mesh:
     verts = torch.cat((points, torch.zeros(points.shape[0], 1, dtype=torch.float64)), 1)
     k = torch.arange(1, rim.shape[0])
     faces = torch.stack((torch.zeros_like(k), k + 1, k), 1)
-    return Mesh(verts, faces, points.clone(), material).labelled(semantic_class)
+    face_class = torch.full((faces.shape[0],), int(semantic_class), dtype=torch.int64)
+    return Mesh(verts, faces, points.clone(), material, None, face_class)

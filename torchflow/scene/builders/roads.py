@@ -40,6 +40,7 @@ from dataclasses import dataclass, field
 import torch
 
 from torchflow.arguments import check_seed
+from torchflow.caches import memoize
 from torchflow.errors import UserError
 from torchflow.scene.builders.road_pieces import Uniforms, building_boxes, building_row, fan, ribbon
 from torchflow.scene.classes import SemanticClass
@@ -231,10 +232,21 @@ def road(layout: RoadLayout = RoadLayout(), seed: int = 0) -> Mesh:
     if layout.kind == "straight":
         return street(layout.street, seed)
     draw = Uniforms(seed)
+    if layout.kind == "curve":
+        buildings = _curve_buildings(layout, draw)
+    else:
+        buildings = _junction_buildings(layout, draw)
+    parts = [m.labelled(SemanticClass.BUILDING) for m in buildings if m is not None]
+    return Mesh.concatenate([_ground(layout), *parts])
+
+
+@memoize(maxsize=16)
+def _ground(layout: RoadLayout) -> Mesh:
+    """Everything of a layout but its buildings (the same for every seed)."""
     crossings = crosswalk_starts(layout)
     if layout.kind == "curve":
-        return _curve(layout, draw, crossings.get("main", []))
-    return _junction(layout, draw, crossings)
+        return Mesh.concatenate(_curve_ground(layout, crossings.get("main", [])))
+    return Mesh.concatenate(_junction_ground(layout, crossings))
 
 
 def _road_surface(
@@ -262,23 +274,24 @@ def _road_surface(
 
 
 def _zebra(line: CentreLine, stations: torch.Tensor, half: float) -> list[Mesh]:
-    """The road over a crosswalk: bands of asphalt (its own uv) and stripes (uv held at PAINT_UV)."""
+    """The road over a crosswalk: bands of asphalt (its own uv) and stripes, whose faces have vertices of
+    their own with uv held at PAINT_UV."""
     count = int((2 * half + STRIPE_GAP) // (STRIPE_WIDTH + STRIPE_GAP))
     margin = (2 * half - count * STRIPE_WIDTH - (count - 1) * STRIPE_GAP) / 2
-    edges = [-half]
-    for k in range(count):
-        low = -half + margin + k * (STRIPE_WIDTH + STRIPE_GAP)
-        edges += [low, low + STRIPE_WIDTH]
-    edges.append(half)
-    parts = []
-    for k, (a, b) in enumerate(zip(edges, edges[1:], strict=False)):
-        lateral = torch.tensor([a, b], dtype=torch.float64)
-        band = ribbon(line, stations, lateral, 0.0, lateral + half, Material.ROAD, SemanticClass.ROAD)
-        if k % 2:  # a stripe
-            paint = torch.tensor(PAINT_UV, dtype=torch.float64).expand_as(band.uv).clone()
-            band = Mesh(band.verts, band.faces, paint, band.face_material, None, band.face_class)
-        parts.append(band)
-    return parts
+    low = -half + margin + (STRIPE_WIDTH + STRIPE_GAP) * torch.arange(count, dtype=torch.float64)
+    edges = torch.cat(
+        (torch.tensor([-half]), torch.stack((low, low + STRIPE_WIDTH), 1).view(-1), torch.tensor([half]))
+    )
+    band = ribbon(line, stations, edges, 0.0, edges + half, Material.ROAD, SemanticClass.ROAD)
+    columns = edges.numel() - 1
+    stripe = torch.arange(band.num_faces) // 2 % columns % 2 == 1  # the odd columns of quads
+    used, inverse = torch.unique(band.faces[stripe], return_inverse=True)
+    faces = band.faces.clone()
+    faces[stripe] = inverse + band.verts.shape[0]
+    verts = torch.cat((band.verts, band.verts[used]))
+    paint = torch.tensor(PAINT_UV, dtype=torch.float64).expand(used.numel(), 2)
+    uv = torch.cat((band.uv, paint))
+    return [Mesh(verts, faces, uv, band.face_material, None, band.face_class)]
 
 
 def _side(line: CentreLine, start: float, stop: float, side: float, lay: StreetLayout) -> list[Mesh]:
@@ -300,24 +313,25 @@ def _buildings(line: CentreLine, lay: StreetLayout, draw, side: float, stop: flo
     return building_boxes(front, row, side, facade, max_depth)
 
 
-def _joined(meshes: list[Mesh | None]) -> Mesh:
-    parts = [m for m in meshes if m is not None]
-    return Mesh.concatenate(parts)
-
-
-def _curve(layout: RoadLayout, draw, crossings: list[float]) -> Mesh:
+def _curve_ground(layout: RoadLayout, crossings: list[float]) -> list[Mesh]:
     lay = layout.street
     line = centre_line(layout)
     parts = _road_surface(line, 0.0, line.length, lay.half_road, crossings)
     for side in (1.0, -1.0):
         parts += _side(line, 0.0, line.length, side, lay)
-    facade, front = 0, lay.half_road + lay.sidewalk + lay.setback
+    return parts
+
+
+def _curve_buildings(layout: RoadLayout, draw) -> list[Mesh | None]:
+    lay = layout.street
+    line = centre_line(layout)
+    facade, front, buildings = 0, lay.half_road + lay.sidewalk + lay.setback, []
     inner = 1.0 if layout.angle_deg > 0 else -1.0  # the side of the arc's centre
     for side in (1.0, -1.0):
         reach = _INNER_REACH * (layout.radius_m - front) if side == inner else math.inf
         mesh, facade = _buildings(line, lay, draw, side, line.length - 20 - front, facade, (), reach)
-        parts.append(None if mesh is None else mesh.labelled(SemanticClass.BUILDING))
-    return _joined(parts)
+        buildings.append(mesh)
+    return buildings
 
 
 def _corner(layout: RoadLayout, sx: float, sy: float) -> list[Mesh]:
@@ -340,18 +354,17 @@ def _corner(layout: RoadLayout, sx: float, sy: float) -> list[Mesh]:
     return [top, kerb, fill]
 
 
-def _junction(layout: RoadLayout, draw, crossings: dict[str, list[float]]) -> Mesh:
+def _junction_ground(layout: RoadLayout, crossings: dict[str, list[float]]) -> list[Mesh]:
     lay, rc = layout.street, layout.corner_m
-    h, cx = lay.half_road, lay.cross_x
+    h = lay.half_road
     line = centre_line(layout)
-    at = cx - _START_X  # the junction's centre along the main road
+    at = lay.cross_x - _START_X  # the junction's centre along the main road
     plain = [(at - h, at + h)] if layout.kind == "x_junction" else []
     parts = _road_surface(line, 0.0, line.length, h, crossings.get("main", []), plain)
     for side in (1.0, -1.0):
         if side in layout.arms:
-            parts += _side(line, 0.0, at - h - rc, side, lay) + _side(
-                line, at + h + rc, line.length, side, lay
-            )
+            parts += _side(line, 0.0, at - h - rc, side, lay)
+            parts += _side(line, at + h + rc, line.length, side, lay)
         else:
             parts += _side(line, 0.0, line.length, side, lay)
     for side in layout.arms:
@@ -360,7 +373,14 @@ def _junction(layout: RoadLayout, draw, crossings: dict[str, list[float]]) -> Me
         for arm_side in (1.0, -1.0):
             parts += _side(arm, h + rc, arm.length, arm_side, lay)
         parts += [*_corner(layout, 1.0, side), *_corner(layout, -1.0, side)]
-    front = h + lay.sidewalk + lay.setback
+    return parts
+
+
+def _junction_buildings(layout: RoadLayout, draw) -> list[Mesh | None]:
+    lay = layout.street
+    line = centre_line(layout)
+    at = lay.cross_x - _START_X
+    front = lay.half_road + lay.sidewalk + lay.setback
     facade, buildings = 0, []
     for side in (1.0, -1.0):
         keep_out = [(at - front - 1, at + front + 1)] if side in layout.arms else []
@@ -372,5 +392,4 @@ def _junction(layout: RoadLayout, draw, crossings: dict[str, list[float]]) -> Me
         for arm_side in (1.0, -1.0):
             mesh, facade = _buildings(arm, lay, draw, arm_side, arm.length - 10, facade, [(0.0, clear)])
             buildings.append(mesh)
-    parts += [None if m is None else m.labelled(SemanticClass.BUILDING) for m in buildings]
-    return _joined(parts)
+    return buildings
