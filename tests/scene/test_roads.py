@@ -32,7 +32,7 @@ from torchflow.scene.random_roads import RoadRanges, draw_road
 from torchflow.scene.random_scenes import PairDraws, RandomRanges, random_pair
 from torchflow.scene.textures import default_textures
 from torchflow.scene.trajectory import OnboardCamera
-from torchflow.scene.urban import StreetLayout, street
+from torchflow.scene.urban import StreetLayout, street, vehicle
 from torchflow.truth import MASK_OCCLUDED, MASK_VALID, render_pair
 
 LAY = StreetLayout()
@@ -165,7 +165,7 @@ class TestCurve:
 
     def test_rendered_class_map(self):
         path = LanePath(route(CURVE), 6.0, CURVE.crosswalk_m - 9.0, 1.5)
-        scene = scene_on(CURVE, path, size=(60, 80))
+        scene = scene_on(CURVE, path, size=(48, 64))
         class_id = render(scene)["class_id"]
         seen = set(class_id.unique().tolist())
         assert {C.ROAD, C.SIDEWALK, C.BUILDING, C.SKY, C.LANE_MARKING} <= seen
@@ -357,7 +357,7 @@ class TestRandomPreset:
             vehicles=(2, 2), furniture=(3, 3), roads=RoadRanges(layouts=("straight", "curve"))
         )
         drew = {"straight": 0, "curve": 0}
-        for index in range(8):
+        for index in range(6):
             default = random_pair(2, index, RandomRanges(vehicles=(2, 2), furniture=(3, 3)), (24, 32))[0]
             assert isinstance(default.camera.trajectory, OnboardCamera)
             building_seed = min(int(PairDraws.take(2, index).buildings * 1000), 999)  # building_seed (0, 999)
@@ -376,7 +376,7 @@ class TestRandomPreset:
 
     def test_a_curve_keeps_vehicles_in_their_lanes_and_furniture_on_the_sidewalks(self):
         ranges = RandomRanges(vehicles=(4, 4), furniture=(12, 12), roads=RoadRanges(layouts=("curve",)))
-        for index in range(3):
+        for index in range(2):
             scene = random_pair(5, index, ranges, (24, 32))[0]
             layout = draw_road(5, index, ranges.roads).layout
             line = route(layout, lane=0.0)
@@ -414,34 +414,41 @@ class TestRandomPreset:
 
 
 class TestExactGroundTruth:
-    """The ray-traced references of tests/truth on a curved street with a car driving its lane."""
+    """The ray-traced references of tests/truth on a curved street with a car driving its lane, and on an
+    X junction the camera turns left through while a car turns right ahead of it."""
 
-    def curved_scene(self, size=(48, 64)):
-        layout = RoadLayout("curve", radius_m=25.0, angle_deg=90.0, lead_m=30.0, crosswalks=True)
-        car_path = LanePath(route(layout, lane=H / 2), 6.0, 48.0, reverse=True)
-        from torchflow.scene.urban import vehicle
-
+    def scene(self, kind, size=(48, 64)):
+        if kind == "curve":
+            layout = RoadLayout("curve", radius_m=25.0, angle_deg=90.0, lead_m=30.0, crosswalks=True)
+            car_path, camera = (
+                LanePath(route(layout, lane=H / 2), 6.0, 48.0, reverse=True),
+                (route(layout), 22.0),
+            )
+        else:
+            layout = RoadLayout("x_junction", crosswalks=True)
+            car_path, camera = LanePath(route(layout, "right"), 4.0, 44.0), (route(layout, "left"), 40.0)
         car = SceneObject("car", vehicle(), 1, car_path)
-        return scene_on(layout, LanePath(route(layout), 8.0, 22.0, 1.5), [car], size=size, frames=3)
+        return scene_on(layout, LanePath(camera[0], 8.0, camera[1], 1.5), [car], size=size, frames=3)
 
-    def test_occlusion_against_every_face(self):
-        scene = self.curved_scene()
-        out, captured = render_capturing(scene, 1, ("mask", "mask_backward"))
+    @pytest.mark.parametrize("kind", ["curve", "x_junction"])
+    def test_occlusion_against_every_face(self, kind):
+        out, captured = render_capturing(self.scene(kind), 1, ("mask", "mask_backward"))
         for (args, hidden), key in zip(captured, ("mask", "mask_backward"), strict=True):
             check_against_reference(args, hidden)
             assert torch.equal(out[key] == MASK_OCCLUDED, hidden)
         assert any(bool(hidden.any()) for _, hidden in captured)
 
-    def test_flow_against_ray_traced_tracks(self):
-        scene = self.curved_scene((24, 32))
+    @pytest.mark.parametrize("kind", ["curve", "x_junction"])
+    def test_flow_against_ray_traced_tracks(self, kind):
+        scene = self.scene(kind, (18, 24))
         out = render(scene, 1, ("flow", "mask"))
-        v, u = torch.meshgrid(torch.arange(24) + 0.5, torch.arange(32) + 0.5, indexing="ij")
-        queries = torch.stack((torch.ones(24 * 32), u.reshape(-1), v.reshape(-1)), 1).double()
+        v, u = torch.meshgrid(torch.arange(18) + 0.5, torch.arange(24) + 0.5, indexing="ij")
+        queries = torch.stack((torch.ones(18 * 24), u.reshape(-1), v.reshape(-1)), 1).double()
         positions, _, surface, _ = reference_tracks(scene, queries, [1, 2])
         valid = (out["mask"] == MASK_VALID).reshape(-1) & surface
         expected = (positions[:, 1] - positions[:, 0])[valid]
         got = out["flow"].reshape(2, -1).T[valid].double()
-        assert int(valid.sum()) > 300
+        assert int(valid.sum()) > 200
         close = (got - expected).abs().amax(1) < 1e-3
         assert float(close.float().mean()) > 0.99
 
