@@ -162,6 +162,10 @@ class TestCurve:
         widths = torch.tensor(edges, dtype=torch.float64).view(7, 2).diff(dim=1).view(-1)
         assert torch.allclose(widths, torch.full((7,), STRIPE_WIDTH, dtype=torch.float64))
         assert edges[0] == pytest.approx(-H + 0.25) and edges[-1] == pytest.approx(H - 0.25)
+        # the asphalt before the crosswalk meets it on the same vertices, bit for bit: no crack
+        road_verts = mesh.verts[faces_of(mesh, Material.ROAD).unique()]
+        at_start = road_verts[road_verts[:, 0] == start]
+        assert torch.unique(at_start, dim=0).shape[0] == 2 + 2 * 7
 
     def test_rendered_class_map(self):
         path = LanePath(route(CURVE), 6.0, CURVE.crosswalk_m - 9.0, 1.5)

@@ -175,7 +175,9 @@ class CentreLine:
             kappa = abs(float(self.curvature(torch.tensor((a + b) / 2, dtype=torch.float64))))
             longest = step if kappa == 0 else min(step, math.radians(3.0) / kappa)
             n = max(1, math.ceil((b - a) / longest - 1e-9))
-            out.append(a + (b - a) * torch.arange(1, n + 1, dtype=torch.float64) / n)
+            segment = a + (b - a) * torch.arange(1, n + 1, dtype=torch.float64) / n
+            segment[-1] = b  # exactly, so that meshes meeting at a station share its vertices bit for bit
+            out.append(segment)
         return torch.cat(out)
 
 

@@ -279,9 +279,8 @@ def _zebra(line: CentreLine, stations: torch.Tensor, half: float) -> list[Mesh]:
     count = int((2 * half + STRIPE_GAP) // (STRIPE_WIDTH + STRIPE_GAP))
     margin = (2 * half - count * STRIPE_WIDTH - (count - 1) * STRIPE_GAP) / 2
     low = -half + margin + (STRIPE_WIDTH + STRIPE_GAP) * torch.arange(count, dtype=torch.float64)
-    edges = torch.cat(
-        (torch.tensor([-half]), torch.stack((low, low + STRIPE_WIDTH), 1).view(-1), torch.tensor([half]))
-    )
+    outer = torch.tensor([-half, half], dtype=torch.float64)
+    edges = torch.cat((outer[:1], torch.stack((low, low + STRIPE_WIDTH), 1).view(-1), outer[1:]))
     band = ribbon(line, stations, edges, 0.0, edges + half, Material.ROAD, SemanticClass.ROAD)
     columns = edges.numel() - 1
     stripe = torch.arange(band.num_faces) // 2 % columns % 2 == 1  # the odd columns of quads
