@@ -114,7 +114,7 @@ class CentreLine:
 
         Before 0 the first piece's start tangent is followed back, past `length` the end tangent on.
         """
-        s = torch.as_tensor(s, dtype=torch.float64)
+        s = torch.as_tensor(s, dtype=torch.float64).contiguous()
         table = self._table
         k = (torch.searchsorted(table[:, 0].contiguous(), s.reshape(-1), right=True) - 1).clamp(min=0)
         s0, x0, y0, theta0, kappa = table[k].unbind(1)
@@ -130,7 +130,7 @@ class CentreLine:
 
     def curvature(self, s) -> torch.Tensor:
         """Signed curvature (1 / m, > 0 turning left) at arc lengths `s`; 0 on lines and beyond the ends."""
-        s = torch.as_tensor(s, dtype=torch.float64)
+        s = torch.as_tensor(s, dtype=torch.float64).contiguous()
         table = self._table
         k = (torch.searchsorted(table[:, 0].contiguous(), s.reshape(-1), right=True) - 1).clamp(min=0)
         inside = (s.reshape(-1) >= 0) & (s.reshape(-1) <= self.length)

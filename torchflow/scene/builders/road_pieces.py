@@ -22,7 +22,7 @@ from torchflow.scene.materials import FACADES
 from torchflow.scene.mesh import Mesh
 from torchflow.scene.paths import CentreLine
 
-__all__ = ["Uniforms", "building_boxes", "building_row", "fan", "ribbon"]
+__all__ = ["Uniforms", "boxes_placed", "building_places", "building_row", "fan", "ribbon"]
 
 
 class Uniforms:
@@ -60,46 +60,45 @@ def building_row(draw: Callable, lay, stop: float, keep_out=()) -> list[tuple[fl
     return row
 
 
-def building_boxes(
-    line: CentreLine, row, side: float, first_facade: int, max_depth: float = math.inf
-) -> tuple[Mesh | None, int]:
-    """The buildings of `row` (`building_row`'s) as boxes standing on z = 0 with their fronts on `line`:
-    building k's front spans `line`'s arc length [start, start + width], it reaches `depth` (at most
-    `max_depth`) away from the line on the `side` (+1 left, -1 right), each box turned to the line's
-    heading at its front's middle (stepped back from the line by the sagitta of its width where the line
-    bends towards it, so that no corner stands in front of the line), its facade the next of the cycle of
-    `FACADES` from `first_facade`.
+def building_places(
+    line: CentreLine, row, side: float, max_depth: float = math.inf
+) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """Where the buildings of `row` (`building_row`'s) stand, their fronts on `line`: building k's front
+    spans `line`'s arc length [start, start + width], it reaches `depth` (at most `max_depth`) away from
+    the line on the `side` (+1 left, -1 right), turned to the line's heading at its front's middle and
+    stepped back from the line by the sagitta of its width where the line bends towards it (so that no
+    corner stands in front of the line).
 
     Returns:
-        (the boxes as one mesh of solids, or None for an empty row; the facade count after them).
+        (N, 3) box centres (on z = height / 2), (N,) headings in radians and (N, 3) sizes (width along
+        the heading, depth, height), float64; for `boxes_placed`.
     """
-    if not row:
-        return None, first_facade
-    start, width, depth, height = (torch.tensor(c, dtype=torch.float64) for c in zip(*row, strict=True))
+    start, width, depth, height = torch.tensor(row, dtype=torch.float64).view(-1, 4).unbind(1)
     depth = depth.clamp(max=max_depth)
     middle = start + width / 2
-    # A box's front is the tangent at its middle: where the line bends towards the box, its front corners
-    # would stand in front of the line by up to the sagitta of its width, so the box steps back by it.
-    bend = (
-        torch.stack([line.curvature(s) * side for s in (start, middle, start + width)]).amax(0).clamp(min=0)
-    )
+    bend = torch.stack([line.curvature(s) for s in (start, middle, start + width)]).mul(side).amax(0)
+    bend = bend.clamp(min=0)
     radius = 1 / torch.where(bend > 0, bend, 1.0)
     sagitta = torch.where(bend > 0, radius - torch.sqrt((radius**2 - width**2 / 4).clamp(min=0)), 0.0)
     front = line.point(middle, side * sagitta)  # N×2
     _, _, heading = line.at(middle)
-    sizes = torch.stack((width, depth, height), 1)
-    facades = [FACADES[(first_facade + k) % len(FACADES)] for k in range(len(row))]
-    local = primitives.boxes(torch.zeros(len(row), 3, dtype=torch.float64), sizes, facades)
-    per_box = local.verts.shape[0] // len(row)
-    # each box's centre: depth / 2 beyond its front's middle, half its height up
     normal = torch.stack((-torch.sin(heading), torch.cos(heading)), 1) * side
     centre = torch.cat((front + normal * (depth / 2)[:, None], (height / 2)[:, None]), 1)
+    return centre, heading, torch.stack((width, depth, height), 1)
+
+
+def boxes_placed(centre: torch.Tensor, heading: torch.Tensor, sizes: torch.Tensor) -> Mesh:
+    """N closed boxes (solids) turned about z by `heading` (radians) about their `centre`s, box k's
+    facade `FACADES[k % 4]`: `primitives.boxes` turned box by box."""
+    n = centre.shape[0]
+    facades = [FACADES[k % len(FACADES)] for k in range(n)]
+    local = primitives.boxes(torch.zeros(n, 3, dtype=torch.float64), sizes, facades)
+    per_box = local.verts.shape[0] // n
     cos, sin = torch.cos(heading).repeat_interleave(per_box), torch.sin(heading).repeat_interleave(per_box)
     v = local.verts
     verts = torch.stack((cos * v[:, 0] - sin * v[:, 1], sin * v[:, 0] + cos * v[:, 1], v[:, 2]), 1)
     verts = verts + centre.repeat_interleave(per_box, 0)
-    mesh = Mesh(verts, local.faces, local.uv, local.face_material, local.face_solid, local.face_class)
-    return mesh, first_facade + len(row)
+    return Mesh(verts, local.faces, local.uv, local.face_material, local.face_solid, local.face_class)
 
 
 def ribbon(

@@ -42,7 +42,14 @@ import torch
 from torchflow.arguments import check_seed
 from torchflow.caches import memoize
 from torchflow.errors import UserError
-from torchflow.scene.builders.road_pieces import Uniforms, building_boxes, building_row, fan, ribbon
+from torchflow.scene.builders.road_pieces import (
+    Uniforms,
+    boxes_placed,
+    building_places,
+    building_row,
+    fan,
+    ribbon,
+)
 from torchflow.scene.classes import SemanticClass
 from torchflow.scene.materials import Material
 from torchflow.scene.mesh import Mesh
@@ -232,12 +239,12 @@ def road(layout: RoadLayout = RoadLayout(), seed: int = 0) -> Mesh:
     if layout.kind == "straight":
         return street(layout.street, seed)
     draw = Uniforms(seed)
-    if layout.kind == "curve":
-        buildings = _curve_buildings(layout, draw)
-    else:
-        buildings = _junction_buildings(layout, draw)
-    parts = [m.labelled(SemanticClass.BUILDING) for m in buildings if m is not None]
-    return Mesh.concatenate([_ground(layout), *parts])
+    rows = _curve_buildings(layout, draw) if layout.kind == "curve" else _junction_buildings(layout, draw)
+    rows = [r for r in rows if r[0].shape[0]]
+    if not rows:
+        return _ground(layout)
+    places = (torch.cat(column) for column in zip(*rows, strict=True))
+    return Mesh.concatenate([_ground(layout), boxes_placed(*places).labelled(SemanticClass.BUILDING)])
 
 
 @memoize(maxsize=16)
@@ -304,12 +311,12 @@ def _side(line: CentreLine, start: float, stop: float, side: float, lay: StreetL
     return [top, kerb]
 
 
-def _buildings(line: CentreLine, lay: StreetLayout, draw, side: float, stop: float, facade: int,
-               keep_out=(), max_depth: float = math.inf):  # fmt: skip
-    """A row of buildings along `line` on `side`, fronts at half_road + sidewalk + setback from it."""
+def _buildings(line: CentreLine, lay: StreetLayout, draw, side: float, stop: float, keep_out=(),
+               max_depth: float = math.inf):  # fmt: skip
+    """A row of buildings along `line` on `side`, fronts at half_road + sidewalk + setback from it
+    (`building_places`)."""
     front = line.offset(side * (lay.half_road + lay.sidewalk + lay.setback))
-    row = building_row(draw, lay, stop, keep_out)
-    return building_boxes(front, row, side, facade, max_depth)
+    return building_places(front, building_row(draw, lay, stop, keep_out), side, max_depth)
 
 
 def _curve_ground(layout: RoadLayout, crossings: list[float]) -> list[Mesh]:
@@ -321,16 +328,15 @@ def _curve_ground(layout: RoadLayout, crossings: list[float]) -> list[Mesh]:
     return parts
 
 
-def _curve_buildings(layout: RoadLayout, draw) -> list[Mesh | None]:
+def _curve_buildings(layout: RoadLayout, draw) -> list:
     lay = layout.street
     line = centre_line(layout)
-    facade, front, buildings = 0, lay.half_road + lay.sidewalk + lay.setback, []
+    front, rows = lay.half_road + lay.sidewalk + lay.setback, []
     inner = 1.0 if layout.angle_deg > 0 else -1.0  # the side of the arc's centre
     for side in (1.0, -1.0):
         reach = _INNER_REACH * (layout.radius_m - front) if side == inner else math.inf
-        mesh, facade = _buildings(line, lay, draw, side, line.length - 20 - front, facade, (), reach)
-        buildings.append(mesh)
-    return buildings
+        rows.append(_buildings(line, lay, draw, side, line.length - 20 - front, (), reach))
+    return rows
 
 
 def _corner(layout: RoadLayout, sx: float, sy: float) -> list[Mesh]:
@@ -375,20 +381,18 @@ def _junction_ground(layout: RoadLayout, crossings: dict[str, list[float]]) -> l
     return parts
 
 
-def _junction_buildings(layout: RoadLayout, draw) -> list[Mesh | None]:
+def _junction_buildings(layout: RoadLayout, draw) -> list:
     lay = layout.street
     line = centre_line(layout)
     at = lay.cross_x - _START_X
     front = lay.half_road + lay.sidewalk + lay.setback
-    facade, buildings = 0, []
+    rows = []
     for side in (1.0, -1.0):
         keep_out = [(at - front - 1, at + front + 1)] if side in layout.arms else []
-        mesh, facade = _buildings(line, lay, draw, side, line.length - 20 - front, facade, keep_out)
-        buildings.append(mesh)
+        rows.append(_buildings(line, lay, draw, side, line.length - 20 - front, keep_out))
     clear = front + lay.building_depth[1] + 1  # past the main road's buildings
     for side in layout.arms:
         arm = _arm_line(layout, side)
         for arm_side in (1.0, -1.0):
-            mesh, facade = _buildings(arm, lay, draw, arm_side, arm.length - 10, facade, [(0.0, clear)])
-            buildings.append(mesh)
-    return buildings
+            rows.append(_buildings(arm, lay, draw, arm_side, arm.length - 10, [(0.0, clear)]))
+    return rows
