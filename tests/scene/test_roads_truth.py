@@ -73,6 +73,26 @@ class TestRandomPreset:
                     x = base[:, 0] + obj.trajectory.position[0]
                     assert bool(((x < LAY.cross_x - reach) | (x > LAY.cross_x + reach)).all()), obj.name
 
+    def test_a_t_junctions_crossing_car_turns_right_out_of_the_arm(self):
+        ranges = RandomRanges(vehicles=(2, 2), roads=RoadRanges(layouts=("t_junction",)))
+        layout = RoadLayout("t_junction")
+        centre = torch.tensor([LAY.cross_x - H - layout.corner_m, H + layout.corner_m], dtype=torch.float64)
+        car = next(o for o in random_pair(3, 0, ranges, (24, 32))[0].objects if o.name == "crossing")
+        straight = random_pair(3, 0, RandomRanges(vehicles=(2, 2)), (24, 32))[0]
+        start = next(o for o in straight.objects if o.name == "crossing").trajectory
+        up_the_arm = H + layout.corner_m + 5.0  # where it was before it reached the turn
+        earlier = car.trajectory.pose((start.start[1] - up_the_arm) / -start.velocity[1])
+        assert torch.allclose(earlier[:2, 3], torch.tensor([LAY.cross_x - H / 2, up_the_arm]).double())
+        assert car.trajectory.speed(0.0) == -start.velocity[1]
+        radii = []
+        for t in torch.linspace(0.0, 12.0, 49).tolist():
+            pose = car.trajectory.pose(t)
+            if pose[1, 3] < centre[1] and pose[0, 3] > centre[0]:  # in the turn
+                radii.append(float((pose[:2, 3] - centre).norm()))
+            elif pose[0, 3] < centre[0]:  # out of it: the far lane, heading -x
+                assert float(pose[1, 3]) == pytest.approx(H / 2) and float(pose[0, 0]) == pytest.approx(-1.0)
+        assert radii and radii == pytest.approx([layout.corner_m + H / 2] * len(radii))
+
     def test_bad_ranges(self):
         with pytest.raises(UserError, match="RoadRanges.layouts"):
             RoadRanges(layouts=("loop",))

@@ -14,8 +14,9 @@ is bent onto the curve: what stood or drove at (x, y) of the straight street sta
 length x + 5 and lateral offset y along the curved centre line (vehicles become `LanePath`s in their
 lanes, at their speed; furniture stays on the sidewalks, turned with the road), and the crossing car,
 which has no cross road there, is left out. At a junction the main road is the straight street's, so
-vehicles keep their paths (the crossing car crosses on the junction's crossing road) and furniture stops
-where the junction breaks the sidewalks (`sidewalk_breaks`).
+vehicles keep their paths (the crossing car crosses on the X junction's crossing road; on a T junction it
+comes down the arm's lane and turns right into the far lane of the main road) and furniture stops where
+the junction breaks the sidewalks (`sidewalk_breaks`).
 """
 
 from __future__ import annotations
@@ -30,7 +31,7 @@ from torchflow.caches import memoize
 from torchflow.errors import UserError
 from torchflow.scene.builders.roads import LAYOUTS, ROUTES, RoadLayout, lane_line, road, route
 from torchflow.scene.mesh import Mesh
-from torchflow.scene.paths import LanePath, Swaying
+from torchflow.scene.paths import Arc, CentreLine, LanePath, Line, Swaying
 from torchflow.scene.scene import SceneObject
 from torchflow.scene.trajectory import CameraAxes, ConstantVelocity, OnboardCamera, Static, Trajectory
 
@@ -149,6 +150,18 @@ def _bent(layout: RoadLayout, trajectory: Trajectory) -> Trajectory | None:
     raise UserError(f"cannot bend a {type(trajectory).__name__} onto a curve")
 
 
+def _turning_right(layout: RoadLayout, crossing: ConstantVelocity) -> LanePath:
+    """The crossing car of a T junction: down the arm's lane from where it started, turning right on the
+    arc concentric with the kerb corner into the far lane of the main road (towards -x), at its speed."""
+    lay, rc = layout.street, layout.corner_m
+    h, y0 = lay.half_road, crossing.start[1]
+    lead = h + rc + 20.0  # the path starts 20 m up the arm from the turn
+    line = CentreLine(
+        [Line(20.0), Arc(rc + h / 2, -90.0), Line(lay.length)], (lay.cross_x - h / 2, lead), -90.0
+    )
+    return LanePath(line, abs(crossing.velocity[1]), lead - y0, crossing.start[2])
+
+
 def on_layout(
     draw: RoadDraw | None, objects: list[SceneObject], camera: OnboardCamera
 ) -> tuple[list[SceneObject], Trajectory]:
@@ -161,6 +174,9 @@ def on_layout(
     x0, lane, height = camera.start
     body = LanePath(route(layout, draw.turn, lane), camera.speed, x0 - _START_X, height)
     sway = Swaying(body, camera.yaw_amplitude_deg, camera.pitch_amplitude_deg, camera.period_s)
+    if layout.kind == "t_junction":  # the crossing car comes out of the arm and turns right
+        objects = [replace(o, trajectory=_turning_right(layout, o.trajectory)) if o.name == "crossing" else o
+                   for o in objects]  # fmt: skip
     if layout.kind != "curve":
         return objects, CameraAxes(sway)
     moved = [objects[0]]
