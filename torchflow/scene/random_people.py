@@ -71,7 +71,7 @@ def street_people(seed: int, index: int, ranges, camera_x: float, first_id: int)
 
     Args:
         seed, index: the pair's seed and index.
-        ranges: a `torchflow.scene.random_scenes.RandomRanges` (its `pedestrians` and `cyclists`).
+        ranges: a `torchflow.scene.random_ranges.RandomRanges` (its `pedestrians` and `cyclists`).
         camera_x: the camera's start along the road, metres.
         first_id: the first person's object id.
     """

@@ -9,25 +9,26 @@ two-frame scene of `torchflow.make_pair` (a ground plane and a box).
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, fields, replace
+from dataclasses import dataclass, replace
 
 import torch
 
-from torchflow.arguments import SEED_LIMIT, check_seed
-from torchflow.caches import memoize
+from torchflow.arguments import check_seed
 from torchflow.camera import Intrinsics
 from torchflow.errors import UserError
 from torchflow.scene import presets
 from torchflow.scene.lighting import Lighting
 from torchflow.scene.materials import PAINTS, Material
 from torchflow.scene.primitives import box, grid
-from torchflow.scene.random_furniture import MAX_FURNITURE, street_furniture
-from torchflow.scene.random_people import PEOPLE_LIMITS, street_people
-from torchflow.scene.random_vehicles import VEHICLE_FIELDS, box_car, check_vehicle_field, street_vehicles
+from torchflow.scene.random_furniture import street_furniture
+from torchflow.scene.random_people import street_people
+from torchflow.scene.random_ranges import MAX_VEHICLES, RANDOM_FACTORS, RandomRanges
+from torchflow.scene.random_roads import draw_road, on_layout, road_mesh, sidewalk_breaks
+from torchflow.scene.random_vehicles import box_car, street_vehicles
 from torchflow.scene.scene import CameraRig, Scene, SceneObject
 from torchflow.scene.textures import default_textures
 from torchflow.scene.trajectory import ConstantVelocity, OnboardCamera, Static
-from torchflow.scene.urban import StreetLayout, street
+from torchflow.scene.urban import StreetLayout
 
 __all__ = [
     "LANE",
@@ -41,140 +42,9 @@ __all__ = [
 ]
 
 MOTIONS = ("forward", "rotation", "static")
-MAX_VEHICLES = 6
-RANDOM_FACTORS = ("fog", "blur", "noise", "exposure", "specular", "wet", "shadows", "dusk")
-"""The factor strengths (`presets.FACTOR_STRENGTHS`) the random preset draws, each from the RandomRanges
-field of its name, in the order of their uniforms (a new factor is appended, after a field of its name)."""
 _WORLD_UNIFORMS = 4 + 2 * MAX_VEHICLES + 2 * (MAX_VEHICLES - 2)  # sun, camera, size and paint, movers
 LANE = StreetLayout().half_road / 2
 """The distance of each lane's centre from the road's centre line, metres."""
-
-
-@dataclass(frozen=True)
-class RandomRanges:
-    """Inclusive (min, max) ranges from which preset="random" draws each pair's scene, uniformly.
-
-    Attributes:
-        speed_mps: camera speed in m/s (the paper's S1-S4 are 1.8-7.2).
-        texture: road texture level T1-T4, an int.
-        vehicles: number of moving vehicles, an int in 0-2 (the oncoming car, then the crossing car).
-        yaw_amplitude_deg, pitch_amplitude_deg: camera perturbation amplitudes (the paper's is 0.25).
-        building_seed: seed of the buildings along the street, an int >= 0.
-        start_x: camera start along the road, metres.
-        baseline: None (a mono camera), or the range of the stereo baseline in metres (0 < min).
-        camera_height: camera height above the road, metres, in [0.3, 10] (the paper's 1.5).
-        fov_deg: None (the paper's 35 mm lens on a 36 mm film back, 54.4°), or the range of the
-            horizontal field of view in degrees, in [10, 150].
-        sun_elevation_deg, sun_azimuth_deg: None (the default `Lighting`'s sun, 52.7° up at azimuth
-            145°), or ranges of the sun's elevation ([1, 90]) and azimuth (degrees from +x, down the road,
-            towards +y, the left). With one given, the other is the default's.
-        vehicle_scale: size of each vehicle relative to the default car (4.2 × 1.8 × 1.5 m), in [0.5, 2].
-        vehicle_colours: False: the first car PAINT, the second PAINT_2, the rest alternating; True: each
-            car's paint drawn from `PAINTS`.
-        furniture: number of street-furniture items (`torchflow.scene.random_furniture.street_furniture`:
-            trees, poles, signs, ... on the sidewalks ahead), an int in 0-24; drawn from a generator of its
-            own, so the other draws stay as they are. pedestrians, cyclists: people likewise (0-12 each).
-        vehicle_kinds, parked: built vehicles with turning wheels (kinds of "car", "van", "bus", "truck")
-            and parked ones, `torchflow.scene.random_vehicles.street_vehicles` (off: None, (0, 0)).
-        fog, blur, noise, exposure, specular, wet, shadows, dusk: ranges of the factor strengths
-            (`torchflow.scene.presets.FACTOR_STRENGTHS`: fog -> Fog.density, blur -> MotionBlur.shutter,
-            ...); (0, 0): off. Each is drawn for every pair.
-
-    Vehicles beyond the first two (`vehicles` up to MAX_VEHICLES = 6) alternate between more oncoming
-    cars further down the far lane and cars ahead in the camera's lane, driving the same way.
-    """
-
-    speed_mps: tuple[float, float] = (presets.S1_SPEED, 4 * presets.S1_SPEED)
-    texture: tuple[int, int] = (1, 4)
-    vehicles: tuple[int, int] = (0, 2)
-    yaw_amplitude_deg: tuple[float, float] = (0.0, 2 * presets.PERTURBATION_DEG)
-    pitch_amplitude_deg: tuple[float, float] = (0.0, 2 * presets.PERTURBATION_DEG)
-    building_seed: tuple[int, int] = (0, 999)
-    start_x: tuple[float, float] = (0.0, 20.0)
-    baseline: tuple[float, float] | None = None
-    camera_height: tuple[float, float] = (presets.CAMERA_HEIGHT, presets.CAMERA_HEIGHT)
-    fov_deg: tuple[float, float] | None = None
-    sun_elevation_deg: tuple[float, float] | None = None
-    sun_azimuth_deg: tuple[float, float] | None = None
-    vehicle_scale: tuple[float, float] = (1.0, 1.0)
-    vehicle_colours: bool = False
-    furniture: tuple[int, int] = (0, 0)
-    vehicle_kinds: tuple[str, ...] | None = None
-    parked: tuple[int, int] = (0, 0)
-    pedestrians: tuple[int, int] = (0, 0)
-    cyclists: tuple[int, int] = (0, 0)
-    fog: tuple[float, float] = (0.0, 0.0)
-    blur: tuple[float, float] = (0.0, 0.0)
-    noise: tuple[float, float] = (0.0, 0.0)
-    exposure: tuple[float, float] = (0.0, 0.0)
-    specular: tuple[float, float] = (0.0, 0.0)
-    wet: tuple[float, float] = (0.0, 0.0)
-    shadows: tuple[float, float] = (0.0, 0.0)
-    dusk: tuple[float, float] = (0.0, 0.0)
-
-    def __post_init__(self):
-        limits = {
-            "texture": (1, 4),
-            "vehicles": (0, MAX_VEHICLES),
-            "building_seed": (0, SEED_LIMIT - 1),
-            "furniture": (0, MAX_FURNITURE),
-            **PEOPLE_LIMITS,
-        }
-        spans = {
-            "speed_mps": (0.0, math.inf), "yaw_amplitude_deg": (0.0, math.inf),
-            "pitch_amplitude_deg": (0.0, math.inf), "camera_height": (0.3, 10.0), "fov_deg": (10.0, 150.0),
-            "sun_elevation_deg": (1.0, 90.0), "sun_azimuth_deg": (-360.0, 360.0), "vehicle_scale": (0.5, 2.0),
-            **{name: (presets.FACTOR_STRENGTHS[name].low, presets.FACTOR_STRENGTHS[name].high)
-               for name in RANDOM_FACTORS},
-        }  # fmt: skip
-        for f in fields(self):
-            value = getattr(self, f.name)
-            if f.name == "baseline":
-                if value is not None and not _is_baseline_range(value):
-                    raise UserError(
-                        "RandomRanges.baseline must be None (mono) or a tuple (min, max) of metres with "
-                        f"0 < min <= max, got {value!r}"
-                    )
-                continue
-            if f.name == "vehicle_colours":
-                if type(value) is not bool:
-                    raise UserError(f"RandomRanges.vehicle_colours must be a bool, got {value!r}")
-                continue
-            if f.name in VEHICLE_FIELDS and check_vehicle_field(f.name, value):
-                continue
-            if value is None and f.name in ("fov_deg", "sun_elevation_deg", "sun_azimuth_deg"):
-                continue
-            low, high = limits.get(f.name, spans.get(f.name, (-math.inf, math.inf)))
-            integer = f.name in limits
-            ok = (
-                isinstance(value, tuple)
-                and len(value) == 2
-                and all(
-                    (type(v) is int) if integer else isinstance(v, (int, float)) and not isinstance(v, bool)
-                    for v in value
-                )
-                and low <= value[0] <= value[1] <= high
-            )
-            if not ok:
-                kind = "ints" if integer else "numbers"
-                raise UserError(
-                    f"RandomRanges.{f.name} must be a tuple (min, max) of {kind} with "
-                    f"{low} <= min <= max <= {high}, got {value!r}"
-                )
-
-
-def _is_baseline_range(value) -> bool:
-    return (
-        isinstance(value, tuple)
-        and len(value) == 2
-        and all(isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) for v in value)
-        and 0 < value[0] <= value[1]
-    )
-
-
-@memoize(maxsize=32)
-def _street(seed: int):
-    return street(seed=seed)
 
 
 @dataclass(frozen=True)
@@ -300,10 +170,12 @@ def random_pair(
     texture, vehicles = _integer(ranges.texture, draws.texture), _integer(ranges.vehicles, draws.vehicles)
     start_x = _uniform(ranges.start_x, draws.start_x)
     frame = _integer((0, presets.PERTURBATION_PERIOD_FRAMES - 1), draws.phase)  # phase of the perturbation
-    objects = [SceneObject("street", _street(_integer(ranges.building_seed, draws.buildings)), 0)]
+    buildings, road = _integer(ranges.building_seed, draws.buildings), draw_road(seed, index, ranges.roads)
+    objects = [SceneObject("street", road_mesh(road, buildings), 0)]
     objects += _vehicles(draws, ranges, start_x, vehicles)
     if ranges.furniture != (0, 0):
-        objects += street_furniture(seed, index, ranges.furniture, start_x, len(objects))
+        breaks = sidewalk_breaks(road)
+        objects += street_furniture(seed, index, ranges.furniture, start_x, len(objects), breaks)
     objects = street_vehicles(objects, seed, index, ranges, start_x, vehicles)
     objects += street_people(seed, index, ranges, start_x, len(objects))
     camera = OnboardCamera(
@@ -313,6 +185,7 @@ def random_pair(
         pitch_amplitude_deg=_uniform(ranges.pitch_amplitude_deg, draws.pitch),
         period_s=presets.PERTURBATION_PERIOD_FRAMES / presets.FPS,
     )
+    objects, camera = on_layout(road, objects, camera)  # the camera drives the drawn layout's route
     meta = {
         "sequence": f"random-{seed}-{index}",
         "frame": frame,
