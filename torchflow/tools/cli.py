@@ -1,4 +1,4 @@
-"""The `torchflow` command: demo, bench, info, validate, evaluate, export.
+"""The `torchflow` command: demo, bench, info, validate, evaluate, export, preview, sheet.
 
 Exit status: 0 when the job is done; 1 when it fails (the traceback is printed); 2 for a mistake in what
 was asked (one line `torchflow COMMAND: error: ...` on stderr, raised as `torchflow.errors.UserError`,
@@ -28,6 +28,7 @@ from torchflow.tools.cli_args import (
 from torchflow.tools.cli_bench import add_bench
 from torchflow.tools.cli_evaluate import add_evaluate
 from torchflow.tools.cli_export import add_export
+from torchflow.tools.cli_preview import add_preview, add_sheet
 from torchflow.tools.cli_validate import add_validate
 
 __all__ = ["add_demo", "add_info", "build_parser", "check_arguments", "cmd_demo", "cmd_info", "main"]
@@ -47,7 +48,8 @@ def cmd_info(args) -> int:
 
     import torchflow
 
-    extras = {name: importlib.util.find_spec(name) is not None for name in ("open3d", "cv2", "matplotlib")}
+    found = ("open3d", "cv2", "matplotlib", "imageio_ffmpeg")
+    extras = {name: importlib.util.find_spec(name) is not None for name in found}
     print(f"torchflow {torchflow.__version__}, torch {torch.__version__}")
     print(f"cuda available: {torch.cuda.is_available()}; torch threads: {torch.get_num_threads()}")
     print("optional extras: " + ", ".join(f"{k} {'yes' if v else 'no'}" for k, v in extras.items()))
@@ -88,7 +90,8 @@ def build_parser() -> argparse.ArgumentParser:
         formatter_class=HelpFormatter,
     )
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
-    for add in (add_demo, add_bench, add_info, add_validate, add_evaluate, add_export):
+    for add in (add_demo, add_bench, add_info, add_validate, add_evaluate, add_export, add_preview,
+                add_sheet):  # fmt: skip
         add(sub)
     return parser
 
