@@ -115,6 +115,7 @@ def bench_dataset(
     size=PAPER_SIZE,
     clip: int = CLIP,
     device: str | None = None,
+    ranges: str | None = None,
 ) -> dict:
     """Pairs per second and peak resident memory per worker of SyntheticDrivingDataset in a DataLoader,
     for image1 + image2 + flow + valid at `size` (H, W), and the same dataset on one thread alone (run
@@ -126,15 +127,20 @@ def bench_dataset(
     mode, supersample, supersample_mode ("adaptive" or "full"; the same at k = 1), clip (None for
     pairs), samples, pairs, pairs_per_second, samples_per_second, render_ms_in_worker (a sample's),
     peak_rss_mb_per_worker; and "refined_share", the mean share of pixels the default refines (None
-    when it refines none: k = 1).
+    when it refines none: k = 1). `ranges` names the random preset's `RandomRanges`
+    (`torchflow.scene.random_content.named_ranges`; None: the dataset's default), shown after the preset
+    ("random/full") and kept in the row's "ranges".
     """
     from torchflow.data.dataset import SyntheticDrivingDataset
+    from torchflow.scene.random_content import named_ranges
 
     if device is not None and str(device).startswith("cuda"):
         workers = 0
 
     def dataset(k: int, frames: int | None = None, mode: str = DEFAULT_SUPERSAMPLE_MODE):
         kwargs = {"length": batches * batch_size * 4, "seed": 0} if preset == "random" else {}
+        if ranges is not None:
+            kwargs["ranges"] = named_ranges(ranges)
         return SyntheticDrivingDataset(preset=preset, supersample=k, size=tuple(size), clip=frames,
                                        supersample_mode=mode, device=device, **kwargs)  # fmt: skip
 
@@ -145,8 +151,10 @@ def bench_dataset(
     alone = _one_thread(default, pairs, warmup=min(8, pairs))
     measured = _through_loader(default, batches, batch_size, workers)
     seconds, peak = measured["seconds"], measured["peak_rss_mb"]
+    label = preset if ranges is None else f"{preset}/{ranges}"
     row = {
-        "preset": preset,
+        "preset": label,
+        "ranges": ranges,
         "supersample": supersample,
         "workers": workers,
         "batch_size": batch_size,
@@ -159,7 +167,7 @@ def bench_dataset(
         "size": list(size),
     }
     print(
-        f"dataset preset={preset} k={supersample}: {row['pairs_per_second']:.2f} pairs/s through a "
+        f"dataset preset={label} k={supersample}: {row['pairs_per_second']:.2f} pairs/s through a "
         f"DataLoader with {workers} workers (batch {batch_size}, image1+image2+flow+valid at "
         f"{size[1]}x{size[0]}), "
         f"peak RSS {peak:.0f} MB per worker; a pair renders in {row['render_ms_in_worker']:.0f} ms inside "
@@ -179,7 +187,7 @@ def bench_dataset(
         modes.append(mode)
         clips = "" if frames is None else f" ({mode['samples_per_second']:.2f} clips/s of {frames} frames)"
         print(
-            f"dataset preset={preset} {name}: {mode['pairs_per_second']:.2f} pairs/s{clips} through the "
+            f"dataset preset={label} {name}: {mode['pairs_per_second']:.2f} pairs/s{clips} through the "
             f"same DataLoader, {mode['pairs_per_second'] / row['pairs_per_second']:.2f}x the default's; "
             f"a {'pair' if frames is None else 'clip'} renders in {mode['render_ms_in_worker']:.0f} ms "
             f"inside a worker, peak RSS {mode['peak_rss_mb_per_worker']:.0f} MB per worker",
@@ -189,7 +197,7 @@ def bench_dataset(
     row["refined_share"] = _refined(default, pairs, supersample, device or "cpu")
     if row["refined_share"] is not None:
         print(
-            f"dataset preset={preset} k={supersample} ({DEFAULT_SUPERSAMPLE_MODE}): "
+            f"dataset preset={label} k={supersample} ({DEFAULT_SUPERSAMPLE_MODE}): "
             f"{100 * row['refined_share']:.2f} % of the pixels refined (mean over the first frames of "
             f"{pairs} shuffled pairs)",
             flush=True,
@@ -200,7 +208,7 @@ def bench_dataset(
             cost = supersample_cost(default, dataset(1), pairs, threads)
             row["supersample_cost"].append(cost)
             print(
-                f"dataset preset={preset}: a k={supersample} pair costs {cost['ratio']:.2f}x a k=1 pair on "
+                f"dataset preset={label}: a k={supersample} pair costs {cost['ratio']:.2f}x a k=1 pair on "
                 f"{threads} torch thread{'s' if threads > 1 else ''} ({cost['ms']:.0f} ms against "
                 f"{cost['ms_k1']:.0f} ms, {pairs} pairs each, alternated)",
                 flush=True,
@@ -233,11 +241,19 @@ def supersample_cost(default, k1, pairs: int, threads: int) -> dict:
 
 
 def bench_datasets(presets: list[str], supersample: int, batches: int, batch_size: int, workers: int,
-                   size=PAPER_SIZE, clip: int = CLIP, device: str | None = None) -> list[dict]:  # fmt: skip
+                   size=PAPER_SIZE, clip: int = CLIP, device: str | None = None,
+                   ranges: list[str] | None = None) -> list[dict]:  # fmt: skip
     """`bench_dataset` for every preset of `presets` in turn, then one table of their pairs per second
-    (default, k = 1, clips) and default-against-k = 1 costs, and one JSON line of all rows."""
+    (default, k = 1, clips) and default-against-k = 1 costs, and one JSON line of all rows.
+
+    `ranges` (names of `torchflow.scene.random_content.RANGES`) measures the random preset once for each
+    of them; with two or more, `torchflow.tools.bench_content.content_cost` then times a pair of each
+    against the first, alternated, and prints ms a pair and their ratios."""
+    from torchflow.tools.bench_content import content_cost
+
+    jobs = [(p, r) for p in presets for r in (ranges if p == "random" and ranges else [None])]
     rows = [bench_dataset(preset, supersample, batches, batch_size, workers, size=size, clip=clip,
-                          device=device) for preset in presets]  # fmt: skip
+                          device=device, ranges=named) for preset, named in jobs]  # fmt: skip
     print(f"| preset | default (k={supersample}) pairs/s | k=1 pairs/s | clips of {clip}, pairs/s | "
           + " | ".join(f"k={supersample} / k=1, {t} thread{'s' if t > 1 else ''}" for t in RATIO_THREADS)
           + " |")  # fmt: skip
@@ -248,6 +264,8 @@ def bench_datasets(presets: list[str], supersample: int, batches: int, batch_siz
         print(f"| {row['preset']} | {row['pairs_per_second']:.2f} | {by_mode['k=1']:.2f} | "
               f"{by_mode[f'clip {clip}']:.2f} | " + " | ".join(costs) + " |")  # fmt: skip
     print(json.dumps({"bench": "datasets", "results": rows}))
+    if "random" in presets and ranges and len(ranges) > 1:
+        content_cost(ranges, supersample, batches * batch_size, size=size, device=device)
     return rows
 
 

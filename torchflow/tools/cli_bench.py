@@ -109,12 +109,18 @@ def cmd_bench_images(args) -> int:
 
 def cmd_bench_dataset(args) -> int:
     """`torchflow bench dataset`."""
+    from torchflow.scene.random_content import RANGES
     from torchflow.tools import bench_loader
 
     presets = names(args.preset, "preset", bench_loader.PRESETS)
+    ranges = {}  # the dataset's own RandomRanges unless --ranges names some
+    if args.ranges is not None:
+        if "random" not in presets:
+            raise UserError(f"--ranges {args.ranges} applies to --preset random, not --preset {args.preset}")
+        ranges["ranges"] = names(args.ranges, "ranges", RANGES)
     bench_loader.bench_datasets(presets, args.supersample, args.repeats, batch_size=args.batch_size,
                                 workers=args.workers, size=args.size, clip=args.clip,
-                                device=args.device)  # fmt: skip
+                                device=args.device, **ranges)  # fmt: skip
     return 0
 
 
@@ -265,6 +271,12 @@ def _add_bench_dataset(sub) -> None:
     dataset.add_argument(
         "--clip", type=int, default=CLIP, metavar="N", help="frames of a sample in the clip mode"
     )
+    dataset.add_argument(
+        "--ranges", default=None, metavar="NAME,...",
+        help="--preset random: measure it with each of these RandomRanges (default, classic: no street "
+        "content, full: all of it; torchflow.scene.random_content), then time a pair of each against the "
+        "first, alternated on one thread",
+    )  # fmt: skip
     add_size(dataset)
     add_device(dataset)
 
