@@ -219,6 +219,7 @@ def write_video(path, frames: Iterator[np.ndarray], fps: float, count: int | Non
                         writer = ffmpeg.write_frames(
                             str(tmp), (padded[1], padded[0]), fps=float(fps), codec=codec,
                             pix_fmt_out=pix_fmt, quality=None, macro_block_size=1, output_params=params,
+                            ffmpeg_log_level="error",
                         )  # fmt: skip
                         writer.send(None)
                     elif frame.shape[:2] != size:
