@@ -180,4 +180,8 @@ class TestErrors:
             write_preview(scene, tmp_path / "x.mp4", pairs=scene.num_frames)
         with pytest.raises(UserError, match="panels"):
             write_preview(scene, tmp_path / "x.mp4", panels=("image", "depth"))
+        with pytest.raises(UserError, match="fps must be a positive number, got 0"):
+            write_preview(scene, tmp_path / "x.mp4", fps=0)
+        with pytest.raises(UserError, match="first must be a frame in"):
+            write_preview(scene, tmp_path / "x.mp4", first=scene.num_frames - 1)
         assert list(tmp_path.iterdir()) == []

@@ -184,6 +184,16 @@ def _check_path(path) -> Path:
     return path
 
 
+def _is_number(value) -> bool:
+    return isinstance(value, (int, float)) and not isinstance(value, bool)
+
+
+def _check_fps(fps) -> float:
+    if not (_is_number(fps) and math.isfinite(fps) and fps > 0):
+        raise UserError(f"fps must be a positive number, got {fps!r}")
+    return float(fps)
+
+
 def _ffmpeg():
     try:
         import imageio_ffmpeg
@@ -199,8 +209,7 @@ def write_video(path, frames: Iterator[np.ndarray], fps: float, count: int | Non
     column or row more. Returns (frames written, height, width) of the file."""
     path = _check_path(path)
     ffmpeg = _ffmpeg()
-    if not (isinstance(fps, (int, float)) and not isinstance(fps, bool) and math.isfinite(fps) and fps > 0):
-        raise UserError(f"fps must be a positive number, got {fps!r}")
+    fps = _check_fps(fps)
     gif = path.suffix.lower() == ".gif"
     if gif:
         codec, pix_fmt, params = "gif", "pal8", ["-vf", "split[a][b];[a]palettegen[p];[b][p]paletteuse",
@@ -278,15 +287,15 @@ def write_preview(
     panels = check_names(list(panels), "panels", PANELS)
     if len(set(panels)) != len(panels):
         raise UserError(f"panels must be distinct, got {list(panels)}")
-    available = scene.num_frames - 1 - first
     if not (is_int(first) and 0 <= first < scene.num_frames - 1):
         raise UserError(f"first must be a frame in [0, {scene.num_frames - 2}], got {first!r}")
+    available = scene.num_frames - 1 - first
     pairs = available if pairs is None else pairs
     if not (is_int(pairs) and 1 <= pairs <= available):
         raise UserError(f"pairs must be an int in [1, {available}], got {pairs!r}")
-    if max_flow is not None and not (isinstance(max_flow, (int, float)) and 0 < max_flow < math.inf):
+    if max_flow is not None and not (_is_number(max_flow) and 0 < max_flow < math.inf):
         raise UserError(f"max_flow must be a positive number of pixels, got {max_flow!r}")
-    fps = scene.fps if fps is None else fps
+    fps = _check_fps(scene.fps if fps is None else fps)
     frames = range(first, first + pairs)
     if max_flow is not None or "flow" not in panels:
         scale = 1.0 if max_flow is None else float(max_flow)
