@@ -17,6 +17,7 @@ from torchflow.scene.textures import (
     Texture,
     default_textures,
     facade_texture,
+    foliage_texture,
     glass_texture,
     kerb_texture,
     paint_texture,
@@ -280,12 +281,22 @@ class TestSkyColour:
 class TestDefaultTextures:
     def test_one_texture_per_material(self):
         table = default_textures(3)
-        assert set(table) == {int(m) for m in Material}
+        assert set(table) == {int(m) for m in Material} - {int(Material.FOLIAGE)}
         assert all(type(k) is int for k in table)
         for texture in table.values():
             check_texture(texture)
         assert torch.equal(table[int(Material.ROAD)].image, road_texture(3).image)
         assert not torch.equal(default_textures(1)[int(Material.ROAD)].image, table[int(Material.ROAD)].image)
+
+    def test_street_content_materials_only_where_used(self):
+        from torchflow.scene.builders.furniture import tree
+        from torchflow.scene.scene import SceneObject
+
+        with_tree = default_textures(3, objects=[SceneObject("tree", tree(), 1)])
+        assert set(with_tree) == {int(m) for m in Material}
+        assert torch.equal(with_tree[int(Material.FOLIAGE)].image, foliage_texture().image)
+        green = with_tree[int(Material.FOLIAGE)].image.mean((1, 2))
+        assert green[1] > green[0] and green[1] > green[2]
 
     def test_bad_level(self):
         with pytest.raises(ValueError, match="level"):

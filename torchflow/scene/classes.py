@@ -113,6 +113,7 @@ MATERIAL_CLASSES: dict[Material, SemanticClass] = {
     Material.KERB: SemanticClass.SIDEWALK,
     Material.GLASS: SemanticClass.CAR,
     Material.TYRE: SemanticClass.CAR,
+    Material.FOLIAGE: SemanticClass.VEGETATION,
     **{m: SemanticClass.BUILDING for m in FACADES},
     **{m: SemanticClass.CAR for m in PAINTS},
 }

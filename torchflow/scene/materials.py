@@ -22,6 +22,7 @@ class Material(IntEnum):
     FACADE_3 = 9
     FACADE_4 = 10
     PAINT_2 = 11
+    FOLIAGE = 12  # leaves: the canopies of trees
 
 
 FACADES = (Material.FACADE, Material.FACADE_2, Material.FACADE_3, Material.FACADE_4)

@@ -29,7 +29,7 @@ __all__ = [
 ]
 
 # Salts keep the streams of different texture kinds apart for the same seed.
-SALT = {"road": 1, "sidewalk": 2, "kerb": 3, "facade": 4, "paint": 5, "glass": 6, "palette": 7}
+SALT = {"road": 1, "sidewalk": 2, "kerb": 3, "facade": 4, "paint": 5, "glass": 6, "palette": 7, "foliage": 8}
 
 
 def draw_generator(kind: str, seed: int, variant: int = 0) -> torch.Generator:

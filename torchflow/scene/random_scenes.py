@@ -210,7 +210,7 @@ def random_pair(
         fps=presets.FPS,
         name=meta["sequence"],
         meta=scene_meta,
-        textures=default_textures(texture),
+        textures=default_textures(texture, objects=objects),
         lighting=_sun(ranges, draws),
     )
     return presets.apply_strengths(scene, strengths), frame, meta

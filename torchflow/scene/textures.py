@@ -60,6 +60,7 @@ __all__ = [
     "Texture",
     "default_textures",
     "facade_texture",
+    "foliage_texture",
     "glass_texture",
     "kerb_texture",
     "paint_texture",
@@ -356,6 +357,16 @@ def paint_texture(seed: int = 0, variant: int = 0) -> Texture:
 
 
 @memoize(maxsize=8, typed=True)
+def foliage_texture(seed: int = 0) -> Texture:
+    """Leaves: mid green with darker gaps and lighter sunlit clumps at a few scales (the canopies of
+    `torchflow.scene.builders.furniture.tree`); 256 × 256 texels over 2 m × 2 m."""
+    gen = draw_generator("foliage", seed)
+    size = (256, 256)
+    value = 1.0 + fbm(gen, size, [(4, 4, 0.25), (16, 16, 0.3), (64, 64, 0.2)])
+    return _finish(tinted_grey(value, (0.16, 0.30, 0.10)), (2.0, 2.0))
+
+
+@memoize(maxsize=8, typed=True)
 def glass_texture(seed: int = 0) -> Texture:
     """Tinted car glass: dark blue-grey, lighter towards the top (sky reflection) over the first metre
     of uv[1] and darker again over the second (so the tile wraps without a step), with diagonal
@@ -397,10 +408,13 @@ def sky_colour(elevation: torch.Tensor | float) -> torch.Tensor:
     return horizon + (zenith - horizon) * weight
 
 
-def default_textures(road_level: int, seed: int = 0) -> dict[int, Texture]:
-    """One texture per material id (`Material`) for image formation, road texture T`road_level`;
-    the k-th of `FACADES` and `PAINTS` gets facade and paint variant k."""
-    return {
+def default_textures(road_level: int, seed: int = 0, objects=()) -> dict[int, Texture]:
+    """One texture per material id (`Material`) of the paper's street for image formation, road texture
+    T`road_level`; the k-th of `FACADES` and `PAINTS` gets facade and paint variant k. The materials of
+    the street content beyond it (`Material.FOLIAGE`) get theirs only where `objects` (`SceneObject`s)
+    use them: a texture atlas packs every texture it is given, so a scene without them keeps the atlas,
+    and the images, it has without them."""
+    textures = {
         int(Material.ROAD): road_texture(road_level, seed),
         int(Material.SIDEWALK): sidewalk_texture(seed),
         int(Material.KERB): kerb_texture(seed),
@@ -412,6 +426,10 @@ def default_textures(road_level: int, seed: int = 0) -> dict[int, Texture]:
         **{int(m): facade_texture(seed, k) for k, m in enumerate(FACADES) if k > 0},
         **{int(m): paint_texture(seed, k) for k, m in enumerate(PAINTS) if k > 0},
     }
+    used = {int(m) for o in objects for m in torch.unique(o.mesh.face_material).tolist()}
+    if int(Material.FOLIAGE) in used:
+        textures[int(Material.FOLIAGE)] = foliage_texture(seed)
+    return textures
 
 
 def _panel(texture: Texture, cell: int) -> torch.Tensor:

@@ -69,7 +69,7 @@ def tree(height: float = 6.0, canopy_radius: float = 2.0, seed: int = 0) -> Mesh
         (canopy_radius, canopy_radius, depth / 2),
         rings,
         segments,
-        Material.PAINT_2,
+        Material.FOLIAGE,
         lumps,
     )
     trunk = _column(TRUNK_RADIUS, centre, Material.FACADE_4)

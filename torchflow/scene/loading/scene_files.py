@@ -117,7 +117,7 @@ def load_scene(path: str | os.PathLike) -> Scene:
     lighting = _lighting(root.table("lighting"), path.parent) if root.has("lighting") else Lighting()
     factors = root.table("factors") if root.has("factors") else None
     root.finish()
-    textures = {**default_textures(road_texture), **own, **mesh_files.textures}
+    textures = {**default_textures(road_texture, objects=objects), **own, **mesh_files.textures}
     scene = Scene(
         tuple(objects), camera, num_frames, fps, name=name, meta=meta, textures=textures, lighting=lighting
     )
