@@ -10,6 +10,7 @@ import torch
 
 from torchflow.scene import textures
 from torchflow.scene.materials import Material
+from torchflow.scene.texture_sheet import texture_sheet
 from torchflow.scene.textures import (
     ROAD_CONTRASTS_SEED0,
     SKY_HORIZON,
@@ -26,7 +27,6 @@ from torchflow.scene.textures import (
     road_texture,
     sidewalk_texture,
     sky_colour,
-    texture_sheet,
     tyre_texture,
 )
 
