@@ -33,9 +33,10 @@ _SURFACES = IdentityCache(8)
 def surface_ids(geometry) -> torch.Tensor:
     """(F,) int64 surface of every face of a scene's packed meshes (`Scene.geometry`), built once per
     geometry: faces share an id when they have the same object and material, lie in the same plane and
-    have the same affine uv mapping, all in the object's own frame (so an id holds in every frame). A
-    non-rigid face (`SceneGeometry.face_nonrigid`) is a surface of its own: faces coplanar at rest need
-    not be once deformed."""
+    have the same affine uv mapping, all in the object's own frame (so an id holds in every frame), and
+    move with the same rigid part of it (`SceneGeometry.face_part`: a wheel's hub and a body panel
+    coplanar at rest part as the wheel turns). A non-rigid face (`SceneGeometry.face_nonrigid`) is a
+    surface of its own: faces coplanar at rest need not be once deformed."""
     return _SURFACES.get([geometry], None, lambda: _surface_ids(geometry))
 
 
@@ -66,6 +67,8 @@ def _surface_ids(geometry) -> torch.Tensor:
         ),
         1,
     )
+    if geometry.face_part is not None:
+        key = torch.cat((key, geometry.face_part.to(torch.float64)[:, None]), 1)
     if geometry.face_nonrigid is not None:  # each non-rigid face alone (0 for every other face)
         alone = torch.arange(1, faces.shape[0] + 1, dtype=torch.float64) * geometry.face_nonrigid
         key = torch.cat((key, alone[:, None]), 1)

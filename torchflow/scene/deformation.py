@@ -17,7 +17,7 @@ import torch
 from torchflow.errors import UserError
 from torchflow.scene.trajectory import check_time
 
-__all__ = ["Deformation", "VertexAnimation", "check_deformation"]
+__all__ = ["Deformation", "VertexAnimation", "check_deformation", "face_parts"]
 
 
 class Deformation:
@@ -49,6 +49,13 @@ class Deformation:
         (`Mesh.face_solid`; the rasteriser skips a solid's back faces). Default: all -1."""
         return torch.full_like(face_solid, -1)
 
+    def face_part(self, faces: torch.Tensor) -> torch.Tensor | None:
+        """(F,) int64 the rigid part each face moves with (an id >= 0, the same for the faces of one part),
+        -1 for a face moving with the object itself, -2 for a face that deforms; None (the default) for a
+        deformation without rigid parts. Faces of two parts may meet in one plane at rest and part as
+        they move, so they never count as one surface (`torchflow.render.refine.surface_ids`)."""
+        return None
+
 
 def check_deformation(deformation, num_verts: int, name: str) -> Deformation | None:
     """`deformation` after checking it is None or a `Deformation` that fits a mesh of `num_verts`."""
@@ -58,6 +65,21 @@ def check_deformation(deformation, num_verts: int, name: str) -> Deformation | N
         raise UserError(f"{name} must be None or a Deformation, got {type(deformation).__name__}")
     deformation.check(num_verts, name)
     return deformation
+
+
+def face_parts(objects) -> torch.Tensor | None:
+    """(F,) int64 over the packed faces of `objects` (`SceneObject`s, in order): each face's
+    `Deformation.face_part` within its object, -1 for the faces of rigid objects and of deformations
+    without parts; None where no object's deformation has parts."""
+    parts = [None if o.deformation is None else o.deformation.face_part(o.mesh.faces) for o in objects]
+    if all(p is None for p in parts):
+        return None
+    return torch.cat(
+        [
+            torch.full((o.mesh.num_faces,), -1, dtype=torch.int64) if p is None else p.to(torch.int64)
+            for o, p in zip(objects, parts, strict=True)
+        ]
+    )
 
 
 class VertexAnimation(Deformation):

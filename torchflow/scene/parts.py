@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import torch
 
@@ -113,6 +113,11 @@ class Rolling:
         if wheelbase is not None and not _finite(wheelbase, "Rolling wheelbase") > 0:
             raise UserError(f"Rolling wheelbase must be None or > 0 metres, got {wheelbase!r}")
         self.wheelbase = None if wheelbase is None else float(wheelbase)
+
+    def on(self, trajectory) -> Rolling:
+        """The same wheel (radius, centre, wheelbase) rolling on another `trajectory` of its object (one
+        that replaces the object's, so that the wheel keeps reading the path the object drives)."""
+        return Rolling(trajectory, self.radius, self.centre, self.wheelbase)
 
     def spin_angle(self, t: float) -> float:
         """θ(t) in radians about the axle (+y): distance travelled / radius."""
@@ -234,6 +239,16 @@ class PartMotion(Deformation):
             out[verts] = transforms.apply(pose, rest[verts])
         return out
 
+    def on(self, trajectory) -> PartMotion:
+        """The same parts with every `Rolling` motion rolling on `trajectory` (`Rolling.on`), the object's
+        new trajectory; the other motions, relative to their parent alone, are kept."""
+        return PartMotion(
+            [
+                replace(part, motion=part.motion.on(trajectory)) if isinstance(part.motion, Rolling) else part
+                for part in self.parts
+            ]
+        )
+
     def vert_part(self, num_verts: int) -> torch.Tensor:
         """(V,) int64 the part of every vertex, -1 for vertices moving with the object."""
         label = torch.full((num_verts,), -1, dtype=torch.int64)
@@ -241,8 +256,9 @@ class PartMotion(Deformation):
             label[verts] = k
         return label
 
-    def _face_part(self, faces: torch.Tensor) -> torch.Tensor:
-        """(F,) the part of every face's vertices (-1: the object's own), -2 for a face across parts."""
+    def face_part(self, faces: torch.Tensor) -> torch.Tensor:
+        """(F,) int64 the part of every face (its index in `parts`), -1 for a face moving with the object,
+        -2 for a face whose vertices are in different parts (it deforms)."""
         num_verts = int(faces.max()) + 1 if faces.numel() else 0
         num_verts = max(num_verts, max(int(v.max()) + 1 for v in self.vert_sets))
         corner = self.vert_part(num_verts)[faces]  # F×3
@@ -252,14 +268,14 @@ class PartMotion(Deformation):
     def face_rigid(self, faces: torch.Tensor) -> torch.Tensor:
         """(F,) bool: True for every face whose three vertices move together (all in one part, or all with
         the object), which is every face of parts that are whole pieces of the mesh."""
-        return self._face_part(faces) != -2
+        return self.face_part(faces) != -2
 
     def face_solid(self, faces: torch.Tensor, face_solid: torch.Tensor) -> torch.Tensor:
         """(F,) int64: a solid's id where all its faces move together (one part, or the object), -1 for
         the faces of a solid split between parts (its surface opens as they move)."""
         if face_solid.numel() == 0 or int(face_solid.max()) < 0:
             return face_solid.clone()
-        group = self._face_part(faces)
+        group = self.face_part(faces)
         inside = face_solid >= 0
         solids = int(face_solid.max()) + 1
         index = face_solid.clamp(min=0)

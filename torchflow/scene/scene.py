@@ -18,7 +18,7 @@ import torch
 from torchflow.camera import Intrinsics
 from torchflow.errors import UserError
 from torchflow.scene import transforms
-from torchflow.scene.deformation import Deformation, check_deformation
+from torchflow.scene.deformation import Deformation, check_deformation, face_parts
 from torchflow.scene.factors import Factors
 from torchflow.scene.lighting import Lighting
 from torchflow.scene.mesh import Mesh
@@ -308,6 +308,8 @@ class SceneGeometry:
             white for a mesh without), None where no mesh has any.
         face_nonrigid: (F,) bool, True for the faces of deforming objects that do not move rigidly
             (`Deformation.face_rigid`), None where no object deforms.
+        face_part: (F,) int64, the rigid part of each face within its object (`Deformation.face_part`: -1
+            moving with the object, -2 deforming), None where no object has parts.
     """
 
     verts: torch.Tensor
@@ -323,6 +325,7 @@ class SceneGeometry:
     vert_bounds: torch.Tensor
     vertex_colour: torch.Tensor | None = None
     face_nonrigid: torch.Tensor | None = None
+    face_part: torch.Tensor | None = None
 
     @staticmethod
     def pack(objects) -> SceneGeometry:
@@ -361,6 +364,7 @@ class SceneGeometry:
             vert_bounds=torch.cat((torch.zeros(1, dtype=torch.int64), vert_counts.cumsum(0))),
             vertex_colour=mesh.vertex_colour,
             face_nonrigid=_face_nonrigid(objects),
+            face_part=face_parts(objects),
         )
 
     def solids(self, camera_T_objects: torch.Tensor) -> torch.Tensor:

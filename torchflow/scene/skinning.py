@@ -394,3 +394,7 @@ class Skin(Deformation):
         corner = joint[faces]  # F×3
         same = (corner[:, 0] == corner[:, 1]) & (corner[:, 1] == corner[:, 2]) & (corner[:, 0] >= 0)
         return same & rigid[corner[:, 0].clamp(min=0)]
+
+    def face_part(self, faces: torch.Tensor) -> torch.Tensor:
+        """(F,) int64: the joint a rigid face (`face_rigid`) is bound to, -2 for the faces that deform."""
+        return torch.where(self.face_rigid(faces), self.vertex_joint()[faces[:, 0]], -2)
