@@ -12,11 +12,12 @@ at the drawn speed and height, with the drawn perturbation (`torchflow.scene.pat
 junction its route (straight on, left, right: those the junction has) is drawn too. On a curve the street
 is bent onto the curve: what stood or drove at (x, y) of the straight street stands or drives at arc
 length x + 5 and lateral offset y along the curved centre line (vehicles become `LanePath`s in their
-lanes, at their speed; furniture stays on the sidewalks, turned with the road), and the crossing car,
-which has no cross road there, is left out. At a junction the main road is the straight street's, so
-vehicles keep their paths (the crossing car crosses on the X junction's crossing road; on a T junction it
-comes down the arm's lane and turns right into the far lane of the main road) and furniture stops where
-the junction breaks the sidewalks (`sidewalk_breaks`).
+lanes, at their speed, their wheels rolling and steering on the bent paths; furniture stays on the
+sidewalks, turned with the road), and the crossing car, which has no cross road there, is left out. At a
+junction the main road is the straight street's, so vehicles keep their paths (the crossing car crosses
+on the X junction's crossing road; on a T junction it comes down the arm's lane and turns right into the
+far lane of the main road, its wheels steering through the turn) and furniture stops where the junction
+breaks the sidewalks (`sidewalk_breaks`).
 """
 
 from __future__ import annotations
@@ -31,6 +32,7 @@ from torchflow.caches import memoize
 from torchflow.errors import UserError
 from torchflow.scene.builders.roads import LAYOUTS, ROUTES, RoadLayout, lane_line, road, route
 from torchflow.scene.mesh import Mesh
+from torchflow.scene.parts import PartMotion
 from torchflow.scene.paths import Arc, CentreLine, LanePath, Line, Swaying
 from torchflow.scene.scene import SceneObject
 from torchflow.scene.trajectory import CameraAxes, ConstantVelocity, OnboardCamera, Static, Trajectory
@@ -150,6 +152,15 @@ def _bent(layout: RoadLayout, trajectory: Trajectory) -> Trajectory | None:
     raise UserError(f"cannot bend a {type(trajectory).__name__} onto a curve")
 
 
+def _on(obj: SceneObject, trajectory: Trajectory) -> SceneObject:
+    """`obj` on `trajectory`, the parts that roll on its trajectory (a built vehicle's wheels) rolling on
+    the new one (`PartMotion.on`), so that the front wheels steer with the curvature it drives."""
+    deformation = obj.deformation
+    if isinstance(deformation, PartMotion):
+        deformation = deformation.on(trajectory)
+    return replace(obj, trajectory=trajectory, deformation=deformation)
+
+
 def _turning_right(layout: RoadLayout, crossing: ConstantVelocity) -> LanePath:
     """The crossing car of a T junction: down the arm's lane from where it started, turning right on the
     arc concentric with the kerb corner into the far lane of the main road (towards -x), at its speed."""
@@ -175,7 +186,7 @@ def on_layout(
     body = LanePath(route(layout, draw.turn, lane), camera.speed, x0 - _START_X, height)
     sway = Swaying(body, camera.yaw_amplitude_deg, camera.pitch_amplitude_deg, camera.period_s)
     if layout.kind == "t_junction":  # the crossing car comes out of the arm and turns right
-        objects = [replace(o, trajectory=_turning_right(layout, o.trajectory)) if o.name == "crossing" else o
+        objects = [_on(o, _turning_right(layout, o.trajectory)) if o.name == "crossing" else o
                    for o in objects]  # fmt: skip
     if layout.kind != "curve":
         return objects, CameraAxes(sway)
@@ -183,5 +194,5 @@ def on_layout(
     for obj in objects[1:]:
         trajectory = _bent(layout, obj.trajectory)
         if trajectory is not None:
-            moved.append(replace(obj, trajectory=trajectory))
+            moved.append(_on(obj, trajectory))
     return moved, CameraAxes(sway)
