@@ -96,6 +96,13 @@ class Rolling:
     and Control*, 2nd ed., 2012, §2.2: tan δ = L / R), κ = yaw rate / forward speed the path's curvature:
     parent_T_part(t) = T(c) · Rz(δ) · Ry(θ) · T(-c). Both front wheels take the same δ.
 
+    On a straight path every wheel's contact point is at rest. On a curve the spin follows the object's
+    origin, not each wheel: a wheel beside the origin's path travels farther or less than d(t), and a
+    wheel ahead of or behind the origin moves sideways at (its offset along x) · yaw rate, which δ (set
+    for an origin on the rear axle) does not cancel; so its contact point slips (a bus of
+    `torchflow.scene.builders.vehicles`, its origin between the axles, at 8 m/s on a 20 m radius: about
+    1 m/s at the front and rear left contact points).
+
     Args:
         trajectory: the object's trajectory (world_T_object(t)).
         radius: the wheel's radius, metres (> 0).
