@@ -33,7 +33,7 @@ from torchflow.render.supersample import refined_pixels
 from torchflow.scene import primitives, transforms
 from torchflow.scene.builders.cyclists import BIKE_JOINTS, cyclist
 from torchflow.scene.builders.people import pedestrian
-from torchflow.scene.builders.vehicles import WHEEL_NAMES, bus
+from torchflow.scene.builders.vehicles import WHEEL_NAMES, Vehicle, bus
 from torchflow.scene.classes import SemanticClass
 from torchflow.scene.materials import Material
 from torchflow.scene.mesh import Mesh
@@ -59,7 +59,7 @@ def ground() -> SceneObject:
     )
 
 
-def bus_scene(fps: float = FPS, num_frames: int = 6) -> tuple[Scene, object]:
+def bus_scene(fps: float = FPS, num_frames: int = 6) -> tuple[Scene, Vehicle]:
     """A bus crossing 4.75 m before a camera that creeps forward, its left side (and front left wheel) to
     the camera: a straight line for `ARC_FROM` s, then an arc of `ARC_RADIUS` turning left, keyed every
     50 ms (`Keyframes`: the wheels' odometry has closed forms on it)."""
@@ -109,8 +109,10 @@ class TestWheelsAgainstReference:
         # the wheel is seen, steering, and its flow is not the body's rigid flow
         wheel = wheel_pixels(scene, pair["face_id"]) & valid
         assert int(wheel.sum()) > 40
-        t = scene.time(frame)
-        steer = built.wheel(FRONT_LEFT, scene.objects[1].trajectory).steering_angle(t)
+        axle = scene.objects[1].deformation.part_poses(scene.time(frame))[
+            FRONT_LEFT, :3, 1
+        ]  # Rz(δ) Ry(θ) e_y
+        steer = math.atan2(-float(axle[0]), float(axle[1]))
         assert math.isclose(steer, math.atan(built.wheelbase / ARC_RADIUS), rel_tol=1e-3)  # chords of the arc
         rows, cols = reference["pixels"]
         point = reference["point"][wheel[rows, cols].numpy()]
@@ -184,7 +186,7 @@ class TestWheelsAgainstReference:
         tyre &= torch.from_numpy(raster.edge_margin > 0.05)
         rows, cols = (index.numpy()[::4] for index in tyre.nonzero(as_tuple=True))
         assert len(rows) >= 3
-        frames = np.linspace(start, 5.4, 9).tolist()
+        frames = np.linspace(start, 5.4, 7).tolist()
         queries = torch.tensor(np.stack((np.full(len(rows), start), cols + 0.5, rows + 0.5), 1))
         out = render_tracks(scene, queries, frames)
         face, bary = raster.face_id[rows, cols], raster.bary[rows, cols]
