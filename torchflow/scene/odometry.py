@@ -14,6 +14,9 @@ yaw_rate(t) = ω(t)·ẑ(t), ω the angular velocity. Closed forms for the libra
   formula integrated), summed over the segments before; held before the first and after the last key.
   At a key the later segment's speed and yaw rate are taken (as `Keyframes.pose` takes the later one).
 
+A trajectory that states its own motion (methods `distance(t)`, `speed(t)` and `curvature(t)`, as
+`torchflow.scene.paths.LanePath` does) is read from them: yaw rate = speed · curvature.
+
 Any other trajectory is integrated numerically, deterministically: Gauss-Legendre with 8 nodes on panels
 of at most `PANEL_S` seconds, the velocity at a node by a central difference of `pose` over ±`STEP_S`
 (exact for motions that are polynomials of degree <= 15 in t within a panel and smooth at the scale of
@@ -59,6 +62,8 @@ class Odometer:
             return _forward(path) * t
         if self._segments is not None:
             return _keyframe_distance(path, self._segments, t) - _keyframe_distance(path, self._segments, 0.0)
+        if _states_motion(path):
+            return float(path.distance(t))
         return _quadrature(path, t)
 
     def motion(self, t: float) -> tuple[float, float]:
@@ -77,7 +82,11 @@ class Odometer:
             velocity, axis, omega, _ = self._segments[k]
             rotation = path.pose(t)[:3, :3]
             return float(velocity @ rotation[:, 0]), omega * float(axis[2])
+        if _states_motion(path):
+            speed = float(path.speed(t))
+            return speed, speed * float(path.curvature(t))
         return _numeric_motion(path, t)
+
 
     def curvature(self, t: float) -> float:
         """Signed curvature (1/m, positive turning left) of the path at `t`: yaw rate / forward speed, 0
@@ -155,3 +164,8 @@ def _quadrature(path, t: float) -> float:
         [_numeric_motion(path, float(x))[0] for x in nodes.reshape(-1)], dtype=torch.float64
     )
     return float((speeds.view(panels, -1) * _WEIGHTS[None] * half[:, None]).sum())
+
+
+def _states_motion(path) -> bool:
+    """Whether a trajectory states its own distance, speed and curvature (module docstring)."""
+    return all(callable(getattr(path, name, None)) for name in ("distance", "speed", "curvature"))
