@@ -12,10 +12,16 @@ hands and feet, in four materials (skin, shirt, trousers, shoes). A tube's ring 
 joint is weighted half to the parent, so elbows, knees, hips and shoulders bend smoothly; everything
 else is bound to one joint with weight 1 (the head, hands and feet move rigidly).
 
-Animations: "walk", one gait cycle of `CYCLE_S` seconds (two steps) keyed every `CYCLE_S / 16` s
-(LINEAR): legs swing +-20 degrees, the knee bending in the swing phase and the feet level, arms
-swing opposite, the hips bob and turn; in place (a scene moves the figure at `STRIDE_M / CYCLE_S` m/s
-for feet that do not slide). "stand": the rest pose, held.
+Animations: "walk", one gait cycle of `CYCLE_S` seconds (two steps) in place, for a scene that moves the
+figure at `STRIDE_M / CYCLE_S` m/s (times its animation speed). Each foot stands on the ground for
+`DUTY` of the cycle, level, and there slides back at a steady -STRIDE_M / CYCLE_S in the figure's frame
+(so it is still in the world) from 0.3 stride ahead of the hip to 0.3 behind; in swing it rises by
+`LIFT_M` and comes forward on a cosine ease (the foot path of torchflow's procedural pedestrians,
+torchflow/scene/builders/people.py). The hips ride highest at mid-stance and lowest in double support,
+low enough that a stance leg never stretches past `KNEE_REACH` of its length; the thigh and knee angles
+are the two-link inverse kinematics of that foot path, the ankle keeps the foot level. The arms swing
+against the legs, the chest turns against them. `KEYS` CUBICSPLINE keys a cycle whose tangents are
+one-sided derivatives, every heel strike and toe-off on a key. "stand": the rest pose, held.
 """
 
 from __future__ import annotations
@@ -31,6 +37,15 @@ HERE = Path(__file__).resolve().parent
 CYCLE_S = 1.0
 STRIDE_M = 1.15
 """The distance the figure covers in one gait cycle (two steps) when its feet do not slide."""
+DUTY = 0.6
+"""The fraction of the cycle each foot stands on the ground."""
+KEYS = 40
+"""Keys per cycle (every heel strike and toe-off on a key: KEYS * DUTY and KEYS / 2 are whole)."""
+LIFT_M = 0.08
+"""How high a swinging foot rises."""
+THIGH_M, SHIN_M = 0.43, 0.40
+KNEE_REACH = 0.97
+"""The most of its length a stance leg stretches to."""
 
 # name, parent, rest translation relative to the parent (glTF axes: +X left, +Y up, +Z front)
 JOINTS = [
@@ -198,47 +213,92 @@ def figure() -> dict[str, Part]:
     return parts
 
 
-def about_x(degrees: float) -> tuple[float, float, float, float]:
-    half = math.radians(degrees) / 2
-    return (math.sin(half), 0.0, 0.0, math.cos(half))
+def about_x(degrees: np.ndarray) -> np.ndarray:
+    """(N, 4) quaternions (x, y, z, w) of rotations by `degrees` about +X."""
+    half = np.radians(degrees) / 2
+    return np.stack([np.sin(half), 0 * half, 0 * half, np.cos(half)], 1)
 
 
-def about_y(degrees: float) -> tuple[float, float, float, float]:
-    half = math.radians(degrees) / 2
-    return (0.0, math.sin(half), 0.0, math.cos(half))
+def about_y(degrees: np.ndarray) -> np.ndarray:
+    """(N, 4) quaternions (x, y, z, w) of rotations by `degrees` about +Y."""
+    half = np.radians(degrees) / 2
+    return np.stack([0 * half, np.sin(half), 0 * half, np.cos(half)], 1)
+
+
+def foot_path(phase: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(forward, lift) of a leg's ankle, metres, at each phase of a leg whose heel strikes at phase 0:
+    forward of the hip in the figure's frame, and above its height when the sole is on the ground."""
+    phase = np.mod(phase, 1.0)
+    swing = np.clip((phase - DUTY) / (1 - DUTY), 0.0, 1.0)
+    swinging = STRIDE_M * DUTY * (-0.5 + (1 - np.cos(np.pi * swing)) / 2)
+    forward = np.where(phase < DUTY, STRIDE_M * (DUTY / 2 - phase), swinging)
+    return forward, np.where(phase < DUTY, 0.0, LIFT_M * np.sin(np.pi * swing))
+
+
+def hip_height(phase: np.ndarray) -> np.ndarray:
+    """Height of the hip joints above the ankles' standing height at each phase: highest (0.96 of the
+    straight leg) at mid-stance, lowest in double support, as low as every stance foot needs to be
+    reached with at most `KNEE_REACH` of the leg (a knee never straight, where its angle changes fastest)."""
+    leg, fine = THIGH_M + SHIN_M, np.linspace(0.0, 1.0, 401)
+    shape = (1 - np.cos(4 * np.pi * (fine - DUTY / 2))) / 2
+    need = np.zeros_like(fine)
+    for offset in (0.0, 0.5):
+        forward, _ = foot_path(fine - offset)
+        stance = (np.mod(fine - offset, 1.0) < DUTY) & (shape > 1e-3)
+        allowed = np.sqrt(np.clip((KNEE_REACH * leg) ** 2 - forward**2, 0.0, None))
+        need = np.where(stance, np.maximum(need, (0.96 * leg - allowed) / np.maximum(shape, 1e-3)), need)
+    bob = max(float(need.max()), 0.0)
+    return 0.96 * leg - bob * (1 - np.cos(4 * np.pi * (phase - DUTY / 2))) / 2
+
+
+def two_link(forward: np.ndarray, down: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(thigh angle forward of straight down, knee bend) in degrees of a leg reaching its ankle at
+    (`forward`, `down`) from the hip."""
+    distance = np.hypot(forward, down)
+    inner = np.arccos((THIGH_M**2 + distance**2 - SHIN_M**2) / (2 * THIGH_M * distance))
+    knee = np.arccos((THIGH_M**2 + SHIN_M**2 - distance**2) / (2 * THIGH_M * SHIN_M))
+    return np.degrees(np.arctan2(forward, down) + inner), np.degrees(np.pi - knee)
+
+
+def walk_pose(phase: np.ndarray) -> list[tuple[str, str, np.ndarray]]:
+    """(joint, path, (N, C) values) of the walk at each phase (the left heel strikes at 0).
+
+    A rotation about +X by a positive angle swings a hanging limb's end backwards (towards -Z)."""
+    rest = rest_positions()
+    hips = hip_height(phase)  # the hip joints' height above the standing ankles
+    ankle_y = rest[INDEX["foot.L"], 1]
+    hips_y = ankle_y + hips + (rest[INDEX["hips"], 1] - rest[INDEX["thigh.L"], 1])
+    channels = [("hips", "translation", np.stack([0 * phase, hips_y, 0 * phase], 1))]
+    for side, offset in (("L", 0.0), ("R", 0.5)):
+        forward, lift = foot_path(phase - offset)
+        thigh, knee = two_link(forward, hips - lift)
+        back = np.cos(2 * np.pi * (phase - offset))  # 1 at this side's heel strike: this arm back
+        channels += [
+            (f"thigh.{side}", "rotation", about_x(-thigh)),
+            (f"shin.{side}", "rotation", about_x(knee)),
+            (f"foot.{side}", "rotation", about_x(thigh - knee)),  # the foot kept level
+            (f"upper_arm.{side}", "rotation", about_x(20.0 * back)),
+            (f"forearm.{side}", "rotation", about_x(-12.0 - 8.0 * np.maximum(0.0, -back))),
+        ]
+    channels.append(("chest", "rotation", about_y(6.0 * np.cos(2 * np.pi * phase))))
+    return channels
 
 
 def walk() -> list[tuple[str, str, np.ndarray]]:
-    """(joint, path, (17, C) values at the keys `walk_times()`) of the walk cycle.
-
-    A rotation about +X by a positive angle swings a hanging limb's end backwards (towards -Z)."""
-    phases = 2 * math.pi * walk_times() / CYCLE_S
+    """(joint, path, (KEYS + 1, 3, C) in-tangent, value, out-tangent at the keys `walk_times()`) of the
+    walk cycle, CUBICSPLINE: the tangents one-sided derivatives, so that a foot's heel strike and
+    toe-off (on keys) stay sharp and the smooth stretches between are followed to O(step^4)."""
+    phase, step = walk_times() / CYCLE_S, 1e-6
+    before, now, after = walk_pose(phase - step), walk_pose(phase), walk_pose(phase + step)
     channels = []
-    for side, sign in (("L", 1.0), ("R", -1.0)):
-        swing = [sign * math.sin(f) for f in phases]  # > 0: this leg forward
-        knee = [5.0 + 45.0 * max(0.0, sign * math.cos(f)) ** 2 for f in phases]
-        channels += [
-            (f"thigh.{side}", "rotation", np.array([about_x(-20.0 * s) for s in swing])),
-            (f"shin.{side}", "rotation", np.array([about_x(k) for k in knee])),
-            (
-                f"foot.{side}",
-                "rotation",
-                np.array([about_x(20.0 * s - k) for s, k in zip(swing, knee, strict=True)]),
-            ),
-            (f"upper_arm.{side}", "rotation", np.array([about_x(20.0 * s) for s in swing])),
-            (f"forearm.{side}", "rotation", np.array([about_x(-12.0 - 8.0 * max(0.0, -s)) for s in swing])),
-        ]
-    hips_y = [0.93 + 0.02 * math.cos(2 * f) for f in phases]
-    channels += [
-        ("hips", "translation", np.array([(0.0, y, 0.0) for y in hips_y])),
-        ("hips", "rotation", np.array([about_y(-6.0 * math.sin(f)) for f in phases])),
-        ("chest", "rotation", np.array([about_y(9.0 * math.sin(f)) for f in phases])),
-    ]
+    for (joint, path, value), (_, _, low), (_, _, high) in zip(now, before, after, strict=True):
+        tangents = (value - low) / (step * CYCLE_S), (high - value) / (step * CYCLE_S)
+        channels.append((joint, path, np.stack([tangents[0], value, tangents[1]], 1)))
     return channels
 
 
 def walk_times() -> np.ndarray:
-    return np.arange(17) * (CYCLE_S / 16)
+    return np.arange(KEYS + 1) * (CYCLE_S / KEYS)
 
 
 class Blob:
@@ -309,8 +369,9 @@ def walker() -> bytes:
     times = blob.add(walk_times().astype("<f4"), 5126, "SCALAR", bounds=True)
     samplers, channels = [], []
     for joint, path, values in walk():
-        kind = "VEC4" if values.shape[1] == 4 else "VEC3"
-        samplers.append({"input": times, "output": blob.add(values.astype("<f4"), 5126, kind)})
+        kind = "VEC4" if values.shape[-1] == 4 else "VEC3"
+        output = blob.add(values.reshape(-1, values.shape[-1]).astype("<f4"), 5126, kind)
+        samplers.append({"input": times, "output": output, "interpolation": "CUBICSPLINE"})
         channels.append({"sampler": len(samplers) - 1, "target": {"node": INDEX[joint], "path": path}})
     still = blob.add(np.array([0.0, 1.0], "<f4"), 5126, "SCALAR", bounds=True)
     standing = blob.add(np.array([rest[0], rest[0]], "<f4"), 5126, "VEC3")

@@ -3,6 +3,7 @@ checked against the reference of test_skinning on the fixture's own numbers, the
 rendered mesh, the axis conversion, the committed walker, and every bad input."""
 
 import importlib.util
+import json
 import math
 from pathlib import Path
 
@@ -13,6 +14,7 @@ import torch
 from tests.scene.gltf_writer import Buffer, write
 from tests.scene.test_skinning import ref_globals, ref_lbs, ref_matrix, ref_sample
 from torchflow.errors import UserError
+from torchflow.scene import load_scene
 from torchflow.scene.loading.gltf_skins import load_rig, matrix_trs
 from torchflow.scene.loading.mesh_files import load_mesh
 
@@ -196,18 +198,50 @@ def test_walker_loads_walks_and_loops():
     torch.testing.assert_close(skin.verts(0.2, rest), skin.verts(1.2, rest))
     feet = rig.parents[rig.joints[:, 0]]
     left, right = feet == 10, feet == 16  # foot.L, foot.R
-    step = skin.verts(0.25, rest)  # a quarter cycle: the left leg forward
+    step = skin.verts(0.0, rest)  # the left heel strikes: the left leg forward
     assert float(step[left, 0].mean()) > float(step[right, 0].mean()) + 0.3
-    lowest = min(float(skin.verts(t, rest)[:, 2].min()) for t in np.linspace(0.0, 1.0, 9))
-    assert -0.01 < lowest < 0.02  # the feet stay on the ground
+    lowest = min(float(skin.verts(t, rest)[:, 2].min()) for t in np.linspace(0.0, 1.0, 41))
+    assert -1e-6 < lowest < 1e-6  # a foot on the ground, never below it (float32 keys: ~3e-8 m)
     torch.testing.assert_close(rig.skin("stand").verts(0.7, rest), rest, atol=1e-6, rtol=0)
 
 
-def test_walker_glb_is_what_its_script_writes():
+def make_walker():
     spec = importlib.util.spec_from_file_location("make_walker", ASSETS / "make_walker.py")
     module = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(module)
-    data = module.walker()
+    return module
+
+
+def test_the_crossing_walker_keeps_its_stance_foot_still(tmp_path):
+    """The walker of scenes/crossing.toml, alone in a copy of that file: its trajectory speed is the
+    walk's stride per cycle times the animation speed, and at each stance phase its planted foot stands
+    on the sidewalk (z = 0.15; within 0.1 mm between keys) with a world velocity under 2 % of the walking
+    speed; in mid-swing it comes forward faster than the body."""
+    header, *blocks = (ASSETS.parent / "crossing.toml").read_text().split("[[objects]]")
+    (block,) = (b for b in blocks if 'name = "walker-glb"' in b)
+    block = block.replace('"assets/walker.glb"', json.dumps(str(ASSETS / "walker.glb")))
+    (tmp_path / "walker.toml").write_text(header + "[[objects]]" + block)
+    scene = load_scene(tmp_path / "walker.toml")
+    (walker,) = scene.objects
+    maker = make_walker()
+    speed = maker.STRIDE_M / maker.CYCLE_S * walker.deformation.speed
+    assert math.hypot(*walker.trajectory.velocity) == pytest.approx(speed, rel=1e-9)
+    rig = load_rig(ASSETS / "walker.glb")
+    foot = rig.parents[rig.joints[:, 0]] == 10  # foot.L, on the ground for cycle phases [0, DUTY)
+    dt = 1e-3
+    for phase in (0.02, 0.15, 0.3, 0.45, 0.58):
+        frame = phase * maker.CYCLE_S / walker.deformation.speed * scene.fps
+        here = scene.world_triangles(frame)[0][foot]
+        there = scene.world_triangles(frame + dt * scene.fps)[0][foot]
+        assert float((there - here).norm(dim=1).max()) / dt < 0.02 * speed
+        assert 0.15 - 1e-6 < float(here[:, 2].min()) < 0.15 + 1e-4  # on the ground, not below it
+    frame = (1 + maker.DUTY) / 2 * maker.CYCLE_S / walker.deformation.speed * scene.fps  # mid-swing
+    swing = scene.world_triangles(frame + dt * scene.fps)[0][foot] - scene.world_triangles(frame)[0][foot]
+    assert float(swing.mean(0).norm()) / dt > 1.5 * speed
+
+
+def test_walker_glb_is_what_its_script_writes():
+    data = make_walker().walker()
     assert data == (ASSETS / "walker.glb").read_bytes() and len(data) < 200_000
 
 
