@@ -171,6 +171,33 @@ def test_skin_matches_the_definitions(interpolation, s):
     np.testing.assert_allclose(moved.numpy(), verts, atol=1e-12)
 
 
+def test_channels_sharing_keys_sample_as_each_alone():
+    """Rotation and translation channels on every joint, some sharing key times and interpolation,
+    some not (a sampled group of several channels, groups of one): each joint's local TRS is its own
+    channel's value by the reference at every time."""
+    parents, translation, rotation, scale, ibm, joints, weights, _ = skeleton()
+    rng = np.random.default_rng(4)
+    shared, other = np.array([0.0, 0.3, 0.9, 1.6]), np.array([0.1, 0.5, 1.2])
+    plan = [(0, shared, "LINEAR"), (1, shared, "LINEAR"), (2, other, "LINEAR"), (3, shared, "CUBICSPLINE")]
+    channels, expected = [], []
+    for joint, times, interpolation in plan:
+        cubic = interpolation == "CUBICSPLINE"
+        rot = np.stack([unit(rng.normal(size=4)) for _ in times])
+        trans = rng.normal(size=(len(times), 3, 3) if cubic else (len(times), 3))
+        if cubic:
+            rot = np.stack([rng.normal(size=(len(times), 4)) * 0.3, rot, rng.normal(size=(len(times), 4))], 1)
+        for path, values in (("rotation", rot), ("translation", trans)):
+            channels.append(Channel(joint, path, torch.tensor(times), torch.tensor(values), interpolation))
+            expected.append((joint, path, times, values, interpolation))
+    skin = Skin(parents, translation, rotation, scale, ibm, joints, weights, channels, loop=False)
+    assert len(skin.channel_groups) == 6  # (rotation, translation) x (shared LINEAR: two each, other, cubic)
+    for s in (-0.2, 0.0, 0.15, 0.3, 0.55, 1.0, 1.4, 1.6, 2.0):
+        trs = dict(zip(("translation", "rotation"), skin.local_trs(s)[:2], strict=True))
+        for joint, path, times, values, interpolation in expected:
+            reference = ref_sample(interpolation, times, values, s, path == "rotation")
+            np.testing.assert_allclose(trs[path][joint].numpy(), reference, atol=1e-12)
+
+
 def test_slerp_takes_the_short_arc_at_constant_speed():
     skin, data = animated("LINEAR", loop=False)
     q0, q1 = data[9][1], data[9][2]  # q1 was negated: the long way round as written

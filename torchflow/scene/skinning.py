@@ -17,6 +17,7 @@ to 0, is refused.
 
 from __future__ import annotations
 
+import bisect
 import math
 import warnings
 from dataclasses import dataclass
@@ -78,53 +79,88 @@ def quaternion_matrix(q: torch.Tensor) -> torch.Tensor:
 
 
 def slerp(q0: torch.Tensor, q1: torch.Tensor, u: float) -> torch.Tensor:
-    """(4,) spherical linear interpolation of unit quaternions along the shorter arc (glTF's rule).
+    """(..., 4) spherical linear interpolation of unit quaternions along the shorter arc (glTF's rule).
 
     Args:
-        q0, q1: (4,) unit quaternions (x, y, z, w).
+        q0, q1: (..., 4) unit quaternions (x, y, z, w).
         u: the fraction of the way from `q0` to `q1`, in [0, 1].
     """
-    dot = float(torch.dot(q0, q1))
-    if dot < 0.0:
-        q1, dot = -q1, -dot
-    if dot > 1.0 - 1e-12:
-        q = torch.lerp(q0, q1, u)
-        return q / torch.linalg.vector_norm(q)
-    angle = math.acos(min(dot, 1.0))
-    s = math.sin(angle)
-    return (math.sin((1.0 - u) * angle) / s) * q0 + (math.sin(u * angle) / s) * q1
+    dot = (q0 * q1).sum(dim=-1, keepdim=True)
+    q1, dot = torch.where(dot < 0.0, -q1, q1), dot.abs()
+    near = dot > 1.0 - 1e-12
+    lerped = torch.lerp(q0, q1, u)
+    lerped = lerped / torch.linalg.vector_norm(lerped, dim=-1, keepdim=True)
+    angle = torch.acos(dot.clamp(max=1.0))
+    sine = torch.where(near, torch.ones_like(angle), torch.sin(angle))
+    arc = (torch.sin((1.0 - u) * angle) / sine) * q0 + (torch.sin(u * angle) / sine) * q1
+    return torch.where(near, lerped, arc)
+
+
+class _ChannelGroup:
+    """Channels that share key times, interpolation and path, sampled together (one key search, one
+    batched interpolation for all of them).
+
+    Attributes:
+        path, interpolation: the channels'.
+        joints: (G,) int64 joint of each channel.
+        times: the shared key times, a list of floats (K).
+        values: (G, K, C), or (G, K, 3, C) for CUBICSPLINE.
+    """
+
+    def __init__(self, channels: list[Channel]):
+        first = channels[0]
+        self.path, self.interpolation = first.path, first.interpolation
+        self.joints = torch.tensor([c.joint for c in channels], dtype=torch.int64)
+        self.times = first.times.tolist()
+        self.values = torch.stack([c.values for c in channels])
+        cubic = self.interpolation == "CUBICSPLINE"
+        keys = self.values[:, :, 1] if cubic else self.values
+        self.first, self.last = self._unit(keys[:, 0]), self._unit(keys[:, -1])
+
+    def _unit(self, value: torch.Tensor) -> torch.Tensor:
+        if self.path != "rotation":
+            return value
+        return value / torch.linalg.vector_norm(value, dim=-1, keepdim=True)
+
+    def sample(self, s: float) -> torch.Tensor:
+        """(G, C) float64 values of the channels at skin time `s`, held at the first and last keys."""
+        times, values = self.times, self.values
+        if s <= times[0]:
+            return self.first
+        if s >= times[-1]:
+            return self.last
+        k = bisect.bisect_right(times, s) - 1
+        if self.interpolation == "STEP":
+            return values[:, k]
+        span = times[k + 1] - times[k]
+        u = (s - times[k]) / span
+        if self.interpolation == "CUBICSPLINE":
+            u2, u3 = u * u, u * u * u
+            value = (
+                (2 * u3 - 3 * u2 + 1) * values[:, k, 1]
+                + span * (u3 - 2 * u2 + u) * values[:, k, 2]
+                + (-2 * u3 + 3 * u2) * values[:, k + 1, 1]
+                + span * (u3 - u2) * values[:, k + 1, 0]
+            )
+            return self._unit(value)
+        if self.path == "rotation":
+            return slerp(values[:, k], values[:, k + 1], u)
+        return torch.lerp(values[:, k], values[:, k + 1], u)
+
+
+def _channel_groups(channels) -> tuple[_ChannelGroup, ...]:
+    """`channels` grouped by (path, interpolation, key times), in the order of their first channels."""
+    groups: dict[tuple, list[Channel]] = {}
+    for channel in channels:
+        groups.setdefault((channel.path, channel.interpolation, tuple(channel.times.tolist())), []).append(
+            channel
+        )
+    return tuple(_ChannelGroup(group) for group in groups.values())
 
 
 def sample_channel(channel: Channel, s: float) -> torch.Tensor:
     """(C,) float64 value of `channel` at skin time `s`, held at the first and last keys."""
-    times, values = channel.times, channel.values
-    cubic = channel.interpolation == "CUBICSPLINE"
-    keys = values[:, 1] if cubic else values
-    if s <= float(times[0]):
-        return _unit(keys[0], channel)
-    if s >= float(times[-1]):
-        return _unit(keys[-1], channel)
-    k = int(torch.searchsorted(times, torch.tensor([s], dtype=torch.float64), right=True)) - 1
-    if channel.interpolation == "STEP":
-        return keys[k]
-    span = float(times[k + 1] - times[k])
-    u = (s - float(times[k])) / span
-    if cubic:
-        u2, u3 = u * u, u * u * u
-        value = (
-            (2 * u3 - 3 * u2 + 1) * values[k, 1]
-            + span * (u3 - 2 * u2 + u) * values[k, 2]
-            + (-2 * u3 + 3 * u2) * values[k + 1, 1]
-            + span * (u3 - u2) * values[k + 1, 0]
-        )
-        return _unit(value, channel)
-    if channel.path == "rotation":
-        return slerp(keys[k], keys[k + 1], u)
-    return torch.lerp(keys[k], keys[k + 1], u)
-
-
-def _unit(value: torch.Tensor, channel: Channel) -> torch.Tensor:
-    return value / torch.linalg.vector_norm(value) if channel.path == "rotation" else value
+    return _ChannelGroup([channel]).sample(s)[0]
 
 
 def _tensor(value, shape: tuple, name: str, dtype=torch.float64) -> torch.Tensor:
@@ -273,6 +309,7 @@ class Skin(Deformation):
                 f"joints (0..{num - 1})"
             )
         self.channels = tuple(_check_channel(k, c, num) for k, c in enumerate(channels))
+        self.channel_groups = _channel_groups(self.channels)
         targets = [(c.joint, c.path) for c in self.channels]
         for k, target in enumerate(targets):
             if target in targets[:k]:
@@ -333,8 +370,8 @@ class Skin(Deformation):
             "rotation": self.rotation / torch.linalg.vector_norm(self.rotation, dim=-1, keepdim=True),
             "scale": self.scale.clone(),
         }
-        for channel in self.channels:
-            trs[channel.path][channel.joint] = sample_channel(channel, s)
+        for group in self.channel_groups:
+            trs[group.path][group.joints] = group.sample(s)
         return trs["translation"], trs["rotation"], trs["scale"]
 
     def joint_matrices(self, t: float) -> torch.Tensor:
@@ -352,12 +389,9 @@ class Skin(Deformation):
     def verts(self, t: float, rest: torch.Tensor) -> torch.Tensor:
         skin = self.object_T_skeleton @ self.joint_matrices(t) @ self.bind_T_object  # J×4×4, object frame
         rest = torch.as_tensor(rest, dtype=torch.float64)
-        moved = torch.zeros_like(rest)
-        for i in range(4):
-            matrix = skin.index_select(0, self.joints[:, i])  # V×4×4
-            placed = torch.einsum("vij,vj->vi", matrix[:, :3, :3], rest) + matrix[:, :3, 3]
-            moved += self.weights[:, i : i + 1] * placed
-        return moved
+        matrix = skin[:, :3].index_select(0, self.joints.reshape(-1)).reshape(-1, 4, 3, 4)  # V×4×3×4
+        placed = torch.einsum("vkij,vj->vki", matrix[..., :3], rest) + matrix[..., 3]  # V×4×3
+        return torch.einsum("vk,vki->vi", self.weights, placed)
 
     def vertex_joint(self) -> torch.Tensor:
         """(V,) int64: the joint a vertex is bound to alone (one influence of weight 1), else -1."""
