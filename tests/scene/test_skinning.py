@@ -297,6 +297,54 @@ def test_face_rigid_needs_one_rigid_joint_for_all_three_corners():
     assert scaled.face_rigid(faces).tolist() == [True, False, False, False]
 
 
+def signed_volume(verts, faces):
+    """The volume a closed surface bounds, positive when its faces wind outward (divergence theorem)."""
+    p0, p1, p2 = (verts[faces[:, k]] for k in range(3))
+    return float((p0 * torch.linalg.cross(p1, p2)).sum() / 6)
+
+
+def test_face_solid_keeps_only_solids_moving_rigidly_on_one_joint():
+    """Four closed boxes: on one turning joint alone (kept: it stays closed and outward, its volume the
+    same at every time), blended over two joints, split between two joints, on a joint whose inverse
+    bind matrix mirrors (all three opened, -1)."""
+    from torchflow.scene.mesh import Mesh
+
+    mesh = Mesh.concatenate([box((3.0 * k, 0.0, 0.0), (1.0, 1.0, 1.0)) for k in range(4)])
+    assert mesh.face_solid.unique().tolist() == [0, 1, 2, 3]
+    num = mesh.verts.shape[0]
+    box_of = torch.arange(4).repeat_interleave(num // 4)
+    joints = torch.zeros((num, 4), dtype=torch.int64)
+    weights = torch.zeros((num, 4), dtype=torch.float64)
+    weights[:, 0] = 1.0
+    joints[box_of == 0, 0] = 1
+    joints[box_of == 1, 1] = 1
+    weights[box_of == 1, :2] = 0.5
+    joints[(box_of == 2) & (mesh.verts[:, 2] > 0), 0] = 1
+    joints[box_of == 3, 0] = 2
+    inverse_bind = torch.eye(4, dtype=torch.float64).repeat(3, 1, 1)
+    inverse_bind[2, 0, 0] = -1.0
+    times = torch.tensor([0.0, 1.0], dtype=torch.float64)
+    turn = torch.tensor([[0.0, 0.0, 0.0, 1.0], [0.0, math.sin(0.6), 0.0, math.cos(0.6)]])
+    skin = Skin(
+        [-1, 0, 0],
+        torch.zeros(3, 3),
+        torch.tensor([[0.0, 0.0, 0.0, 1.0]] * 3),
+        torch.ones(3, 3),
+        inverse_bind,
+        joints,
+        weights,
+        [Channel(1, "rotation", times, turn)],
+    )
+    solid = skin.face_solid(mesh.faces, mesh.face_solid)
+    assert solid.tolist() == [0] * 12 + [-1] * 36
+    rest = signed_volume(mesh.verts, mesh.faces[:12])
+    assert rest == pytest.approx(1.0)
+    for t in (0.0, 0.3, 0.8):
+        moved = skin.verts(t, mesh.verts)
+        assert signed_volume(moved, mesh.faces[:12]) == pytest.approx(rest, rel=1e-12)
+    assert signed_volume(skin.verts(0.0, mesh.verts), mesh.faces[36:]) < 0  # the mirrored box: inside out
+
+
 def good():
     parents, translation, rotation, scale, ibm, joints, weights, _ = skeleton()
     return dict(

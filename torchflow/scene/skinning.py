@@ -428,3 +428,23 @@ class Skin(Deformation):
         corner = joint[faces]  # F×3
         same = (corner[:, 0] == corner[:, 1]) & (corner[:, 1] == corner[:, 2]) & (corner[:, 0] >= 0)
         return same & rigid[corner[:, 0].clamp(min=0)]
+
+    def face_solid(self, faces: torch.Tensor, face_solid: torch.Tensor) -> torch.Tensor:
+        """(F,) int64: the solids (`Mesh.face_solid`) kept closed and outward: those whose faces are all
+        rigid (`face_rigid`) on one joint whose skinning matrix keeps orientation (det > 0), so that the
+        whole surface moves as one rigid body after a fixed orientation-keeping affine map; every other
+        face -1. (A solid whose vertices blend joints may fold or pass through itself as the joints turn,
+        so nothing is claimed for it.)"""
+        solids = int(face_solid.max()) + 1 if face_solid.numel() else 0
+        if solids == 0:
+            return face_solid
+        joint = self.vertex_joint()[faces[:, 0]]
+        skin = self.object_T_skeleton @ self.joint_matrices(0.0) @ self.bind_T_object
+        upright = torch.linalg.det(skin[:, :3, :3]) > 0
+        good = self.face_rigid(faces) & upright[joint.clamp(min=0)]
+        index = face_solid.clamp(min=0)
+        kept = torch.ones(solids, dtype=torch.bool).scatter_reduce(0, index, good, "amin")
+        low = torch.full((solids,), joint.numel(), dtype=torch.int64).scatter_reduce(0, index, joint, "amin")
+        high = torch.full((solids,), -1, dtype=torch.int64).scatter_reduce(0, index, joint, "amax")
+        keep = kept & (low == high)
+        return torch.where((face_solid >= 0) & keep[index], face_solid, -1)
