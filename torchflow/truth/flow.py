@@ -128,9 +128,9 @@ def point_flow(
     surface = fragments.face_id[0] >= 0
     point = _visible_points(fragments.depth[0], surface, intrinsics)
     slot = _pixel_slots(fragments, face_slot) if motion.shape[0] > 1 or deforming else None
-    x1, y1, z1 = _moved_points(point, motion, slot)
-    for k in deforming:
-        _move_with_vertices(fragments, point, (x1, y1, z1), slot, k, vertex_motion)
+    x1, y1, z1 = _moved_points(point, motion, slot, deforming)
+    if deforming:
+        _move_with_vertices(fragments, point, (x1, y1, z1), slot, deforming, vertex_motion)
     behind = surface & (z1 < near)
     u1, v1, flow = _projected_flow(point, (x1, y1, z1), surface, behind, intrinsics)
     height, width = surface.shape
@@ -174,14 +174,15 @@ def _pixel_slots(fragments: Fragments, face_slot: torch.Tensor) -> torch.Tensor:
     return table.index_select(0, (face_id + 1).view(-1)).view(face_id.shape)
 
 
-def _moved_points(point, motion: torch.Tensor, slot: torch.Tensor | None):
-    """The points (x, y, z) moved by motion[0], or by motion[slot] per pixel where `slot` is given."""
+def _moved_points(point, motion: torch.Tensor, slot: torch.Tensor | None, skip: tuple[int, ...] = ()):
+    """The points (x, y, z) moved by motion[0], or by motion[slot] per pixel where `slot` is given; the
+    pixels of the slots in `skip` (other than 0) are left as motion[0] moves them."""
     dtype, device = point[2].dtype, point[2].device
     x1, y1, z1 = _apply_rigid(motion[0].to(dtype=dtype, device=device), point)
     if slot is not None:
         flat_slot = slot.reshape(-1)
         flat_point = [p.reshape(-1) for p in point]
-        for k in range(1, motion.shape[0]):
+        for k in (k for k in range(1, motion.shape[0]) if k not in skip):
             pixels = (flat_slot == k).nonzero().view(-1)
             if pixels.numel():
                 part = _apply_rigid(
@@ -192,10 +193,11 @@ def _moved_points(point, motion: torch.Tensor, slot: torch.Tensor | None):
     return x1, y1, z1
 
 
-def _move_with_vertices(fragments: Fragments, point, moved, slot: torch.Tensor, k: int, vertex_motion):
-    """Write into `moved` the points of slot `k` moved with their face's vertices: X + Σ b_i (V'_i − V_i)
-    (module docstring, `torchflow.render.surface_motion`), gathering only that slot's pixels."""
-    pixels = (slot.reshape(-1) == k).nonzero().view(-1)
+def _move_with_vertices(fragments: Fragments, point, moved, slot: torch.Tensor, slots: tuple, vertex_motion):
+    """Write into `moved` the points of the `slots` moved with their face's vertices: X + Σ b_i (V'_i − V_i)
+    (module docstring, `torchflow.render.surface_motion`), gathering only those slots' pixels, all at once."""
+    wanted = torch.tensor(slots, dtype=slot.dtype, device=slot.device)
+    pixels = torch.isin(slot.reshape(-1), wanted).nonzero().view(-1)
     if pixels.numel() == 0:
         return
     shift = vertex_displacement(fragments, pixels, *vertex_motion)
