@@ -196,8 +196,9 @@ def _moved_points(point, motion: torch.Tensor, slot: torch.Tensor | None, skip: 
 def _move_with_vertices(fragments: Fragments, point, moved, slot: torch.Tensor, slots: tuple, vertex_motion):
     """Write into `moved` the points of the `slots` moved with their face's vertices: X + Σ b_i (V'_i − V_i)
     (module docstring, `torchflow.render.surface_motion`), gathering only those slots' pixels, all at once."""
-    wanted = torch.tensor(slots, dtype=slot.dtype, device=slot.device)
-    pixels = torch.isin(slot.reshape(-1), wanted).nonzero().view(-1)
+    wanted = torch.zeros(max(int(slot.max()), *slots) + 2, dtype=torch.bool, device=slot.device)
+    wanted[torch.tensor(slots) + 1] = True  # a table by slot + 1 (-1: no surface); torch.isin is slower
+    pixels = wanted.index_select(0, slot.reshape(-1) + 1).nonzero().view(-1)
     if pixels.numel() == 0:
         return
     shift = vertex_displacement(fragments, pixels, *vertex_motion)
