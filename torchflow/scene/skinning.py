@@ -66,16 +66,22 @@ class Channel:
     interpolation: str = "LINEAR"
 
 
+# Entry (r, c) of a unit quaternion's rotation matrix, as the usual formula writes it (1 - 2 (y y + z z),
+# 2 (x y - z w), ...): BASE + FACTOR (q_a q_b + SIGN q_c q_d), with a * 4 + b in FIRST, c * 4 + d in SECOND.
+_FIRST = [5, 1, 2, 1, 0, 6, 2, 6, 0]  # yy, xy, xz; xy, xx, yz; xz, yz, xx
+_SECOND = [10, 11, 7, 11, 10, 3, 7, 3, 5]  # zz, zw, yw; zw, zz, xw; yw, xw, yy
+_SIGN = torch.tensor([1.0, -1, 1, 1, 1, -1, -1, 1, 1], dtype=torch.float64)
+_BASE = torch.tensor([1.0, 0, 0, 0, 1, 0, 0, 0, 1], dtype=torch.float64)
+_FACTOR = torch.tensor([-2.0, 2, 2, 2, -2, 2, 2, 2, -2], dtype=torch.float64)
+
+
 def quaternion_matrix(q: torch.Tensor) -> torch.Tensor:
     """(..., 3, 3) float64 rotation matrices of (..., 4) quaternions (x, y, z, w), normalised first."""
     q = q / torch.linalg.vector_norm(q, dim=-1, keepdim=True)
-    x, y, z, w = q.unbind(-1)
-    rows = (
-        (1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)),
-        (2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)),
-        (2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)),
-    )
-    return torch.stack([torch.stack(row, dim=-1) for row in rows], dim=-2)
+    products = (q[..., :, None] * q[..., None, :]).flatten(-2)  # ...×16: q_a q_b
+    sign, base, factor = (v.to(q) for v in (_SIGN, _BASE, _FACTOR))
+    matrix = base + factor * (products[..., _FIRST] + sign * products[..., _SECOND])
+    return matrix.unflatten(-1, (3, 3))
 
 
 def slerp(q0: torch.Tensor, q1: torch.Tensor, u: float) -> torch.Tensor:
@@ -97,15 +103,9 @@ def slerp(q0: torch.Tensor, q1: torch.Tensor, u: float) -> torch.Tensor:
 
 
 class _ChannelGroup:
-    """Channels that share key times, interpolation and path, sampled together (one key search, one
-    batched interpolation for all of them).
-
-    Attributes:
-        path, interpolation: the channels'.
-        joints: (G,) int64 joint of each channel.
-        times: the shared key times, a list of floats (K).
-        values: (G, K, C), or (G, K, 3, C) for CUBICSPLINE.
-    """
+    """G channels that share key times, interpolation and path, sampled together (one key search, one
+    batched interpolation): `joints` (G,) int64, `times` the K key times (floats), `values` (G, K, C) or
+    (G, K, 3, C) for CUBICSPLINE."""
 
     def __init__(self, channels: list[Channel]):
         first = channels[0]
@@ -151,10 +151,8 @@ class _ChannelGroup:
 def _channel_groups(channels) -> tuple[_ChannelGroup, ...]:
     """`channels` grouped by (path, interpolation, key times), in the order of their first channels."""
     groups: dict[tuple, list[Channel]] = {}
-    for channel in channels:
-        groups.setdefault((channel.path, channel.interpolation, tuple(channel.times.tolist())), []).append(
-            channel
-        )
+    for c in channels:
+        groups.setdefault((c.path, c.interpolation, tuple(c.times.tolist())), []).append(c)
     return tuple(_ChannelGroup(group) for group in groups.values())
 
 
@@ -322,6 +320,7 @@ class Skin(Deformation):
         self.speed, self.offset_s, self.loop = float(speed), float(offset_s), bool(loop)
         self.duration = max((float(c.times[-1]) for c in self.channels), default=0.0)
         self.bind_T_object = self.inverse_bind @ torch.linalg.inv(self.object_T_skeleton)
+        self.bottom_row = last_row.expand(num, 1, 4)
 
     def _check_weights(self, weights, num_verts: int, num_joints: int) -> torch.Tensor:
         name = self.name
@@ -377,10 +376,8 @@ class Skin(Deformation):
     def joint_matrices(self, t: float) -> torch.Tensor:
         """(J, 4, 4) float64 global (skeleton-space) transforms of every joint at scene time `t`."""
         translation, rotation, scale = self.local_trs(t)
-        local = torch.zeros((self.parents.numel(), 4, 4), dtype=torch.float64)
-        local[:, :3, :3] = quaternion_matrix(rotation) * scale[:, None, :]
-        local[:, :3, 3] = translation
-        local[:, 3, 3] = 1.0
+        linear = torch.cat((quaternion_matrix(rotation) * scale[:, None, :], translation[:, :, None]), 2)
+        local = torch.cat((linear, self.bottom_row), 1)  # J×4×4
         world = local.clone()
         for level in self.levels[1:]:
             world[level] = world[self.parents[level]] @ local[level]
