@@ -171,6 +171,33 @@ def test_skin_matches_the_definitions(interpolation, s):
     np.testing.assert_allclose(moved.numpy(), verts, atol=1e-12)
 
 
+def test_channels_sharing_keys_sample_as_each_alone():
+    """Rotation and translation channels on every joint, some sharing key times and interpolation,
+    some not (a sampled group of several channels, groups of one): each joint's local TRS is its own
+    channel's value by the reference at every time."""
+    parents, translation, rotation, scale, ibm, joints, weights, _ = skeleton()
+    rng = np.random.default_rng(4)
+    shared, other = np.array([0.0, 0.3, 0.9, 1.6]), np.array([0.1, 0.5, 1.2])
+    plan = [(0, shared, "LINEAR"), (1, shared, "LINEAR"), (2, other, "LINEAR"), (3, shared, "CUBICSPLINE")]
+    channels, expected = [], []
+    for joint, times, interpolation in plan:
+        cubic = interpolation == "CUBICSPLINE"
+        rot = np.stack([unit(rng.normal(size=4)) for _ in times])
+        trans = rng.normal(size=(len(times), 3, 3) if cubic else (len(times), 3))
+        if cubic:
+            rot = np.stack([rng.normal(size=(len(times), 4)) * 0.3, rot, rng.normal(size=(len(times), 4))], 1)
+        for path, values in (("rotation", rot), ("translation", trans)):
+            channels.append(Channel(joint, path, torch.tensor(times), torch.tensor(values), interpolation))
+            expected.append((joint, path, times, values, interpolation))
+    skin = Skin(parents, translation, rotation, scale, ibm, joints, weights, channels, loop=False)
+    assert len(skin.channel_groups) == 6  # (rotation, translation) x (shared LINEAR: two each, other, cubic)
+    for s in (-0.2, 0.0, 0.15, 0.3, 0.55, 1.0, 1.4, 1.6, 2.0):
+        trs = dict(zip(("translation", "rotation"), skin.local_trs(s)[:2], strict=True))
+        for joint, path, times, values, interpolation in expected:
+            reference = ref_sample(interpolation, times, values, s, path == "rotation")
+            np.testing.assert_allclose(trs[path][joint].numpy(), reference, atol=1e-12)
+
+
 def test_slerp_takes_the_short_arc_at_constant_speed():
     skin, data = animated("LINEAR", loop=False)
     q0, q1 = data[9][1], data[9][2]  # q1 was negated: the long way round as written
@@ -268,6 +295,54 @@ def test_face_rigid_needs_one_rigid_joint_for_all_three_corners():
         **rest,
     )
     assert scaled.face_rigid(faces).tolist() == [True, False, False, False]
+
+
+def signed_volume(verts, faces):
+    """The volume a closed surface bounds, positive when its faces wind outward (divergence theorem)."""
+    p0, p1, p2 = (verts[faces[:, k]] for k in range(3))
+    return float((p0 * torch.linalg.cross(p1, p2)).sum() / 6)
+
+
+def test_face_solid_keeps_only_solids_moving_rigidly_on_one_joint():
+    """Four closed boxes: on one turning joint alone (kept: it stays closed and outward, its volume the
+    same at every time), blended over two joints, split between two joints, on a joint whose inverse
+    bind matrix mirrors (all three opened, -1)."""
+    from torchflow.scene.mesh import Mesh
+
+    mesh = Mesh.concatenate([box((3.0 * k, 0.0, 0.0), (1.0, 1.0, 1.0)) for k in range(4)])
+    assert mesh.face_solid.unique().tolist() == [0, 1, 2, 3]
+    num = mesh.verts.shape[0]
+    box_of = torch.arange(4).repeat_interleave(num // 4)
+    joints = torch.zeros((num, 4), dtype=torch.int64)
+    weights = torch.zeros((num, 4), dtype=torch.float64)
+    weights[:, 0] = 1.0
+    joints[box_of == 0, 0] = 1
+    joints[box_of == 1, 1] = 1
+    weights[box_of == 1, :2] = 0.5
+    joints[(box_of == 2) & (mesh.verts[:, 2] > 0), 0] = 1
+    joints[box_of == 3, 0] = 2
+    inverse_bind = torch.eye(4, dtype=torch.float64).repeat(3, 1, 1)
+    inverse_bind[2, 0, 0] = -1.0
+    times = torch.tensor([0.0, 1.0], dtype=torch.float64)
+    turn = torch.tensor([[0.0, 0.0, 0.0, 1.0], [0.0, math.sin(0.6), 0.0, math.cos(0.6)]])
+    skin = Skin(
+        [-1, 0, 0],
+        torch.zeros(3, 3),
+        torch.tensor([[0.0, 0.0, 0.0, 1.0]] * 3),
+        torch.ones(3, 3),
+        inverse_bind,
+        joints,
+        weights,
+        [Channel(1, "rotation", times, turn)],
+    )
+    solid = skin.face_solid(mesh.faces, mesh.face_solid)
+    assert solid.tolist() == [0] * 12 + [-1] * 36
+    rest = signed_volume(mesh.verts, mesh.faces[:12])
+    assert rest == pytest.approx(1.0)
+    for t in (0.0, 0.3, 0.8):
+        moved = skin.verts(t, mesh.verts)
+        assert signed_volume(moved, mesh.faces[:12]) == pytest.approx(rest, rel=1e-12)
+    assert signed_volume(skin.verts(0.0, mesh.verts), mesh.faces[36:]) < 0  # the mirrored box: inside out
 
 
 def good():

@@ -7,9 +7,7 @@ vertex moves to
 
     v' = sum_i w_i * (G[j_i] @ inverse_bind[j_i]) @ v        (glTF 2.0, "Skins"),
 
-with up to four (joint j_i, weight w_i) influences per vertex (glTF's JOINTS_0 / WEIGHTS_0).
-
-Weights: every vertex's weights are divided by their sum (glTF asks for sums of 1, and quantised files
+with up to four (joint j_i, weight w_i) influences per vertex (glTF's JOINTS_0 / WEIGHTS_0). Weights: every vertex's weights are divided by their sum (glTF asks for sums of 1, and quantised files
 miss that by up to a few thousandths); a `UserWarning` says how many vertices were more than
 `WEIGHT_SUM_TOLERANCE` off 1 before that. A negative, NaN or Inf weight, or a vertex whose weights sum
 to 0, is refused.
@@ -17,6 +15,7 @@ to 0, is refused.
 
 from __future__ import annotations
 
+import bisect
 import math
 import warnings
 from dataclasses import dataclass
@@ -65,66 +64,99 @@ class Channel:
     interpolation: str = "LINEAR"
 
 
+# Entry (r, c) of a unit quaternion's rotation matrix, as the usual formula writes it (1 - 2 (y y + z z),
+# 2 (x y - z w), ...): BASE + FACTOR (q_a q_b + SIGN q_c q_d), with a * 4 + b in FIRST, c * 4 + d in SECOND.
+_FIRST = [5, 1, 2, 1, 0, 6, 2, 6, 0]  # yy, xy, xz; xy, xx, yz; xz, yz, xx
+_SECOND = [10, 11, 7, 11, 10, 3, 7, 3, 5]  # zz, zw, yw; zw, zz, xw; yw, xw, yy
+_SIGN = torch.tensor([1.0, -1, 1, 1, 1, -1, -1, 1, 1], dtype=torch.float64)
+_BASE = torch.tensor([1.0, 0, 0, 0, 1, 0, 0, 0, 1], dtype=torch.float64)
+_FACTOR = torch.tensor([-2.0, 2, 2, 2, -2, 2, 2, 2, -2], dtype=torch.float64)
+
+
 def quaternion_matrix(q: torch.Tensor) -> torch.Tensor:
     """(..., 3, 3) float64 rotation matrices of (..., 4) quaternions (x, y, z, w), normalised first."""
     q = q / torch.linalg.vector_norm(q, dim=-1, keepdim=True)
-    x, y, z, w = q.unbind(-1)
-    rows = (
-        (1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)),
-        (2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)),
-        (2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)),
-    )
-    return torch.stack([torch.stack(row, dim=-1) for row in rows], dim=-2)
+    products = (q[..., :, None] * q[..., None, :]).flatten(-2)  # ...×16: q_a q_b
+    sign, base, factor = (v.to(q) for v in (_SIGN, _BASE, _FACTOR))
+    matrix = base + factor * (products[..., _FIRST] + sign * products[..., _SECOND])
+    return matrix.unflatten(-1, (3, 3))
 
 
 def slerp(q0: torch.Tensor, q1: torch.Tensor, u: float) -> torch.Tensor:
-    """(4,) spherical linear interpolation of unit quaternions along the shorter arc (glTF's rule).
+    """(..., 4) spherical linear interpolation of unit quaternions along the shorter arc (glTF's rule).
 
     Args:
-        q0, q1: (4,) unit quaternions (x, y, z, w).
+        q0, q1: (..., 4) unit quaternions (x, y, z, w).
         u: the fraction of the way from `q0` to `q1`, in [0, 1].
     """
-    dot = float(torch.dot(q0, q1))
-    if dot < 0.0:
-        q1, dot = -q1, -dot
-    if dot > 1.0 - 1e-12:
-        q = torch.lerp(q0, q1, u)
-        return q / torch.linalg.vector_norm(q)
-    angle = math.acos(min(dot, 1.0))
-    s = math.sin(angle)
-    return (math.sin((1.0 - u) * angle) / s) * q0 + (math.sin(u * angle) / s) * q1
+    dot = (q0 * q1).sum(dim=-1, keepdim=True)
+    q1, dot = torch.where(dot < 0.0, -q1, q1), dot.abs()
+    near = dot > 1.0 - 1e-12
+    lerped = torch.lerp(q0, q1, u)
+    lerped = lerped / torch.linalg.vector_norm(lerped, dim=-1, keepdim=True)
+    angle = torch.acos(dot.clamp(max=1.0))
+    sine = torch.where(near, torch.ones_like(angle), torch.sin(angle))
+    arc = (torch.sin((1.0 - u) * angle) / sine) * q0 + (torch.sin(u * angle) / sine) * q1
+    return torch.where(near, lerped, arc)
+
+
+class _ChannelGroup:
+    """G channels that share key times, interpolation and path, sampled together (one key search, one
+    batched interpolation): `joints` (G,) int64, `times` the K key times (floats), `values` (G, K, C) or
+    (G, K, 3, C) for CUBICSPLINE."""
+
+    def __init__(self, channels: list[Channel]):
+        first = channels[0]
+        self.path, self.interpolation = first.path, first.interpolation
+        self.joints = torch.tensor([c.joint for c in channels], dtype=torch.int64)
+        self.times = first.times.tolist()
+        self.values = torch.stack([c.values for c in channels])
+        cubic = self.interpolation == "CUBICSPLINE"
+        keys = self.values[:, :, 1] if cubic else self.values
+        self.first, self.last = self._unit(keys[:, 0]), self._unit(keys[:, -1])
+
+    def _unit(self, value: torch.Tensor) -> torch.Tensor:
+        if self.path != "rotation":
+            return value
+        return value / torch.linalg.vector_norm(value, dim=-1, keepdim=True)
+
+    def sample(self, s: float) -> torch.Tensor:
+        """(G, C) float64 values of the channels at skin time `s`, held at the first and last keys."""
+        times, values = self.times, self.values
+        if s <= times[0]:
+            return self.first
+        if s >= times[-1]:
+            return self.last
+        k = bisect.bisect_right(times, s) - 1
+        if self.interpolation == "STEP":
+            return values[:, k]
+        span = times[k + 1] - times[k]
+        u = (s - times[k]) / span
+        if self.interpolation == "CUBICSPLINE":
+            u2, u3 = u * u, u * u * u
+            value = (
+                (2 * u3 - 3 * u2 + 1) * values[:, k, 1]
+                + span * (u3 - 2 * u2 + u) * values[:, k, 2]
+                + (-2 * u3 + 3 * u2) * values[:, k + 1, 1]
+                + span * (u3 - u2) * values[:, k + 1, 0]
+            )
+            return self._unit(value)
+        if self.path == "rotation":
+            return slerp(values[:, k], values[:, k + 1], u)
+        return torch.lerp(values[:, k], values[:, k + 1], u)
+
+
+def _channel_groups(channels) -> tuple[_ChannelGroup, ...]:
+    """`channels` grouped by (path, interpolation, key times), in the order of their first channels."""
+    groups: dict[tuple, list[Channel]] = {}
+    for c in channels:
+        groups.setdefault((c.path, c.interpolation, tuple(c.times.tolist())), []).append(c)
+    return tuple(_ChannelGroup(group) for group in groups.values())
 
 
 def sample_channel(channel: Channel, s: float) -> torch.Tensor:
     """(C,) float64 value of `channel` at skin time `s`, held at the first and last keys."""
-    times, values = channel.times, channel.values
-    cubic = channel.interpolation == "CUBICSPLINE"
-    keys = values[:, 1] if cubic else values
-    if s <= float(times[0]):
-        return _unit(keys[0], channel)
-    if s >= float(times[-1]):
-        return _unit(keys[-1], channel)
-    k = int(torch.searchsorted(times, torch.tensor([s], dtype=torch.float64), right=True)) - 1
-    if channel.interpolation == "STEP":
-        return keys[k]
-    span = float(times[k + 1] - times[k])
-    u = (s - float(times[k])) / span
-    if cubic:
-        u2, u3 = u * u, u * u * u
-        value = (
-            (2 * u3 - 3 * u2 + 1) * values[k, 1]
-            + span * (u3 - 2 * u2 + u) * values[k, 2]
-            + (-2 * u3 + 3 * u2) * values[k + 1, 1]
-            + span * (u3 - u2) * values[k + 1, 0]
-        )
-        return _unit(value, channel)
-    if channel.path == "rotation":
-        return slerp(keys[k], keys[k + 1], u)
-    return torch.lerp(keys[k], keys[k + 1], u)
-
-
-def _unit(value: torch.Tensor, channel: Channel) -> torch.Tensor:
-    return value / torch.linalg.vector_norm(value) if channel.path == "rotation" else value
+    return _ChannelGroup([channel]).sample(s)[0]
 
 
 def _tensor(value, shape: tuple, name: str, dtype=torch.float64) -> torch.Tensor:
@@ -273,6 +305,7 @@ class Skin(Deformation):
                 f"joints (0..{num - 1})"
             )
         self.channels = tuple(_check_channel(k, c, num) for k, c in enumerate(channels))
+        self.channel_groups = _channel_groups(self.channels)
         targets = [(c.joint, c.path) for c in self.channels]
         for k, target in enumerate(targets):
             if target in targets[:k]:
@@ -285,6 +318,7 @@ class Skin(Deformation):
         self.speed, self.offset_s, self.loop = float(speed), float(offset_s), bool(loop)
         self.duration = max((float(c.times[-1]) for c in self.channels), default=0.0)
         self.bind_T_object = self.inverse_bind @ torch.linalg.inv(self.object_T_skeleton)
+        self.bottom_row = last_row.expand(num, 1, 4)
 
     def _check_weights(self, weights, num_verts: int, num_joints: int) -> torch.Tensor:
         name = self.name
@@ -333,17 +367,15 @@ class Skin(Deformation):
             "rotation": self.rotation / torch.linalg.vector_norm(self.rotation, dim=-1, keepdim=True),
             "scale": self.scale.clone(),
         }
-        for channel in self.channels:
-            trs[channel.path][channel.joint] = sample_channel(channel, s)
+        for group in self.channel_groups:
+            trs[group.path][group.joints] = group.sample(s)
         return trs["translation"], trs["rotation"], trs["scale"]
 
     def joint_matrices(self, t: float) -> torch.Tensor:
         """(J, 4, 4) float64 global (skeleton-space) transforms of every joint at scene time `t`."""
         translation, rotation, scale = self.local_trs(t)
-        local = torch.zeros((self.parents.numel(), 4, 4), dtype=torch.float64)
-        local[:, :3, :3] = quaternion_matrix(rotation) * scale[:, None, :]
-        local[:, :3, 3] = translation
-        local[:, 3, 3] = 1.0
+        linear = torch.cat((quaternion_matrix(rotation) * scale[:, None, :], translation[:, :, None]), 2)
+        local = torch.cat((linear, self.bottom_row), 1)  # J×4×4
         world = local.clone()
         for level in self.levels[1:]:
             world[level] = world[self.parents[level]] @ local[level]
@@ -352,12 +384,9 @@ class Skin(Deformation):
     def verts(self, t: float, rest: torch.Tensor) -> torch.Tensor:
         skin = self.object_T_skeleton @ self.joint_matrices(t) @ self.bind_T_object  # J×4×4, object frame
         rest = torch.as_tensor(rest, dtype=torch.float64)
-        moved = torch.zeros_like(rest)
-        for i in range(4):
-            matrix = skin.index_select(0, self.joints[:, i])  # V×4×4
-            placed = torch.einsum("vij,vj->vi", matrix[:, :3, :3], rest) + matrix[:, :3, 3]
-            moved += self.weights[:, i : i + 1] * placed
-        return moved
+        matrix = skin[:, :3].index_select(0, self.joints.reshape(-1)).reshape(-1, 4, 3, 4)  # V×4×3×4
+        placed = torch.einsum("vkij,vj->vki", matrix[..., :3], rest) + matrix[..., 3]  # V×4×3
+        return torch.einsum("vk,vki->vi", self.weights, placed)
 
     def vertex_joint(self) -> torch.Tensor:
         """(V,) int64: the joint a vertex is bound to alone (one influence of weight 1), else -1."""
@@ -398,3 +427,23 @@ class Skin(Deformation):
     def face_part(self, faces: torch.Tensor) -> torch.Tensor:
         """(F,) int64: the joint a rigid face (`face_rigid`) is bound to, -2 for the faces that deform."""
         return torch.where(self.face_rigid(faces), self.vertex_joint()[faces[:, 0]], -2)
+
+    def face_solid(self, faces: torch.Tensor, face_solid: torch.Tensor) -> torch.Tensor:
+        """(F,) int64: the solids (`Mesh.face_solid`) kept closed and outward: those whose faces are all
+        rigid (`face_rigid`) on one joint whose skinning matrix keeps orientation (det > 0), so that the
+        whole surface moves as one rigid body after a fixed orientation-keeping affine map; every other
+        face -1. (A solid whose vertices blend joints may fold or pass through itself as the joints turn,
+        so nothing is claimed for it.)"""
+        solids = int(face_solid.max()) + 1 if face_solid.numel() else 0
+        if solids == 0:
+            return face_solid
+        joint = self.vertex_joint()[faces[:, 0]]
+        skin = self.object_T_skeleton @ self.joint_matrices(0.0) @ self.bind_T_object
+        upright = torch.linalg.det(skin[:, :3, :3]) > 0
+        good = self.face_rigid(faces) & upright[joint.clamp(min=0)]
+        index = face_solid.clamp(min=0)
+        kept = torch.ones(solids, dtype=torch.bool).scatter_reduce(0, index, good, "amin")
+        low = torch.full((solids,), joint.numel(), dtype=torch.int64).scatter_reduce(0, index, joint, "amin")
+        high = torch.full((solids,), -1, dtype=torch.int64).scatter_reduce(0, index, joint, "amax")
+        keep = kept & (low == high)
+        return torch.where((face_solid >= 0) & keep[index], face_solid, -1)
