@@ -162,6 +162,20 @@ class CentreLine:
         x, y = self.point(0.0, lateral).tolist()
         return CentreLine(pieces, (x, y), self.heading_deg)
 
+    def head(self, length: float) -> list[Line | Arc]:
+        """The pieces of the line's first `length` metres (0 < length): its pieces up to there, the one
+        `length` ends in cut short, which must be a `Line` (or the end tangent's line beyond the end)."""
+        length = _finite(length, "length", positive=True)
+        pieces, done = [], 0.0
+        for piece in self.pieces:
+            if done + piece.length >= length:
+                if isinstance(piece, Arc) and done + piece.length > length:
+                    raise UserError(f"head({length}) ends inside an arc; it must end on a line")
+                return [*pieces, Line(length - done) if isinstance(piece, Line) else piece]
+            pieces.append(piece)
+            done += piece.length
+        return [*pieces, Line(length - done)]
+
     def stations(self, start: float = 0.0, stop: float | None = None, step: float = 2.0) -> torch.Tensor:
         """(N,) float64 increasing arc lengths from `start` to `stop` (default the end) at most `step`
         metres apart, at most 3° of turn apart on arcs, and at every joint between pieces in between:

@@ -1,6 +1,6 @@
 """The pieces street layouts are made of: ribbons along a `torchflow.scene.paths.CentreLine` (road
-surfaces, sidewalks, kerbs), fans (the road in a rounded junction corner), rows of box buildings along a
-line, and the seeded uniforms that draw the buildings.
+surfaces, sidewalks and their kerbs), fans (the road in a rounded junction corner), rows of box
+buildings along a line, and the seeded uniforms that draw the buildings.
 
 A ribbon's vertices are p(s_i) + d_j n(s_i) + z_j e_z for stations s_i along the line, lateral offsets
 d_j (n the unit normal to the line's left) and heights z_j; its texture coordinates are (s_i + u0, v_j)
@@ -18,11 +18,20 @@ from collections.abc import Callable
 import torch
 
 from torchflow.scene import primitives
-from torchflow.scene.materials import FACADES
+from torchflow.scene.classes import SemanticClass
+from torchflow.scene.materials import FACADES, Material
 from torchflow.scene.mesh import Mesh
 from torchflow.scene.paths import CentreLine
 
-__all__ = ["Uniforms", "boxes_placed", "building_places", "building_row", "fan", "ribbon"]
+__all__ = [
+    "Uniforms",
+    "boxes_placed",
+    "building_places",
+    "building_row",
+    "fan",
+    "ribbon",
+    "sidewalk_and_kerb",
+]
 
 
 class Uniforms:
@@ -150,3 +159,16 @@ def fan(apex, rim: torch.Tensor, material: int, semantic_class: int) -> Mesh:
     faces = torch.stack((torch.zeros_like(k), k + 1, k), 1)
     face_class = torch.full((faces.shape[0],), int(semantic_class), dtype=torch.int64)
     return Mesh(verts, faces, points.clone(), material, None, face_class)
+
+
+def sidewalk_and_kerb(line: CentreLine, start: float, stop: float, side: float, lay) -> list[Mesh]:
+    """A sidewalk (on top of the kerb, SIDEWALK) and its kerb (facing the road, KERB), both of class
+    SIDEWALK, along `line` from arc length `start` to `stop` on `side` (+1 left) of a road of
+    `lay.half_road` (`lay` a `torchflow.scene.urban.StreetLayout`: its sidewalk and kerb_height)."""
+    h, sw, kh = lay.half_road, lay.sidewalk, lay.kerb_height
+    stations = line.stations(start, stop)
+    across = torch.tensor([h, h + sw] if side > 0 else [-(h + sw), -h], dtype=torch.float64)
+    top = ribbon(line, stations, across, kh, across - across[0], Material.SIDEWALK, SemanticClass.SIDEWALK)
+    heights = (0.0, kh) if side > 0 else (kh, 0.0)  # rising to the right: the left kerb faces right
+    kerb = ribbon(line, stations, [side * h] * 2, heights, heights, Material.KERB, SemanticClass.SIDEWALK)
+    return [top, kerb]

@@ -21,6 +21,12 @@ drawn from `seed` whose fronts stand `setback` behind the sidewalks.
   The X junction's square where the roads cross is ROAD_PLAIN (no markings); the T's main road runs
   through with its markings. Buildings line the main road and both sides of each arm, none on the corner
   lots.
+- A junction after a curve (`bend_deg` != 0 on "t_junction" / "x_junction"): the main road runs `lead_m`
+  straight, bends by `bend_deg` on an arc of centre-line radius `radius_m` (as a curve's), then runs
+  straight on through the junction, whose centre is `cross_x + 5` metres of centre line from the road's
+  start (on the straight road, x = cross_x); the junction, its arms, corners, crosswalks and turning
+  routes are the straight road's, turned and moved with the road's heading there. Everything of the
+  junction (its corners, crosswalks and the 2 m beyond them) lies on the straight after the bend.
 
 Crosswalks (`crosswalks=True`): zebra stripes across the road, `CROSSWALK_LENGTH` = 3 m along it, stripes
 `STRIPE_WIDTH` = 0.5 m wide `STRIPE_GAP` = 0.5 m apart, parallel to the traffic and centred across the
@@ -49,6 +55,7 @@ from torchflow.scene.builders.road_pieces import (
     building_row,
     fan,
     ribbon,
+    sidewalk_and_kerb,
 )
 from torchflow.scene.classes import SemanticClass
 from torchflow.scene.materials import Material
@@ -100,6 +107,8 @@ class RoadLayout:
         crosswalks: zebra crosswalks (not on "straight", which is the paper's street as it is).
         crosswalk_m: where a curve's crosswalk starts, metres of centre line from the road's start (the
             crosswalk must lie on the lead).
+        bend_deg: a junction's approach: the main road bends by this many degrees (in [-90, 90]; > 0:
+            left) on an arc of radius_m after lead_m, before the junction; 0: the straight road.
     """
 
     kind: str = "straight"
@@ -110,6 +119,7 @@ class RoadLayout:
     corner_m: float = 6.0
     crosswalks: bool = False
     crosswalk_m: float = 25.0
+    bend_deg: float = 0.0
 
     def __post_init__(self):
         if self.kind not in LAYOUTS:
@@ -118,7 +128,7 @@ class RoadLayout:
             raise UserError(f"RoadLayout.street must be a StreetLayout, got {type(self.street).__name__}")
         if not isinstance(self.crosswalks, bool):
             raise UserError(f"RoadLayout.crosswalks must be a bool, got {self.crosswalks!r}")
-        for name in ("radius_m", "angle_deg", "lead_m", "corner_m", "crosswalk_m"):
+        for name in ("radius_m", "angle_deg", "lead_m", "corner_m", "crosswalk_m", "bend_deg"):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
                 raise UserError(f"RoadLayout.{name} must be a finite number, got {value!r}")
@@ -144,6 +154,27 @@ class RoadLayout:
                 _refuse("street.cross_x", f"{reach} m of road or more each side of the junction", lay.cross_x)
             if not lay.cross_length > reach:
                 _refuse("street.cross_length", f"> {reach} m", lay.cross_length)
+            if self.bend_deg != 0:
+                self._check_bend(reach)
+        elif self.bend_deg != 0:
+            _refuse("bend_deg", '0 but on "t_junction" and "x_junction" (a curve turns by angle_deg)',
+                    self.bend_deg)  # fmt: skip
+
+    def _check_bend(self, reach: float) -> None:
+        lay = self.street
+        if not abs(self.bend_deg) <= 90:
+            _refuse("bend_deg", "in [-90, 90]", self.bend_deg)
+        clear = lay.half_road + lay.sidewalk + lay.setback
+        if not self.radius_m > clear:
+            _refuse("radius_m", f"> half_road + sidewalk + setback = {clear} m", self.radius_m)
+        bend_end = self.lead_m + Arc(self.radius_m, self.bend_deg).length
+        if not (self.lead_m > 0 and bend_end + reach <= lay.cross_x - _START_X):
+            _refuse(
+                "street.cross_x",
+                f"{reach} m or more of straight road after the bend (which ends {bend_end:.6g} m along the "
+                f"centre line) before the junction, i.e. >= {bend_end + reach + _START_X:.6g}",
+                lay.cross_x,
+            )
 
     @property
     def arms(self) -> tuple[float, ...]:
@@ -158,17 +189,32 @@ def _refuse(name: str, expected: str, value) -> None:
 def centre_line(layout: RoadLayout) -> CentreLine:
     """The main road's centre line, from (-5, 0) heading +x: `street.length` metres."""
     lay = layout.street
-    if layout.kind != "curve":
+    angle = layout.angle_deg if layout.kind == "curve" else layout.bend_deg
+    if layout.kind == "straight" or angle == 0:
         return CentreLine([Line(lay.length)], (_START_X, 0.0))
-    arc = Arc(layout.radius_m, layout.angle_deg)
+    arc = Arc(layout.radius_m, angle)
     rest = lay.length - layout.lead_m - arc.length
     pieces = [Line(layout.lead_m), arc] + ([Line(rest)] if rest > 0 else [])
     return CentreLine(pieces, (_START_X, 0.0))
 
 
+def _placed(layout: RoadLayout, x: float, y: float, heading_deg: float) -> tuple[tuple[float, float], float]:
+    """A point (x, y) and heading of the junction as it is on the straight road, placed on the layout's
+    road: itself without a bend; after one, turned and moved with the road at the junction's centre
+    (x - cross_x along the road from there, y to its left)."""
+    if layout.bend_deg == 0:
+        return (x, y), heading_deg
+    lay = layout.street
+    along = torch.tensor(lay.cross_x - _START_X + (x - lay.cross_x), dtype=torch.float64)
+    px, py = centre_line(layout).point(along, y).tolist()
+    _, _, theta = centre_line(layout).at(along)
+    return (px, py), heading_deg + math.degrees(float(theta))
+
+
 def _arm_line(layout: RoadLayout, side: float) -> CentreLine:
     """A junction arm's centre line: from the junction's centre along ±y, `cross_length` metres."""
-    return CentreLine([Line(layout.street.cross_length)], (layout.street.cross_x, 0.0), 90.0 * side)
+    start, heading = _placed(layout, layout.street.cross_x, 0.0, 90.0 * side)
+    return CentreLine([Line(layout.street.cross_length)], start, heading)
 
 
 def lane_line(layout: RoadLayout, lateral: float) -> CentreLine:
@@ -211,8 +257,13 @@ def route(layout: RoadLayout, turn: str = "straight", lane: float | None = None)
     else:
         radius, begin = layout.corner_m + h + lane, lay.cross_x - h - layout.corner_m
         after = lay.cross_length - h - layout.corner_m
-    pieces = [Line(begin - _START_X), Arc(radius, 90.0 * side), Line(after)]
-    return CentreLine(pieces, (_START_X, lane))
+    if layout.bend_deg == 0:
+        pieces = [Line(begin - _START_X), Arc(radius, 90.0 * side), Line(after)]
+        return CentreLine(pieces, (_START_X, lane))
+    lane_path = lane_line(layout, lane)  # after the bend its arc length runs ahead by a constant
+    ahead = lane_path.length - centre_line(layout).length
+    pieces = [*lane_path.head(begin - _START_X + ahead), Arc(radius, 90.0 * side), Line(after)]
+    return CentreLine(pieces, lane_path.start, lane_path.heading_deg)
 
 
 def crosswalk_starts(layout: RoadLayout) -> dict[str, list[float]]:
@@ -300,17 +351,6 @@ def _zebra(line: CentreLine, stations: torch.Tensor, half: float) -> list[Mesh]:
     return [Mesh(verts, faces, uv, band.face_material, None, band.face_class)]
 
 
-def _side(line: CentreLine, start: float, stop: float, side: float, lay: StreetLayout) -> list[Mesh]:
-    """A sidewalk (on top of the kerb) and its kerb (facing the road) along `line`, on `side` (+1 left)."""
-    h, sw, kh = lay.half_road, lay.sidewalk, lay.kerb_height
-    stations = line.stations(start, stop)
-    across = torch.tensor([h, h + sw] if side > 0 else [-(h + sw), -h], dtype=torch.float64)
-    top = ribbon(line, stations, across, kh, across - across[0], Material.SIDEWALK, SemanticClass.SIDEWALK)
-    heights = (0.0, kh) if side > 0 else (kh, 0.0)  # rising to the right: the left kerb faces right
-    kerb = ribbon(line, stations, [side * h] * 2, heights, heights, Material.KERB, SemanticClass.SIDEWALK)
-    return [top, kerb]
-
-
 def _buildings(line: CentreLine, lay: StreetLayout, draw, side: float, stop: float, keep_out=(),
                max_depth: float = math.inf):  # fmt: skip
     """A row of buildings along `line` on `side`, fronts at half_road + sidewalk + setback from it
@@ -324,7 +364,7 @@ def _curve_ground(layout: RoadLayout, crossings: list[float]) -> list[Mesh]:
     line = centre_line(layout)
     parts = _road_surface(line, 0.0, line.length, lay.half_road, crossings)
     for side in (1.0, -1.0):
-        parts += _side(line, 0.0, line.length, side, lay)
+        parts += sidewalk_and_kerb(line, 0.0, line.length, side, lay)
     return parts
 
 
@@ -345,7 +385,8 @@ def _corner(layout: RoadLayout, sx: float, sy: float) -> list[Mesh]:
     lay, rc = layout.street, layout.corner_m
     h, sw, kh, cx = lay.half_road, lay.sidewalk, lay.kerb_height, lay.cross_x
     angle = -90.0 * sx * sy
-    line = CentreLine([Arc(rc, angle)], (cx + sx * (h + rc), sy * h), 0.0 if sx < 0 else 180.0)
+    start, heading = _placed(layout, cx + sx * (h + rc), sy * h, 0.0 if sx < 0 else 180.0)
+    line = CentreLine([Arc(rc, angle)], start, heading)
     stations = line.stations()
     road_left = angle < 0  # turning right, the circle's centre is on the right, the road on the left
     across = torch.tensor([-sw, 0.0] if road_left else [0.0, sw], dtype=torch.float64)
@@ -353,7 +394,7 @@ def _corner(layout: RoadLayout, sx: float, sy: float) -> list[Mesh]:
     heights = (kh, 0.0) if road_left else (0.0, kh)
     kerb = ribbon(line, stations, [0.0, 0.0], heights, heights, Material.KERB, SemanticClass.SIDEWALK)
     rim = line.point(stations)
-    corner = torch.tensor([cx + sx * h, sy * h], dtype=torch.float64)
+    corner = torch.tensor(_placed(layout, cx + sx * h, sy * h, 0.0)[0], dtype=torch.float64)
     turning = (rim[0] - corner)[0] * (rim[-1] - corner)[1] - (rim[0] - corner)[1] * (rim[-1] - corner)[0]
     fill = fan(corner, rim.flip(0) if turning > 0 else rim, Material.ROAD_PLAIN, SemanticClass.ROAD)
     return [top, kerb, fill]
@@ -368,15 +409,15 @@ def _junction_ground(layout: RoadLayout, crossings: dict[str, list[float]]) -> l
     parts = _road_surface(line, 0.0, line.length, h, crossings.get("main", []), plain)
     for side in (1.0, -1.0):
         if side in layout.arms:
-            parts += _side(line, 0.0, at - h - rc, side, lay)
-            parts += _side(line, at + h + rc, line.length, side, lay)
+            parts += sidewalk_and_kerb(line, 0.0, at - h - rc, side, lay)
+            parts += sidewalk_and_kerb(line, at + h + rc, line.length, side, lay)
         else:
-            parts += _side(line, 0.0, line.length, side, lay)
+            parts += sidewalk_and_kerb(line, 0.0, line.length, side, lay)
     for side in layout.arms:
         arm = _arm_line(layout, side)
         parts += _road_surface(arm, h, arm.length, h, crossings.get("left" if side > 0 else "right", []))
         for arm_side in (1.0, -1.0):
-            parts += _side(arm, h + rc, arm.length, arm_side, lay)
+            parts += sidewalk_and_kerb(arm, h + rc, arm.length, arm_side, lay)
         parts += [*_corner(layout, 1.0, side), *_corner(layout, -1.0, side)]
     return parts
 
@@ -386,10 +427,12 @@ def _junction_buildings(layout: RoadLayout, draw) -> list:
     line = centre_line(layout)
     at = lay.cross_x - _START_X
     front = lay.half_road + lay.sidewalk + lay.setback
+    inner = math.copysign(1.0, layout.bend_deg) if layout.bend_deg else 0.0  # the bend's centre's side
     rows = []
     for side in (1.0, -1.0):
         keep_out = [(at - front - 1, at + front + 1)] if side in layout.arms else []
-        rows.append(_buildings(line, lay, draw, side, line.length - 20 - front, keep_out))
+        reach = _INNER_REACH * (layout.radius_m - front) if side == inner else math.inf
+        rows.append(_buildings(line, lay, draw, side, line.length - 20 - front, keep_out, reach))
     clear = front + lay.building_depth[1] + 1  # past the main road's buildings
     for side in layout.arms:
         arm = _arm_line(layout, side)

@@ -27,14 +27,15 @@ class SceneRoad:
 
 
 def read_road(table: Table) -> SceneRoad:
-    """`[road]`: layout ("straight", "curve", "t_junction", "x_junction"), its sizes, crosswalks, the
-    buildings' seed, and the road object's name and id."""
+    """`[road]`: layout ("straight", "curve", "t_junction", "x_junction"), its sizes (a junction's
+    approach bend too), crosswalks, the buildings' seed, and the road object's name and id."""
     default = RoadLayout()
     kind = table.choice("layout", LAYOUTS, "straight")
     values = {
         key: table.number(key, getattr(default, key), positive=key != "angle_deg" and key != "crosswalk_m")
         for key in ("radius_m", "angle_deg", "lead_m", "corner_m", "crosswalk_m")
     }
+    values["bend_deg"] = table.number("bend_deg", default.bend_deg)
     lay = StreetLayout()
     street = table.build(
         "length",
