@@ -166,7 +166,7 @@ class TestFlip:
         assert not any(never.augment_params(i).flip for i in range(50))
 
     def test_flipped_poses_and_intrinsics_reproject_to_the_flipped_flow(self):
-        static = RandomRanges(vehicles=(0, 0))
+        static = RandomRanges.classic(vehicles=(0, 0))  # nothing moves but the camera
         outputs = ("flow", "valid", "depth", "intrinsics", "world_T_camera")
         size = (40, 56)
         for flip in (0.0, 1.0):

@@ -226,14 +226,18 @@ class TestRandomPreset:
         assert not torch.equal(short[7]["image1"], other_seed[7]["image1"])
 
     def test_scenes_follow_the_ranges(self):
-        ranges = RandomRanges(speed_mps=(3.0, 4.0), texture=(2, 2), vehicles=(2, 2), building_seed=(7, 7))
+        ranges = RandomRanges.classic(
+            speed_mps=(3.0, 4.0), texture=(2, 2), vehicles=(2, 2), building_seed=(7, 7)
+        )
         data = SyntheticDrivingDataset("random", length=50, ranges=ranges, size=SIZE)
         for index in range(0, 50, 7):
             scene, frame, meta = data.pair_scene(index)
             assert [o.object_id for o in scene.objects] == [0, 1, 2] and meta["complex"]
             assert 3.0 <= scene.camera.trajectory.speed <= 4.0 and meta["texture"] == 2
             assert 0 <= frame < presets.PERTURBATION_PERIOD_FRAMES and frame == scene.num_frames - 2
-        plain = SyntheticDrivingDataset("random", length=5, ranges=RandomRanges(vehicles=(0, 0)), size=SIZE)
+        plain = SyntheticDrivingDataset(
+            "random", length=5, ranges=RandomRanges.classic(vehicles=(0, 0)), size=SIZE
+        )
         assert len(plain.pair_scene(3)[0].objects) == 1
 
     def test_exceptions(self):
@@ -367,13 +371,16 @@ class TestStep:
         assert_samples_equal(default[4], one[4])
 
     def test_random_scenes_span_the_step(self):
-        data = SyntheticDrivingDataset("random", length=4, seed=2, size=SIZE, supersample=1, step=4)
+        classic = RandomRanges.classic()
+        data = SyntheticDrivingDataset(
+            "random", length=4, seed=2, size=SIZE, supersample=1, step=4, ranges=classic
+        )
         scene, frame, meta = data.pair_scene(1)
         assert scene.num_frames == frame + 5 and meta["step"] == 4
         pair = render_pair(scene, frame, step=4, outputs=("flow", "valid"), supersample=1)
         assert torch.equal(data[1]["flow"], pair["flow"].nan_to_num(nan=0.0))
         # the draws are those of step 1: the same scene, two more frames
-        plain = SyntheticDrivingDataset("random", length=4, seed=2, size=SIZE, supersample=1)
+        plain = SyntheticDrivingDataset("random", length=4, seed=2, size=SIZE, supersample=1, ranges=classic)
         assert plain.pair_scene(1)[0].camera == scene.camera
 
     def test_clips_of_frames_step_apart(self):
@@ -436,7 +443,7 @@ def _random_fingerprint(scene, frame, meta) -> str:
 
 
 class TestRandomWorldAndFactors:
-    # random_pair's scenes before the world and factor ranges existed (seed 0 default ranges; seed 7
+    # random_pair's scenes before the world and factor ranges existed (seed 0 classic ranges; seed 7
     # two vehicles and a drawn baseline), indices 0-5 at 32x24
     BEFORE = {
         0: ["ef6d687da0bccaf0", "84f408f61f08064c", "aa5796c8a67eaa33", "c663fb799473767c",
@@ -445,8 +452,11 @@ class TestRandomWorldAndFactors:
             "c873aa99646bd1a8", "42441eed379c928c"],
     }  # fmt: skip
 
-    def test_default_ranges_keep_the_scenes_bit_identical(self):
-        for seed, ranges in ((0, RandomRanges()), (7, RandomRanges(vehicles=(2, 2), baseline=(0.3, 0.6)))):
+    def test_classic_ranges_keep_the_scenes_bit_identical(self):
+        for seed, ranges in (
+            (0, RandomRanges.classic()),
+            (7, RandomRanges.classic(vehicles=(2, 2), baseline=(0.3, 0.6))),
+        ):
             found = [_random_fingerprint(*random_pair(seed, i, ranges, (24, 32))) for i in range(6)]
             assert found == self.BEFORE[seed]
 
@@ -457,7 +467,7 @@ class TestRandomWorldAndFactors:
     )  # fmt: skip
 
     def test_new_ranges_are_drawn_per_pair_and_reproducible(self):
-        ranges = RandomRanges(**self.WIDE)
+        ranges = RandomRanges.classic(**self.WIDE)
         scenes = [random_pair(3, i, ranges, (24, 32)) for i in range(6)]
         again = [random_pair(3, i, ranges, (24, 32)) for i in range(6)]
         assert [_random_fingerprint(*s) for s in scenes] == [_random_fingerprint(*s) for s in again]
@@ -484,8 +494,8 @@ class TestRandomWorldAndFactors:
     def test_factors_leave_the_world_as_drawn(self):
         """The factor ranges draw from uniforms of their own: the geometry, camera and light stay."""
         world = {k: v for k, v in self.WIDE.items() if k not in ("fog", "blur", "noise", "exposure", "dusk")}
-        plain = random_pair(3, 2, RandomRanges(**world), (24, 32))[0]
-        fogged = random_pair(3, 2, RandomRanges(**world, fog=(0.01, 0.02)), (24, 32))[0]
+        plain = random_pair(3, 2, RandomRanges.classic(**world), (24, 32))[0]
+        fogged = random_pair(3, 2, RandomRanges.classic(**world, fog=(0.01, 0.02)), (24, 32))[0]
         assert fogged.factors.fog.on and not plain.factors.on
         assert repr(fogged.camera) == repr(plain.camera) and fogged.lighting == plain.lighting
         assert [repr(o.trajectory) for o in fogged.objects] == [repr(o.trajectory) for o in plain.objects]

@@ -333,7 +333,7 @@ class TestFactors:
         assert_holds(data[2], {"image1": pair["image1"], "image2": pair["image2"]})
 
     def test_random_factors_fix_what_the_ranges_draw(self):
-        ranges = RandomRanges(fog=(0.0, 0.05), noise=(0.0, 0.02))
+        ranges = RandomRanges.classic(fog=(0.0, 0.05), noise=(0.0, 0.02))
         drawn = SyntheticDrivingDataset("random", length=4, seed=1, size=SIZE, ranges=ranges)
         fixed = SyntheticDrivingDataset("random", length=4, seed=1, size=SIZE, ranges=ranges,
                                         factors={"fog": 0.1})  # fmt: skip

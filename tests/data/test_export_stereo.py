@@ -65,9 +65,11 @@ def assert_same_sample(read: dict, truth: dict) -> None:
     for key in ("disparity", "disparity_next"):  # KITTI: 1/256 px, 0 invalid
         assert torch.equal(read[key] == 0, truth[key] == 0), key
         assert (read[key] - truth[key]).abs().max() <= 1 / 512 + 1e-4, key
-    assert read["objects"]["name"] == truth["objects"]["name"]
+    assert set(read["objects"]) == set(truth["objects"])
     for key, value in truth["objects"].items():
-        if key != "name":
+        if isinstance(value, list):  # names: of the objects, of their moving parts
+            assert read["objects"][key] == value, key
+        else:
             assert read["objects"][key].dtype == value.dtype and torch.equal(read["objects"][key], value), key
 
 

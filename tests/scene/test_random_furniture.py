@@ -27,7 +27,7 @@ def _summary(scene):
 
 
 def test_furniture_is_deterministic_per_seed_and_index_and_its_count_within_the_range():
-    ranges = RandomRanges(furniture=(3, 9))
+    ranges = RandomRanges.classic(furniture=(3, 9))
     counts = set()
     for index in range(8):
         scene = random_pair(4, index, ranges, SIZE)[0]
@@ -50,7 +50,7 @@ def test_every_kind_stands_on_a_sidewalk_facing_the_road():
     kinds = set()
     cross_lo, cross_hi = LAY.cross_x - LAY.cross_width / 2, LAY.cross_x + LAY.cross_width / 2
     for index in range(12):
-        scene = random_pair(1, index, RandomRanges(furniture=(MAX_FURNITURE, MAX_FURNITURE)), SIZE)[0]
+        scene = random_pair(1, index, RandomRanges.classic(furniture=(MAX_FURNITURE, MAX_FURNITURE)), SIZE)[0]
         start_x = scene.camera.trajectory.start[0]
         for obj in _furniture(scene):
             kind = obj.name.split("-")[0]
@@ -82,7 +82,7 @@ def test_every_kind_stands_on_a_sidewalk_facing_the_road():
 def test_trees_and_signs_get_drawn_seeds():
     trees, signs = set(), set()
     for index in range(10):
-        for obj in _furniture(random_pair(2, index, RandomRanges(furniture=(12, 12)), SIZE)[0]):
+        for obj in _furniture(random_pair(2, index, RandomRanges.classic(furniture=(12, 12)), SIZE)[0]):
             if obj.name.startswith("tree"):
                 trees.add(tuple(obj.mesh.verts.flatten().tolist()))
             if obj.name.startswith("traffic_sign"):
@@ -94,7 +94,7 @@ def test_trees_and_signs_get_drawn_seeds():
 def test_the_class_map_shows_furniture():
     found = set()
     for index in range(3):
-        scene, frame, _ = random_pair(0, index, RandomRanges(furniture=(8, 8)), (48, 64))
+        scene, frame, _ = random_pair(0, index, RandomRanges.classic(furniture=(8, 8)), (48, 64))
         ids = render_pair(scene, frame, outputs=("class_id",), supersample=1)["class_id"]
         found |= set(torch.unique(ids).tolist())
     furniture = {SemanticClass.POLE, SemanticClass.VEGETATION, SemanticClass.TRAFFIC_SIGN,
@@ -102,15 +102,18 @@ def test_the_class_map_shows_furniture():
     assert len(found & {int(c) for c in furniture}) >= 3
     plain = set()
     for index in range(3):
-        scene, frame, _ = random_pair(0, index, RandomRanges(), (48, 64))
+        scene, frame, _ = random_pair(0, index, RandomRanges.classic(), (48, 64))
         ids = render_pair(scene, frame, outputs=("class_id",), supersample=1)["class_id"]
         plain |= set(torch.unique(ids).tolist())
     assert not plain & {int(c) for c in furniture}
 
 
 def test_furniture_leaves_the_other_draws_as_they_were():
-    for ranges in (RandomRanges(vehicles=(6, 6)), RandomRanges(vehicles=(0, 6), vehicle_colours=True)):
-        on = RandomRanges(**{**ranges.__dict__, "furniture": (4, 10)})
+    for ranges in (
+        RandomRanges.classic(vehicles=(6, 6)),
+        RandomRanges.classic(vehicles=(0, 6), vehicle_colours=True),
+    ):
+        on = RandomRanges.classic(**{**ranges.__dict__, "furniture": (4, 10)})
         for index in range(5):
             plain, frame, meta = random_pair(3, index, ranges, SIZE)
             with_furniture, frame_on, meta_on = random_pair(3, index, on, SIZE)
@@ -126,11 +129,11 @@ def test_furniture_leaves_the_other_draws_as_they_were():
 @pytest.mark.parametrize("value", [(0, MAX_FURNITURE + 1), (-1, 2), (3, 2), (0.0, 2.0), (1,), 3])
 def test_a_bad_furniture_range_names_it(value):
     with pytest.raises(UserError, match="furniture"):
-        RandomRanges(furniture=value)
+        RandomRanges.classic(furniture=value)
 
 
 def test_a_camera_beyond_the_street_still_gets_its_furniture_on_the_sidewalks():
-    scene = random_pair(0, 0, RandomRanges(start_x=(400.0, 400.0), furniture=(10, 10)), SIZE)[0]
+    scene = random_pair(0, 0, RandomRanges.classic(start_x=(400.0, 400.0), furniture=(10, 10)), SIZE)[0]
     items = _furniture(scene)
     assert len(items) == 10
     for obj in items:

@@ -24,10 +24,15 @@ def summary(scene):
     return [(o.name, o.object_id, o.trajectory, o.deformation.offset_s) for o in people(scene)]
 
 
-def test_off_by_default_and_other_draws_unchanged():
-    plain = random_pair(3, 2, RandomRanges(building_seed=(0, 0), vehicles=(2, 2), furniture=(2, 2)), SIZE)[0]
+def test_off_in_classic_and_other_draws_unchanged():
+    plain = random_pair(
+        3, 2, RandomRanges.classic(building_seed=(0, 0), vehicles=(2, 2), furniture=(2, 2)), SIZE
+    )[0]
     crowded = random_pair(
-        3, 2, RandomRanges(building_seed=(0, 0), vehicles=(2, 2), furniture=(2, 2), pedestrians=(4, 4)), SIZE
+        3,
+        2,
+        RandomRanges.classic(building_seed=(0, 0), vehicles=(2, 2), furniture=(2, 2), pedestrians=(4, 4)),
+        SIZE,
     )[0]
     assert not people(plain) and not plain.deforming
     assert len(people(crowded)) == 4 and crowded.deforming
@@ -39,7 +44,7 @@ def test_off_by_default_and_other_draws_unchanged():
 
 
 def test_deterministic_counts_in_range_and_placed_on_the_street():
-    ranges = RandomRanges(building_seed=(0, 0), pedestrians=(1, 4), cyclists=(0, 2))
+    ranges = RandomRanges.classic(building_seed=(0, 0), pedestrians=(1, 4), cyclists=(0, 2))
     counts, kinds = set(), set()
     for index in range(5):
         scene = random_pair(7, index, ranges, SIZE)[0]
@@ -82,8 +87,10 @@ def test_deterministic_counts_in_range_and_placed_on_the_street():
 
 
 def test_cyclists_draws_do_not_depend_on_the_pedestrians():
-    one = random_pair(2, 5, RandomRanges(building_seed=(0, 0), cyclists=(2, 2)), SIZE)[0]
-    both = random_pair(2, 5, RandomRanges(building_seed=(0, 0), cyclists=(2, 2), pedestrians=(3, 3)), SIZE)[0]
+    one = random_pair(2, 5, RandomRanges.classic(building_seed=(0, 0), cyclists=(2, 2)), SIZE)[0]
+    both = random_pair(
+        2, 5, RandomRanges.classic(building_seed=(0, 0), cyclists=(2, 2), pedestrians=(3, 3)), SIZE
+    )[0]
     riders = [[(o.trajectory, o.deformation.offset_s) for o in people(s) if o.name.startswith("cyclist")]
               for s in (one, both)]  # fmt: skip
     assert riders[0] == riders[1]
@@ -92,4 +99,4 @@ def test_cyclists_draws_do_not_depend_on_the_pedestrians():
 @pytest.mark.parametrize("value", [(0, 13), (2, 1), (0.0, 1.0), (-1, 2)])
 def test_bad_ranges(value):
     with pytest.raises(UserError, match="pedestrians"):
-        RandomRanges(pedestrians=value)
+        RandomRanges.classic(pedestrians=value)

@@ -21,13 +21,15 @@ from torchflow.truth import MASK_OCCLUDED, MASK_VALID
 
 
 class TestRandomPreset:
-    def test_default_is_todays_street_and_a_drawn_straight_changes_nothing(self):
-        mixed = RandomRanges(
+    def test_classic_is_todays_street_and_a_drawn_straight_changes_nothing(self):
+        mixed = RandomRanges.classic(
             vehicles=(2, 2), furniture=(3, 3), roads=RoadRanges(layouts=("straight", "curve"))
         )
         drew = {"straight": 0, "curve": 0}
         for index in range(6):
-            default = random_pair(2, index, RandomRanges(vehicles=(2, 2), furniture=(3, 3)), (24, 32))[0]
+            default = random_pair(
+                2, index, RandomRanges.classic(vehicles=(2, 2), furniture=(3, 3)), (24, 32)
+            )[0]
             assert isinstance(default.camera.trajectory, OnboardCamera)
             building_seed = min(int(PairDraws.take(2, index).buildings * 1000), 999)  # building_seed (0, 999)
             assert torch.equal(default.objects[0].mesh.verts, street(seed=building_seed).verts)
@@ -44,7 +46,9 @@ class TestRandomPreset:
         assert min(drew.values()) > 0
 
     def test_a_curve_keeps_vehicles_in_their_lanes_and_furniture_on_the_sidewalks(self):
-        ranges = RandomRanges(vehicles=(4, 4), furniture=(12, 12), roads=RoadRanges(layouts=("curve",)))
+        ranges = RandomRanges.classic(
+            vehicles=(4, 4), furniture=(12, 12), roads=RoadRanges(layouts=("curve",))
+        )
         for index in range(2):
             scene = random_pair(5, index, ranges, (24, 32))[0]
             layout = draw_road(5, index, ranges.roads).layout
@@ -62,7 +66,7 @@ class TestRandomPreset:
                         assert lateral == pytest.approx(H / 2, abs=0.01), obj.name
 
     def test_junction_furniture_stops_where_the_sidewalk_does(self):
-        ranges = RandomRanges(furniture=(24, 24), roads=RoadRanges(layouts=("x_junction",)))
+        ranges = RandomRanges.classic(furniture=(24, 24), roads=RoadRanges(layouts=("x_junction",)))
         layout = RoadLayout("x_junction")
         reach = H + layout.corner_m
         for index in range(3):
@@ -74,11 +78,11 @@ class TestRandomPreset:
                     assert bool(((x < LAY.cross_x - reach) | (x > LAY.cross_x + reach)).all()), obj.name
 
     def test_a_t_junctions_crossing_car_turns_right_out_of_the_arm(self):
-        ranges = RandomRanges(vehicles=(2, 2), roads=RoadRanges(layouts=("t_junction",)))
+        ranges = RandomRanges.classic(vehicles=(2, 2), roads=RoadRanges(layouts=("t_junction",)))
         layout = RoadLayout("t_junction")
         centre = torch.tensor([LAY.cross_x - H - layout.corner_m, H + layout.corner_m], dtype=torch.float64)
         car = next(o for o in random_pair(3, 0, ranges, (24, 32))[0].objects if o.name == "crossing")
-        straight = random_pair(3, 0, RandomRanges(vehicles=(2, 2)), (24, 32))[0]
+        straight = random_pair(3, 0, RandomRanges.classic(vehicles=(2, 2)), (24, 32))[0]
         start = next(o for o in straight.objects if o.name == "crossing").trajectory
         up_the_arm = H + layout.corner_m + 5.0  # where it was before it reached the turn
         earlier = car.trajectory.pose((start.start[1] - up_the_arm) / -start.velocity[1])
@@ -99,7 +103,7 @@ class TestRandomPreset:
         with pytest.raises(UserError, match="RoadRanges.curve_radius_m"):
             RoadRanges(curve_radius_m=(5.0, 10.0))
         with pytest.raises(UserError, match="RandomRanges.roads"):
-            random_pair(0, 0, RandomRanges(roads=("curve",)), (24, 32))
+            random_pair(0, 0, RandomRanges.classic(roads=("curve",)), (24, 32))
 
 
 class TestExactGroundTruth:

@@ -126,12 +126,12 @@ def test_classes_show_in_a_rendered_class_map():
 
 
 class TestRandomPreset:
-    KINDS = RandomRanges(vehicles=(6, 6), vehicle_kinds=("van", "bus"))
+    KINDS = RandomRanges.classic(vehicles=(6, 6), vehicle_kinds=("van", "bus"))
 
-    def test_off_by_default_and_the_other_draws_stay(self):
-        default, _, _ = random_pair(4, 2, RandomRanges(vehicles=(6, 6)), (48, 64))
+    def test_off_in_classic_and_the_other_draws_stay(self):
+        default, _, _ = random_pair(4, 2, RandomRanges.classic(vehicles=(6, 6)), (48, 64))
         built, frame, _ = random_pair(4, 2, self.KINDS, (48, 64))
-        assert random_pair(4, 2, RandomRanges(vehicles=(6, 6)), (48, 64))[1] == frame
+        assert random_pair(4, 2, RandomRanges.classic(vehicles=(6, 6)), (48, 64))[1] == frame
         assert [o.name for o in default.objects] == [o.name for o in built.objects]
         assert default.objects[1].deformation is None  # today's low-poly car
         for a, b in zip(default.objects[1:], built.objects[1:], strict=True):
@@ -193,7 +193,7 @@ class TestRandomPreset:
     )
     def test_bad_ranges_name_the_field(self, changes, match):
         with pytest.raises(UserError, match=match):
-            RandomRanges(**changes)
+            RandomRanges.classic(**changes)
 
 
 HEADER = """

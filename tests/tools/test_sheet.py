@@ -18,7 +18,7 @@ from torchflow.viz import flow_to_color
 
 SIZE = (24, 32)
 SAMPLES = 3
-RANGES = RandomRanges(texture=(4, 4), building_seed=(3, 3))  # one texture level, one street: quick
+RANGES = RandomRanges.classic(texture=(4, 4), building_seed=(3, 3))  # one texture level, one street: quick
 
 
 def _reference(seed, index, ranges):

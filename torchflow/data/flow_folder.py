@@ -68,6 +68,8 @@ _OBJECT_DTYPES = {
     "camera_T_box": torch.float64,
     "box_size": torch.float64,
     "box_corners": torch.float64,
+    "part_object": torch.int64,
+    "object_T_part": torch.float64,
 }
 _FRAME_FOLDERS = {
     "image_right": (".png", "image_right1", "image_right2"),

@@ -4,22 +4,34 @@ draws each pair's scene, checked where they are made."""
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, fields
+from dataclasses import dataclass, fields, replace
 
 from torchflow.arguments import SEED_LIMIT
 from torchflow.errors import UserError
 from torchflow.scene import presets
+from torchflow.scene.builders.roads import LAYOUTS
 from torchflow.scene.random_furniture import MAX_FURNITURE
 from torchflow.scene.random_people import PEOPLE_LIMITS
 from torchflow.scene.random_roads import RoadRanges
 from torchflow.scene.random_vehicles import VEHICLE_FIELDS, check_vehicle_field
 
-__all__ = ["MAX_VEHICLES", "RANDOM_FACTORS", "RandomRanges"]
+__all__ = ["CLASSIC_CONTENT", "MAX_VEHICLES", "RANDOM_FACTORS", "RandomRanges"]
 
 MAX_VEHICLES = 6
 RANDOM_FACTORS = ("fog", "blur", "noise", "exposure", "specular", "wet", "shadows", "dusk")
 """The factor strengths (`presets.FACTOR_STRENGTHS`) the random preset draws, each from the RandomRanges
 field of its name, in the order of their uniforms (a new factor is appended, after a field of its name)."""
+CLASSIC_CONTENT = {
+    "furniture": (0, 0),
+    "vehicle_kinds": None,
+    "parked": (0, 0),
+    "pedestrians": (0, 0),
+    "cyclists": (0, 0),
+    "roads": RoadRanges(),
+}
+"""The street-content fields of `RandomRanges` and their values with the content off: the preset as it was
+before the content (`RandomRanges.classic()`). Each content draw has a generator of its own, so with these
+values every other draw of a pair is what it is with the content on."""
 
 
 @dataclass(frozen=True)
@@ -44,18 +56,26 @@ class RandomRanges:
         vehicle_colours: False: the first car PAINT, the second PAINT_2, the rest alternating; True: each
             car's paint drawn from `PAINTS`.
         furniture: number of street-furniture items (`torchflow.scene.random_furniture.street_furniture`:
-            trees, poles, signs, ... on the sidewalks ahead), an int in 0-24; drawn from a generator of its
-            own, so the other draws stay as they are. pedestrians, cyclists: people likewise (0-12 each).
-        vehicle_kinds, parked: built vehicles with turning wheels (kinds of "car", "van", "bus", "truck")
-            and parked ones, `torchflow.scene.random_vehicles.street_vehicles` (off: None, (0, 0)).
+            trees, poles, signs, ... on the sidewalks ahead), an int in 0-24 (default 8-24); drawn from a
+            generator of its own, so the other draws stay as they are.
+        pedestrians, cyclists: people likewise (`torchflow.scene.random_people.street_people`; 0-12 each,
+            default 1-4 pedestrians and 0-2 cyclists).
+        vehicle_kinds, parked: built vehicles with turning wheels (the moving vehicles rebuilt as kinds
+            drawn from `vehicle_kinds`, default all four of "car", "van", "bus", "truck"; None: the box
+            cars) and parked ones along the kerbs (default 1-4),
+            `torchflow.scene.random_vehicles.street_vehicles`.
         roads: the street layout and the camera's route through it (`random_roads.RoadRanges`), from a
-            generator of its own; the default: today's straight street.
+            generator of its own; the default draws each of `roads.LAYOUTS` (straight, curve, T and X
+            junction) equally often, with crosswalks.
         fog, blur, noise, exposure, specular, wet, shadows, dusk: ranges of the factor strengths
             (`torchflow.scene.presets.FACTOR_STRENGTHS`: fog -> Fog.density, blur -> MotionBlur.shutter,
             ...); (0, 0): off. Each is drawn for every pair.
 
     Vehicles beyond the first two (`vehicles` up to MAX_VEHICLES = 6) alternate between more oncoming
     cars further down the far lane and cars ahead in the camera's lane, driving the same way.
+
+    The street content (`CLASSIC_CONTENT`'s fields) is on by default; `RandomRanges.classic()` is the
+    preset as it was before it, draw for draw.
     """
 
     speed_mps: tuple[float, float] = (presets.S1_SPEED, 4 * presets.S1_SPEED)
@@ -72,12 +92,12 @@ class RandomRanges:
     sun_azimuth_deg: tuple[float, float] | None = None
     vehicle_scale: tuple[float, float] = (1.0, 1.0)
     vehicle_colours: bool = False
-    furniture: tuple[int, int] = (0, 0)
-    vehicle_kinds: tuple[str, ...] | None = None
-    parked: tuple[int, int] = (0, 0)
-    pedestrians: tuple[int, int] = (0, 0)
-    cyclists: tuple[int, int] = (0, 0)
-    roads: RoadRanges = RoadRanges()
+    furniture: tuple[int, int] = (8, MAX_FURNITURE)
+    vehicle_kinds: tuple[str, ...] | None = ("car", "van", "bus", "truck")
+    parked: tuple[int, int] = (1, 4)
+    pedestrians: tuple[int, int] = (1, 4)
+    cyclists: tuple[int, int] = (0, 2)
+    roads: RoadRanges = RoadRanges(layouts=LAYOUTS, crosswalks=True)
     fog: tuple[float, float] = (0.0, 0.0)
     blur: tuple[float, float] = (0.0, 0.0)
     noise: tuple[float, float] = (0.0, 0.0)
@@ -86,6 +106,18 @@ class RandomRanges:
     wet: tuple[float, float] = (0.0, 0.0)
     shadows: tuple[float, float] = (0.0, 0.0)
     dusk: tuple[float, float] = (0.0, 0.0)
+
+    @classmethod
+    def classic(cls, **changes) -> RandomRanges:
+        """The ranges with every street-content draw off (`CLASSIC_CONTENT`: no furniture, people or
+        parked vehicles, box cars, the straight street): the random preset as it was before the content,
+        pair for pair; `changes` then replace fields as `dataclasses.replace` does.
+
+        Example:
+            >>> RandomRanges.classic().furniture, RandomRanges.classic(vehicles=(1, 1)).vehicles
+            ((0, 0), (1, 1))
+        """
+        return replace(cls(), **{**CLASSIC_CONTENT, **changes})
 
     def __post_init__(self):
         limits = {
