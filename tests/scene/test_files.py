@@ -417,7 +417,7 @@ class TestErrors:
             load_scene(tmp_path)
         with pytest.raises(
             ValueError,
-            match=r"is a folder, not a scene file .*: crate\.toml, crossing\.toml, sky\.toml, "
+            match=r"is a folder, not a scene file .*: crate\.toml, crossing\.toml, sky\.toml, street\.toml, "
             r"textured\.toml, urban\.toml$",
         ):
             load_scene(SCENES)
