@@ -1,4 +1,5 @@
-"""`torchflow bench raster`: the rasteriser on the demo driving view, subdivided to more triangles.
+"""`torchflow bench raster`: the rasteriser on the demo driving view, subdivided to more triangles, or on a
+frame of a scene file (`--scene FILE`, e.g. scenes/street.toml, rendered at the bench's size).
 
 Each case runs in a fresh subprocess so that its peak resident memory is its own. Timings are medians
 over repeated runs after warm-up, in milliseconds per frame; when open3d is importable, its Embree ray
@@ -15,7 +16,7 @@ import sys
 
 import torch
 
-from torchflow.arguments import PAPER_SIZE, check_size
+from torchflow.arguments import PAPER_SIZE, check_size, is_int
 from torchflow.errors import UserError
 from torchflow.tools.bench_timing import median_ms, peak_rss_mb, synchronize
 
@@ -26,14 +27,30 @@ RASTER_CASES = {"3.4k": 1, "84k": 5, "970k": 17}
 
 
 def raster_case(
-    subdivision: int, repeats: int, device: str, with_open3d: bool, size: tuple[int, int] = PAPER_SIZE
+    subdivision: int,
+    repeats: int,
+    device: str,
+    with_open3d: bool,
+    size: tuple[int, int] = PAPER_SIZE,
+    scene_file: str | None = None,
+    frame: int = 0,
 ) -> dict:
-    """Time one case in this process at `size` (H, W); returns a dict of figures."""
+    """Time one case in this process at `size` (H, W): the demo view subdivided by `subdivision`, or
+    frame `frame` of the scene file `scene_file` (its camera scaled to `size`); returns a dict of figures."""
     from torchflow.raster import rasterize
     from torchflow.scene.demo_street import demo_scene
     from torchflow.view import FrameView
 
-    view = FrameView.of(demo_scene(size=size, subdivide=subdivision), 0, device=device)
+    if scene_file is None:
+        scene = demo_scene(size=size, subdivide=subdivision)
+    else:
+        from torchflow.arguments import check_frame
+        from torchflow.scene import load_scene
+
+        scene = load_scene(scene_file)
+        scene = scene.with_intrinsics(scene.intrinsics.scaled(size))
+        check_frame(frame, last=scene.num_frames - 1, what="the scene's frames")
+    view = FrameView.of(scene, frame, device=device)
     verts, faces, face_object, solids = view.verts, view.faces, view.face_slot, view.face_solid
     rss_before = peak_rss_mb()
 
@@ -79,18 +96,34 @@ def _open3d_case(view, verts, repeats: int) -> dict:
 
 
 def bench_raster(
-    cases: list[str], repeats: int, device: str, with_open3d: bool = True, size: tuple[int, int] = PAPER_SIZE
+    cases: list[str],
+    repeats: int,
+    device: str,
+    with_open3d: bool = True,
+    size: tuple[int, int] = PAPER_SIZE,
+    scene: str | None = None,
+    frame: int = 0,
 ) -> list[dict]:
-    """Run each case at `size` (H, W) in a subprocess and print a table and one JSON line."""
+    """Run each case at `size` (H, W) in a subprocess and print a table and one JSON line; with `scene`
+    (a scene file's path) the one case is its frame `frame`, named by the file, and `cases` is not used."""
     size = check_size(size)
+    if scene is not None:
+        from pathlib import Path
+
+        if not Path(scene).is_file():
+            raise FileNotFoundError(f"scene file {scene!r} not found")
+        if not is_int(frame) or frame < 0:
+            raise UserError(f"frame must be an int >= 0, got {frame!r}")
+        cases = [Path(scene).name]
     results = []
     for name in cases:
-        if name not in RASTER_CASES:
+        if scene is None and name not in RASTER_CASES:
             raise UserError(f"unknown raster case {name!r}; choose from {', '.join(RASTER_CASES)}")
+        subdivision = RASTER_CASES[name] if scene is None else 1
         code = (
             "import json, torchflow.tools.bench_raster as b; "
-            f"print(json.dumps(b.raster_case({RASTER_CASES[name]}, {repeats}, {device!r}, {with_open3d}, "
-            f"{tuple(size)!r})))"
+            f"print(json.dumps(b.raster_case({subdivision}, {repeats}, {device!r}, {with_open3d}, "
+            f"{tuple(size)!r}, {scene!r}, {frame!r})))"
         )
         proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=False)
         if proc.returncode != 0:

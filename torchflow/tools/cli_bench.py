@@ -59,7 +59,13 @@ def cmd_bench_raster(args) -> int:
 
     cases = names(args.cases, "cases", bench_raster.RASTER_CASES)
     bench_raster.bench_raster(
-        cases, args.repeats, args.device, with_open3d=not args.no_open3d, size=args.size
+        cases,
+        args.repeats,
+        args.device,
+        with_open3d=not args.no_open3d,
+        size=args.size,
+        scene=args.scene,
+        frame=args.frame,
     )
     return 0
 
@@ -203,6 +209,10 @@ def _add_bench_raster(sub) -> None:
     add_size(raster)
     add_device(raster)
     raster.add_argument("--no-open3d", action="store_true", help="skip the Open3D peer even if installed")
+    raster.add_argument(
+        "--scene", metavar="FILE", help="time a frame of this scene file instead of the demo view's cases"
+    )
+    raster.add_argument("--frame", type=int, default=0, help="with --scene: the frame (default: 0)")
 
 
 def _add_bench_flow(sub) -> None:
