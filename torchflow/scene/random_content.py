@@ -41,7 +41,7 @@ def named_ranges(name: str) -> RandomRanges:
 
     Example:
         >>> named_ranges("full").furniture
-        (8, 24)
+        (6, 16)
     """
     if name == "default":
         return RandomRanges()

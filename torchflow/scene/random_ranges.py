@@ -56,13 +56,13 @@ class RandomRanges:
         vehicle_colours: False: the first car PAINT, the second PAINT_2, the rest alternating; True: each
             car's paint drawn from `PAINTS`.
         furniture: number of street-furniture items (`torchflow.scene.random_furniture.street_furniture`:
-            trees, poles, signs, ... on the sidewalks ahead), an int in 0-24 (default 8-24); drawn from a
+            trees, poles, signs, ... on the sidewalks ahead), an int in 0-24 (default 6-16); drawn from a
             generator of its own, so the other draws stay as they are.
         pedestrians, cyclists: people likewise (`torchflow.scene.random_people.street_people`; 0-12 each,
-            default 1-4 pedestrians and 0-2 cyclists).
+            default 0-2 pedestrians and 0-1 cyclists).
         vehicle_kinds, parked: built vehicles with turning wheels (the moving vehicles rebuilt as kinds
             drawn from `vehicle_kinds`, default all four of "car", "van", "bus", "truck"; None: the box
-            cars) and parked ones along the kerbs (default 1-4),
+            cars) and parked ones along the kerbs (default 0-3),
             `torchflow.scene.random_vehicles.street_vehicles`.
         roads: the street layout and the camera's route through it (`random_roads.RoadRanges`), from a
             generator of its own; the default draws each of `roads.LAYOUTS` (straight, curve, T and X
@@ -92,11 +92,11 @@ class RandomRanges:
     sun_azimuth_deg: tuple[float, float] | None = None
     vehicle_scale: tuple[float, float] = (1.0, 1.0)
     vehicle_colours: bool = False
-    furniture: tuple[int, int] = (8, MAX_FURNITURE)
+    furniture: tuple[int, int] = (6, 16)
     vehicle_kinds: tuple[str, ...] | None = ("car", "van", "bus", "truck")
-    parked: tuple[int, int] = (1, 4)
-    pedestrians: tuple[int, int] = (1, 4)
-    cyclists: tuple[int, int] = (0, 2)
+    parked: tuple[int, int] = (0, 3)
+    pedestrians: tuple[int, int] = (0, 2)
+    cyclists: tuple[int, int] = (0, 1)
     roads: RoadRanges = RoadRanges(layouts=LAYOUTS, crosswalks=True)
     fog: tuple[float, float] = (0.0, 0.0)
     blur: tuple[float, float] = (0.0, 0.0)
