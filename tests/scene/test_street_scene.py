@@ -22,6 +22,7 @@ from torchflow.camera import Intrinsics
 from torchflow.scene import load_scene
 from torchflow.scene.classes import SemanticClass
 from torchflow.scene.paths import LanePath
+from torchflow.scene.random_scenes import RandomRanges, random_pair
 from torchflow.truth import MASK_BEHIND, MASK_LEAVES, MASK_OCCLUDED, MASK_SKY, MASK_VALID, render_pair
 
 STREET = Path(__file__).resolve().parents[2] / "scenes" / "street.toml"
@@ -141,3 +142,21 @@ def test_ground_truth_against_the_reference(street, frame):
     slots = scene.geometry.face_slot[pair["face_id"][valid]]
     names = {scene.objects[int(k)].name for k in torch.unique(slots)}
     assert {"road", "van-turning-left", "walker-right-arm"} <= names, names
+
+
+@pytest.mark.parametrize("index", [3])  # a T junction, the camera turning left, people walking
+def test_the_default_random_preset_against_the_reference(index):
+    scene, frame, _ = random_pair(0, index, RandomRanges(), (CAM.height, CAM.width))
+    scene = scene.with_intrinsics(CAM)
+    pair = render_pair(scene, frame, outputs=("flow", "mask", "face_id"), supersample=1)
+    reference = reference_pair(scene, frame)
+    sure = torch.from_numpy(reference["sure"])
+    assert float(sure.float().mean()) > 0.9
+    assert torch.equal(pair["face_id"][sure], torch.from_numpy(reference["face_id"])[sure])
+    codes = torch.from_numpy(reference["mask"]).to(pair["mask"].dtype)
+    assert not bool((sure & (pair["mask"] != codes)).any())
+    valid = sure & (codes == MASK_VALID)
+    error = (pair["flow"].double() - torch.from_numpy(reference["flow"])).abs().amax(0)[valid]
+    assert float(error.max()) < 2e-3, f"flow differs by {float(error.max())} px"
+    classes = scene.geometry.face_class[pair["face_id"][valid]]
+    assert len(torch.unique(classes)) >= 4  # the street and some of its content, not an empty view
