@@ -7,8 +7,9 @@ vertex moves to
 
     v' = sum_i w_i * (G[j_i] @ inverse_bind[j_i]) @ v        (glTF 2.0, "Skins"),
 
-with up to four (joint j_i, weight w_i) influences per vertex (glTF's JOINTS_0 / WEIGHTS_0). Weights: every vertex's weights are divided by their sum (glTF asks for sums of 1, and quantised files
-miss that by up to a few thousandths); a `UserWarning` says how many vertices were more than
+with up to four (joint j_i, weight w_i) influences per vertex (glTF's JOINTS_0 / WEIGHTS_0). Weights:
+every vertex's weights are divided by their sum (glTF asks for sums of 1, and quantised files miss that
+by up to a few thousandths); a `UserWarning` says how many vertices were more than
 `WEIGHT_SUM_TOLERANCE` off 1 before that. A negative, NaN or Inf weight, or a vertex whose weights sum
 to 0, is refused.
 """
