@@ -33,7 +33,7 @@ __all__ = ["surface_siblings", "uniform_footprints"]
 EDGE_MARGIN = 1e-6  # pixels: a corner this close to an edge counts as on it
 DEPTH_MARGIN = 1e-7  # relative 1/z: nearer than the rasteriser's ties (~1e-9) by a wide margin
 
-_SIBLINGS = IdentityCache(8)
+_SIBLINGS = IdentityCache(64)  # per geometry, dropped with it: as `torchflow.render.refine`'s surfaces
 
 
 def surface_siblings(faces: torch.Tensor, face_surface: torch.Tensor) -> torch.Tensor:

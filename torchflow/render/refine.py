@@ -27,7 +27,9 @@ __all__ = ["alone_at", "marked", "refine_mask", "surface_ids", "surface_map"]
 # that of a grid line can split a surface (which then costs a refined seam, never a missed edge).
 SURFACE_QUANTUM = 2.0**-20
 
-_SURFACES = IdentityCache(8)
+# per geometry, dropped with it: room for every scene a shuffled dataset visits in turn (the paper preset's 32
+# sequences), or each pair rebuilds its ids (~20 ms)
+_SURFACES = IdentityCache(64)
 
 
 def surface_ids(geometry) -> torch.Tensor:

@@ -48,7 +48,7 @@ __all__ = ["adaptive_image", "box_prefiltered", "refined_pixels", "shade_samples
 
 _PREFILTERED = IdentityCache(64)
 _UV_PLANES = IdentityCache(4)  # per view: its two shading passes share them (no gradient flows in them)
-_FACE_TABLES = IdentityCache(8)  # per geometry, atlas, dtype and device: what shading subsamples reads
+_FACE_TABLES = IdentityCache(64)  # per geometry, atlas, dtype and device: what shading subsamples reads
 _VIEW_LIGHTS = IdentityCache(4)  # per view and light: its two shading passes share them
 
 
