@@ -153,7 +153,8 @@ class VertexCodes:
         keep &= differ.bitwise_and_(self.row_mask) != 0
         cross = crosses.nonzero().view(-1)
         if cross.numel():
-            o0, o1, o2 = (self.outcodes(i.index_select(0, cross)) for i in vid)
+            # the three corners in one call: the same elementwise tests on a third of the small calls
+            o0, o1, o2 = self.outcodes(torch.cat([i.index_select(0, cross) for i in vid])).view(3, -1)
             keep.index_copy_(0, cross, (o0 & o1 & o2) == 0)
         return keep, crosses
 
