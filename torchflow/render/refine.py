@@ -58,7 +58,7 @@ def _surface_ids(geometry) -> torch.Tensor:
     uv = geometry.uv
     t0, t1, t2 = (uv.index_select(0, faces[:, k]) for k in range(3))
     edges = torch.stack((p1 - p0, p2 - p0), 2)  # F × 3 × 2
-    gradient = torch.stack((t1 - t0, t2 - t0), 2) @ torch.linalg.pinv(edges)  # F × 2 × 3
+    gradient = torch.stack((t1 - t0, t2 - t0), 2) @ _shared_pinv(edges)  # F × 2 × 3
     constant = t0 - (gradient @ p0[:, :, None])[:, :, 0]
     key = torch.cat(
         (
@@ -75,6 +75,16 @@ def _surface_ids(geometry) -> torch.Tensor:
         alone = torch.arange(1, faces.shape[0] + 1, dtype=torch.float64) * geometry.face_nonrigid
         key = torch.cat((key, alone[:, None]), 1)
     return row_ranks(key)
+
+
+def _shared_pinv(edges: torch.Tensor) -> torch.Tensor:
+    """(F, 2, 3) pseudo-inverses of (F, 3, 2) float64 matrices, each distinct matrix (bit for bit) inverted
+    once: a street repeats its shapes (~600 distinct edge pairs among ~3,500 faces of a random scene), and
+    the batched pinv inverts every matrix alone, so the values are those of one pinv over all of them."""
+    shape = row_ranks(edges.flatten(1).view(torch.int64))  # by bits: -0.0 and 0.0 kept apart
+    first = torch.empty(int(shape.max()) + 1, dtype=torch.int64)
+    first.index_copy_(0, shape, torch.arange(edges.shape[0]))  # one face of each shape
+    return torch.linalg.pinv(edges.index_select(0, first)).index_select(0, shape)
 
 
 def row_ranks(key: torch.Tensor) -> torch.Tensor:
