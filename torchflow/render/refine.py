@@ -20,14 +20,16 @@ import torch
 from torchflow.caches import IdentityCache
 from torchflow.raster.fragments import Fragments
 
-__all__ = ["alone_at", "marked", "refine_mask", "surface_ids", "surface_map"]
+__all__ = ["alone_at", "marked", "refine_mask", "row_ranks", "surface_ids", "surface_map"]
 
 # Planes and texture mappings are compared on this grid (metres, and metres of uv per metre): the
 # object-frame geometry is float64, so the faces of one surface agree to ~1e-13 and only a value within
 # that of a grid line can split a surface (which then costs a refined seam, never a missed edge).
 SURFACE_QUANTUM = 2.0**-20
 
-_SURFACES = IdentityCache(8)
+# per geometry, dropped with it: room for every scene a shuffled dataset visits in turn (the paper preset's 32
+# sequences), or each pair rebuilds its ids (~20 ms)
+_SURFACES = IdentityCache(64)
 
 
 def surface_ids(geometry) -> torch.Tensor:
@@ -56,7 +58,7 @@ def _surface_ids(geometry) -> torch.Tensor:
     uv = geometry.uv
     t0, t1, t2 = (uv.index_select(0, faces[:, k]) for k in range(3))
     edges = torch.stack((p1 - p0, p2 - p0), 2)  # F × 3 × 2
-    gradient = torch.stack((t1 - t0, t2 - t0), 2) @ torch.linalg.pinv(edges)  # F × 2 × 3
+    gradient = torch.stack((t1 - t0, t2 - t0), 2) @ _shared_pinv(edges)  # F × 2 × 3
     constant = t0 - (gradient @ p0[:, :, None])[:, :, 0]
     key = torch.cat(
         (
@@ -72,7 +74,31 @@ def _surface_ids(geometry) -> torch.Tensor:
     if geometry.face_nonrigid is not None:  # each non-rigid face alone (0 for every other face)
         alone = torch.arange(1, faces.shape[0] + 1, dtype=torch.float64) * geometry.face_nonrigid
         key = torch.cat((key, alone[:, None]), 1)
-    return torch.unique(key, dim=0, return_inverse=True)[1]
+    return row_ranks(key)
+
+
+def _shared_pinv(edges: torch.Tensor) -> torch.Tensor:
+    """(F, 2, 3) pseudo-inverses of (F, 3, 2) float64 matrices, each distinct matrix (bit for bit) inverted
+    once: a street repeats its shapes (~600 distinct edge pairs among ~3,500 faces of a random scene), and
+    the batched pinv inverts every matrix alone, so the values are those of one pinv over all of them."""
+    shape = row_ranks(edges.flatten(1).view(torch.int64))  # by bits: -0.0 and 0.0 kept apart
+    first = torch.empty(int(shape.max()) + 1, dtype=torch.int64)
+    first.index_copy_(0, shape, torch.arange(edges.shape[0]))  # one face of each shape
+    return torch.linalg.pinv(edges.index_select(0, first)).index_select(0, shape)
+
+
+def row_ranks(key: torch.Tensor) -> torch.Tensor:
+    """(N,) int64 rank of every row of an (N, C) key among its distinct rows in lexicographic order, which
+    is `torch.unique(key, dim=0, return_inverse=True)[1]` bit for bit (rows compared by value, -0.0 equal
+    to 0.0), formed one column at a time with 1-D uniques: ~4x faster than the unique over rows (~10 ms a
+    random scene), which a random dataset pays every pair. The ranks of the rows so far, times N, plus the
+    rank of the next column, order the rows by both at once, and stay below N² (no overflow)."""
+    count = key.shape[0]
+    ranks = torch.zeros(count, dtype=torch.int64)
+    for column in key.unbind(1):
+        rank = torch.unique(column, return_inverse=True)[1]
+        ranks = torch.unique(ranks * count + rank, return_inverse=True)[1]
+    return ranks
 
 
 def surface_map(fragments: Fragments, face_surface: torch.Tensor) -> torch.Tensor:
