@@ -404,7 +404,9 @@ class SyntheticDrivingDataset(torch.utils.data.Dataset):
         """The augmentation draws of an index (None without `augment`), without rendering anything."""
         if self.augment is None:
             return None
-        return self._augment_draw(self._check_index(index), self.pair_scene(index)[0].intrinsics.size)[0]
+        index = self._check_index(index)  # a random scene's camera has the dataset's size: none is built
+        size = self._size() if self.preset == "random" else self.pair_scene(index)[0].intrinsics.size
+        return self._augment_draw(index, size)[0]
 
     def _augment_draw(self, index: int, size: tuple[int, int]) -> tuple[AugmentParams, torch.Generator]:
         dataset_seed = self.seed if self.preset == "random" else 0
@@ -420,13 +422,8 @@ class SyntheticDrivingDataset(torch.utils.data.Dataset):
             params, generator = self._augment_draw(self._check_index(index), scene.intrinsics.size)
             scene = scene.with_intrinsics(self.augment.camera(scene.intrinsics, params))
             meta = {**meta, "augment": params.meta()}
-        options = dict(
-            dtype=self.dtype,
-            device=self.device,
-            supersample=self.supersample,
-            step=self.step,
-            supersample_mode=self.supersample_mode,
-        )
+        options = dict(dtype=self.dtype, device=self.device, supersample=self.supersample, step=self.step,
+                       supersample_mode=self.supersample_mode)  # fmt: skip
         if self.clip is None:
             sample = render_sample(scene, frame, self.outputs, meta, **options)
         else:
