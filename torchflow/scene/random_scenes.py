@@ -118,6 +118,12 @@ class PairDraws:
         )
 
 
+def _content_materials(ranges: RandomRanges) -> tuple[Material, ...]:
+    """The street content's materials the ranges may place (trees' FOLIAGE with any furniture): every
+    pair of the ranges gets their textures, so a dataset's pairs share one texture atlas per road level."""
+    return (Material.FOLIAGE,) if ranges.furniture != (0, 0) else ()
+
+
 def _uniform(bounds, x: float) -> float:
     """The number at `x` in [0, 1) of the inclusive range `bounds` (min, max)."""
     return bounds[0] + (bounds[1] - bounds[0]) * x
@@ -210,7 +216,7 @@ def random_pair(
         fps=presets.FPS,
         name=meta["sequence"],
         meta=scene_meta,
-        textures=default_textures(texture, objects=objects),
+        textures=default_textures(texture, objects=objects, materials=_content_materials(ranges)),
         lighting=_sun(ranges, draws),
     )
     return presets.apply_strengths(scene, strengths), frame, meta

@@ -406,12 +406,13 @@ def sky_colour(elevation: torch.Tensor | float) -> torch.Tensor:
     return horizon + (zenith - horizon) * weight
 
 
-def default_textures(road_level: int, seed: int = 0, objects=()) -> dict[int, Texture]:
+def default_textures(road_level: int, seed: int = 0, objects=(), materials=()) -> dict[int, Texture]:
     """One texture per material id (`Material`) of the paper's street for image formation, road texture
     T`road_level`; the k-th of `FACADES` and `PAINTS` gets facade and paint variant k. The materials of
     the street content beyond it (`Material.FOLIAGE`) get theirs only where `objects` (`SceneObject`s)
-    use them: a texture atlas packs every texture it is given, so a scene without them keeps the atlas,
-    and the images, it has without them."""
+    use them, or where `materials` names them (a preset that may place them gives every scene the same
+    set, so its scenes share a few atlases): a texture atlas packs every texture it is given, so a scene
+    without them keeps the atlas, and the images, it has without them."""
     textures = {
         int(Material.ROAD): road_texture(road_level, seed),
         int(Material.SIDEWALK): sidewalk_texture(seed),
@@ -425,6 +426,7 @@ def default_textures(road_level: int, seed: int = 0, objects=()) -> dict[int, Te
         **{int(m): paint_texture(seed, k) for k, m in enumerate(PAINTS) if k > 0},
     }
     used = {int(m) for o in objects for m in torch.unique(o.mesh.face_material).tolist()}
+    used |= {int(m) for m in materials}
     if int(Material.FOLIAGE) in used:
         textures[int(Material.FOLIAGE)] = foliage_texture(seed)
     return textures
